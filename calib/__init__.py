@@ -1,0 +1,48 @@
+"""calib: OpenCV-compatible camera calibration with sub-pixel-edge corners.
+
+The public API is flat::
+
+    import calib
+    found, corners = calib.findChessboardCorners(gray, (9, 6))      # drop-in for cv2
+    corners = calib.cornerSubPix(gray, corners, (11, 11), (-1, -1), criteria)
+    result = calib.refine_corners(gray, coarse, method="subpixel-edge")
+    detection = calib.detect_corners(gray, (9, 6), method="paper")
+
+Coordinates are (x, y) pixels; integer values are pixel centres (OpenCV's
+convention; see docs/conventions.md).  Heavy optional modules (mrcal,
+matplotlib) are imported only by the functions that need them.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+from calib.compat import cornerSubPix, findChessboardCorners, last_diagnostics
+from calib.detect import DETECTOR_METHODS, Detection, detect_corners, find_coarse_corners
+from calib.errors import CalibError, CalibrationError, ConfigError, InputError
+from calib.refine import REFINE_METHODS, ArctanFit, RefineResult, fit_arctan_edge, refine_corners
+
+try:
+    __version__ = version("calib")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0.0.0"
+
+__all__ = [
+    "DETECTOR_METHODS",
+    "REFINE_METHODS",
+    "ArctanFit",
+    "CalibError",
+    "CalibrationError",
+    "ConfigError",
+    "Detection",
+    "InputError",
+    "RefineResult",
+    "__version__",
+    "cornerSubPix",
+    "detect_corners",
+    "find_coarse_corners",
+    "findChessboardCorners",
+    "fit_arctan_edge",
+    "last_diagnostics",
+    "refine_corners",
+]

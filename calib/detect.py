@@ -1,0 +1,215 @@
+"""Coarse checkerboard detection and grid order, from OpenCV.
+
+This is stage 1 of the pipeline (detect -> refine -> calibrate -> report):
+OpenCV finds the board and orders its inner corners; every later stage keeps
+that order.  :func:`detect_corners` then runs the chosen refiner, so the rest
+of calib switches detector methods in one place.
+
+Coordinates are (x, y) pixels; integer values are pixel centres (OpenCV's
+convention, see ``docs/conventions.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib._image import as_gray_uint8
+
+__all__ = [
+    "DETECTOR_METHODS",
+    "Detection",
+    "check_pattern_size",
+    "detect_corners",
+    "find_coarse_corners",
+]
+
+DETECTOR_METHODS = ("subpixel-edge", "paper", "opencv", "sb", "harris")
+"""Names accepted by :func:`detect_corners` (and the config's ``detector.method``)."""
+
+CoarseName = Literal["classic", "sb"]
+
+_CLASSIC_DEFAULT_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+_OPENCV_SUBPIX_WINDOW = (11, 11)
+_OPENCV_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
+
+
+def check_pattern_size(pattern_size) -> tuple[int, int]:
+    """Validate an OpenCV ``patternSize`` (inner corners per row, per column).
+
+    Raises
+    ------
+    ValueError
+        If it is not two integers, each at least 2 (OpenCV needs > 2 for the
+        classic detector, which then raises its own error).
+    """
+    try:
+        cols, rows = (int(v) for v in pattern_size)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"pattern_size must be two integers (inner corners per row, per column); got {pattern_size!r}"
+        ) from None
+    if (cols, rows) != tuple(pattern_size) or cols < 2 or rows < 2:
+        raise ValueError(
+            f"pattern_size must be two integers >= 2 (inner corners per row, per column); got {pattern_size!r}"
+        )
+    return cols, rows
+
+
+def find_coarse_corners(
+    image: NDArray,
+    pattern_size: tuple[int, int],
+    *,
+    coarse: CoarseName = "classic",
+    flags: int | None = None,
+) -> NDArray[np.float64] | None:
+    """Find the board with OpenCV and return its inner corners in grid order.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
+        The photo; converted to 8-bit grey for OpenCV.
+    pattern_size : (int, int)
+        Inner corners per row and per column, as OpenCV's ``patternSize``.
+    coarse : {"classic", "sb"}
+        ``cv2.findChessboardCorners`` or ``cv2.findChessboardCornersSB``.
+    flags : int, optional
+        ``cv2.CALIB_CB_*`` flags passed through; OpenCV's defaults if None.
+
+    Returns
+    -------
+    corners : (N, 2) float64 ndarray or None
+        (x, y) pixel coordinates in OpenCV's corner order, N = cols * rows;
+        None when the board is not found.
+    """
+    pattern_size = check_pattern_size(pattern_size)
+    gray = as_gray_uint8(image)
+    if coarse == "classic":
+        found, corners = cv2.findChessboardCorners(
+            gray, pattern_size, flags=_CLASSIC_DEFAULT_FLAGS if flags is None else flags
+        )
+    elif coarse == "sb":
+        found, corners = cv2.findChessboardCornersSB(gray, pattern_size, flags=0 if flags is None else flags)
+    else:
+        raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+    if not found or corners is None:
+        return None
+    return corners.reshape(-1, 2).astype(np.float64)
+
+
+@dataclass
+class Detection:
+    """Corners of one image found by one detector method.
+
+    Attributes
+    ----------
+    found : bool
+        Whether the board was found.
+    corners : (N, 2) float64 ndarray or None
+        Refined (x, y) pixel coordinates in OpenCV's grid order; rows of NaN
+        for corners the refiner could not place.
+    sigma_px : (N,) float64 ndarray or None
+        Estimated 1-sigma position uncertainty of each corner, in pixels
+        (isotropic); NaN where the method gives none.
+    status : (N,) str ndarray or None
+        Per-corner refinement status ("ok", or why it fell back / failed).
+    method : str
+        The detector method (one of :data:`DETECTOR_METHODS`).
+    reason : str
+        Why the board was not found ("" when found).
+    details : object
+        The refiner's full diagnostics (:class:`calib.refine.RefineResult`)
+        when the method has them, else None.
+    """
+
+    found: bool
+    corners: NDArray[np.float64] | None
+    sigma_px: NDArray[np.float64] | None
+    status: NDArray | None
+    method: str
+    reason: str = ""
+    details: object = field(default=None, repr=False)
+
+
+def detect_corners(
+    image: NDArray,
+    pattern_size: tuple[int, int],
+    *,
+    method: str = "subpixel-edge",
+    coarse: CoarseName = "classic",
+    flags: int | None = None,
+    half_window: int | None = None,
+) -> Detection:
+    """Detect the board and refine its corners with one of calib's methods.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
+        The photo (BGR order for colour, as OpenCV reads it).
+    pattern_size : (int, int)
+        Inner corners per row and per column, as OpenCV's ``patternSize``.
+    method : str
+        ``"subpixel-edge"`` (calib's refiner, default), ``"paper"`` (the
+        paper's method as published), ``"opencv"`` (``cornerSubPix`` with an
+        11x11 window), ``"sb"`` (``findChessboardCornersSB`` with
+        ``CALIB_CB_ACCURACY``; `coarse` is then ignored) or ``"harris"``
+        (the Harris baseline of the paper's comparison).
+    coarse : {"classic", "sb"}
+        OpenCV function that finds the board and its grid order.
+    flags : int, optional
+        ``cv2.CALIB_CB_*`` flags for the coarse stage.
+    half_window : int, optional
+        Half side of the refinement window in pixels; by default chosen per
+        corner from the grid spacing.
+
+    Returns
+    -------
+    Detection
+        Never raises for an image without a board: ``found`` is False and
+        ``reason`` says why.
+    """
+    if method not in DETECTOR_METHODS:
+        raise ValueError(f"method must be one of {', '.join(DETECTOR_METHODS)}; got {method!r}")
+    pattern_size = check_pattern_size(pattern_size)
+    n = pattern_size[0] * pattern_size[1]
+
+    if method == "sb":
+        gray = as_gray_uint8(image)
+        ok, sb = cv2.findChessboardCornersSB(
+            gray, pattern_size, flags=cv2.CALIB_CB_ACCURACY if flags is None else flags
+        )
+        if not ok:
+            return Detection(False, None, None, None, method, reason="board not found (findChessboardCornersSB)")
+        corners = sb.reshape(-1, 2).astype(np.float64)
+        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
+
+    coarse_corners = find_coarse_corners(image, pattern_size, coarse=coarse, flags=flags)
+    if coarse_corners is None:
+        name = "findChessboardCorners" if coarse == "classic" else "findChessboardCornersSB"
+        return Detection(False, None, None, None, method, reason=f"board not found ({name})")
+
+    if method == "opencv":
+        gray = as_gray_uint8(image)
+        win = _OPENCV_SUBPIX_WINDOW if half_window is None else (half_window, half_window)
+        refined = cv2.cornerSubPix(
+            gray, coarse_corners.astype(np.float32).reshape(-1, 1, 2), win, (-1, -1), _OPENCV_SUBPIX_CRITERIA
+        )
+        corners = refined.reshape(-1, 2).astype(np.float64)
+        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
+
+    if method == "harris":
+        from calib.baselines import harris_refine
+
+        corners = harris_refine(image, coarse_corners, half_window=half_window or 5)
+        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
+
+    from calib.refine import refine_corners
+
+    result = refine_corners(
+        image, coarse_corners, method=method, half_window=half_window, pattern_size=pattern_size
+    )
+    return Detection(True, result.corners, result.sigma_px, result.status, method, details=result)

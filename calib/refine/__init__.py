@@ -1,0 +1,264 @@
+"""Stage 2 of the pipeline: sub-pixel refinement of checkerboard corners.
+
+:func:`refine_corners` runs, for all corners of an image at once, either the
+paper's sub-pixel-edge method as published (``method="paper"``) or calib's
+default (``method="subpixel-edge"``): the paper's steps with the
+improvements of :data:`calib.refine.edge_method.IMPROVED`, followed by the
+blurred X-junction model fit of :mod:`calib.refine.junction` seeded by the
+edge result.
+
+Coordinates are (x, y) pixels; integer values are pixel centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib._image import as_gray_float
+from calib.refine.arctan import ArctanFit, fit_arctan_edge, fit_arctan_profiles
+from calib.refine.curvature import curvature_per_edge, grid_line_curvature
+from calib.refine.edge_method import IMPROVED, PAPER, EdgeOptions, EdgeResult, refine_by_edges
+from calib.refine.junction import JunctionFit, fit_junctions
+
+__all__ = [
+    "REFINE_METHODS",
+    "ArctanFit",
+    "EdgeOptions",
+    "RefineResult",
+    "fit_arctan_edge",
+    "fit_arctan_profiles",
+    "refine_corners",
+    "window_radius",
+]
+
+REFINE_METHODS = ("subpixel-edge", "paper")
+
+RefineMethod = Literal["subpixel-edge", "paper"]
+
+
+@dataclass
+class RefineResult:
+    """Refined corners of one image, with per-corner diagnostics.
+
+    Attributes
+    ----------
+    corners : (N, 2) float64 ndarray
+        Refined (x, y) pixels, in the input order; NaN where `status` says
+        the corner could not be refined.
+    sigma_px : (N,) float64 ndarray
+        Estimated 1-sigma position uncertainty per axis, pixels:
+        ``sqrt(trace(covariance) / 2)``.  It is the statistical
+        uncertainty of the fit under the local model (image noise, via the
+        fit residuals); it does not include model error (e.g. a lens blur
+        that is far from Gaussian) and is a weight, not a guarantee.
+    covariance : (N, 2, 2) float64 ndarray
+        Position covariance, pixels^2.
+    status : (N,) object ndarray of str
+        ``"ok"``, or why the corner is NaN or fell back (e.g.
+        ``"not an X-junction: ..."``).
+    form : (N,) int ndarray
+        The paper's Fig. 4 intersection form of the edge stage: 1, 2 or 3
+        (1, 2 or 4 line intersections); 0 if the edge stage failed.
+    residual_rms : (N,) float64 ndarray
+        RMS residual of the final fit: grey levels for the junction fit
+        (``subpixel-edge``), pixels (edge points about their lines) for
+        ``paper``.
+    radius : (N,) float64 ndarray
+        Radius of the neighbourhood used, pixels.
+    method : str
+    edges : EdgeResult
+        The edge stage: sub-pixel edge points and fitted lines.
+    junction : JunctionFit or None
+        The junction-model fit (``subpixel-edge`` only).
+    """
+
+    corners: NDArray[np.float64]
+    sigma_px: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    status: NDArray
+    form: NDArray[np.intp]
+    residual_rms: NDArray[np.float64]
+    radius: NDArray[np.float64]
+    method: str
+    edges: EdgeResult
+    junction: JunctionFit | None = None
+
+
+def _check_corners(corners) -> NDArray[np.float64]:
+    arr = np.asarray(corners)
+    if arr.ndim == 3 and arr.shape[1] == 1 and arr.shape[2] == 2:
+        arr = arr.reshape(-1, 2)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"corners must have shape (N, 2) or (N, 1, 2); got {np.shape(corners)}")
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise ValueError("corners must be finite")
+    return arr
+
+
+def window_radius(
+    corners: NDArray,
+    *,
+    pattern_size: tuple[int, int] | None = None,
+    half_window: float | None = None,
+    min_radius: float = 3.0,
+) -> NDArray[np.float64]:
+    """Radius of the neighbourhood used at each corner, pixels.
+
+    Half the distance to the nearest grid neighbour (half the local square
+    size), so that the window holds the two edges of this corner only; with
+    no grid, half the distance to the nearest other corner.  `half_window`
+    (OpenCV's winSize) caps it.
+    """
+    n = len(corners)
+    if pattern_size is not None and n == pattern_size[0] * pattern_size[1] and n > 1:
+        cols, rows = pattern_size
+        g = corners.reshape(rows, cols, 2)
+        big = np.full((rows, cols), np.inf)
+        near = big.copy()
+        if cols > 1:
+            dc = np.linalg.norm(np.diff(g, axis=1), axis=2)
+            near[:, :-1] = np.minimum(near[:, :-1], dc)
+            near[:, 1:] = np.minimum(near[:, 1:], dc)
+        if rows > 1:
+            dr = np.linalg.norm(np.diff(g, axis=0), axis=2)
+            near[:-1] = np.minimum(near[:-1], dr)
+            near[1:] = np.minimum(near[1:], dr)
+        radius = 0.5 * near.reshape(-1)
+    elif n > 1:
+        d2 = ((corners[:, None, :] - corners[None, :, :]) ** 2).sum(-1)
+        np.fill_diagonal(d2, np.inf)
+        radius = 0.5 * np.sqrt(d2.min(axis=1))
+    else:
+        radius = np.full(n, np.inf)
+    if half_window is not None:
+        radius = np.minimum(radius, float(half_window))
+    radius = np.where(np.isfinite(radius), radius, 5.0 if half_window is None else float(half_window))
+    return np.maximum(radius, min_radius)
+
+
+def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
+    """Corner covariance of the edge stage from its two line fits.
+
+    The corner solves ``N c = rho`` with N the 2x2 matrix of the two edge
+    normals; each offset rho_k has variance ``rms_k^2 / n_k`` (line-fit
+    residual over the number of points), so ``cov = N^-1 diag(var) N^-T``.
+    """
+    n = len(edges.corners)
+    rms = np.nan_to_num(edges.line_rms, nan=np.inf)
+    var = np.full((n, 2), np.inf)
+    counts = np.stack([np.bincount(edges.point_corner[edges.point_edge == k], minlength=n) for k in (0, 1)], 1)
+    var = np.where(counts > 0, rms[:, None] ** 2 / np.maximum(counts, 1), np.inf)
+    mat = edges.edge_normal  # (N, 2 edges, 2)
+    det = mat[:, 0, 0] * mat[:, 1, 1] - mat[:, 0, 1] * mat[:, 1, 0]
+    ok = np.isfinite(det) & (np.abs(det) > 1e-6) & np.isfinite(var).all(axis=1)
+    inv = np.zeros((n, 2, 2))
+    safe = np.where(ok, det, 1.0)
+    inv[:, 0, 0], inv[:, 0, 1] = mat[:, 1, 1] / safe, -mat[:, 1, 0] / safe
+    inv[:, 1, 0], inv[:, 1, 1] = -mat[:, 0, 1] / safe, mat[:, 0, 0] / safe
+    cov = np.einsum("nij,nj,nkj->nik", inv, np.where(ok[:, None], var, 0.0), inv)
+    cov[~ok] = np.nan
+    return cov
+
+
+def refine_corners(
+    image: NDArray,
+    corners: NDArray,
+    *,
+    method: RefineMethod = "subpixel-edge",
+    half_window: float | None = None,
+    pattern_size: tuple[int, int] | None = None,
+) -> RefineResult:
+    """Refine checkerboard corners to sub-pixel accuracy.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
+        The photo (BGR order for colour).  Refinement works on the grey
+        values in the image's own units, so 16-bit images keep their
+        precision.
+    corners : (N, 2) or (N, 1, 2) array_like
+        Coarse corners (x, y), pixels; integer values are pixel centres.
+    method : {"subpixel-edge", "paper"}
+        ``"paper"``: the paper's method as published (steps 1-6).
+        ``"subpixel-edge"`` (default): the improved edge stage, then the
+        blurred X-junction model fit seeded by it.
+    half_window : float, optional
+        Upper bound of the neighbourhood radius, pixels (OpenCV's winSize).
+    pattern_size : (cols, rows), optional
+        If the corners are a whole board in OpenCV's grid order, the
+        neighbourhood radius comes from the local square size and the
+        junction fit accounts for the curvature of the grid lines.
+
+    Returns
+    -------
+    RefineResult
+        Never raises for a corner that cannot be refined: its row is NaN
+        and its `status` says why.
+    """
+    if method not in REFINE_METHODS:
+        raise ValueError(f"method must be one of {', '.join(REFINE_METHODS)}; got {method!r}")
+    gray = as_gray_float(image)
+    corners = _check_corners(corners)
+    n = len(corners)
+    radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
+    status = np.full(n, "ok", dtype=object)
+    if n == 0:
+        empty = np.zeros((0, 2))
+        edges = refine_by_edges(gray, empty, np.zeros(0))
+        return RefineResult(empty, np.zeros(0), np.zeros((0, 2, 2)), status, np.zeros(0, np.intp),
+                            np.zeros(0), radius, method, edges)
+
+    h, w = gray.shape
+    outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
+
+    edges = refine_by_edges(gray, corners, radius, PAPER if method == "paper" else IMPROVED)
+    edge_ok = np.isfinite(edges.corners).all(axis=1)
+    moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
+    edge_ok &= moved <= 0.5 * radius
+
+    if method == "paper":
+        refined = np.where(edge_ok[:, None], edges.corners, np.nan)
+        cov = _edge_covariance(edges)
+        residual = edges.line_rms
+        status[~edge_ok] = "edge stage failed: too few edge points or corner outside the window"
+        junction = None
+    else:
+        seed = np.where(edge_ok[:, None], edges.corners, corners)
+        kappa = None
+        if pattern_size is not None and n == pattern_size[0] * pattern_size[1]:
+            kappa_grid, normal_grid = grid_line_curvature(seed, pattern_size)
+            kappa = curvature_per_edge(kappa_grid, normal_grid, edges.theta)
+        junction = fit_junctions(gray, seed, edges.theta, edges.blur, radius, kappa=kappa)
+        if kappa is not None:
+            # Curvature from the refined grid is an order of magnitude better.
+            kappa_grid, normal_grid = grid_line_curvature(junction.corners, pattern_size)
+            kappa = curvature_per_edge(kappa_grid, normal_grid, junction.theta)
+            junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
+                                     kappa=kappa, n_passes=1)
+        refined = junction.corners.copy()
+        cov = junction.covariance
+        residual = junction.residual_rms
+        angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+        shift = np.linalg.norm(refined - corners, axis=1)
+        checks = [
+            (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
+            (shift > 0.5 * radius, "junction fit moved more than half the window"),
+            (angle < np.deg2rad(15.0), "edges less than 15 degrees apart"),
+            (junction.contrast < 4.0 * junction.residual_rms, "contrast below 4x the residual"),
+            (junction.sigma_blur > 0.5 * radius, "blur wider than half the window"),
+        ]
+        for bad, why in reversed(checks):
+            status[bad] = f"not an X-junction: {why}"
+        failed = status != "ok"
+        refined[failed] = np.nan
+        cov = np.where(failed[:, None, None], np.nan, cov)
+
+    status[outside] = "corner outside the image"
+    refined[outside] = np.nan
+    sigma = np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1]))
+    return RefineResult(refined, sigma, cov, status, edges.form, residual, radius, method, edges, junction)

@@ -1,0 +1,170 @@
+"""Step 4 of the paper: the arctangent edge model and its sub-pixel edge (eqs. 7-10)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ArctanFit", "fit_arctan_edge", "fit_arctan_profiles"]
+
+
+@dataclass(frozen=True)
+class ArctanFit:
+    """Result of fitting eq. (7) to one grey-level profile.
+
+    Attributes
+    ----------
+    a1, a2, a3, a4 : float
+        Parameters of ``y = a1 * atan(a2 * x + a3) + a4``.
+    edge : float
+        Sub-pixel edge position ``x = -a3 / a2`` (eq. 10), in the profile's
+        abscissa (samples at x = 1..N).
+    rms : float
+        RMS residual of the fit, in grey levels.
+    converged : bool
+        Whether the Levenberg-Marquardt iteration met its tolerance.
+    """
+
+    a1: float
+    a2: float
+    a3: float
+    a4: float
+    edge: float
+    rms: float
+    converged: bool
+
+
+def _initial_guess(y: NDArray, x: NDArray) -> NDArray:
+    """Start values for eq. (7) from the profile's range and steepest step."""
+    y_lo = y[:, :2].mean(axis=1)
+    y_hi = y[:, -2:].mean(axis=1)
+    a4 = 0.5 * (y_lo + y_hi)
+    a1 = (y_hi - y_lo) / np.pi
+    diff = np.abs(np.diff(y, axis=1))
+    k = np.argmax(diff, axis=1)
+    x_mid = 0.5 * (x[k] + x[k + 1])
+    a2 = np.full(len(y), 2.0)
+    a3 = -a2 * x_mid
+    return np.stack([a1, a2, a3, a4], axis=1)
+
+
+def _model_and_jacobian(params: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
+    a1, a2, a3, a4 = (params[:, i : i + 1] for i in range(4))
+    u = a2 * x + a3
+    at = np.arctan(u)
+    du = a1 / (1.0 + u * u)
+    jac = np.stack([at, du * x, du, np.ones_like(u)], axis=-1)
+    return a1 * at + a4, jac
+
+
+def fit_arctan_profiles(
+    profiles: NDArray,
+    x: NDArray | None = None,
+    *,
+    max_iter: int = 30,
+    tol: float = 1e-10,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Least-squares fit of eq. (7) to many profiles at once (Levenberg-Marquardt).
+
+    Parameters
+    ----------
+    profiles : (M, N) ndarray
+        Grey values sampled at abscissae `x`.
+    x : (N,) ndarray, optional
+        Sample abscissae; defaults to the paper's 1..N.
+    max_iter : int
+        Maximum number of iterations.
+    tol : float
+        Relative cost decrease below which a profile counts as converged.
+
+    Returns
+    -------
+    params : (M, 4) float64 ndarray
+        ``a1, a2, a3, a4`` per profile.
+    rms : (M,) float64 ndarray
+        RMS residual per profile, in grey levels.
+    converged : (M,) bool ndarray
+
+    Notes
+    -----
+    The paper (section 1.3) fits eq. (7) by least squares "with Newton's
+    method"; we use Gauss-Newton with Levenberg-Marquardt damping, batched
+    over all profiles of an image, which is Newton's method on the
+    least-squares cost without its second-derivative term and with a
+    safeguard for the ill-conditioned 4-parameter/5-sample problem.
+    """
+    y = np.asarray(profiles, dtype=np.float64)
+    if y.ndim != 2 or y.shape[1] < 4:
+        raise ValueError(f"profiles must have shape (M, N) with N >= 4; got {y.shape}")
+    n = y.shape[1]
+    x = np.arange(1.0, n + 1.0) if x is None else np.asarray(x, dtype=np.float64)
+    params = _initial_guess(y, x)
+    model, jac = _model_and_jacobian(params, x)
+    res = model - y
+    cost = np.einsum("mn,mn->m", res, res)
+    lam = np.full(len(y), 1e-3)
+    converged = np.zeros(len(y), dtype=bool)
+    eye = np.eye(4)
+    for _ in range(max_iter):
+        active = ~converged
+        if not active.any():
+            break
+        jt = jac[active]
+        h = np.einsum("mni,mnj->mij", jt, jt)
+        g = np.einsum("mni,mn->mi", jt, res[active])
+        diag = np.einsum("mii->mi", h)
+        damped = h + (lam[active, None, None] * (diag[:, :, None] * eye + 1e-9 * eye))
+        step = -np.linalg.solve(damped, g[..., None])[..., 0]
+        trial = params[active] + step
+        m_trial, j_trial = _model_and_jacobian(trial, x)
+        r_trial = m_trial - y[active]
+        c_trial = np.einsum("mn,mn->m", r_trial, r_trial)
+        better = c_trial <= cost[active]
+        idx = np.flatnonzero(active)
+        acc = idx[better]
+        rel = (cost[acc] - c_trial[better]) / np.maximum(cost[acc], 1e-300)
+        params[acc] = trial[better]
+        res[acc] = r_trial[better]
+        jac[acc] = j_trial[better]
+        cost[acc] = c_trial[better]
+        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-12)
+        lam[idx[~better]] *= 4.0
+        small_step = np.abs(step).max(axis=1) < 1e-9 * (1.0 + np.abs(params[idx]).max(axis=1))
+        converged[acc[rel < tol]] = True
+        converged[idx[small_step | (lam[idx] > 1e8)]] = True
+    rms = np.sqrt(cost / n)
+    ok = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
+    return params, rms, ok
+
+
+def fit_arctan_edge(profile: NDArray) -> ArctanFit:
+    """Fit ``y = a1 atan(a2 x + a3) + a4`` to one profile sampled at x = 1..N.
+
+    Parameters
+    ----------
+    profile : (N,) array_like
+        Grey values of N >= 4 virtual pixels along the edge normal.
+
+    Returns
+    -------
+    ArctanFit
+        Parameters, the sub-pixel edge ``x = -a3/a2`` (eq. 10: where the
+        slope of eq. 8 peaks), RMS residual, convergence flag.
+
+    Examples
+    --------
+    The normal profile of the paper's Fig. 5 (edge pixel (76, 44)); the paper
+    reports x = 3.06 and a4 = 106.3:
+
+    >>> fit = fit_arctan_edge([29.32, 30.00, 97.00, 177.09, 187.60])
+    >>> round(fit.edge, 2), round(fit.a4, 1)
+    (3.04, 106.4)
+    """
+    y = np.asarray(profile, dtype=np.float64)
+    if y.ndim != 1:
+        raise ValueError(f"profile must be one-dimensional; got shape {y.shape}")
+    params, rms, ok = fit_arctan_profiles(y[None, :])
+    a1, a2, a3, a4 = (float(v) for v in params[0])
+    return ArctanFit(a1, a2, a3, a4, -a3 / a2, float(rms[0]), bool(ok[0]))

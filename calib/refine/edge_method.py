@@ -1,0 +1,247 @@
+"""The paper's sub-pixel-edge corner, steps 1-6, for all corners of an image.
+
+This module chains the named steps::
+
+    edge pixels (step 1)  ->  5x5 normals (step 2)  ->  virtual pixels (step 3, eq. 6)
+    ->  arctan fit (step 4, eqs. 7-10)  ->  edge lines (step 5)  ->  Fig. 4 corner (step 6)
+
+With :data:`PAPER` options it is the method as published (5 samples, every
+edge pixel, plain least-squares lines).  calib's default options go beyond it
+where that buys accuracy: more virtual pixels when the blur is wide, no edge
+points where the two edges blend near the corner, fit-quality weights and
+robust line fits.  Its result then seeds the junction-model fit
+(:mod:`calib.refine.junction`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.refine.arctan import fit_arctan_profiles
+from calib.refine.edge_pixels import find_edge_pixels
+from calib.refine.intersect import arms_collinear, corner_from_arm_lines, intersect_lines
+from calib.refine.lines import fit_lines_tls
+from calib.refine.normals import edge_normals_5x5
+from calib.refine.orientation import estimate_edge_angles
+from calib.refine.profiles import sample_normal_profiles
+from calib.refine.windows import gather_windows
+
+__all__ = ["EdgeOptions", "EdgeResult", "PAPER", "IMPROVED", "refine_by_edges"]
+
+
+@dataclass(frozen=True)
+class EdgeOptions:
+    """Options of the sub-pixel-edge stage.
+
+    Attributes
+    ----------
+    n_samples : int or None
+        Virtual pixels per normal profile; None chooses ``2*ceil(2*blur)+1``
+        (at least 5) from each corner's estimated blur.
+    min_distance : float or None
+        Edge points closer than this to the corner (along the edge) are left
+        out, pixels; None uses ``max(2, 2*blur + 1)``.
+    robust : bool
+        Tukey re-weighted line fits instead of plain least squares.
+    weight_by_fit : bool
+        Weight edge points by the inverse variance of their profile fit.
+    angle_tol_deg, offset_tol : float
+        Collinearity test of an edge's two arms (Fig. 4 form decision).
+    """
+
+    n_samples: int | None = 5
+    min_distance: float | None = 1.0
+    robust: bool = False
+    weight_by_fit: bool = False
+    angle_tol_deg: float = 1.0
+    offset_tol: float = 0.1
+
+
+PAPER = EdgeOptions()
+"""The paper's method as published."""
+
+IMPROVED = EdgeOptions(n_samples=None, min_distance=None, robust=True, weight_by_fit=True)
+"""calib's improved edge stage (seed of the junction fit)."""
+
+
+@dataclass
+class EdgeResult:
+    """Per-corner result of the edge stage.
+
+    Attributes
+    ----------
+    corners : (N, 2) float64 ndarray
+        (x, y) pixels; NaN where the corner could not be placed.
+    form : (N,) int ndarray
+        Fig. 4 form (1, 2 or 3), 0 where no corner.
+    theta : (N, 2) float64 ndarray
+        Tangent angles of the two edge lines, radians.
+    edge_normal : (N, 2, 2), edge_rho : (N, 2)
+        The two edges' lines (both arms), ``normal . q = rho``.
+    arm_normal : (N, 2, 2, 2), arm_rho : (N, 2, 2)
+        Lines of each [edge, arm].
+    line_rms : (N,) float64 ndarray
+        RMS orthogonal residual of the edge points about their lines, px.
+    n_points : (N,) int ndarray
+        Edge points used.
+    blur : (N,) float64 ndarray
+        Estimated Gaussian blur sigma of the edges, pixels.
+    contrast : (N,) float64 ndarray
+        Grey-level step across the edges (fitted ``pi * |a1|``).
+    points : (M, 2) float64 ndarray
+        All sub-pixel edge points; ``point_corner`` / ``point_edge`` /
+        ``point_weight`` give their corner, edge and line-fit weight.
+    """
+
+    corners: NDArray[np.float64]
+    form: NDArray[np.intp]
+    theta: NDArray[np.float64]
+    edge_normal: NDArray[np.float64]
+    edge_rho: NDArray[np.float64]
+    arm_normal: NDArray[np.float64]
+    arm_rho: NDArray[np.float64]
+    line_rms: NDArray[np.float64]
+    n_points: NDArray[np.intp]
+    blur: NDArray[np.float64]
+    contrast: NDArray[np.float64]
+    points: NDArray[np.float64]
+    point_corner: NDArray[np.intp]
+    point_edge: NDArray[np.intp]
+    point_weight: NDArray[np.float64]
+
+
+def _estimate_blur(windows, radius):
+    """Gaussian blur sigma per corner from the steepest gradient and the contrast.
+
+    For an edge of step ``a`` blurred by a Gaussian of sigma s, the peak
+    gradient is ``a / (sqrt(2 pi) s)``.  The contrast is taken as the spread
+    between the 5th and 95th percentile of the window.
+    """
+    gx, gy = windows.gradients()
+    r2 = windows.dx[None, None, :] ** 2 + windows.dy[None, :, None] ** 2
+    use = windows.inside & (r2 <= (radius[:, None, None] - 1) ** 2)
+    g = np.where(use, np.hypot(gx, gy), 0.0).reshape(len(gx), -1)
+    v = np.where(use, windows.values, np.nan).reshape(len(gx), -1)
+    g_peak = np.quantile(g, 0.99, axis=1)
+    lo, hi = np.nanquantile(v, [0.05, 0.95], axis=1)
+    # Central differences of a box-integrated pixel blur the edge a little more.
+    sigma = (hi - lo) / (np.sqrt(2 * np.pi) * np.maximum(g_peak, 1e-9))
+    return np.clip(sigma, 0.5, 8.0)
+
+
+def refine_by_edges(
+    gray: NDArray, corners: NDArray, radius: NDArray, options: EdgeOptions = PAPER
+) -> EdgeResult:
+    """Sub-pixel-edge corners (paper, sections 1-2) for all `corners` at once.
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+        Single-channel image, any grey unit.
+    corners : (N, 2) ndarray
+        Coarse corners (x, y), pixels; integer values are pixel centres.
+    radius : (N,) ndarray
+        Radius of the disc around each corner whose edge pixels are used,
+        pixels (about half the local square size).
+    options : EdgeOptions
+        :data:`PAPER` or :data:`IMPROVED` or a variant.
+
+    Returns
+    -------
+    EdgeResult
+    """
+    n = len(corners)
+    corners = np.asarray(corners, dtype=np.float64)
+    radius = np.asarray(radius, dtype=np.float64)
+    half = int(np.ceil(radius.max())) + 2 if n else 3
+    windows = gather_windows(gray, corners, half)
+    theta0, _ = estimate_edge_angles(windows, radius)
+    blur = _estimate_blur(windows, radius) if n else np.zeros(0)
+
+    min_distance = options.min_distance
+    if min_distance is None:
+        min_distance_px = np.maximum(2.0, 2.0 * blur + 1.0)
+    else:
+        min_distance_px = np.full(n, float(min_distance))
+    pixels = find_edge_pixels(windows, theta0, radius, min_distance=float(min_distance_px.min(initial=1.0)))
+    c, e = pixels.corner, pixels.edge
+
+    ref = np.stack([-np.sin(theta0[c, e]), np.cos(theta0[c, e])], axis=1)
+    normals, _ = edge_normals_5x5(pixels.maps, c, e, pixels.row, pixels.col, ref)
+
+    if options.n_samples is None:
+        half_len = np.maximum(2, np.ceil(2.0 * blur).astype(np.intp))
+        n_samples_per_corner = 2 * half_len + 1
+    else:
+        n_samples_per_corner = np.full(n, options.n_samples)
+    points = np.zeros((len(c), 2))
+    good = np.zeros(len(c), dtype=bool)
+    rms = np.full(len(c), np.inf)
+    amp = np.zeros(len(c))
+    for ns in np.unique(n_samples_per_corner[c]) if len(c) else []:
+        sel = n_samples_per_corner[c] == ns
+        prof = sample_normal_profiles(gray, pixels.xy[sel], normals[sel], n_samples=int(ns))
+        params, rms_s, ok = fit_arctan_profiles(prof)
+        offset = -params[:, 2] / params[:, 1] - (ns + 1) / 2.0  # eq. (10), from the centre pixel
+        ok &= np.abs(offset) <= 1.0
+        points[sel] = pixels.xy[sel] + offset[:, None] * normals[sel]
+        good[sel] = ok
+        rms[sel] = rms_s
+        amp[sel] = np.pi * np.abs(params[:, 0])
+
+    # Arms: which side of the corner each edge point lies on, along its edge.
+    along = (points[:, 0] - corners[c, 0]) * np.cos(theta0[c, e]) + (points[:, 1] - corners[c, 1]) * np.sin(
+        theta0[c, e]
+    )
+    if options.min_distance is None:
+        good &= np.abs(along) >= min_distance_px[c]
+    good &= np.isfinite(points).all(axis=1)
+    arm = (along > 0).astype(np.intp)
+    weight = np.ones(len(c))
+    if options.weight_by_fit:
+        weight = 1.0 / np.maximum(rms, 1e-3 * np.maximum(amp, 1.0)) ** 2
+    keep = np.flatnonzero(good)
+    pc, pe, pa, pw, pts = c[keep], e[keep], arm[keep], weight[keep], points[keep]
+
+    arm_group = (pc * 2 + pe) * 2 + pa
+    arm_fit = fit_lines_tls(pts, arm_group, 4 * n, weights=pw, robust=options.robust)
+    edge_group = pc * 2 + pe
+    edge_fit = fit_lines_tls(pts, edge_group, 2 * n, weights=pw, robust=options.robust)
+
+    edge_normal = edge_fit.normal.reshape(n, 2, 2)
+    edge_rho = edge_fit.rho.reshape(n, 2)
+    arm_normal = arm_fit.normal.reshape(n, 2, 2, 2)
+    arm_rho = arm_fit.rho.reshape(n, 2, 2)
+    # Orient arm normals like their edge's, so their offsets compare.
+    flip = np.einsum("neai,nei->nea", arm_normal, edge_normal) < 0
+    arm_normal = np.where(flip[..., None], -arm_normal, arm_normal)
+    arm_rho = np.where(flip, -arm_rho, arm_rho)
+
+    centre = intersect_lines(edge_normal[:, 0], edge_rho[:, 0], edge_normal[:, 1], edge_rho[:, 1])
+    arm_ok = arm_fit.valid.reshape(n, 2, 2).all(axis=2)
+    straight = ~arm_ok | arms_collinear(
+        arm_normal[:, :, 0], arm_rho[:, :, 0], arm_normal[:, :, 1], arm_rho[:, :, 1], centre[:, None, :],
+        angle_tol_deg=options.angle_tol_deg, offset_tol=options.offset_tol,
+    )
+    refined, form = corner_from_arm_lines(arm_normal, arm_rho, edge_normal, edge_rho, straight)
+    edge_ok = edge_fit.valid.reshape(n, 2).all(axis=1)
+    placed = edge_ok & np.isfinite(refined).all(axis=1)
+    refined[~placed] = np.nan
+    form = np.where(placed, form, 0)
+
+    theta = np.mod(np.arctan2(-edge_normal[..., 0], edge_normal[..., 1]), np.pi)
+    theta = np.where(np.isfinite(edge_rho), theta, theta0)
+    resid = np.einsum("mi,mi->m", pts, edge_fit.normal[edge_group]) - edge_fit.rho[edge_group]
+    line_ss = np.bincount(pc, weights=edge_fit.weight * np.nan_to_num(resid) ** 2, minlength=n)
+    wsum = np.bincount(pc, weights=edge_fit.weight, minlength=n)
+    line_rms = np.sqrt(line_ss / np.where(wsum > 0, wsum, np.nan))
+    n_points = np.bincount(pc, weights=(edge_fit.weight > 0).astype(float), minlength=n).astype(np.intp)
+    amp_sum = np.bincount(pc, weights=amp[keep], minlength=n)
+    contrast = amp_sum / np.maximum(np.bincount(pc, minlength=n), 1)
+    return EdgeResult(
+        refined, form, theta, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, blur,
+        contrast, pts, pc, pe, edge_fit.weight,
+    )

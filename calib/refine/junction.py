@@ -1,0 +1,322 @@
+"""Beyond the paper: maximum-likelihood fit of a blurred X-junction model.
+
+The edge stage (:mod:`calib.refine.edge_method`) places each corner from
+lines through sub-pixel edge points.  Its accuracy is limited by what it
+leaves out: the grey values between the edge points, and the blended region
+near the corner.  This module fits a model of the whole neighbourhood to the
+grey values directly, seeded by the edge result, which for Gaussian noise is
+the maximum-likelihood estimate and attains the Cramér-Rao bound of the
+model (:mod:`calib.crlb`) up to model error.
+
+Model (grey value at pixel centre q, d = q - c)::
+
+    I(q) = A + B . u + (C + D . u) * E1(q) * E2(q)
+    E_k  = erf(s_k / (sqrt(2) sigma))
+    s_k  = n_k . d - kappa_k (t_k . d)^2
+
+with ``t_k = (cos theta_k, sin theta_k)`` the tangent and ``n_k =
+(-sin theta_k, cos theta_k)`` the normal of edge k, ``u = (q - q0) / R`` the
+position in the window (q0 its centre, R its radius), so that A, B, C, D
+describe an affine illumination field on both the mean level and the
+contrast, ``sigma`` the combined optical and pixel blur, and ``kappa_k`` the
+curvature of edge k (zero for a pinhole camera; from the board's grid
+neighbours under lens distortion; held fixed in the fit).  The product
+``E1 E2`` is the blurred ``sign(s1) sign(s2)`` exactly for perpendicular
+edges and a point-symmetric approximation otherwise; a point-symmetric
+model error leaves the least-squares corner unbiased on a window centred at
+the corner.
+
+Unknowns: c (2), theta (2), log sigma, A, B (2), C, D (2): 11 per corner,
+solved by Levenberg-Marquardt batched over all corners of an image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import erf
+
+__all__ = ["JunctionFit", "fit_junctions", "select_junction_pixels"]
+
+_SQRT2 = np.sqrt(2.0)
+_SQRT_2_OVER_PI = np.sqrt(2.0 / np.pi)
+N_PARAMS = 11  # cx, cy, th1, th2, log_sigma, A, Bx, By, C, Dx, Dy
+
+
+@dataclass
+class JunctionFit:
+    """Result of the junction-model fit, per corner.
+
+    Attributes
+    ----------
+    corners : (N, 2) float64 ndarray
+        (x, y) pixels.
+    theta : (N, 2) float64 ndarray
+        Edge tangent angles, radians.
+    sigma_blur : (N,) float64 ndarray
+        Fitted Gaussian blur, pixels (optical blur and pixel area together).
+    contrast : (N,) float64 ndarray
+        ``|C|``: half the grey-level step across the edges at the window centre.
+    covariance : (N, 2, 2) float64 ndarray
+        Covariance of the corner position, pixels^2, from the residual
+        variance and the Gauss-Newton normal matrix.
+    residual_rms : (N,) float64 ndarray
+        RMS grey-level residual of the fit.
+    n_pixels : (N,) int ndarray
+        Pixels used.
+    converged : (N,) bool ndarray
+    params : (N, 11) float64 ndarray
+        All parameters (see module docstring), for diagnostics.
+    """
+
+    corners: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    sigma_blur: NDArray[np.float64]
+    contrast: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    residual_rms: NDArray[np.float64]
+    n_pixels: NDArray[np.intp]
+    converged: NDArray[np.bool_]
+    params: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class _Samples:
+    x: NDArray  # (N, P) pixel centre coordinates
+    y: NDArray
+    v: NDArray  # grey values
+    w: NDArray  # 0/1 weights (padding and unused pixels are 0)
+    ux: NDArray  # (x - x0) / R
+    uy: NDArray
+
+
+def select_junction_pixels(
+    gray: NDArray,
+    centre: NDArray,
+    theta: NDArray,
+    sigma: NDArray,
+    radius: NDArray,
+    *,
+    band_sigmas: float = 3.5,
+    band_min: float = 2.0,
+) -> _Samples:
+    """Pixels of each corner's disc that lie near one of its two edges.
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+        Single-channel image.
+    centre : (N, 2) ndarray
+        Current corner estimates (x, y), pixels; the disc is centred here.
+    theta : (N, 2) ndarray
+        Current edge angles, radians.
+    sigma : (N,) ndarray
+        Current blur estimates, pixels.
+    radius : (N,) ndarray
+        Disc radius, pixels.
+    band_sigmas, band_min : float
+        A pixel is used if its distance to either edge line is at most
+        ``max(band_min, band_sigmas * sigma) + 1`` pixels: farther pixels
+        carry almost no information on the corner position (the model's
+        derivatives there vanish like ``exp(-s^2 / 2 sigma^2)``).
+    """
+    h, w = gray.shape
+    n = len(centre)
+    half = int(np.ceil(radius.max())) + 1 if n else 1
+    off = np.arange(-half, half + 1)
+    x0 = np.rint(centre[:, 0]).astype(np.intp)
+    y0 = np.rint(centre[:, 1]).astype(np.intp)
+    xs = (x0[:, None, None] + off[None, None, :]) + 0 * off[None, :, None]
+    ys = (y0[:, None, None] + off[None, :, None]) + 0 * off[None, None, :]
+    xs = xs.reshape(n, -1)
+    ys = ys.reshape(n, -1)
+    dx = xs - centre[:, 0:1]
+    dy = ys - centre[:, 1:2]
+    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    s1 = np.abs(-np.sin(theta[:, 0:1]) * dx + np.cos(theta[:, 0:1]) * dy)
+    s2 = np.abs(-np.sin(theta[:, 1:2]) * dx + np.cos(theta[:, 1:2]) * dy)
+    use = (
+        (dx * dx + dy * dy <= radius[:, None] ** 2)
+        & ((s1 <= band) | (s2 <= band))
+        & (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    )
+    # Compact: move used pixels to the front of each row, drop unused columns.
+    count = use.sum(axis=1)
+    p = int(count.max()) if n else 0
+    order = np.argsort(~use, axis=1, kind="stable")[:, :p]
+    take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
+    xs, ys, use = take(xs), take(ys), take(use)
+    xs_c = np.clip(xs, 0, w - 1)
+    ys_c = np.clip(ys, 0, h - 1)
+    v = gray[ys_c, xs_c].astype(np.float64)
+    r = radius[:, None]
+    return _Samples(
+        xs.astype(np.float64), ys.astype(np.float64), v, use.astype(np.float64),
+        (xs - centre[:, 0:1]) / r, (ys - centre[:, 1:2]) / r,
+    )
+
+
+def _model(params, kappa, s: _Samples, with_jacobian: bool):
+    cx, cy, th1, th2, log_sig = (params[:, i : i + 1] for i in range(5))
+    a, bx, by, c, ex, ey = (params[:, i : i + 1] for i in range(5, 11))
+    sig = np.exp(log_sig)
+    dx = s.x - cx
+    dy = s.y - cy
+    thetas = (th1, th2)
+    E, e, S, dS_dc, dS_dth = [], [], [], [], []
+    for k in range(2):
+        ct, st = np.cos(thetas[k]), np.sin(thetas[k])
+        along = ct * dx + st * dy
+        across = -st * dx + ct * dy
+        kap = kappa[:, k : k + 1]
+        sk = across - kap * along * along
+        z = sk / (_SQRT2 * sig)
+        E.append(erf(z))
+        if with_jacobian:
+            e.append(_SQRT_2_OVER_PI / sig * np.exp(-z * z))
+            S.append(sk)
+            dS_dc.append((st + 2 * kap * along * ct, -ct + 2 * kap * along * st))
+            dS_dth.append(-along - 2 * kap * along * across)
+    prod = E[0] * E[1]
+    gain = c + ex * s.ux + ey * s.uy
+    model = a + bx * s.ux + by * s.uy + gain * prod
+    if not with_jacobian:
+        return model, None
+    d1 = gain * E[1] * e[0]  # dI/ds1
+    d2 = gain * E[0] * e[1]
+    jac = np.stack(
+        [
+            d1 * dS_dc[0][0] + d2 * dS_dc[1][0],
+            d1 * dS_dc[0][1] + d2 * dS_dc[1][1],
+            d1 * dS_dth[0],
+            d2 * dS_dth[1],
+            -(d1 * S[0] + d2 * S[1]),
+            np.ones_like(prod),
+            s.ux,
+            s.uy,
+            prod,
+            s.ux * prod,
+            s.uy * prod,
+        ],
+        axis=-1,
+    )
+    return model, jac
+
+
+def _linear_start(params, kappa, s: _Samples):
+    """Solve the six linear parameters for fixed geometry (one LS solve)."""
+    cx, cy, th1, th2, log_sig = (params[:, i : i + 1] for i in range(5))
+    _, _ = cx, cy
+    tmp = params.copy()
+    tmp[:, 5:] = 0.0
+    tmp[:, 8] = 1.0
+    model, jac = _model(tmp, kappa, s, True)
+    basis = jac[..., 5:] * s.w[..., None]
+    h = np.matmul(basis.transpose(0, 2, 1), basis) + 1e-9 * np.eye(6)
+    g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0]
+    params[:, 5:] = np.linalg.solve(h, g[..., None])[..., 0]
+    return params
+
+
+def fit_junctions(
+    gray: NDArray,
+    seed_corners: NDArray,
+    seed_theta: NDArray,
+    seed_sigma: NDArray,
+    radius: NDArray,
+    *,
+    kappa: NDArray | None = None,
+    n_passes: int = 2,
+    max_iter: int = 12,
+) -> JunctionFit:
+    """Fit the blurred X-junction model at every corner (see module docstring).
+
+    Parameters
+    ----------
+    gray : (H, W) ndarray
+        Single-channel image, any grey unit.
+    seed_corners : (N, 2) ndarray
+        Start positions (x, y), pixels, e.g. the edge stage's corners.
+    seed_theta : (N, 2) ndarray
+        Start edge angles, radians.
+    seed_sigma : (N,) ndarray
+        Start blur, pixels.
+    radius : (N,) ndarray
+        Radius of the disc of pixels used, pixels (half the square size).
+    kappa : (N, 2) ndarray, optional
+        Fixed curvature of each edge, 1/pixels (see module docstring);
+        zero if None.
+    n_passes : int
+        Each pass re-selects the pixels around the current estimate (the
+        window is re-centred) and iterates from there.
+    max_iter : int
+        Levenberg-Marquardt iterations per pass.
+    """
+    n = len(seed_corners)
+    kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
+    params = np.zeros((n, N_PARAMS))
+    params[:, 0:2] = seed_corners
+    params[:, 2:4] = seed_theta
+    params[:, 4] = np.log(np.maximum(seed_sigma, 0.3))
+    converged = np.zeros(n, dtype=bool)
+    for i_pass in range(n_passes):
+        s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius)
+        if i_pass == 0:
+            params = _linear_start(params, kappa, s)
+        params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter)
+    n_used = s.w.sum(axis=1)
+    dof = np.maximum(n_used - N_PARAMS, 1.0)
+    resid_var = cost / dof
+    with np.errstate(invalid="ignore"):
+        try:
+            cov_full = np.linalg.inv(h)
+        except np.linalg.LinAlgError:
+            cov_full = np.linalg.pinv(h)
+    cov = cov_full[:, 0:2, 0:2] * resid_var[:, None, None]
+    return JunctionFit(
+        corners=params[:, 0:2].copy(),
+        theta=params[:, 2:4].copy(),
+        sigma_blur=np.exp(params[:, 4]),
+        contrast=np.abs(params[:, 8]),
+        covariance=cov,
+        residual_rms=np.sqrt(cost / np.maximum(n_used, 1.0)),
+        n_pixels=n_used.astype(np.intp),
+        converged=converged,
+        params=params,
+    )
+
+
+def _levenberg_marquardt(params, kappa, s: _Samples, max_iter):
+    n = len(params)
+    model, jac = _model(params, kappa, s, True)
+    res = (model - s.v) * s.w
+    cost = np.einsum("np,np->n", res, res)
+    lam = np.full(n, 1e-3)
+    eye = np.eye(N_PARAMS)
+    converged = np.zeros(n, dtype=bool)
+    for _ in range(max_iter):
+        jw = jac * s.w[..., None]
+        h = np.matmul(jw.transpose(0, 2, 1), jw)
+        g = np.matmul(jw.transpose(0, 2, 1), res[..., None])[..., 0]
+        diag = np.einsum("nii->ni", h)
+        damped = h + lam[:, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
+        step = -np.linalg.solve(damped, g[..., None])[..., 0]
+        trial = params + step
+        m_trial, j_trial = _model(trial, kappa, s, True)
+        r_trial = (m_trial - s.v) * s.w
+        c_trial = np.einsum("np,np->n", r_trial, r_trial)
+        better = c_trial <= cost
+        params = np.where(better[:, None], trial, params)
+        res = np.where(better[:, None], r_trial, res)
+        jac = np.where(better[:, None, None], j_trial, jac)
+        cost = np.where(better, c_trial, cost)
+        lam = np.where(better, np.maximum(lam * 0.2, 1e-7), lam * 10.0)
+        pos_step = np.hypot(step[:, 0], step[:, 1])
+        converged = better & (pos_step < 1e-5)
+        if converged.all():
+            break
+    jw = jac * s.w[..., None]
+    h = np.matmul(jw.transpose(0, 2, 1), jw)
+    return params, cost, h, converged | (lam > 1e6)
