@@ -230,16 +230,17 @@ def refine_corners(
     else:
         seed = np.where(edge_ok[:, None], edges.corners, corners)
         kappa = None
-        if pattern_size is not None and n == pattern_size[0] * pattern_size[1]:
-            kappa_grid, normal_grid = grid_line_curvature(seed, pattern_size)
-            kappa = curvature_per_edge(kappa_grid, normal_grid, edges.theta)
-        junction = fit_junctions(gray, seed, edges.theta, edges.blur, radius, kappa=kappa)
-        if kappa is not None:
-            # Curvature from the refined grid is an order of magnitude better.
-            kappa_grid, normal_grid = grid_line_curvature(junction.corners, pattern_size)
-            kappa = curvature_per_edge(kappa_grid, normal_grid, junction.theta)
-            junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                                     kappa=kappa, n_passes=1)
+        grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
+        if grid:
+            kappa = curvature_per_edge(*grid_line_curvature(seed, pattern_size), edges.theta)
+        junction = fit_junctions(gray, seed, edges.theta, edges.blur, radius, kappa=kappa, n_passes=1)
+        # Second pass: window re-centred on the fitted corner and, for a
+        # board, grid-line curvature from the refined corners, which are an
+        # order of magnitude better than the edge stage's.
+        if grid:
+            kappa = curvature_per_edge(*grid_line_curvature(junction.corners, pattern_size), junction.theta)
+        junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
+                                 kappa=kappa, n_passes=1, start=junction.params)
         refined = junction.corners.copy()
         cov = junction.covariance
         residual = junction.residual_rms

@@ -64,7 +64,7 @@ def fit_arctan_profiles(
     x: NDArray | None = None,
     *,
     max_iter: int = 30,
-    tol: float = 1e-10,
+    edge_tol: float = 1e-5,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Least-squares fit of eq. (7) to many profiles at once (Levenberg-Marquardt).
 
@@ -76,8 +76,9 @@ def fit_arctan_profiles(
         Sample abscissae; defaults to the paper's 1..N.
     max_iter : int
         Maximum number of iterations.
-    tol : float
-        Relative cost decrease below which a profile counts as converged.
+    edge_tol : float
+        A profile has converged when an accepted step moves its edge
+        position ``-a3/a2`` by less than this, in units of x (pixels).
 
     Returns
     -------
@@ -107,33 +108,35 @@ def fit_arctan_profiles(
     lam = np.full(len(y), 1e-3)
     converged = np.zeros(len(y), dtype=bool)
     eye = np.eye(4)
+    active = np.arange(len(y))
+    ya, ra, ja = y, res, jac
     for _ in range(max_iter):
-        active = ~converged
-        if not active.any():
+        if len(active) == 0:
             break
-        jt = jac[active]
-        h = np.einsum("mni,mnj->mij", jt, jt)
-        g = np.einsum("mni,mn->mi", jt, res[active])
+        jt = ja.transpose(0, 2, 1)
+        h = np.matmul(jt, ja)
+        g = np.matmul(jt, ra[..., None])[..., 0]
         diag = np.einsum("mii->mi", h)
-        damped = h + (lam[active, None, None] * (diag[:, :, None] * eye + 1e-9 * eye))
+        damped = h + lam[active, None, None] * (diag[:, :, None] * eye) + 1e-9 * eye
         step = -np.linalg.solve(damped, g[..., None])[..., 0]
-        trial = params[active] + step
+        old = params[active]
+        trial = old + step
         m_trial, j_trial = _model_and_jacobian(trial, x)
-        r_trial = m_trial - y[active]
+        r_trial = m_trial - ya
         c_trial = np.einsum("mn,mn->m", r_trial, r_trial)
         better = c_trial <= cost[active]
-        idx = np.flatnonzero(active)
-        acc = idx[better]
-        rel = (cost[acc] - c_trial[better]) / np.maximum(cost[acc], 1e-300)
+        acc = active[better]
         params[acc] = trial[better]
-        res[acc] = r_trial[better]
-        jac[acc] = j_trial[better]
         cost[acc] = c_trial[better]
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-12)
-        lam[idx[~better]] *= 4.0
-        small_step = np.abs(step).max(axis=1) < 1e-9 * (1.0 + np.abs(params[idx]).max(axis=1))
-        converged[acc[rel < tol]] = True
-        converged[idx[small_step | (lam[idx] > 1e8)]] = True
+        ra = np.where(better[:, None], r_trial, ra)
+        ja = np.where(better[:, None, None], j_trial, ja)
+        lam[active] = np.where(better, np.maximum(lam[active] / 3.0, 1e-12), lam[active] * 4.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            moved = np.abs(trial[:, 2] / trial[:, 1] - old[:, 2] / old[:, 1])
+        done = (better & (moved < edge_tol)) | (lam[active] > 1e8)
+        converged[active[done]] = True
+        keep = ~done
+        active, ya, ra, ja = active[keep], ya[keep], ra[keep], ja[keep]
     rms = np.sqrt(cost / n)
     ok = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
     return params, rms, ok

@@ -40,7 +40,7 @@ class EdgeOptions:
     ----------
     n_samples : int or None
         Virtual pixels per normal profile; None chooses ``2*ceil(2*blur)+1``
-        (at least 5) from each corner's estimated blur.
+        (at least 5) from the image's median estimated blur.
     min_distance : float or None
         Edge points closer than this to the corner (along the edge) are left
         out, pixels; None uses ``max(2, 2*blur + 1)``.
@@ -173,8 +173,9 @@ def refine_by_edges(
     normals, _ = edge_normals_5x5(pixels.maps, c, e, pixels.row, pixels.col, ref)
 
     if options.n_samples is None:
-        half_len = np.maximum(2, np.ceil(2.0 * blur).astype(np.intp))
-        n_samples_per_corner = 2 * half_len + 1
+        # One profile length per image (one batched fit), from the median blur.
+        half_len = max(2, int(np.ceil(2.0 * np.median(blur)))) if n else 2
+        n_samples_per_corner = np.full(n, 2 * half_len + 1)
     else:
         n_samples_per_corner = np.full(n, options.n_samples)
     points = np.zeros((len(c), 2))

@@ -119,8 +119,9 @@ def select_junction_pixels(
     band_sigmas, band_min : float
         A pixel is used if its distance to either edge line is at most
         ``max(band_min, band_sigmas * sigma) + 1`` pixels: farther pixels
-        carry almost no information on the corner position (the model's
-        derivatives there vanish like ``exp(-s^2 / 2 sigma^2)``).
+        carry almost no information on the corner position (the Fisher
+        information density falls like ``exp(-s^2 / sigma^2)``, below 0.2 %
+        of its peak at 2.5 sigma; 3.5 sigma keeps the grey levels well determined).
     """
     h, w = gray.shape
     n = len(centre)
@@ -159,49 +160,53 @@ def select_junction_pixels(
 
 
 def _model(params, kappa, s: _Samples, with_jacobian: bool):
+    """Model grey values (N, P) and, optionally, the weighted Jacobian (N, P, 11).
+
+    The Jacobian rows of unused pixels (weight 0) are zero.
+    """
     cx, cy, th1, th2, log_sig = (params[:, i : i + 1] for i in range(5))
     a, bx, by, c, ex, ey = (params[:, i : i + 1] for i in range(5, 11))
     sig = np.exp(log_sig)
     dx = s.x - cx
     dy = s.y - cy
-    thetas = (th1, th2)
-    E, e, S, dS_dc, dS_dth = [], [], [], [], []
-    for k in range(2):
-        ct, st = np.cos(thetas[k]), np.sin(thetas[k])
+    inv = 1.0 / (_SQRT2 * sig)
+    E, e, S, along_k, across_k, cs = [], [], [], [], [], []
+    for k, th in enumerate((th1, th2)):
+        ct, st = np.cos(th), np.sin(th)
         along = ct * dx + st * dy
         across = -st * dx + ct * dy
-        kap = kappa[:, k : k + 1]
-        sk = across - kap * along * along
-        z = sk / (_SQRT2 * sig)
+        sk = across - kappa[:, k : k + 1] * along * along
+        z = sk * inv
         E.append(erf(z))
         if with_jacobian:
-            e.append(_SQRT_2_OVER_PI / sig * np.exp(-z * z))
+            e.append(np.exp(-z * z))
             S.append(sk)
-            dS_dc.append((st + 2 * kap * along * ct, -ct + 2 * kap * along * st))
-            dS_dth.append(-along - 2 * kap * along * across)
+            along_k.append(along)
+            across_k.append(across)
+            cs.append((ct, st))
     prod = E[0] * E[1]
     gain = c + ex * s.ux + ey * s.uy
     model = a + bx * s.ux + by * s.uy + gain * prod
     if not with_jacobian:
         return model, None
-    d1 = gain * E[1] * e[0]  # dI/ds1
-    d2 = gain * E[0] * e[1]
-    jac = np.stack(
-        [
-            d1 * dS_dc[0][0] + d2 * dS_dc[1][0],
-            d1 * dS_dc[0][1] + d2 * dS_dc[1][1],
-            d1 * dS_dth[0],
-            d2 * dS_dth[1],
-            -(d1 * S[0] + d2 * S[1]),
-            np.ones_like(prod),
-            s.ux,
-            s.uy,
-            prod,
-            s.ux * prod,
-            s.uy * prod,
-        ],
-        axis=-1,
-    )
+    jac = np.empty(model.shape + (N_PARAMS,))
+    scale = gain * (_SQRT_2_OVER_PI / sig) * s.w
+    d1 = scale * E[1] * e[0]  # dI/ds1, weighted
+    d2 = scale * E[0] * e[1]
+    k1, k2 = 2.0 * kappa[:, 0:1] * along_k[0], 2.0 * kappa[:, 1:2] * along_k[1]
+    (c1, s1), (c2, s2) = cs
+    jac[..., 0] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
+    jac[..., 1] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
+    jac[..., 2] = -d1 * (along_k[0] + k1 * across_k[0])
+    jac[..., 3] = -d2 * (along_k[1] + k2 * across_k[1])
+    jac[..., 4] = -(d1 * S[0] + d2 * S[1])
+    jac[..., 5] = s.w
+    jac[..., 6] = s.ux * s.w
+    jac[..., 7] = s.uy * s.w
+    pw = prod * s.w
+    jac[..., 8] = pw
+    jac[..., 9] = s.ux * pw
+    jac[..., 10] = s.uy * pw
     return model, jac
 
 
@@ -213,7 +218,7 @@ def _linear_start(params, kappa, s: _Samples):
     tmp[:, 5:] = 0.0
     tmp[:, 8] = 1.0
     model, jac = _model(tmp, kappa, s, True)
-    basis = jac[..., 5:] * s.w[..., None]
+    basis = jac[..., 5:]
     h = np.matmul(basis.transpose(0, 2, 1), basis) + 1e-9 * np.eye(6)
     g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0]
     params[:, 5:] = np.linalg.solve(h, g[..., None])[..., 0]
@@ -230,6 +235,7 @@ def fit_junctions(
     kappa: NDArray | None = None,
     n_passes: int = 2,
     max_iter: int = 12,
+    start: NDArray | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -253,6 +259,9 @@ def fit_junctions(
         window is re-centred) and iterates from there.
     max_iter : int
         Levenberg-Marquardt iterations per pass.
+    start : (N, 11) ndarray, optional
+        All parameters of a previous fit to start from (its grey-level
+        parameters then need no linear start).
     """
     n = len(seed_corners)
     kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
@@ -260,10 +269,12 @@ def fit_junctions(
     params[:, 0:2] = seed_corners
     params[:, 2:4] = seed_theta
     params[:, 4] = np.log(np.maximum(seed_sigma, 0.3))
+    if start is not None:
+        params[:] = start
     converged = np.zeros(n, dtype=bool)
     for i_pass in range(n_passes):
         s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius)
-        if i_pass == 0:
+        if i_pass == 0 and start is None:
             params = _linear_start(params, kappa, s)
         params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter)
     n_used = s.w.sum(axis=1)
@@ -288,35 +299,56 @@ def fit_junctions(
     )
 
 
-def _levenberg_marquardt(params, kappa, s: _Samples, max_iter):
+def _subset(s: _Samples, idx) -> _Samples:
+    return _Samples(s.x[idx], s.y[idx], s.v[idx], s.w[idx], s.ux[idx], s.uy[idx])
+
+
+def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-4):
+    """Batched Levenberg-Marquardt; corners leave the batch once converged.
+
+    A corner has converged when an accepted step moves it by less than
+    `step_tol` pixels, or when damping has grown so large that no step
+    lowers the cost (it sits at a minimum to numerical precision).
+    """
     n = len(params)
+    params = params.copy()
+    lam = np.full(n, 1e-3)
+    converged = np.zeros(n, dtype=bool)
+    eye = np.eye(N_PARAMS)
     model, jac = _model(params, kappa, s, True)
     res = (model - s.v) * s.w
     cost = np.einsum("np,np->n", res, res)
-    lam = np.full(n, 1e-3)
-    eye = np.eye(N_PARAMS)
-    converged = np.zeros(n, dtype=bool)
+    active = np.arange(n)
+    sa, ka, res_a, jac_a = s, kappa, res, jac
     for _ in range(max_iter):
-        jw = jac * s.w[..., None]
-        h = np.matmul(jw.transpose(0, 2, 1), jw)
-        g = np.matmul(jw.transpose(0, 2, 1), res[..., None])[..., 0]
-        diag = np.einsum("nii->ni", h)
-        damped = h + lam[:, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
-        step = -np.linalg.solve(damped, g[..., None])[..., 0]
-        trial = params + step
-        m_trial, j_trial = _model(trial, kappa, s, True)
-        r_trial = (m_trial - s.v) * s.w
-        c_trial = np.einsum("np,np->n", r_trial, r_trial)
-        better = c_trial <= cost
-        params = np.where(better[:, None], trial, params)
-        res = np.where(better[:, None], r_trial, res)
-        jac = np.where(better[:, None, None], j_trial, jac)
-        cost = np.where(better, c_trial, cost)
-        lam = np.where(better, np.maximum(lam * 0.2, 1e-7), lam * 10.0)
-        pos_step = np.hypot(step[:, 0], step[:, 1])
-        converged = better & (pos_step < 1e-5)
-        if converged.all():
+        if len(active) == 0:
             break
-    jw = jac * s.w[..., None]
-    h = np.matmul(jw.transpose(0, 2, 1), jw)
-    return params, cost, h, converged | (lam > 1e6)
+        jt = jac_a.transpose(0, 2, 1)
+        h = np.matmul(jt, jac_a)
+        g = np.matmul(jt, res_a[..., None])[..., 0]
+        diag = np.einsum("nii->ni", h)
+        damped = h + lam[active, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
+        step = -np.linalg.solve(damped, g[..., None])[..., 0]
+        trial = params[active] + step
+        m_trial, j_trial = _model(trial, ka, sa, True)
+        r_trial = (m_trial - sa.v) * sa.w
+        c_trial = np.einsum("np,np->n", r_trial, r_trial)
+        better = c_trial <= cost[active]
+        acc = active[better]
+        params[acc] = trial[better]
+        cost[acc] = c_trial[better]
+        res_a = np.where(better[:, None], r_trial, res_a)
+        jac_a = np.where(better[:, None, None], j_trial, jac_a)
+        lam[active] = np.where(better, np.maximum(lam[active] * 0.2, 1e-7), lam[active] * 10.0)
+        done = (better & (np.hypot(step[:, 0], step[:, 1]) < step_tol)) | (lam[active] > 1e5)
+        converged[active[done]] = True
+        keep = ~done
+        if not keep.all():
+            res[active[done]] = res_a[done]
+            jac[active[done]] = jac_a[done]
+            active = active[keep]
+            sa, ka, res_a, jac_a = _subset(sa, keep), ka[keep], res_a[keep], jac_a[keep]
+    res[active] = res_a
+    jac[active] = jac_a
+    h = np.matmul(jac.transpose(0, 2, 1), jac)
+    return params, cost, h, converged

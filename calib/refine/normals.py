@@ -10,6 +10,7 @@ __all__ = ["edge_normals_5x5"]
 _OFF = np.stack(np.meshgrid(np.arange(-2, 3), np.arange(-2, 3), indexing="ij"), -1).reshape(25, 2)
 # _OFF[k] = (d_row, d_col); pairwise squared distances of the 25 positions:
 _D2 = ((_OFF[:, None, :] - _OFF[None, :, :]) ** 2).sum(-1).astype(np.float64)
+_R2 = (_OFF**2).sum(-1).astype(np.float64)
 
 
 def edge_normals_5x5(
@@ -45,17 +46,19 @@ def edge_normals_5x5(
     Paper, section 1.2 and Fig. 2: of the edge pixels in the 5x5
     neighbourhood of the current edge pixel, the line through the two
     outermost gives the edge direction; the normal F_n is perpendicular.
-    "Outermost" is taken as the pair farthest apart.  In Fig. 5(b) the pair
+    "Outermost" is taken as the edge pixel farthest from the centre and
+    the edge pixel farthest from that one.  In Fig. 5(b) the pair
     is (row 0, col 3) and (row 4, col 1), so the edge runs along
     (dx, dy) = (-2, 4) and the normal is (2, 1) / sqrt(5).
     """
     padded = np.pad(maps, ((0, 0), (0, 0), (2, 2), (2, 2)))
     rr = row[:, None] + 2 + _OFF[None, :, 0]
     cc = col[:, None] + 2 + _OFF[None, :, 1]
-    present = padded[corner[:, None], edge[:, None], rr, cc].astype(np.float64)  # (M, 25)
-    score = present[:, :, None] * present[:, None, :] * _D2[None]
-    best = np.argmax(score.reshape(len(row), -1), axis=1)
-    a, b = np.divmod(best, 25)
+    present = padded[corner[:, None], edge[:, None], rr, cc]  # (M, 25)
+    # The outermost pair: a = the edge pixel farthest from the centre,
+    # b = the edge pixel farthest from a (exact for a thin, straight run).
+    a = np.argmax(np.where(present, _R2[None, :], -1.0), axis=1)
+    b = np.argmax(np.where(present, _D2[a], -1.0), axis=1)
     d_row = (_OFF[b, 0] - _OFF[a, 0]).astype(np.float64)
     d_col = (_OFF[b, 1] - _OFF[a, 1]).astype(np.float64)
     length = np.hypot(d_row, d_col)
