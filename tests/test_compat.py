@@ -133,6 +133,9 @@ def test_real_photos_found_with_opencv_order(data_dir):
             assert found == ok_cv, path.name
             if ok_cv:
                 n_checked += 1
-                # Same order: each corner within a pixel of OpenCV's of that index.
-                assert np.abs(corners - ref).max() < 1.0, path.name
+                # Same order: each corner within 2 px of OpenCV's coarse corner of
+                # that index (coarse corners are up to ~1 px off; a change of
+                # order would move corners by a whole square, >= 20 px here).
+                assert np.abs(corners - ref).max() < 2.0, path.name
+                assert list(calib.last_diagnostics().status).count("ok") >= len(ref) - 2, path.name
     assert n_checked >= 10
