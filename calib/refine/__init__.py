@@ -165,6 +165,33 @@ def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
     return cov
 
 
+_MAX_SAGITTA = 0.5
+"""Largest sag of an edge over the window radius, pixels: ``|kappa| R^2``.
+
+A tenth of the strongest distortion seen in practice bends a grid line by
+less than this over half a square; a larger curvature comes from a bad
+neighbour and is clipped."""
+
+
+def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
+    """Which junction fits describe a checkerboard X-junction, and why not.
+
+    Returns the boolean of good fits and the list of (failed, reason) pairs.
+    """
+    refined = junction.corners
+    angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+    shift = np.linalg.norm(refined - coarse, axis=1)
+    checks = [
+        (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
+        (~(shift <= 0.5 * radius), "junction fit moved more than half the window"),
+        (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
+        (~(junction.contrast >= 4.0 * junction.residual_rms), "contrast below 4x the residual"),
+        (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
+    ]
+    good = ~np.any([bad for bad, _ in checks], axis=0)
+    return good, checks
+
+
 def refine_corners(
     image: NDArray,
     corners: NDArray,
@@ -229,30 +256,23 @@ def refine_corners(
         junction = None
     else:
         seed = np.where(edge_ok[:, None], edges.corners, corners)
-        kappa = None
-        grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
-        if grid:
-            kappa = curvature_per_edge(*grid_line_curvature(seed, pattern_size), edges.theta)
-        junction = fit_junctions(gray, seed, edges.theta, edges.blur, radius, kappa=kappa, n_passes=1)
+        seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
+        junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
         # Second pass: window re-centred on the fitted corner and, for a
-        # board, grid-line curvature from the refined corners, which are an
-        # order of magnitude better than the edge stage's.
-        if grid:
-            kappa = curvature_per_edge(*grid_line_curvature(junction.corners, pattern_size), junction.theta)
+        # board, the grid lines' curvature measured from the fitted corners
+        # (those that passed the checks below; coarse ones elsewhere).
+        kappa = None
+        if pattern_size is not None and n == pattern_size[0] * pattern_size[1]:
+            good = _junction_checks(junction, corners, radius)[0]
+            positions = np.where(good[:, None], junction.corners, corners)
+            kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
+            kappa = np.clip(kappa, -_MAX_SAGITTA / radius[:, None] ** 2, _MAX_SAGITTA / radius[:, None] ** 2)
         junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
                                  kappa=kappa, n_passes=1, start=junction.params)
         refined = junction.corners.copy()
         cov = junction.covariance
         residual = junction.residual_rms
-        angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
-        shift = np.linalg.norm(refined - corners, axis=1)
-        checks = [
-            (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
-            (shift > 0.5 * radius, "junction fit moved more than half the window"),
-            (angle < np.deg2rad(15.0), "edges less than 15 degrees apart"),
-            (junction.contrast < 4.0 * junction.residual_rms, "contrast below 4x the residual"),
-            (junction.sigma_blur > 0.5 * radius, "blur wider than half the window"),
-        ]
+        good, checks = _junction_checks(junction, corners, radius)
         for bad, why in reversed(checks):
             status[bad] = f"not an X-junction: {why}"
         failed = status != "ok"

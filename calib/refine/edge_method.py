@@ -79,6 +79,9 @@ class EdgeResult:
         Fig. 4 form (1, 2 or 3), 0 where no corner.
     theta : (N, 2) float64 ndarray
         Tangent angles of the two edge lines, radians.
+    theta_initial : (N, 2) float64 ndarray
+        The edge angles from the gradient-orientation histogram that chose
+        the edge pixels (a fallback where the line fits failed).
     edge_normal : (N, 2, 2), edge_rho : (N, 2)
         The two edges' lines (both arms), ``normal . q = rho``.
     arm_normal : (N, 2, 2, 2), arm_rho : (N, 2, 2)
@@ -99,6 +102,7 @@ class EdgeResult:
     corners: NDArray[np.float64]
     form: NDArray[np.intp]
     theta: NDArray[np.float64]
+    theta_initial: NDArray[np.float64]
     edge_normal: NDArray[np.float64]
     edge_rho: NDArray[np.float64]
     arm_normal: NDArray[np.float64]
@@ -243,6 +247,6 @@ def refine_by_edges(
     amp_sum = np.bincount(pc, weights=amp[keep], minlength=n)
     contrast = amp_sum / np.maximum(np.bincount(pc, minlength=n), 1)
     return EdgeResult(
-        refined, form, theta, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, blur,
+        refined, form, theta, theta0, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, blur,
         contrast, pts, pc, pe, edge_fit.weight,
     )

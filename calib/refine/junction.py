@@ -234,7 +234,7 @@ def fit_junctions(
     *,
     kappa: NDArray | None = None,
     n_passes: int = 2,
-    max_iter: int = 12,
+    max_iter: int = 20,
     start: NDArray | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
@@ -303,12 +303,16 @@ def _subset(s: _Samples, idx) -> _Samples:
     return _Samples(s.x[idx], s.y[idx], s.v[idx], s.w[idx], s.ux[idx], s.uy[idx])
 
 
-def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-4):
+def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-3, log_sigma_bounds=(-1.4, 2.5)):
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than
-    `step_tol` pixels, or when damping has grown so large that no step
-    lowers the cost (it sits at a minimum to numerical precision).
+    `step_tol` pixels (a fiftieth of the position uncertainty of a typical
+    corner, see :mod:`calib.crlb`), or when damping has grown so large that
+    no step lowers the cost (it sits at a minimum to numerical precision).
+    The blur is kept within ``exp(log_sigma_bounds)`` pixels: below 0.25 px
+    a Gaussian no longer describes an edge that the pixel area already
+    spreads over sigma = 0.29 px.
     """
     n = len(params)
     params = params.copy()
@@ -330,6 +334,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-4)
         damped = h + lam[active, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
         step = -np.linalg.solve(damped, g[..., None])[..., 0]
         trial = params[active] + step
+        trial[:, 4] = np.clip(trial[:, 4], *log_sigma_bounds)
         m_trial, j_trial = _model(trial, ka, sa, True)
         r_trial = (m_trial - sa.v) * sa.w
         c_trial = np.einsum("np,np->n", r_trial, r_trial)
