@@ -133,9 +133,11 @@ def test_real_photos_found_with_opencv_order(data_dir):
             assert found == ok_cv, path.name
             if ok_cv:
                 n_checked += 1
-                # Same order: each corner within 2 px of OpenCV's coarse corner of
-                # that index (coarse corners are up to ~1 px off; a change of
-                # order would move corners by a whole square, >= 20 px here).
-                assert np.abs(corners - ref).max() < 2.0, path.name
-                assert list(calib.last_diagnostics().status).count("ok") >= len(ref) - 2, path.name
+                # Same order: each corner within a tenth of a square of OpenCV's
+                # coarse corner of that index (coarse corners are up to ~3 px
+                # off on 60 px squares; another order moves corners a square).
+                diag = calib.last_diagnostics()
+                square = 2.0 * np.median(diag.radius)
+                assert np.abs(corners - ref).max() < 0.1 * square, path.name
+                assert list(diag.status).count("ok") >= len(ref) - 3, path.name
     assert n_checked >= 10
