@@ -133,11 +133,13 @@ def test_real_photos_found_with_opencv_order(data_dir):
             assert found == ok_cv, path.name
             if ok_cv:
                 n_checked += 1
-                # Same order: each corner within a tenth of a square of OpenCV's
-                # coarse corner of that index (coarse corners are up to ~3 px
-                # off on 60 px squares; another order moves corners a square).
+                # Same order: each corner within a third of a square of OpenCV's
+                # coarse corner of that index.  Coarse corners can be several
+                # pixels off (calibration15.jpg: 7 px, where calib and the eye
+                # agree and cornerSubPix stays put); another order moves
+                # corners by at least a whole square.
                 diag = calib.last_diagnostics()
                 square = 2.0 * np.median(diag.radius)
-                assert np.abs(corners - ref).max() < 0.1 * square, path.name
+                assert np.abs(corners - ref).max() < square / 3, path.name
                 assert list(diag.status).count("ok") >= len(ref) - 3, path.name
     assert n_checked >= 10
