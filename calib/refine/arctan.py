@@ -64,7 +64,7 @@ def fit_arctan_profiles(
     x: NDArray | None = None,
     *,
     max_iter: int = 30,
-    edge_tol: float = 1e-5,
+    edge_tol: float = 1e-4,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Least-squares fit of eq. (7) to many profiles at once (Levenberg-Marquardt).
 

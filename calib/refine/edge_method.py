@@ -125,12 +125,18 @@ def _estimate_blur(windows, radius):
     between the 5th and 95th percentile of the window.
     """
     gx, gy = windows.gradients()
+    n = len(gx)
     r2 = windows.dx[None, None, :] ** 2 + windows.dy[None, :, None] ** 2
-    use = windows.inside & (r2 <= (radius[:, None, None] - 1) ** 2)
-    g = np.where(use, np.hypot(gx, gy), 0.0).reshape(len(gx), -1)
-    v = np.where(use, windows.values, np.nan).reshape(len(gx), -1)
-    g_peak = np.quantile(g, 0.99, axis=1)
-    lo, hi = np.nanquantile(v, [0.05, 0.95], axis=1)
+    use = (windows.inside & (r2 <= (radius[:, None, None] - 1) ** 2)).reshape(n, -1)
+    g = np.where(use, np.hypot(gx, gy).reshape(n, -1), 0.0)
+    v = windows.values.reshape(n, -1)
+    centre = v[:, v.shape[1] // 2 : v.shape[1] // 2 + 1]
+    v = np.where(use, v, centre)  # unused pixels take a mid value: no effect on the extremes
+    m = v.shape[1]
+    k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
+    g_peak = np.partition(g, k_g, axis=1)[:, k_g]
+    part = np.partition(v, (k_lo, k_hi), axis=1)
+    lo, hi = part[:, k_lo], part[:, k_hi]
     # Central differences of a box-integrated pixel blur the edge a little more.
     sigma = (hi - lo) / (np.sqrt(2 * np.pi) * np.maximum(g_peak, 1e-9))
     return np.clip(sigma, 0.5, 8.0)
