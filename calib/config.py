@@ -551,11 +551,8 @@ def _parse_output(where: _Where, raw, calibration: CalibrationConfig) -> OutputC
     raw = _section(where, p, raw, ("formats", "camera_name"))
     formats = raw.get("formats", "auto")
     if formats == "auto":
-        formats = ["corners-vnl", "json", "report"]
-        if not calibration.is_splined:
-            formats.insert(0, "opencv-yaml")
-        if calibration.backend == "mrcal":
-            formats.insert(1, "cameramodel")
+        formats = (["opencv-yaml"] if not calibration.is_splined else []) + (
+            ["cameramodel"] if calibration.backend == "mrcal" else []) + ["corners-vnl", "json", "report"]
     elif not isinstance(formats, list) or not all(isinstance(v, str) and v in OUTPUT_FORMATS for v in formats):
         raise where.error(f"{p}.formats", f"expected auto or a list of {', '.join(OUTPUT_FORMATS)}; got {formats!r}")
     else:

@@ -111,6 +111,8 @@ class CalibrationResult:
     rvecs, tvecs : (V, 3) float64 ndarray
         ``rt_cam_board`` of each view (tvec in the square-size unit); for
         rejected views the pose fitted to the final intrinsics (NaN if none).
+    pose_std : (V, 6) float64 ndarray
+        1-sigma of (rvec, tvec) per view (NaN for rejected views).
     view_rms_px : (V,) float64 ndarray
         Per-view RMS reprojection error (inlier corners), in pixels.
     residuals_px : (V, N, 2) float64 ndarray
@@ -145,6 +147,7 @@ class CalibrationResult:
     rvecs: NDArray[np.float64]
     tvecs: NDArray[np.float64]
     view_rms_px: NDArray[np.float64]
+    pose_std: NDArray[np.float64]
     residuals_px: NDArray[np.float64]
     corner_status: NDArray
     projection_uncertainty_px: dict[str, float] = field(default_factory=dict)
@@ -208,7 +211,7 @@ class CalibrationResult:
         if self.model == "fisheye":
             xy = cv2.fisheye.undistortPoints(flat, self.K, self.dist, criteria=crit).reshape(-1, 2)
         elif self.model == "pinhole":
-            xy = cv2.undistortPointsIter(flat, self.K, self.dist, None, None, crit).reshape(-1, 2)
+            xy = cv2.undistortPoints(flat, self.K, self.dist, criteria=crit).reshape(-1, 2)
         else:
             import mrcal
 

@@ -1,0 +1,387 @@
+"""Calibration with OpenCV: ``cv2.calibrateCameraExtended`` or ``cv2.fisheye.calibrate``.
+
+OpenCV's solvers take no per-corner weights, so every inlier corner counts
+the same here; the weights still scale the residuals in outlier rejection.
+The parameter covariance is computed from the full Jacobian of the
+reprojection residuals (intrinsics and every view's pose),
+
+    Cov = s^2 (J^T J)^-1,   s^2 = |r|^2 / (2 n_corners - n_parameters),
+
+as ``calibrateCameraExtended`` does for its ``stdDeviationsIntrinsics``
+(which it matches, see the tests); doing it here gives the full covariance
+(for the projection uncertainty) and covers the fisheye model too.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.calibrate.outliers import Solution
+from calib.calibrate.result import pinhole_param_names, uncertainty_pixels
+from calib.config import CalibrationConfig
+from calib.errors import CalibrationError
+
+__all__ = ["opencv_flags", "solve_opencv", "intrinsics_covariance", "fit_pose", "projection_uncertainty"]
+
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+_PINHOLE_FIX_FLAGS = {
+    "principal_point": cv2.CALIB_FIX_PRINCIPAL_POINT,
+    "aspect_ratio": cv2.CALIB_FIX_ASPECT_RATIO,
+    "zero_tangent": cv2.CALIB_ZERO_TANGENT_DIST,
+    "k1": cv2.CALIB_FIX_K1,
+    "k2": cv2.CALIB_FIX_K2,
+    "k3": cv2.CALIB_FIX_K3,
+    "k4": cv2.CALIB_FIX_K4,
+    "k5": cv2.CALIB_FIX_K5,
+    "k6": cv2.CALIB_FIX_K6,
+    "s1s2s3s4": cv2.CALIB_FIX_S1_S2_S3_S4,
+    "tauxy": cv2.CALIB_FIX_TAUX_TAUY,
+}
+_FISHEYE_FIX_FLAGS = {
+    "principal_point": cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT,
+    "k1": cv2.fisheye.CALIB_FIX_K1,
+    "k2": cv2.fisheye.CALIB_FIX_K2,
+    "k3": cv2.fisheye.CALIB_FIX_K3,
+    "k4": cv2.fisheye.CALIB_FIX_K4,
+}
+_MODEL_FLAGS = {
+    4: cv2.CALIB_FIX_K3,
+    5: 0,
+    8: cv2.CALIB_RATIONAL_MODEL,
+    12: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL,
+    14: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL | cv2.CALIB_TILTED_MODEL,
+}
+
+
+def opencv_flags(config: CalibrationConfig) -> int:
+    """The ``cv2.CALIB_*`` (or ``cv2.fisheye.CALIB_*``) flags for a model and its fix list.
+
+    Examples
+    --------
+    >>> from calib.config import CalibrationConfig
+    >>> opencv_flags(CalibrationConfig(coefficients=8)) == cv2.CALIB_RATIONAL_MODEL
+    True
+    """
+    if config.model == "fisheye":
+        flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        for name in config.fix:
+            flags |= _FISHEYE_FIX_FLAGS[name]
+        return int(flags)
+    flags = _MODEL_FLAGS[config.coefficients]
+    for name in config.fix:
+        flags |= _PINHOLE_FIX_FLAGS[name]
+    return int(flags)
+
+
+def _free_parameter_map(config: CalibrationConfig, n_dist: int, K: NDArray) -> NDArray[np.float64]:
+    """Matrix M with d(intrinsics) = M d(free parameters), intrinsics in OpenCV order.
+
+    Fixed parameters get a zero row; with a fixed aspect ratio fx = a fy, so
+    fx and fy share one free parameter.
+    """
+    n = 4 + n_dist
+    fixed = set(config.fix)
+    columns = []
+    if config.model == "fisheye":
+        names = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
+    else:
+        names = pinhole_param_names(n_dist)
+        if config.coefficients == 4:
+            fixed.add("k3")
+        if "zero_tangent" in fixed:
+            fixed.update({"p1", "p2"})
+        if "s1s2s3s4" in fixed:
+            fixed.update({"s1", "s2", "s3", "s4"})
+        if "tauxy" in fixed:
+            fixed.update({"taux", "tauy"})
+    if "principal_point" in fixed:
+        fixed.update({"cx", "cy"})
+    start = 0
+    if "aspect_ratio" in fixed:
+        col = np.zeros(n)
+        col[0] = K[0, 0] / K[1, 1]
+        col[1] = 1.0
+        columns.append(col)
+        start = 2
+    for i in range(start, n):
+        if names[i] not in fixed:
+            col = np.zeros(n)
+            col[i] = 1.0
+            columns.append(col)
+    return np.stack(columns, axis=1)
+
+
+def _project_with_jacobian(model: str, obj: NDArray, rvec, tvec, K, dist) -> tuple[NDArray, NDArray, NDArray]:
+    """Projected points (n, 2), d q / d intrinsics (2n, 4 + n_dist) and d q / d pose (2n, 6)."""
+    if model == "fisheye":
+        q, jac = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, K, dist)
+        # columns: f(2), c(2), k(4), r(3), t(3), alpha(1)
+        return q.reshape(-1, 2), jac[:, 0:8], jac[:, 8:14]
+    q, jac = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    # columns: r(3), t(3), f(2), c(2), dist(n)
+    return q.reshape(-1, 2), jac[:, 6:], jac[:, 0:6]
+
+
+def intrinsics_covariance(
+    config: CalibrationConfig,
+    K: NDArray,
+    dist: NDArray,
+    rvecs: list[NDArray],
+    tvecs: list[NDArray],
+    object_points: list[NDArray],
+    image_points: list[NDArray],
+) -> dict:
+    """Covariance of the intrinsics and of each pose from the reprojection Jacobian.
+
+    Parameters
+    ----------
+    config : CalibrationConfig
+        Model and fix list (which parameters are free).
+    K : (3, 3) ndarray
+    dist : (n_dist,) ndarray
+        The solved parameters, as OpenCV returns them.
+    rvecs, tvecs : list of (3,) ndarray
+        Solved poses, one per used view.
+    object_points, image_points : list of (n_i, 3) and (n_i, 2) ndarray
+        The inlier corners each view was solved with.
+
+    Returns
+    -------
+    dict
+        ``cov_intrinsics`` (4 + n_dist, 4 + n_dist) in OpenCV's parameter
+        order (fx, fy, cx, cy, dist...), zero for fixed parameters;
+        ``pose_std`` (n_views, 6), 1-sigma of (rvec, tvec) per view;
+        ``s``, the per-coordinate residual standard deviation in pixels;
+        ``cov_full`` over (free intrinsics, pose 0, pose 1, ...) and ``M``,
+        the map from free to all intrinsics.
+    """
+    n_dist = len(dist)
+    M = _free_parameter_map(config, n_dist, K)
+    n_free = M.shape[1]
+    n_views = len(rvecs)
+    n_rows = 2 * sum(len(o) for o in object_points)
+    n_cols = n_free + 6 * n_views
+    J = np.zeros((n_rows, n_cols))
+    r = np.zeros(n_rows)
+    row = 0
+    for v in range(n_views):
+        q, j_int, j_pose = _project_with_jacobian(config.model, object_points[v], rvecs[v], tvecs[v], K, dist)
+        m = 2 * len(q)
+        J[row : row + m, :n_free] = j_int @ M
+        J[row : row + m, n_free + 6 * v : n_free + 6 * v + 6] = j_pose
+        r[row : row + m] = (image_points[v] - q).ravel()
+        row += m
+    dof = max(n_rows - n_cols, 1)
+    s2 = float(r @ r) / dof
+    JtJ = J.T @ J
+    try:
+        cov = s2 * np.linalg.inv(JtJ)
+    except np.linalg.LinAlgError:
+        cov = s2 * np.linalg.pinv(JtJ)
+    cov_intrinsics = M @ cov[:n_free, :n_free] @ M.T
+    pose_std = np.sqrt(np.clip(np.diag(cov)[n_free:], 0, None)).reshape(n_views, 6)
+    return dict(cov_intrinsics=cov_intrinsics, pose_std=pose_std, s=float(np.sqrt(s2)), cov_full=cov, M=M)
+
+
+def projection_uncertainty(
+    model: str,
+    K: NDArray,
+    dist: NDArray,
+    rvecs: list[NDArray],
+    covariance: dict,
+    image_size: tuple[int, int],
+) -> NDArray[np.float64]:
+    """Worst-direction 1-sigma of the projection of far-away points, in pixels.
+
+    Follows mrcal's ``projection_uncertainty(..., atinfinity=True)`` with its
+    ``mean-pcam`` method: the camera frame is only known through the boards
+    it saw, so a perturbed solution moves the frame with them.  A ray ``v``
+    (through the image centre or a corner under the solved model) is taken
+    into each board's frame, ``p_i = R_i^T v``, and brought back through the
+    perturbed poses and averaged, ``v' = mean_i R_i' p_i``; then
+    ``q = project(v', intrinsics')``.  With ``J = dq / d(intrinsics, poses)``
+    the covariance of ``q`` is ``J Cov J^T``, and the worst-direction sigma is
+    the square root of its largest eigenvalue.  Like mrcal's, it is the
+    sampling uncertainty of the calibration data, not the lens-model error.
+
+    Returns
+    -------
+    (5,) ndarray
+        At :data:`calib.calibrate.result.UNCERTAINTY_POINTS`.
+    """
+    q = uncertainty_pixels(image_size).reshape(-1, 1, 2)
+    if model == "fisheye":
+        xy = cv2.fisheye.undistortPoints(q, K, dist, criteria=_CRITERIA).reshape(-1, 2)
+    else:
+        xy = cv2.undistortPoints(q, K, dist, criteria=_CRITERIA).reshape(-1, 2)
+    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    # dq / d(intrinsics) and dq / dp_cam (= dq / dt at a zero pose)
+    _, j_int, j_pose = _project_with_jacobian(model, rays, np.zeros(3), np.zeros(3), K, dist)
+    M, cov = covariance["M"], covariance["cov_full"]
+    n_free = M.shape[1]
+    n_views = len(rvecs)
+    R_views, dR_views = [], []
+    for rvec in rvecs:
+        R, jac = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+        R_views.append(R)
+        dR_views.append(jac.reshape(3, 3, 3))  # [k, a, b] = d R[a, b] / d r_k
+    out = []
+    for i, v in enumerate(rays):
+        Jq = np.zeros((2, cov.shape[0]))
+        Jq[:, :n_free] = j_int[2 * i : 2 * i + 2] @ M
+        dq_dp = j_pose[2 * i : 2 * i + 2, 3:6]
+        for k in range(n_views):
+            p_board = R_views[k].T @ v
+            dp_dr = np.einsum("kab,b->ak", dR_views[k], p_board) / n_views
+            Jq[:, n_free + 6 * k : n_free + 6 * k + 3] = dq_dp @ dp_dr
+        var = Jq @ cov @ Jq.T
+        out.append(float(np.sqrt(max(np.linalg.eigvalsh(var)[-1], 0.0))))
+    return np.array(out)
+
+
+def fit_pose(model: str, K: NDArray, dist: NDArray, obj: NDArray, img: NDArray) -> tuple[NDArray, NDArray] | None:
+    """Pose (rvec, tvec) of one view under fixed intrinsics, or None if it fails."""
+    if len(obj) < 4:
+        return None
+    if model == "fisheye":
+        und = cv2.fisheye.undistortPoints(img.reshape(-1, 1, 2), K, dist, criteria=_CRITERIA)
+        ok, rvec, tvec = cv2.solvePnP(obj, und, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+    else:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return None
+    return rvec.ravel(), tvec.ravel()
+
+
+def solve_opencv(
+    image_points: NDArray,
+    object_points: NDArray,
+    image_size: tuple[int, int],
+    view_used: NDArray,
+    corner_ok: NDArray,
+    *,
+    config: CalibrationConfig,
+) -> Solution:
+    """One OpenCV solve on the given inliers.
+
+    Parameters
+    ----------
+    image_points : (V, N, 2) float64 ndarray
+        Observed (x, y) pixels, NaN where missing.
+    object_points : (N, 3) float64 ndarray
+        Board points.
+    image_size : (int, int)
+        (width, height).
+    view_used : (V,) bool ndarray
+    corner_ok : (V, N) bool ndarray
+    config : CalibrationConfig
+
+    Returns
+    -------
+    Solution
+        ``state`` is a dict with K, dist, rvecs, tvecs (V, 3; NaN for unused
+        views), flags, and the inputs per used view.
+    """
+    flags = opencv_flags(config)
+    used = np.flatnonzero(view_used)
+    obj = [object_points[corner_ok[i]].astype(np.float64) for i in used]
+    img = [image_points[i][corner_ok[i]].astype(np.float64) for i in used]
+    try:
+        if config.model == "fisheye":
+            K0 = np.eye(3)
+            D0 = np.zeros((4, 1))
+            _, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
+                [o.reshape(1, -1, 3) for o in obj],
+                [p.reshape(1, -1, 2) for p in img],
+                image_size,
+                K0,
+                D0,
+                flags=flags,
+                criteria=_CRITERIA,
+            )
+        else:
+            K0 = np.eye(3) if "aspect_ratio" in config.fix else None
+            _, K, dist, rvecs, tvecs, *_ = cv2.calibrateCameraExtended(
+                [o.astype(np.float32) for o in obj],
+                [p.astype(np.float32) for p in img],
+                image_size,
+                K0,
+                None,
+                flags=flags,
+                criteria=_CRITERIA,
+            )
+    except cv2.error as exc:
+        message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+        raise CalibrationError(f"OpenCV calibration failed: {message}") from None
+    dist = np.asarray(dist, dtype=np.float64).ravel()
+    n_views, n_corners = corner_ok.shape
+    rv = np.full((n_views, 3), np.nan)
+    tv = np.full((n_views, 3), np.nan)
+    residuals = np.full((n_views, n_corners, 2), np.nan)
+    valid = np.isfinite(image_points).all(axis=-1)
+    for k, i in enumerate(used):
+        rv[i] = np.asarray(rvecs[k]).ravel()
+        tv[i] = np.asarray(tvecs[k]).ravel()
+        q = _project(config.model, object_points, rv[i], tv[i], K, dist)
+        residuals[i] = np.where(valid[i][:, None], image_points[i] - q, np.nan)
+    state = dict(K=K, dist=dist, rvecs=rv, tvecs=tv, flags=flags, obj=obj, img=img, used=used)
+    return Solution(residuals_px=residuals, corner_ok=corner_ok.copy(), state=state)
+
+
+def _project(model: str, obj: NDArray, rvec, tvec, K, dist) -> NDArray[np.float64]:
+    if model == "fisheye":
+        q, _ = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, K, dist)
+    else:
+        q, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    return q.reshape(-1, 2)
+
+
+def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDArray, image_size, *,
+                  config: CalibrationConfig):
+    """Covariance, poses of the rejected views and their residuals, for the final solve.
+
+    Returns
+    -------
+    dict
+        K, dist (trimmed to the model's coefficient count), param_std,
+        cov_intrinsics, rvecs, tvecs, residuals_px, projection_uncertainty,
+        pose_std.
+    """
+    st = solution.state
+    K, dist = st["K"], st["dist"]
+    used = st["used"]
+    rvecs_used = [st["rvecs"][i] for i in used]
+    covariance = intrinsics_covariance(
+        config, K, dist, rvecs_used, [st["tvecs"][i] for i in used], st["obj"], st["img"]
+    )
+    cov, pose_std_used = covariance["cov_intrinsics"], covariance["pose_std"]
+    rvecs, tvecs = st["rvecs"].copy(), st["tvecs"].copy()
+    residuals = solution.residuals_px.copy()
+    valid = np.isfinite(image_points).all(axis=-1)
+    for i in range(len(image_points)):
+        if i in used or valid[i].sum() < 4:
+            continue
+        pose = fit_pose(config.model, K, dist, object_points[valid[i]], image_points[i][valid[i]])
+        if pose is None:
+            continue
+        rvecs[i], tvecs[i] = pose
+        q = _project(config.model, object_points, rvecs[i], tvecs[i], K, dist)
+        residuals[i] = np.where(valid[i][:, None], image_points[i] - q, np.nan)
+    pose_std = np.full((len(image_points), 6), np.nan)
+    pose_std[used] = pose_std_used
+    n_keep = 4 if config.model == "fisheye" else config.coefficients
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))[: 4 + n_keep]
+    return dict(
+        K=K,
+        dist=dist[:n_keep].copy(),
+        param_std=std,
+        cov_intrinsics=cov[: 4 + n_keep, : 4 + n_keep],
+        rvecs=rvecs,
+        tvecs=tvecs,
+        pose_std=pose_std,
+        residuals_px=residuals,
+        projection_uncertainty=projection_uncertainty(config.model, K, dist, rvecs_used, covariance, image_size),
+    )

@@ -1,0 +1,100 @@
+"""The ``calib`` command: one module per command, errors translated once, here.
+
+Exit codes: 0 success; 1 a data problem (unreadable or invalid input, a
+calibration that cannot be done), printed as ``Error: path: problem``; 2 a
+usage mistake (unknown option, bad option value), printed by click; 130
+interrupted by Ctrl-C (nothing half-written is left behind).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from calib.errors import CalibError
+
+EXIT_DATA = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class _CalibGroup(click.Group):
+    """Translates calib's errors into exit codes, once for every command."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except CalibError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(EXIT_DATA)
+        except KeyboardInterrupt:
+            click.echo("\nInterrupted; no output was left half-written.", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+
+
+class _WarningFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"{record.levelname.lower()}: {record.getMessage()}"
+
+
+def _setup_logging(verbose: int, quiet: bool) -> None:
+    logger = logging.getLogger("calib")
+    for handler in list(logger.handlers):
+        if getattr(handler, "_calib_cli", False):
+            logger.removeHandler(handler)
+    handler = logging.StreamHandler(sys.stderr)
+    handler._calib_cli = True  # type: ignore[attr-defined]
+    handler.setFormatter(_WarningFormatter())
+    logger.addHandler(handler)
+    logger.setLevel(logging.ERROR if quiet else (logging.INFO if verbose else logging.WARNING))
+    logger.propagate = False
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("calib")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0.0.0"
+
+
+@click.group(cls=_CalibGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(_version(), "--version", "-V", prog_name="calib", message="%(prog)s %(version)s")
+@click.option("--verbose", "-v", count=True, help="Say more (per-stage timings).")
+@click.option("--quiet", "-q", is_flag=True, help="Only errors; no progress bar or warnings.")
+@click.pass_context
+def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
+    """Checkerboard camera calibration with sub-pixel-edge corners.
+
+    Finds the board's inner corners in every photo, calibrates the camera
+    with OpenCV or mrcal, and writes camera.yaml (OpenCV FileStorage), an
+    optional ROS camera_info.yaml, mrcal's .cameramodel, corners.vnl and a
+    run.json with every image's corners and residuals.
+
+    \b
+    Exit codes: 0 done; 1 data problem (bad image folder, config or
+    calibration); 2 usage mistake; 130 interrupted.
+
+    \b
+    Try it without any data:
+      calib demo
+    """
+    ctx.ensure_object(dict)
+    ctx.obj["verbose"] = verbose
+    ctx.obj["quiet"] = quiet
+    ctx.obj["progress"] = (not quiet) and sys.stderr.isatty()
+    _setup_logging(verbose, quiet)
+
+
+from calib.cli import demo as _demo  # noqa: E402  (commands register themselves on main)
+from calib.cli import detect as _detect  # noqa: E402
+from calib.cli import run as _run  # noqa: E402
+
+main.add_command(_run.run)
+main.add_command(_detect.detect)
+main.add_command(_demo.demo)
+
+__all__ = ["main", "EXIT_DATA", "EXIT_USAGE", "EXIT_INTERRUPTED"]

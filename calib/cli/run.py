@@ -1,0 +1,59 @@
+"""``calib run``: detect, calibrate, write the camera files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from calib.cli.options import (
+    backend_option,
+    build_config,
+    config_option,
+    images_option,
+    jobs_option,
+    method_option,
+    out_option,
+    pattern_option,
+    square_option,
+)
+
+
+@click.command()
+@images_option
+@config_option
+@out_option
+@jobs_option
+@backend_option
+@method_option
+@pattern_option
+@square_option
+@click.option("--ros", "ros", is_flag=True, help="Also write camera_info.yaml (ROS camera_info layout).")
+@click.option("--no-report", "no_report", is_flag=True, help="Do not build the report.")
+@click.pass_context
+def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs: int, backend, method,
+        pattern, square_size, ros: bool, no_report: bool) -> None:
+    """Calibrate a camera from a folder of board photos.
+
+    Reads every image in DIR, finds and refines the board's corners in
+    parallel, calibrates with the chosen backend while rejecting outlier
+    corners and views (each with its reason), writes camera.yaml (OpenCV
+    FileStorage), corners.vnl and run.json (plus camera_info.yaml with --ros,
+    camera.cameramodel with mrcal) to the output folder, and prints a
+    summary.  Images that cannot be read or show no board are skipped and
+    recorded; the run goes on.
+
+    \b
+    Example:
+      calib run --images photos/ --config configs/opencv-9x6-30mm.yaml --out out/ --jobs 4
+    """
+    from calib.pipeline import run_calibration
+
+    config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
+                          backend=backend, extra_formats=("ros-yaml",) if ros else (),
+                          drop_formats=("report",) if no_report else ())
+    result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
+                             progress=ctx.obj["progress"])
+    click.echo(result.summary())
+    if ctx.obj["verbose"]:
+        click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
