@@ -305,8 +305,8 @@ def solve_opencv(
         else:
             K0 = np.eye(3) if "aspect_ratio" in config.fix else None
             _, K, dist, rvecs, tvecs, *_ = cv2.calibrateCameraExtended(
-                [o.astype(np.float32) for o in obj],
-                [p.astype(np.float32) for p in img],
+                obj,  # float64: float32 would round the corners to ~1e-4 px
+                img,
                 image_size,
                 K0,
                 None,

@@ -1,11 +1,12 @@
 """Iterative rejection of outlier corners and views, shared by both backends.
 
 Each round solves with the current inliers, then either rejects views (a
-view whose RMS is far above the others', or that keeps too few inlier
-corners) or, when no view fails, rejects corners whose residual is far out
-in the distribution of all residuals.  Views are rejected before corners
-because one bad view bends the whole solution and makes good corners
-elsewhere look bad.  Rejections only accumulate; the loop stops when a round
+view whose RMS over its corners that pass the corner test is far above the
+others', or that keeps too few of its corners) or, when no view fails,
+rejects the corners whose residual is far out in the distribution of all
+residuals (the worst first: those within a factor 2 of the largest).  Views go before corners because one bad view bends the whole
+solution and makes good corners elsewhere look bad; views are judged
+without their outlier corners so one gross corner does not condemn its view.  Rejections only accumulate; the loop stops when a round
 rejects nothing (or after ``max_iterations`` solves), so the returned
 solution always belongs to the returned inlier sets.
 """
@@ -155,12 +156,18 @@ def reject_outliers(
             break
 
         residuals = solution.residuals_px
-        norms = np.linalg.norm(residuals, axis=-1)
-        rms = view_rms(residuals, corner_ok)
-
-        # Views first.
+        weighted = np.linalg.norm(residuals, axis=-1) * weights
+        if reject_corners:
+            sigma = robust_sigma(weighted[corner_ok])
+            tentative = corner_ok & (weighted > config.corner_threshold * sigma)
+        else:
+            tentative = np.zeros_like(corner_ok)
+        # Views are judged on their corners that pass the corner test, so one
+        # gross corner does not condemn its whole view.
+        kept_ok = corner_ok & ~tentative
+        rms = view_rms(residuals, kept_ok)
+        kept = kept_ok.sum(axis=1)
         bad: dict[int, str] = {}
-        kept = corner_ok.sum(axis=1)
         for i in np.flatnonzero(view_used):
             if kept[i] < max(MIN_CORNERS_PER_VIEW, config.min_corner_fraction * counts[i]):
                 n_out = int(counts[i] - kept[i])
@@ -185,13 +192,12 @@ def reject_outliers(
                     corner_ok[i] = False
                 continue
 
-        if not reject_corners:
+        if not tentative.any():
             break
-        weighted = norms * weights
-        sigma = robust_sigma(weighted[corner_ok])
-        new = corner_ok & (weighted > config.corner_threshold * sigma)
-        if not new.any():
-            break
+        # Worst first: a gross corner drags its neighbours' residuals up in this
+        # solve, so only those within a factor 2 of the worst go this round.
+        worst = float(weighted[tentative].max())
+        new = tentative & (weighted >= 0.5 * worst)
         corner_outlier |= new
         corner_ok &= ~new
 

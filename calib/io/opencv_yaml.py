@@ -122,7 +122,7 @@ def read_opencv_yaml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error:
+    except (cv2.error, SystemError):  # OpenCV's parser error surfaces as either
         raise ValueError(f"{path}: not an OpenCV FileStorage file") from None
     try:
         if not fs.isOpened():
