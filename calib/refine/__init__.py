@@ -165,12 +165,18 @@ def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
     return cov
 
 
-_MAX_SAGITTA = 0.5
-"""Largest sag of an edge over the window radius, pixels: ``|kappa| R^2``.
+_MAX_SAGITTA = 2.0
+"""Largest plausible sag of an edge over the window radius, pixels
+(``|kappa| R^2``); a larger curvature comes from a bad neighbour and is
+clipped."""
 
-A tenth of the strongest distortion seen in practice bends a grid line by
-less than this over half a square; a larger curvature comes from a bad
-neighbour and is clipped."""
+_FIT_SAGITTA = 0.25
+"""Largest sag over the window that the junction model's parabola is trusted
+with, pixels.  Where a grid line bends more, the window radius shrinks to
+``sqrt(_FIT_SAGITTA / |kappa|)``: the higher-order bending that the
+parabola leaves out grows like R^4, the noise only falls like 1/sqrt(R).
+On the barrel-distortion scenario this takes the error from 1.5x to 1.0x
+the fit's own uncertainty."""
 
 
 def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
@@ -267,6 +273,9 @@ def refine_corners(
             positions = np.where(good[:, None], junction.corners, corners)
             kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
             kappa = np.clip(kappa, -_MAX_SAGITTA / radius[:, None] ** 2, _MAX_SAGITTA / radius[:, None] ** 2)
+            bend = np.abs(kappa).max(axis=1)
+            radius = np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12)))
+            radius = np.maximum(radius, 3.0)
         junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
                                  kappa=kappa, n_passes=1, start=junction.params)
         refined = junction.corners.copy()

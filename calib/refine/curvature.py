@@ -6,8 +6,7 @@ about ``kappa * R^2 / 3`` (R: window radius), which for strong distortion
 is a tenth of a pixel.  The junction model therefore carries a curvature per
 edge; rather than fitting it (which would cost precision: a curvature and an
 offset are strongly correlated over one window), it is measured from the
-neighbouring corners along the same grid line, one square away on either
-side, where it is well determined.
+corners along the same grid line, where it is well determined.
 """
 
 from __future__ import annotations
@@ -18,20 +17,54 @@ from numpy.typing import NDArray
 __all__ = ["grid_line_curvature", "curvature_per_edge"]
 
 
-def _parabola_through(p_prev, p_mid, p_next):
-    """Curvature coefficient k of h = a t + k t^2 through three points, in a frame
-    with origin p_mid and t along the chord p_prev -> p_next.  Returns k and the
-    unit normal v of that frame (h measured along v)."""
-    chord = p_next - p_prev
+def _line_curvature(points: NDArray) -> tuple[NDArray, NDArray]:
+    """Local curvature along polylines of grid corners, by polynomial fits.
+
+    Parameters
+    ----------
+    points : (L, M, 2) ndarray
+        L grid lines of M >= 3 corners each (x, y), pixels.
+
+    Returns
+    -------
+    kappa : (L, M) ndarray
+        Parabola coefficient of the line at each corner in its local
+        tangent frame (half the geometric curvature), 1/pixels.
+    normal : (L, M, 2) ndarray
+        The local unit normal the deviation ``kappa t^2`` points along.
+
+    Notes
+    -----
+    In the frame of the chord (first to last corner), the line is
+    ``h(t)``, fitted by a polynomial of degree ``min(4, M - 1)`` (exact
+    through 3 to 5 corners, least squares beyond).  At each corner the
+    tangent angle is ``atan h'`` and the curve deviates from its tangent by
+    ``kappa t^2`` with ``kappa = h'' / (2 (1 + h'^2)^(3/2))``.  The local
+    second derivative, rather than the secant parabola through the two
+    neighbours, keeps the fourth-order part of a strongly distorted line
+    from biasing the corner (by 5x less, for the window of half a square).
+    """
+    first, last = points[:, :1, :], points[:, -1:, :]
+    chord = last - first
     u = chord / np.maximum(np.linalg.norm(chord, axis=-1, keepdims=True), 1e-12)
     v = np.stack([-u[..., 1], u[..., 0]], axis=-1)
-    d1, d2 = p_prev - p_mid, p_next - p_mid
-    t1, t2 = (d1 * u).sum(-1), (d2 * u).sum(-1)
-    h1, h2 = (d1 * v).sum(-1), (d2 * v).sum(-1)
-    det = t1 * t2 * t2 - t2 * t1 * t1  # | t1 t1^2 ; t2 t2^2 |
-    with np.errstate(invalid="ignore", divide="ignore"):
-        k = (t1 * h2 - t2 * h1) / det
-    return np.where(np.isfinite(k), k, 0.0), v
+    d = points - first
+    scale = np.maximum(np.linalg.norm(chord, axis=-1), 1e-12)  # (L, 1)
+    t = (d * u).sum(-1) / scale
+    h = (d * v).sum(-1) / scale
+    m = points.shape[1]
+    degree = min(4, m - 1)
+    vander = t[..., None] ** np.arange(degree + 1)  # (L, M, degree+1)
+    coef = np.matmul(np.linalg.pinv(vander), h[..., None])[..., 0]  # (L, degree+1)
+    k = np.arange(degree + 1)
+    d1 = (coef[:, None, 1:] * k[1:] * t[..., None] ** (k[1:] - 1)).sum(-1)
+    d2 = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * t[..., None] ** (k[2:] - 2)).sum(-1)
+    slope = 1.0 + d1 * d1
+    kappa = d2 / (2.0 * slope**1.5) / scale  # back to 1/pixels
+    cos_phi = 1.0 / np.sqrt(slope)
+    sin_phi = d1 * cos_phi
+    normal = cos_phi[..., None] * v - sin_phi[..., None] * u
+    return kappa, normal
 
 
 def grid_line_curvature(corners: NDArray, pattern_size: tuple[int, int]) -> tuple[NDArray, NDArray]:
@@ -48,35 +81,25 @@ def grid_line_curvature(corners: NDArray, pattern_size: tuple[int, int]) -> tupl
     -------
     kappa : (N, 2) float64 ndarray
         Curvature coefficient (1/pixels) of the row line [:, 0] and the
-        column line [:, 1]: the line deviates from its tangent by
-        ``kappa * t^2`` towards `normal`.
+        column line [:, 1]: near the corner the line deviates from its
+        tangent by ``kappa * t^2`` towards `normal`.
     normal : (N, 2, 2) float64 ndarray
         The unit normal (x, y) each curvature refers to.
 
     Notes
     -----
-    Inner corners use their two neighbours; corners on the border of the
-    grid use the next two corners inwards (a one-sided parabola), and lines
-    of only two corners get zero curvature.
+    See :func:`_line_curvature`.  Lines of fewer than 3 corners get zero
+    curvature.
     """
     cols, rows = pattern_size
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
     kappa = np.zeros((rows, cols, 2))
-    normal = np.zeros((rows, cols, 2, 2))
-    for axis, (length, g) in enumerate(((cols, grid), (rows, grid.transpose(1, 0, 2)))):
-        if length < 3:
-            normal[..., axis, :] = np.nan
-            continue
-        idx = np.arange(length)
-        mid = np.clip(idx, 1, length - 2)
-        prev, nxt = mid - 1, mid + 1
-        # For a border corner the parabola through (prev, mid, next) is
-        # evaluated at the border point; its curvature is the same.
-        k, v = _parabola_through(g[:, prev], g[:, mid], g[:, nxt])
-        if axis == 0:
-            kappa[..., 0], normal[..., 0, :] = k, v
-        else:
-            kappa[..., 1], normal[..., 1, :] = k.T, v.transpose(1, 0, 2)
+    normal = np.full((rows, cols, 2, 2), np.nan)
+    if cols >= 3:
+        kappa[..., 0], normal[..., 0, :] = _line_curvature(grid)
+    if rows >= 3:
+        k, v = _line_curvature(grid.transpose(1, 0, 2))
+        kappa[..., 1], normal[..., 1, :] = k.T, v.transpose(1, 0, 2)
     return kappa.reshape(-1, 2), normal.reshape(-1, 2, 2)
 
 

@@ -84,12 +84,28 @@ class JunctionFit:
 
 @dataclass(frozen=True)
 class _Samples:
-    x: NDArray  # (N, P) pixel centre coordinates
+    """Pixels of the fit: the band near the edges explicitly, the plateau as sums.
+
+    Plateau pixels (farther than the band from both edges) see the model as
+    exactly linear in the six grey-level parameters, ``I = b . lin`` with
+    ``b = (1, ux, uy, S, S ux, S uy)`` and S = +-1 the quadrant's sign, so
+    their whole contribution to the least-squares problem is the 6x6 matrix
+    ``hp = sum b b^T``, the vector ``bp = sum b v`` and ``vvp = sum v^2``,
+    computed once per pass.  They pin down the illumination terms, which the
+    band alone confuses with a corner shift.
+    """
+
+    x: NDArray  # (N, P) pixel centre coordinates of band pixels
     y: NDArray
     v: NDArray  # grey values
     w: NDArray  # 0/1 weights (padding and unused pixels are 0)
     ux: NDArray  # (x - x0) / R
     uy: NDArray
+    hp: NDArray  # (N, 6, 6) plateau normal matrix of the linear parameters
+    bp: NDArray  # (N, 6)
+    vvp: NDArray  # (N,)
+    n_plateau: NDArray  # (N,)
+    fixed: NDArray  # (N, 11) 1 for parameters held fixed (at their start value), else 0
 
 
 def select_junction_pixels(
@@ -101,6 +117,7 @@ def select_junction_pixels(
     *,
     band_sigmas: float = 3.5,
     band_min: float = 2.0,
+    plateau_extent: float = 1.5,
 ) -> _Samples:
     """Pixels of each corner's disc that lie near one of its two edges.
 
@@ -122,10 +139,17 @@ def select_junction_pixels(
         carry almost no information on the corner position (the Fisher
         information density falls like ``exp(-s^2 / sigma^2)``, below 0.2 %
         of its peak at 2.5 sigma; 3.5 sigma keeps the grey levels well determined).
+    plateau_extent : float
+        Plateau pixels (farther than the band from both edges) are taken
+        within ``plateau_extent * radius`` of the corner, and only inside
+        the four squares that meet there: closer to each edge line than the
+        next parallel grid line, which is at least ``2 radius sin(angle)``
+        away (2 radius being the distance to the nearest grid neighbour),
+        less the band.
     """
     h, w = gray.shape
     n = len(centre)
-    half = int(np.ceil(radius.max())) + 1 if n else 1
+    half = int(np.ceil(plateau_extent * radius.max())) + 1 if n else 1
     off = np.arange(-half, half + 1)
     x0 = np.rint(centre[:, 0]).astype(np.intp)
     y0 = np.rint(centre[:, 1]).astype(np.intp)
@@ -136,13 +160,25 @@ def select_junction_pixels(
     dx = xs - centre[:, 0:1]
     dy = ys - centre[:, 1:2]
     band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
-    s1 = np.abs(-np.sin(theta[:, 0:1]) * dx + np.cos(theta[:, 0:1]) * dy)
-    s2 = np.abs(-np.sin(theta[:, 1:2]) * dx + np.cos(theta[:, 1:2]) * dy)
-    use = (
-        (dx * dx + dy * dy <= radius[:, None] ** 2)
-        & ((s1 <= band) | (s2 <= band))
-        & (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    )
+    s1 = -np.sin(theta[:, 0:1]) * dx + np.cos(theta[:, 0:1]) * dy
+    s2 = -np.sin(theta[:, 1:2]) * dx + np.cos(theta[:, 1:2]) * dy
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    r2 = dx * dx + dy * dy
+    disc = (r2 <= radius[:, None] ** 2) & inside
+    near = (np.abs(s1) <= band) | (np.abs(s2) <= band)
+    use = disc & near
+    spacing = 2.0 * radius[:, None] * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
+    in_squares = (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
+    plateau = inside & ~near & in_squares & (r2 <= (plateau_extent * radius[:, None]) ** 2)
+    r = radius[:, None]
+    ux_all, uy_all = dx / r, dy / r
+    sign = np.sign(s1) * np.sign(s2)
+    basis = np.stack([np.ones_like(ux_all), ux_all, uy_all, sign, sign * ux_all, sign * uy_all], axis=-1)
+    basis *= plateau[..., None]
+    v_all = gray[np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)].astype(np.float64) * plateau
+    hp = np.matmul(basis.transpose(0, 2, 1), basis)
+    bp = np.matmul(basis.transpose(0, 2, 1), v_all[..., None])[..., 0]
+    vvp = np.einsum("np,np->n", v_all, v_all)
     # Compact: move used pixels to the front of each row, drop unused columns.
     count = use.sum(axis=1)
     p = int(count.max()) if n else 0
@@ -152,11 +188,43 @@ def select_junction_pixels(
     xs_c = np.clip(xs, 0, w - 1)
     ys_c = np.clip(ys, 0, h - 1)
     v = gray[ys_c, xs_c].astype(np.float64)
-    r = radius[:, None]
     return _Samples(
         xs.astype(np.float64), ys.astype(np.float64), v, use.astype(np.float64),
         (xs - centre[:, 0:1]) / r, (ys - centre[:, 1:2]) / r,
+        hp, bp, vvp, plateau.sum(axis=1).astype(np.float64), _fixed_parameters(use.sum(axis=1), plateau.sum(axis=1)),
     )
+
+
+_GRADIENT_PARAMS = [6, 7, 9, 10]
+
+ILLUMINATION_SLOPE = 1e-3
+"""Prior scale of illumination gradients: fraction of the grey level per pixel.
+
+Vignetting and uneven lighting change the brightness by up to about 0.1 %
+per pixel (50 % from the centre to the corner of a 640x480 frame).  Near the
+edges a brightness ramp looks much like a corner shift (both are odd about
+the corner), so in windows with few plateau pixels the data alone cannot
+tell them apart; a zero-mean Gaussian prior of this scale on the four
+gradient parameters (MAP estimate) keeps them physical there and is
+negligible where the plateau pins them down."""
+
+
+def _fixed_parameters(n_band, n_plateau):
+    """No parameter is held fixed (placeholder for callers that need one)."""
+    return np.zeros((len(n_band), N_PARAMS))
+
+
+def _gradient_prior(params, radius, noise_var):
+    """Diagonal prior precision (N, 11) for the gradient parameters, in the
+    least-squares cost's units: ``noise_var / sd^2`` with ``sd`` the prior
+    standard deviation of a gradient over the window radius, grey levels."""
+    prec = np.zeros(params.shape)
+    level = np.abs(params[:, 5]) + np.abs(params[:, 8])
+    sd_level = np.maximum(ILLUMINATION_SLOPE * radius * level, 1e-3)
+    sd_contrast = np.maximum(ILLUMINATION_SLOPE * radius * np.abs(params[:, 8]), 1e-3)
+    prec[:, 6] = prec[:, 7] = noise_var / sd_level**2
+    prec[:, 9] = prec[:, 10] = noise_var / sd_contrast**2
+    return prec
 
 
 def _model(params, kappa, s: _Samples, with_jacobian: bool):
@@ -207,6 +275,7 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     jac[..., 8] = pw
     jac[..., 9] = s.ux * pw
     jac[..., 10] = s.uy * pw
+    jac *= 1.0 - s.fixed[:, None, :]
     return model, jac
 
 
@@ -219,8 +288,10 @@ def _linear_start(params, kappa, s: _Samples):
     tmp[:, 8] = 1.0
     model, jac = _model(tmp, kappa, s, True)
     basis = jac[..., 5:]
-    h = np.matmul(basis.transpose(0, 2, 1), basis) + 1e-9 * np.eye(6)
-    g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0]
+    free = 1.0 - s.fixed[:, 5:]
+    h = np.matmul(basis.transpose(0, 2, 1), basis) + s.hp * free[:, :, None] * free[:, None, :]
+    h += (s.fixed[:, 5:, None] + 1e-9) * np.eye(6)
+    g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0] + s.bp * free
     params[:, 5:] = np.linalg.solve(h, g[..., None])[..., 0]
     return params
 
@@ -276,8 +347,8 @@ def fit_junctions(
         s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius)
         if i_pass == 0 and start is None:
             params = _linear_start(params, kappa, s)
-        params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter)
-    n_used = s.w.sum(axis=1)
+        params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
+    n_used = s.w.sum(axis=1) + s.n_plateau
     dof = np.maximum(n_used - N_PARAMS, 1.0)
     resid_var = cost / dof
     with np.errstate(invalid="ignore"):
@@ -300,10 +371,19 @@ def fit_junctions(
 
 
 def _subset(s: _Samples, idx) -> _Samples:
-    return _Samples(s.x[idx], s.y[idx], s.v[idx], s.w[idx], s.ux[idx], s.uy[idx])
+    return _Samples(*(getattr(s, f)[idx] for f in s.__dataclass_fields__))
 
 
-def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-3, log_sigma_bounds=(-1.4, 2.5)):
+def _plateau_terms(params, s: _Samples):
+    """Plateau contributions: cost (N,), gradient of the linear parameters (N, 6)."""
+    lin = params[:, 5:]
+    h_lin = np.matmul(s.hp, lin[..., None])[..., 0]
+    grad = h_lin - s.bp
+    cost = np.einsum("ni,ni->n", lin, h_lin) - 2.0 * np.einsum("ni,ni->n", lin, s.bp) + s.vvp
+    return cost, grad
+
+
+def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=1e-3, log_sigma_bounds=(-1.4, 2.5)):
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than
@@ -321,7 +401,10 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-3,
     eye = np.eye(N_PARAMS)
     model, jac = _model(params, kappa, s, True)
     res = (model - s.v) * s.w
-    cost = np.einsum("np,np->n", res, res)
+    data_cost = np.einsum("np,np->n", res, res) + _plateau_terms(params, s)[0]
+    n_data = s.w.sum(axis=1) + s.n_plateau
+    prior = _gradient_prior(params, radius, data_cost / np.maximum(n_data - N_PARAMS, 1.0))
+    cost = data_cost + np.einsum("ni,ni,ni->n", prior, params, params)
     active = np.arange(n)
     sa, ka, res_a, jac_a = s, kappa, res, jac
     for _ in range(max_iter):
@@ -330,6 +413,13 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-3,
         jt = jac_a.transpose(0, 2, 1)
         h = np.matmul(jt, jac_a)
         g = np.matmul(jt, res_a[..., None])[..., 0]
+        free = 1.0 - sa.fixed
+        h[:, 5:, 5:] += sa.hp * free[:, 5:, None] * free[:, None, 5:]
+        g[:, 5:] += _plateau_terms(params[active], sa)[1] * free[:, 5:]
+        h += sa.fixed[:, :, None] * eye
+        pa = prior[active]
+        h += pa[:, :, None] * eye
+        g += pa * params[active]
         diag = np.einsum("nii->ni", h)
         damped = h + lam[active, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
         step = -np.linalg.solve(damped, g[..., None])[..., 0]
@@ -337,7 +427,8 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-3,
         trial[:, 4] = np.clip(trial[:, 4], *log_sigma_bounds)
         m_trial, j_trial = _model(trial, ka, sa, True)
         r_trial = (m_trial - sa.v) * sa.w
-        c_trial = np.einsum("np,np->n", r_trial, r_trial)
+        c_trial = (np.einsum("np,np->n", r_trial, r_trial) + _plateau_terms(trial, sa)[0]
+                   + np.einsum("ni,ni,ni->n", prior[active], trial, trial))
         better = c_trial <= cost[active]
         acc = active[better]
         params[acc] = trial[better]
@@ -356,4 +447,8 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, *, step_tol=1e-3,
     res[active] = res_a
     jac[active] = jac_a
     h = np.matmul(jac.transpose(0, 2, 1), jac)
+    free = 1.0 - s.fixed
+    h[:, 5:, 5:] += s.hp * free[:, 5:, None] * free[:, None, 5:]
+    h += s.fixed[:, :, None] * eye + prior[:, :, None] * eye
+    cost = cost - np.einsum("ni,ni,ni->n", prior, params, params)  # data part only
     return params, cost, h, converged
