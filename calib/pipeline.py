@@ -178,7 +178,12 @@ def _worker_init() -> None:
 def _mp_context():
     # fork() of a process with threads (OpenCV, BLAS) can deadlock and warns on 3.12+
     methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if "forkserver" not in methods:
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    # the server imports these once; each worker forked from it starts warm
+    ctx.set_forkserver_preload(["calib.pipeline", "calib.detect", "calib.refine"])
+    return ctx
 
 
 def _parallel_map(fn: Callable, items: list, *, jobs: int, progress: bool, desc: str, unit: str) -> list:

@@ -1,0 +1,340 @@
+"""The ``calib`` command through click's test runner: outputs, numbers, bad inputs, exit codes."""
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from calib.cli import main
+
+K_TRUE = np.array([[560.0, 0.0, 322.4], [0.0, 554.0, 236.1], [0.0, 0.0, 1.0]])  # fx != fy, cx, cy off centre
+DIST_TRUE = (-0.22, 0.06, 2e-4, -1e-4, 0.0)
+CONFIG = """\
+board:
+  pattern: [9, 6]
+  square_size: 25 mm
+detector:
+  method: {method}
+calibration:
+  coefficients: 5
+{extra}"""
+
+
+@pytest.fixture(scope="session")
+def photo_dir(tmp_path_factory):
+    """Seven rendered 640x480 photos of a 9x6 board with blur, noise and barrel distortion."""
+    from calib.pipeline import _demo_poses
+    from calib.synth import Board, Camera, render_board
+
+    camera = Camera(K=K_TRUE, dist=DIST_TRUE, image_size=(640, 480))
+    board = Board((9, 6), 25.0, margin=1.0)
+    folder = tmp_path_factory.mktemp("photos")
+    for i, (rvec, tvec) in enumerate(_demo_poses(7, camera, board, 3, 0.8)):
+        view = render_board(camera, rvec, tvec, board, blur_sigma=0.8, noise_sigma=1.5, rng=np.random.default_rng(i))
+        assert cv2.imwrite(str(folder / f"img{i:02d}.png"), view.image)
+    return folder
+
+
+def copy_photos(photo_dir, tmp_path, n=None):
+    dst = tmp_path / "photos"
+    dst.mkdir()
+    for p in sorted(photo_dir.iterdir())[:n]:
+        shutil.copy(p, dst / p.name)
+    return dst
+
+
+def write_config(tmp_path, method="opencv", extra="", name="board.yaml"):
+    p = tmp_path / name
+    p.write_text(CONFIG.format(method=method, extra=extra))
+    return p
+
+
+def invoke(*args):
+    result = CliRunner().invoke(main, [str(a) for a in args], prog_name="calib", catch_exceptions=False)
+    return result
+
+
+def summary_value(stdout, name):
+    m = re.search(rf"^\s+{name} =\s+([-0-9.]+) \+- ([0-9.]+) px$", stdout, re.M)
+    assert m, stdout
+    return float(m.group(1)), float(m.group(2))
+
+
+# --------------------------------------------------------------------------- help and version
+
+
+def test_help_reads_well():
+    r = invoke("--help")
+    assert r.exit_code == 0
+    for word in ("run", "detect", "demo", "Exit codes", "calib demo"):
+        assert word in r.output
+    for cmd in ("run", "detect", "demo"):
+        r = invoke(cmd, "--help")
+        assert r.exit_code == 0
+        assert re.search(rf"Example:\s+calib {cmd} ", r.output), r.output
+
+
+def test_version():
+    r = invoke("--version")
+    assert r.exit_code == 0 and re.fullmatch(r"calib \d+\.\d+\.\d+\S*\n", r.output)
+
+
+# --------------------------------------------------------------------------- run
+
+
+@pytest.fixture(scope="module")
+def default_run(photo_dir, tmp_path_factory):
+    """``calib run`` with the default detector (subpixel-edge) on the rendered photos."""
+    tmp = tmp_path_factory.mktemp("run")
+    cfg = write_config(tmp, method="subpixel-edge")
+    r = invoke("run", "--images", photo_dir, "--config", cfg, "--out", tmp / "out", "--jobs", 1)
+    return r, tmp / "out"
+
+
+def test_run_writes_files_and_prints_the_numbers(default_run):
+    r, out = default_run
+    assert r.exit_code == 0, r.output
+    assert "images: 7, used 7, rejected 0, no board 0, unreadable 0" in r.output
+    assert re.search(r"RMS reprojection error: 0\.\d+ px", r.output)
+    for name in ("camera.yaml", "corners.vnl", "run.json"):
+        assert (out / name).is_file()
+        assert f"wrote {out / name}" in r.output
+    assert not list(out.glob(".*"))  # no temporary or staging files left
+    fs = cv2.FileStorage(str(out / "camera.yaml"), cv2.FILE_STORAGE_READ)
+    K = fs.getNode("camera_matrix").mat()
+    std = fs.getNode("std_dev_intrinsics").mat().ravel()
+    fs.release()
+    for i, (name, true) in enumerate([("fx", K_TRUE[0, 0]), ("fy", K_TRUE[1, 1]), ("cx", K_TRUE[0, 2]),
+                                      ("cy", K_TRUE[1, 2])]):
+        value, sigma = summary_value(r.output, name)
+        file_value = K[(0, 1, 0, 1)[i], (0, 1, 2, 2)[i]]
+        assert value == pytest.approx(file_value, abs=1e-3)
+        assert sigma == pytest.approx(std[i], abs=1e-3)
+        assert abs(file_value - true) < 5 * std[i] + 0.05, name  # 5 sigma, plus rendering model error
+
+
+def test_run_json_records_every_image(default_run):
+    _, out = default_run
+    run = json.loads((out / "run.json").read_text())
+    assert run["pattern_size"] == [9, 6] and run["image_size"] == [640, 480]
+    assert [im["status"] for im in run["images"]] == ["used"] * 7
+    im = run["images"][0]
+    assert im["method"] == "subpixel-edge" and len(im["corners"]) == 54 and len(im["residuals_px"]) == 54
+    assert len(im["sigma_px"]) == 54 and im["view_rms_px"] > 0
+    assert run["calibration"]["rms_px"] > 0 and run["calibration"]["param_names"][:4] == ["fx", "fy", "cx", "cy"]
+    assert set(run["calibration"]["projection_uncertainty_px"]) == {"centre", "top-left", "top-right",
+                                                                     "bottom-left", "bottom-right"}
+    rows = [line.split() for line in (out / "corners.vnl").read_text().splitlines()[1:]]
+    assert len(rows) == 7 * 54 and rows[0][0] == "img00.png"
+    assert float(rows[0][1]) == pytest.approx(im["corners"][0][0], abs=1e-4)
+
+
+def test_run_options_override_the_config(photo_dir, tmp_path):
+    cfg = write_config(tmp_path, method="subpixel-edge")
+    r = invoke("run", "--images", photo_dir, "--config", cfg, "--out", tmp_path / "out", "--jobs", 2,
+               "--method", "opencv", "--backend", "mrcal", "--ros")
+    assert r.exit_code == 0, r.output
+    assert "LENSMODEL_OPENCV5 (mrcal backend)" in r.output
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert {im["method"] for im in run["images"]} == {"opencv"}
+    assert run["calibration"]["backend"] == "mrcal"
+    import mrcal
+
+    m = mrcal.cameramodel(str(tmp_path / "out" / "camera.cameramodel"))
+    assert m.intrinsics()[0] == "LENSMODEL_OPENCV5"
+    assert (tmp_path / "out" / "camera_info.yaml").is_file()
+
+
+def test_run_without_config_file(photo_dir, tmp_path):
+    r = invoke("run", "--images", photo_dir, "--pattern", "9x6", "--square-size", "25mm", "--method", "opencv",
+               "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "out" / "camera.yaml").is_file()
+
+
+def test_detect_writes_corner_files_only(photo_dir, tmp_path):
+    r = invoke("detect", "--images", photo_dir, "--pattern", "9x6", "--method", "opencv", "--out", tmp_path / "o",
+               "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert "board found in 7" in r.output
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["corners.vnl", "run.json"]
+    run = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert run["calibration"] is None and {im["status"] for im in run["images"]} == {"found"}
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_missing_folder(tmp_path):
+    cfg = write_config(tmp_path)
+    r = invoke("run", "--images", tmp_path / "nope", "--config", cfg, "--out", tmp_path / "out")
+    assert r.exit_code == 1
+    assert r.stderr == f"Error: {tmp_path / 'nope'}: no such folder\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_empty_folder(tmp_path):
+    cfg = write_config(tmp_path)
+    (tmp_path / "empty").mkdir()
+    r = invoke("run", "--images", tmp_path / "empty", "--config", cfg, "--out", tmp_path / "out")
+    assert r.exit_code == 1 and "empty: no images (jpg" in r.stderr
+
+
+def test_unreadable_files_are_skipped_with_a_warning(photo_dir, tmp_path):
+    photos = copy_photos(photo_dir, tmp_path)
+    (photos / "junk.png").write_text("not a png")
+    data = (photos / "img00.png").read_bytes()
+    (photos / "cut.png").write_bytes(data[: len(data) // 2])
+    cfg = write_config(tmp_path)
+    r = invoke("run", "--images", photos, "--config", cfg, "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert f"warning: {photos / 'junk.png'}: not an image or truncated (skipped)" in r.stderr
+    assert f"warning: {photos / 'cut.png'}: not an image or truncated (skipped)" in r.stderr
+    assert re.search(r"images: 9, used \d, rejected \d, no board 0, unreadable 2", r.output)
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    status = {im["file"]: im["status"] for im in run["images"]}
+    assert status.pop("junk.png") == "unreadable" and status.pop("cut.png") == "unreadable"
+    assert set(status.values()) <= {"used", "rejected"}
+
+
+def test_image_without_board_is_recorded(photo_dir, tmp_path):
+    photos = copy_photos(photo_dir, tmp_path)
+    cv2.imwrite(str(photos / "wall.png"), np.full((480, 640), 128, np.uint8))
+    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert "no board 1" in r.output
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    wall = next(im for im in run["images"] if im["file"] == "wall.png")
+    assert wall["status"] == "no board" and "board not found" in wall["reason"]
+    assert "wall.png - - -" in (tmp_path / "out" / "corners.vnl").read_text()
+
+
+def test_images_of_different_sizes(photo_dir, tmp_path):
+    photos = copy_photos(photo_dir, tmp_path)
+    img = cv2.imread(str(photos / "img01.png"), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(photos / "img01.png"), cv2.copyMakeBorder(img, 0, 1, 0, 1, cv2.BORDER_REPLICATE))
+    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 1
+    assert "images differ in size: most are 640x480, but img01.png (641x481)" in r.stderr
+    assert "images.size_mismatch: skip" in r.stderr
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    cfg = write_config(tmp_path, extra="images:\n  size_mismatch: skip\n", name="skip.yaml")
+    r = invoke("run", "--images", photos, "--config", cfg, "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert "size mismatch 1" in r.output
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    odd = next(im for im in run["images"] if im["file"] == "img01.png")
+    assert odd["status"] == "size mismatch" and odd["reason"] == "641x481, not 640x480 like the others"
+
+
+def test_too_few_views(photo_dir, tmp_path):
+    photos = copy_photos(photo_dir, tmp_path, n=2)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "camera.yaml").write_text("previous result")
+    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", out, "--jobs", 1)
+    assert r.exit_code == 1
+    assert "too few usable views to calibrate: 2 found, 3 needed (2 images: 2 found)" in r.stderr
+    assert (out / "camera.yaml").read_text() == "previous result"  # nothing half-written or replaced
+    assert [p.name for p in out.iterdir()] == ["camera.yaml"]
+
+
+def test_pattern_that_matches_no_image(photo_dir, tmp_path):
+    photos = copy_photos(photo_dir, tmp_path, n=3)
+    cfg = tmp_path / "wrong.yaml"
+    cfg.write_text("board:\n  pattern: [8, 6]\n  square_size: 25 mm\ndetector:\n  method: opencv\n")
+    r = invoke("run", "--images", photos, "--config", cfg, "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 1
+    assert f"Error: {cfg}: board.pattern: no image in {photos} shows a board of [8, 6] inner corners" in r.stderr
+    assert "check board.pattern" in r.stderr
+    assert "the board finder accepts [9, 6] in img00.png" in r.stderr
+
+
+def test_broken_yaml_names_the_line(tmp_path, photo_dir):
+    cfg = tmp_path / "broken.yaml"
+    cfg.write_text("board:\n  pattern: [9, 6\n  square_size: 25 mm\n")
+    r = invoke("run", "--images", photo_dir, "--config", cfg)
+    assert r.exit_code == 1 and re.match(rf"Error: {re.escape(str(cfg))}:3:\d+: invalid YAML", r.stderr)
+
+
+def test_invalid_key_names_the_key(tmp_path, photo_dir):
+    cfg = write_config(tmp_path, extra="  backend: ceres\n")
+    r = invoke("run", "--images", photo_dir, "--config", cfg)
+    assert r.exit_code == 1
+    assert r.stderr == f"Error: {cfg}:8: calibration.backend: expected one of opencv, mrcal; got 'ceres'\n"
+
+
+def test_missing_config_file(tmp_path, photo_dir):
+    r = invoke("run", "--images", photo_dir, "--config", tmp_path / "none.yaml")
+    assert r.exit_code == 1 and "none.yaml: no such config file" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "--bogus"], "No such option '--bogus'"),
+        (["run", "--images", "x", "--pattern", "9x6", "--square-size", "1mm", "--backend", "ceres"], "'ceres' is not one of"),
+        (["run", "--config", "x.yaml"], "Missing option '--images'"),
+        (["run", "--images", "x"], "give --config FILE, or --pattern COLSxROWS"),
+        (["run", "--images", "x", "--pattern", "9x6"], "give --square-size"),
+        (["run", "--images", "x", "--pattern", "9"], "Invalid value for '--pattern'"),
+        (["run", "--images", "x", "--pattern", "9x6", "--square-size", "30"], "with its unit (mm, cm, m, in), like '30 mm'; got '30'"),
+        (["run", "--images", "x", "--pattern", "9x6", "--square-size", "1mm", "--jobs", "0"], "Invalid value for '--jobs'"),
+        (["demo", "--views", "2"], "Invalid value for '--views'"),
+        (["calibrate"], "No such command 'calibrate'"),
+    ],
+)
+def test_usage_mistakes_exit_2(args, message):
+    r = invoke(*args)
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr
+    assert "Try 'calib" in r.stderr
+
+
+def test_ctrl_c_exits_130(monkeypatch, tmp_path, photo_dir):
+    import calib.pipeline
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calib.pipeline, "run_calibration", interrupted)
+    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path))
+    assert r.exit_code == 130 and "Interrupted" in r.stderr
+
+
+def test_interrupt_stops_the_workers(monkeypatch, tmp_path):
+    """A Ctrl-C while workers run terminates them and leaves nothing running."""
+    import calib.pipeline as pipeline
+
+    calls = []
+
+    def fake_as_completed(futures):
+        calls.append(len(futures))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline, "as_completed", fake_as_completed)
+    with pytest.raises(KeyboardInterrupt):
+        pipeline._parallel_map(pow, [(2, 3), (3, 2)], jobs=2, progress=False, desc="x", unit="x")
+    assert calls == [2]
+
+
+# --------------------------------------------------------------------------- demo
+
+
+def test_demo_prints_truth_next_to_the_recovered_values(tmp_path):
+    r = invoke("demo", "--views", 4, "--jobs", 2, "--method", "opencv", "--out", tmp_path / "demo")
+    assert r.exit_code == 0, r.output
+    assert re.search(r"^\s+true\s+recovered\s+1-sigma\s+error$", r.output, re.M)
+    m = re.search(r"^fx\s+([-0-9.]+)\s+([-0-9.]+)\s+([0-9.]+)\s+([-+0-9.]+)$", r.output, re.M)
+    assert m, r.output
+    true, got, sigma, err = map(float, m.groups())
+    assert true == pytest.approx(762.722, abs=1e-3)  # 1280 px across an 80 degree field of view
+    assert abs(got - true) < 5 * sigma + 0.1
+    assert "projection error over the image: RMS" in r.output
+    assert len(list((tmp_path / "demo" / "images").glob("view*.png"))) == 4
+    assert (tmp_path / "demo" / "camera.yaml").is_file()
