@@ -189,7 +189,7 @@ def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     shift = np.linalg.norm(refined - coarse, axis=1)
     checks = [
         (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
-        (~(shift <= 0.5 * radius), "junction fit moved more than half the window"),
+        (~(shift <= radius), "junction fit moved out of the window"),
         (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
         (~(junction.contrast >= 4.0 * junction.residual_rms), "contrast below 4x the residual"),
         (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
@@ -252,7 +252,7 @@ def refine_corners(
     edges = refine_by_edges(gray, corners, radius, PAPER if method == "paper" else IMPROVED)
     edge_ok = np.isfinite(edges.corners).all(axis=1)
     moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
-    edge_ok &= moved <= 0.5 * radius
+    edge_ok &= moved <= radius
 
     if method == "paper":
         refined = np.where(edge_ok[:, None], edges.corners, np.nan)

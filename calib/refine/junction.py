@@ -118,6 +118,8 @@ def select_junction_pixels(
     band_sigmas: float = 3.5,
     band_min: float = 2.0,
     plateau_extent: float = 1.5,
+    linear: NDArray | None = None,
+    outlier_sigmas: float = 4.0,
 ) -> _Samples:
     """Pixels of each corner's disc that lie near one of its two edges.
 
@@ -146,6 +148,12 @@ def select_junction_pixels(
         next parallel grid line, which is at least ``2 radius sin(angle)``
         away (2 radius being the distance to the nearest grid neighbour),
         less the band.
+    linear : (N, 6) ndarray, optional
+        Grey-level parameters of a previous fit.  Without them the plateau
+        stays within the disc; with them it extends to `plateau_extent`, but
+        keeps only pixels within `outlier_sigmas` robust standard deviations
+        of the model: where an outer square of the board is cut short, or
+        something covers a square, its pixels do not follow the pattern.
     """
     h, w = gray.shape
     n = len(centre)
@@ -169,13 +177,23 @@ def select_junction_pixels(
     use = disc & near
     spacing = 2.0 * radius[:, None] * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
     in_squares = (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
-    plateau = inside & ~near & in_squares & (r2 <= (plateau_extent * radius[:, None]) ** 2)
+    extent = 1.0 if linear is None else plateau_extent
+    plateau = inside & ~near & in_squares & (r2 <= (extent * radius[:, None]) ** 2)
     r = radius[:, None]
     ux_all, uy_all = dx / r, dy / r
     sign = np.sign(s1) * np.sign(s2)
     basis = np.stack([np.ones_like(ux_all), ux_all, uy_all, sign, sign * ux_all, sign * uy_all], axis=-1)
+    v_all = gray[np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)].astype(np.float64)
+    if linear is not None:
+        resid = np.abs(np.matmul(basis, linear[..., None])[..., 0] - v_all)
+        # Robust scale: median absolute residual of the candidate plateau.
+        count = plateau.sum(axis=1)
+        ranked = np.sort(np.where(plateau, resid, np.inf), axis=1)
+        med = np.take_along_axis(ranked, np.maximum(count - 1, 0)[:, None] // 2, axis=1)
+        scale = np.where(count[:, None] > 0, 1.4826 * med, np.inf)
+        plateau &= resid <= outlier_sigmas * np.maximum(scale, 0.5)
     basis *= plateau[..., None]
-    v_all = gray[np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)].astype(np.float64) * plateau
+    v_all *= plateau
     hp = np.matmul(basis.transpose(0, 2, 1), basis)
     bp = np.matmul(basis.transpose(0, 2, 1), v_all[..., None])[..., 0]
     vvp = np.einsum("np,np->n", v_all, v_all)
@@ -344,7 +362,9 @@ def fit_junctions(
         params[:] = start
     converged = np.zeros(n, dtype=bool)
     for i_pass in range(n_passes):
-        s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius)
+        linear = None if (i_pass == 0 and start is None) else params[:, 5:]
+        s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius,
+                                   linear=linear)
         if i_pass == 0 and start is None:
             params = _linear_start(params, kappa, s)
         params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
@@ -387,7 +407,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than
-    `step_tol` pixels (a fiftieth of the position uncertainty of a typical
+    `step_tol` pixels or lowers the cost by less than a relative 1e-9 (a fiftieth of the position uncertainty of a typical
     corner, see :mod:`calib.crlb`), or when damping has grown so large that
     no step lowers the cost (it sits at a minimum to numerical precision).
     The blur is kept within ``exp(log_sigma_bounds)`` pixels: below 0.25 px
@@ -398,6 +418,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     params = params.copy()
     lam = np.full(n, 1e-3)
     converged = np.zeros(n, dtype=bool)
+    last_move = np.full(n, np.inf)
     eye = np.eye(N_PARAMS)
     model, jac = _model(params, kappa, s, True)
     res = (model - s.v) * s.w
@@ -423,6 +444,12 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         diag = np.einsum("nii->ni", h)
         damped = h + lam[active, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
         step = -np.linalg.solve(damped, g[..., None])[..., 0]
+        # Trust region: at most 1 px of corner motion and 0.1 rad of edge
+        # rotation per iteration, so that a fit that is not an X-junction
+        # wanders off slowly (and is then rejected) instead of jumping.
+        shrink = np.minimum(1.0, np.minimum(1.0 / np.maximum(np.hypot(step[:, 0], step[:, 1]), 1e-12),
+                                            0.1 / np.maximum(np.abs(step[:, 2:4]).max(axis=1), 1e-12)))
+        step *= shrink[:, None]
         trial = params[active] + step
         trial[:, 4] = np.clip(trial[:, 4], *log_sigma_bounds)
         m_trial, j_trial = _model(trial, ka, sa, True)
@@ -430,13 +457,15 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         c_trial = (np.einsum("np,np->n", r_trial, r_trial) + _plateau_terms(trial, sa)[0]
                    + np.einsum("ni,ni,ni->n", prior[active], trial, trial))
         better = c_trial <= cost[active]
+        tiny_gain = better & (cost[active] - c_trial <= 1e-9 * cost[active])
         acc = active[better]
         params[acc] = trial[better]
         cost[acc] = c_trial[better]
+        last_move[acc] = np.hypot(step[better, 0], step[better, 1])
         res_a = np.where(better[:, None], r_trial, res_a)
         jac_a = np.where(better[:, None, None], j_trial, jac_a)
         lam[active] = np.where(better, np.maximum(lam[active] * 0.2, 1e-7), lam[active] * 10.0)
-        done = (better & (np.hypot(step[:, 0], step[:, 1]) < step_tol)) | (lam[active] > 1e5)
+        done = (better & (np.hypot(step[:, 0], step[:, 1]) < step_tol)) | tiny_gain | (lam[active] > 1e5)
         converged[active[done]] = True
         keep = ~done
         if not keep.all():
@@ -446,6 +475,9 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
             sa, ka, res_a, jac_a = _subset(sa, keep), ka[keep], res_a[keep], jac_a[keep]
     res[active] = res_a
     jac[active] = jac_a
+    # Still creeping at the end (a flat valley, typically the blur of a very
+    # sharp image): converged if the last steps were below 10 x step_tol.
+    converged |= last_move < 10 * step_tol
     h = np.matmul(jac.transpose(0, 2, 1), jac)
     free = 1.0 - s.fixed
     h[:, 5:, 5:] += s.hp * free[:, 5:, None] * free[:, None, 5:]
