@@ -277,7 +277,7 @@ def refine_corners(
             radius = np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12)))
             radius = np.maximum(radius, 3.0)
         junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                                 kappa=kappa, n_passes=1, start=junction.params)
+                                 kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
         refined = junction.corners.copy()
         cov = junction.covariance
         residual = junction.residual_rms

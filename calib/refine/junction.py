@@ -119,6 +119,7 @@ def select_junction_pixels(
     band_min: float = 2.0,
     plateau_extent: float = 1.5,
     linear: NDArray | None = None,
+    noise: NDArray | None = None,
     outlier_sigmas: float = 4.0,
 ) -> _Samples:
     """Pixels of each corner's disc that lie near one of its two edges.
@@ -151,65 +152,85 @@ def select_junction_pixels(
     linear : (N, 6) ndarray, optional
         Grey-level parameters of a previous fit.  Without them the plateau
         stays within the disc; with them it extends to `plateau_extent`, but
-        keeps only pixels within `outlier_sigmas` robust standard deviations
-        of the model: where an outer square of the board is cut short, or
+        keeps only pixels within `outlier_sigmas` noise levels of the
+        model: where an outer square of the board is cut short, or
         something covers a square, its pixels do not follow the pattern.
+    noise : (N,) ndarray, optional
+        Residual RMS of that previous fit, grey levels (the noise level).
     """
     h, w = gray.shape
     n = len(centre)
-    half = int(np.ceil(plateau_extent * radius.max())) + 1 if n else 1
-    off = np.arange(-half, half + 1)
-    x0 = np.rint(centre[:, 0]).astype(np.intp)
-    y0 = np.rint(centre[:, 1]).astype(np.intp)
-    xs = (x0[:, None, None] + off[None, None, :]) + 0 * off[None, :, None]
-    ys = (y0[:, None, None] + off[None, :, None]) + 0 * off[None, None, :]
-    xs = xs.reshape(n, -1)
-    ys = ys.reshape(n, -1)
-    dx = xs - centre[:, 0:1]
-    dy = ys - centre[:, 1:2]
-    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
-    s1 = -np.sin(theta[:, 0:1]) * dx + np.cos(theta[:, 0:1]) * dy
-    s2 = -np.sin(theta[:, 1:2]) * dx + np.cos(theta[:, 1:2]) * dy
-    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    r2 = dx * dx + dy * dy
-    disc = (r2 <= radius[:, None] ** 2) & inside
-    near = (np.abs(s1) <= band) | (np.abs(s2) <= band)
-    use = disc & near
-    spacing = 2.0 * radius[:, None] * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
-    in_squares = (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
-    extent = 1.0 if linear is None else plateau_extent
-    plateau = inside & ~near & in_squares & (r2 <= (extent * radius[:, None]) ** 2)
     r = radius[:, None]
-    ux_all, uy_all = dx / r, dy / r
+    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    n1 = np.stack([-np.sin(theta[:, 0]), np.cos(theta[:, 0])], axis=1)
+    n2 = np.stack([-np.sin(theta[:, 1]), np.cos(theta[:, 1])], axis=1)
+
+    def grid(half, stride):
+        off = np.arange(-half, half + 1, stride)
+        x0 = np.rint(centre[:, 0]).astype(np.intp)
+        y0 = np.rint(centre[:, 1]).astype(np.intp)
+        xs = np.broadcast_to(x0[:, None, None] + off[None, None, :], (n, len(off), len(off))).reshape(n, -1)
+        ys = np.broadcast_to(y0[:, None, None] + off[None, :, None], (n, len(off), len(off))).reshape(n, -1)
+        dx, dy = xs - centre[:, 0:1], ys - centre[:, 1:2]
+        s1 = n1[:, 0:1] * dx + n1[:, 1:2] * dy
+        s2 = n2[:, 0:1] * dx + n2[:, 1:2] * dy
+        inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+        near = (np.abs(s1) <= band) | (np.abs(s2) <= band)
+        return xs, ys, dx, dy, s1, s2, inside, near
+
+    # Band: every pixel of the disc near an edge.
+    half = int(np.ceil(radius.max())) + 1 if n else 1
+    xs, ys, dx, dy, _, _, inside, near = grid(half, 1)
+    use = inside & near & (dx * dx + dy * dy <= r**2)
+
+    # Plateau: inside the four squares that meet at the corner.
+    extent = 1.0 if linear is None else plateau_extent
+    half_p = int(np.ceil(extent * radius.max())) + 1 if n else 1
+    px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, 1)
+    spacing = 2.0 * r * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
+    plateau = (
+        p_inside & ~p_near & (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
+        & (pdx * pdx + pdy * pdy <= (extent * r) ** 2)
+    )
+    ux, uy = pdx / r, pdy / r
     sign = np.sign(s1) * np.sign(s2)
-    basis = np.stack([np.ones_like(ux_all), ux_all, uy_all, sign, sign * ux_all, sign * uy_all], axis=-1)
-    v_all = gray[np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)].astype(np.float64)
+    pv = gray[np.clip(py, 0, h - 1), np.clip(px, 0, w - 1)].astype(np.float64)
     if linear is not None:
-        resid = np.abs(np.matmul(basis, linear[..., None])[..., 0] - v_all)
-        # Robust scale: median absolute residual of the candidate plateau.
-        count = plateau.sum(axis=1)
-        ranked = np.sort(np.where(plateau, resid, np.inf), axis=1)
-        med = np.take_along_axis(ranked, np.maximum(count - 1, 0)[:, None] // 2, axis=1)
-        scale = np.where(count[:, None] > 0, 1.4826 * med, np.inf)
+        level = linear[:, 0:1] + linear[:, 1:2] * ux + linear[:, 2:3] * uy
+        gain = linear[:, 3:4] + linear[:, 4:5] * ux + linear[:, 5:6] * uy
+        resid = np.abs(level + sign * gain - pv)
+        scale = np.full((n, 1), np.inf) if noise is None else np.asarray(noise, dtype=np.float64)[:, None]
         plateau &= resid <= outlier_sigmas * np.maximum(scale, 0.5)
-    basis *= plateau[..., None]
-    v_all *= plateau
-    hp = np.matmul(basis.transpose(0, 2, 1), basis)
-    bp = np.matmul(basis.transpose(0, 2, 1), v_all[..., None])[..., 0]
-    vvp = np.einsum("np,np->n", v_all, v_all)
-    # Compact: move used pixels to the front of each row, drop unused columns.
+    m = plateau.astype(np.float64)
+    ms = m * sign
+    mons = (np.ones_like(ux), ux, uy, ux * ux, ux * uy, uy * uy)
+    sum_m = np.stack([np.einsum("np,np->n", mo, m) for mo in mons], axis=1)  # sums of 1, ux, uy, ux2, uxuy, uy2
+    sum_s = np.stack([np.einsum("np,np->n", mo, ms) for mo in mons], axis=1)  # the same times the sign
+    # basis (1, ux, uy, S, S ux, S uy); with S^2 = 1 its products are these sums.
+    pos = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 1): 3, (1, 2): 4, (2, 2): 5}
+    hp = np.empty((n, 6, 6))
+    for i in range(3):
+        for j in range(3):
+            k = pos[min(i, j), max(i, j)]
+            hp[:, i, j] = hp[:, i + 3, j + 3] = sum_m[:, k]
+            hp[:, i, j + 3] = hp[:, i + 3, j] = sum_s[:, k]
+    mv, msv = m * pv, ms * pv
+    bp = np.stack([np.einsum("np,np->n", mo, mv) for mo in mons[:3]]
+                  + [np.einsum("np,np->n", mo, msv) for mo in mons[:3]], axis=1)
+    vvp = np.einsum("np,np->n", mv, pv)
+
+    # Compact the band: used pixels to the front of each row, drop the rest.
     count = use.sum(axis=1)
     p = int(count.max()) if n else 0
     order = np.argsort(~use, axis=1, kind="stable")[:, :p]
     take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
     xs, ys, use = take(xs), take(ys), take(use)
-    xs_c = np.clip(xs, 0, w - 1)
-    ys_c = np.clip(ys, 0, h - 1)
-    v = gray[ys_c, xs_c].astype(np.float64)
+    v = gray[np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)].astype(np.float64)
+    n_plateau = m.sum(axis=1)
     return _Samples(
         xs.astype(np.float64), ys.astype(np.float64), v, use.astype(np.float64),
         (xs - centre[:, 0:1]) / r, (ys - centre[:, 1:2]) / r,
-        hp, bp, vvp, plateau.sum(axis=1).astype(np.float64), _fixed_parameters(use.sum(axis=1), plateau.sum(axis=1)),
+        hp, bp, vvp, n_plateau, _fixed_parameters(count, n_plateau),
     )
 
 
@@ -325,6 +346,7 @@ def fit_junctions(
     n_passes: int = 2,
     max_iter: int = 20,
     start: NDArray | None = None,
+    noise: NDArray | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -351,6 +373,8 @@ def fit_junctions(
     start : (N, 11) ndarray, optional
         All parameters of a previous fit to start from (its grey-level
         parameters then need no linear start).
+    noise : (N,) ndarray, optional
+        Residual RMS of that previous fit, grey levels.
     """
     n = len(seed_corners)
     kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
@@ -364,10 +388,11 @@ def fit_junctions(
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, 5:]
         s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius,
-                                   linear=linear)
+                                   linear=linear, noise=noise)
         if i_pass == 0 and start is None:
             params = _linear_start(params, kappa, s)
         params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
+        noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
     n_used = s.w.sum(axis=1) + s.n_plateau
     dof = np.maximum(n_used - N_PARAMS, 1.0)
     resid_var = cost / dof
