@@ -165,6 +165,9 @@ def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
     return cov
 
 
+_SEED_RADIUS = 16.0
+"""Largest radius of the edge stage when it seeds the junction fit, pixels."""
+
 _MAX_SAGITTA = 2.0
 """Largest plausible sag of an edge over the window radius, pixels
 (``|kappa| R^2``); a larger curvature comes from a bad neighbour and is
@@ -249,7 +252,12 @@ def refine_corners(
     h, w = gray.shape
     outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
 
-    edges = refine_by_edges(gray, corners, radius, PAPER if method == "paper" else IMPROVED)
+    if method == "paper":
+        edges = refine_by_edges(gray, corners, radius, PAPER)
+    else:
+        # The edge stage only seeds the junction fit: a radius of 16 px gives
+        # seeds to a few hundredths of a pixel at a fraction of the cost.
+        edges = refine_by_edges(gray, corners, np.minimum(radius, _SEED_RADIUS), IMPROVED)
     edge_ok = np.isfinite(edges.corners).all(axis=1)
     moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
     edge_ok &= moved <= radius

@@ -183,10 +183,14 @@ def select_junction_pixels(
     xs, ys, dx, dy, _, _, inside, near = grid(half, 1)
     use = inside & near & (dx * dx + dy * dy <= r**2)
 
-    # Plateau: inside the four squares that meet at the corner.
+    # Plateau: inside the four squares that meet at the corner, on a grid of
+    # stride ~R/12 (they only pin the six grey-level parameters, for which
+    # a few hundred pixels per quadrant are plenty; full resolution in
+    # windows up to 12 px).
     extent = 1.0 if linear is None else plateau_extent
     half_p = int(np.ceil(extent * radius.max())) + 1 if n else 1
-    px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, 1)
+    stride = max(1, int(radius.max() // 12)) if n else 1
+    px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
     spacing = 2.0 * r * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
     plateau = (
         p_inside & ~p_near & (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
