@@ -126,7 +126,7 @@ def test_real_photos_found_with_opencv_order(data_dir):
             "southeastleo-stereo-752x480": (11, 8)}
     n_checked = 0
     for name, pattern in sets.items():
-        for path in sorted((data_dir / name).rglob("*.jpg"))[::3]:
+        for path in sorted((data_dir / name).rglob("*.jpg")):
             gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             ok_cv, ref = cv2.findChessboardCorners(gray, pattern)
             found, corners = calib.findChessboardCorners(gray, pattern)
@@ -142,4 +142,4 @@ def test_real_photos_found_with_opencv_order(data_dir):
                 square = 2.0 * np.median(diag.radius)
                 assert np.abs(corners - ref).max() < square / 3, path.name
                 assert list(diag.status).count("ok") >= len(ref) - 3, path.name
-    assert n_checked >= 10
+    assert n_checked >= 80
