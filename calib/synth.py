@@ -579,6 +579,7 @@ def pose_looking_at(
     tilt_axis_deg: float = 0.0,
     roll_deg: float = 0.0,
     shift_px: tuple[float, float] = (0.0, 0.0),
+    face_camera: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Pose that puts the board's centre on a chosen pixel's ray.
 
@@ -590,34 +591,40 @@ def pose_looking_at(
         Distance from the camera centre to the board centre (the centre of
         the squares), board units; > 0.
     tilt_deg : float
-        Angle between the board normal and the line of sight to its centre,
-        degrees: the board is rotated by this angle about an axis in its
-        plane through its centre.
+        Angle between the board normal and the optical axis (or, with
+        `face_camera`, the line of sight to the board centre), degrees: the
+        board is rotated by this angle about an axis in its plane through
+        its centre.
     tilt_axis_deg : float
         Direction of that axis in the board plane, degrees from the board's
         x axis (0: tilt about the board's x axis, top edge away from the
         camera for positive tilt; 90: about its y axis).
     roll_deg : float
-        In-plane rotation of the board about the line of sight, degrees,
-        positive clockwise in the image (x right, y down).
+        In-plane rotation of the board about the optical axis (or the line
+        of sight), degrees, positive clockwise in the image (x right, y down).
     shift_px : (float, float)
         Pixel offset of the board centre's image from the principal point;
         the exact (distorted) ray through ``(cx, cy) + shift_px`` is used.
+    face_camera : bool
+        Tilt and roll relative to the line of sight instead of the optical
+        axis, so an off-centre board is seen as obliquely as a centred one
+        (an off-centre board with ``face_camera=False`` is seen at up to
+        tilt + field angle).
 
     Returns
     -------
     rvec, tvec : (3,) float64 ndarray
         ``rt_cam_board``: ``p_cam = R(rvec) p_board + tvec``.  With all
-        angles 0 the board faces the camera (its normal along the line of
-        sight) with its x axis towards the image's right and its y axis
-        down; with ``shift_px = (0, 0)`` too, its axes are the camera's.
+        angles 0 the board's axes are the camera's (x right, y down, normal
+        along the optical axis); with `face_camera` its normal is along the
+        line of sight instead.
 
     Notes
     -----
     ``R = R_face @ R_roll @ R_tilt``: ``R_tilt`` rotates by ``-tilt`` about
     ``(cos a, sin a, 0)``, ``R_roll`` by ``roll`` about z, and ``R_face``
-    is the smallest rotation taking the optical axis to the line of sight,
-    so an off-centre board is seen at the same obliquity as a centred one.
+    is the identity, or with `face_camera` the smallest rotation taking the
+    optical axis to the line of sight.
 
     Examples
     --------
@@ -640,7 +647,7 @@ def pose_looking_at(
     ray = np.array([xy[0], xy[1], 1.0]) / math.hypot(xy[0], xy[1], 1.0)
     axis = np.cross([0.0, 0.0, 1.0], ray)
     angle = math.atan2(float(np.linalg.norm(axis)), float(ray[2]))
-    R_face = _rotation_about(axis, angle) if angle > 0 else np.eye(3)
+    R_face = _rotation_about(axis, angle) if face_camera and angle > 0 else np.eye(3)
     R = R_face @ R_roll @ R_tilt
     p_centre = distance * ray
     tvec = p_centre - R @ board.centre
@@ -1657,7 +1664,7 @@ def render_calibration_set(
             reach = (1.0 - fill) * (1.0 - attempt / _MAX_ATTEMPTS)  # drift towards the centre on retries
             shift = anchor * np.array([0.5 * w, 0.5 * h]) * reach + rng.normal(0.0, 0.02, 2) * [w, h]
             rvec, tvec = pose_looking_at(board, camera, distance=distance, tilt_deg=tilt, tilt_axis_deg=axis,
-                                         roll_deg=roll, shift_px=tuple(shift))
+                                         roll_deg=roll, shift_px=tuple(shift), face_camera=True)
             if board_in_view(board, camera, rvec, tvec, clearance_px=clearance) and _squares_regular(
                 board, camera, rvec, tvec
             ):

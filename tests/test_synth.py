@@ -215,18 +215,20 @@ def test_inverse_map_round_trips_under_strong_distortion(n_coeffs):
     assert np.abs(q_ray.reshape(-1, 2) - q).max() < 1e-6  # px
 
 
-def test_pose_looking_at_places_and_tilts_the_board():
+@pytest.mark.parametrize("face_camera", [False, True])
+def test_pose_looking_at_places_and_tilts_the_board(face_camera):
     camera = Camera.from_fov((640, 480), 60.0, dist=(-0.2, 0.05, 0, 0), fx_over_fy=1.01, principal_offset=(3, -2))
     board = Board((9, 6), 25.0)
     rvec, tvec = pose_looking_at(board, camera, distance=600.0, tilt_deg=40.0, tilt_axis_deg=90.0,
-                                 shift_px=(50.0, -30.0))
+                                 shift_px=(150.0, -90.0), face_camera=face_camera)
     centre = project_points(board.centre[None], camera, rvec, tvec)[0]
-    np.testing.assert_allclose(centre, camera.K[:2, 2] + [50.0, -30.0], atol=1e-9)
+    np.testing.assert_allclose(centre, camera.K[:2, 2] + [150.0, -90.0], atol=1e-9)
     R = cv2.Rodrigues(rvec)[0]
     p_centre = R @ board.centre + tvec
     assert np.linalg.norm(p_centre) == pytest.approx(600.0, rel=1e-12)
-    cos_tilt = abs(R[:, 2] @ p_centre) / np.linalg.norm(p_centre)  # normal vs line of sight
-    assert math.degrees(math.acos(cos_tilt)) == pytest.approx(40.0, abs=1e-9)
+    reference = p_centre / np.linalg.norm(p_centre) if face_camera else np.array([0.0, 0.0, 1.0])
+    assert math.degrees(math.acos(abs(R[:, 2] @ reference))) == pytest.approx(40.0, abs=1e-9)
+    assert R[0, 0] > 0.7 and R[1, 1] > 0.7  # board x still to the right, y down: no swap, no flip
 
 
 # --- discretisation ----------------------------------------------------------------------------
