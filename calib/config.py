@@ -261,15 +261,19 @@ class Config:
 class _Where:
     """Turns a key path into a ``file:line: key.path`` message prefix."""
 
-    def __init__(self, source: str | None, lines: Mapping[str, int], origins: Mapping[str, str]):
+    def __init__(self, source: str | None, lines: Mapping[str, int], origins: Mapping[str, str],
+                 context: str = ""):
         self.source = source
         self.lines = lines
         self.origins = origins
+        self.context = context  # the overrides in effect, for errors they may have caused
 
     def error(self, path: str, message: str) -> ConfigError:
         origin = self.origins.get(path)
         if origin is not None:
             return ConfigError(f"{origin}: {path}: {message}")
+        if self.context:
+            message = f"{message} ({self.context})"
         prefix = ""
         if self.source is not None:
             line = self.lines.get(path)
@@ -635,10 +639,15 @@ def parse_config(
     if not isinstance(raw, Mapping):
         raise where.error("(top level)", f"expected a mapping with keys board, images, detector, calibration, output; got {raw!r}")
     raw = _deepcopy(raw)
+    applied = []
     for dotted, value in (overrides or {}).items():
         if value is not None:
             _set_dotted(raw, dotted, value)
             origins.setdefault(dotted, "command line")
+            shown = " ".join(map(str, value)) if isinstance(value, (list, tuple)) else value
+            applied.append(f"{origins[dotted]} {shown}" if origins[dotted].startswith("--") else f"{dotted}={shown}")
+    if applied:
+        where = _Where(source, dict(lines or {}), origins, "with " + ", ".join(applied))
     for key in raw:
         if key not in ("board", "images", "detector", "calibration", "output"):
             raise where.error(str(key), "unknown key; expected one of board, images, detector, calibration, output")

@@ -362,8 +362,11 @@ class RunResult:
             lines.append(f"RMS reprojection error: {c.rms_px:.3f} px ({n_out} outlier corners)")
             for name in ("fx", "fy", "cx", "cy"):
                 std = c.std_of(name)
-                std_text = f"{std:.3f}" if std > 0 else "fixed"
-                lines.append(f"  {name} = {c.value_of(name):10.3f} +- {std_text} px")
+                if std > 0:
+                    lines.append(f"  {name} = {c.value_of(name):10.3f} +- {std:.3f} px")
+                else:
+                    held = "the splined model's core, held fixed" if c.K is None else "held fixed"
+                    lines.append(f"  {name} = {c.value_of(name):10.3f} px ({held})")
             if c.projection_uncertainty_px:
                 u = c.projection_uncertainty_px
                 lines.append(
@@ -735,7 +738,7 @@ def _build_report(out_dir: Path) -> str:
     try:
         from calib.report import build_report
     except ImportError as exc:
-        return f"the report module is not available ({exc})"
+        return f"calib.report is not installed ({exc})"
     try:
         build_report(out_dir)
     except KeyboardInterrupt:
@@ -773,7 +776,8 @@ class DemoResult:
     def summary(self) -> str:
         lines = [self.run.summary(), "", f"{'':4s}{'true':>12s}{'recovered':>12s}{'1-sigma':>10s}{'error':>10s}"]
         for name, true, got, std in self.comparison:
-            lines.append(f"{name:4s}{true:12.4f}{got:12.4f}{std:10.4f}{got - true:+10.4f}")
+            d = 4 if name in ("fx", "fy", "cx", "cy") else 6  # px, or unitless coefficients
+            lines.append(f"{name:4s}{true:12.{d}f}{got:12.{d}f}{std:10.{d}f}{got - true:+10.{d}f}")
         p = self.projection_error_px
         lines.append(f"projection error over the image: RMS {p['rms']:.4f} px, max {p['max']:.4f} px")
         return "\n".join(lines)

@@ -178,6 +178,14 @@ def test_overrides_win_and_are_named_in_errors():
                      override_origins={"detector.method": "--method"})
 
 
+def test_error_caused_by_an_override_names_it(tmp_path):
+    p = tmp_path / "board.yaml"
+    p.write_text("board:\n  pattern: [9, 6]\n  square_size: 30 mm\ncalibration:\n  fix: [k3]\n")
+    with pytest.raises(ConfigError, match=rf"^{p}:5: calibration\.fix: only the opencv backend can fix "
+                                          r"parameters; got \['k3'\] \(with --backend mrcal\)$"):
+        load_config(p, overrides={"calibration.backend": "mrcal"}, override_origins={"calibration.backend": "--backend"})
+
+
 def write(tmp_path, text, name="board.yaml"):
     p = tmp_path / name
     p.write_text(text)
