@@ -143,3 +143,15 @@ def test_real_photos_found_with_opencv_order(data_dir):
                 assert np.abs(corners - ref).max() < square / 3, path.name
                 assert list(diag.status).count("ok") >= len(ref) - 3, path.name
     assert n_checked >= 80
+
+
+def test_diagnostics_expose_edge_points_and_lines(frontal):
+    """Each corner's edge points lie on its fitted edge lines (sub-pixel)."""
+    _, coarse = cv2.findChessboardCorners(frontal.image, PATTERN)
+    result = calib.refine_corners(frontal.image, coarse, pattern_size=PATTERN)
+    points, edge = result.edge_points(20)
+    normal, rho = result.edge_lines(20)
+    assert len(points) >= 20 and set(edge) == {0, 1}
+    dist = np.abs(np.einsum("mi,mi->m", points, normal[edge]) - rho[edge])
+    assert np.median(dist) < 0.05  # px
+    assert result.residual_rms[20] == pytest.approx(frontal.noise_sigma, rel=0.25)  # grey levels

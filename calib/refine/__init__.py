@@ -87,6 +87,31 @@ class RefineResult:
     edges: EdgeResult
     junction: JunctionFit | None = None
 
+    def edge_points(self, i_corner: int) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+        """Sub-pixel edge points of one corner and the edge (0 or 1) of each.
+
+        Returns
+        -------
+        points : (M, 2) float64 ndarray
+            (x, y) pixels, as used by the line fits (points that the robust
+            fit rejected included; see ``edges.point_weight``).
+        edge : (M,) int ndarray
+        """
+        sel = self.edges.point_corner == i_corner
+        return self.edges.points[sel], self.edges.point_edge[sel]
+
+    def edge_lines(self, i_corner: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The two edge lines of one corner from the edge stage, ``normal . q = rho``.
+
+        Returns
+        -------
+        normal : (2, 2) float64 ndarray
+            Unit normals (x, y) of edge 0 and edge 1.
+        rho : (2,) float64 ndarray
+            Offsets, pixels.
+        """
+        return self.edges.edge_normal[i_corner], self.edges.edge_rho[i_corner]
+
 
 def _check_corners(corners) -> NDArray[np.float64]:
     arr = np.asarray(corners)
