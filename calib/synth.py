@@ -752,7 +752,7 @@ class _Scene:
 
     @staticmethod
     def nearest(lines, x):
-        """Index of the nearest line value to each x, and that of the next one on the other side."""
+        """Index of the line value nearest to each x (lines sorted)."""
         i = np.clip(np.searchsorted(lines, x), 1, len(lines) - 1)
         lo, hi = i - 1, i
         with np.errstate(invalid="ignore"):
@@ -770,6 +770,7 @@ def _bvn_cdf(h, k, rho):
     """Standard bivariate normal CDF P(X < h, Y < k), corr(X, Y) = rho, via Owen's T."""
     h = np.where(h == 0.0, 1e-15, h)
     k = np.where(k == 0.0, 1e-15, k)
+    rho = np.clip(rho, -1.0 + 1e-12, 1.0 - 1e-12)  # parallel edges only in degenerate views
     s = np.sqrt(1.0 - rho * rho)
     a_h = (k - rho * h) / (h * s)
     a_k = (h - rho * k) / (k * s)
@@ -1528,8 +1529,8 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
             640x480, hfov 60 deg, mild barrel (k1 = -0.05), squares ~44 px,
             tilt 8 deg; blur 1 px, noise 2 levels, levels 30 / 220.
         ``"tilted"``
-            1280x960, squares ~60 px at the centre, tilted 62 deg (about an
-            axis 80 deg from the board's x axis).
+            1280x960, tilted 62 deg about an axis 80 deg from the board's x
+            axis: squares ~60 px along it, ~28 px across.
         ``"blur2"``
             as frontal with blur sigma 2 px.
         ``"noisy"``
@@ -1544,7 +1545,7 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
         ``"small"``
             squares ~12 px, off-centre.
         ``"5mp"``
-            2592x1944, squares ~200 px, tilt 25 deg, mild distortion.
+            2592x1944, squares ~160 px, tilt 25 deg, k1 = -0.12, k2 = 0.05.
 
         All use a (9, 6) board of 25 mm squares with a one-square margin,
         ``fx / fy = 1.01`` and a principal point (+3.7, -2.6) px from the
