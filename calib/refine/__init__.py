@@ -190,7 +190,7 @@ def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
     return cov
 
 
-_SEED_RADIUS = 16.0
+_SEED_RADIUS = 10.0
 """Largest radius of the edge stage when it seeds the junction fit, pixels."""
 
 _MAX_SAGITTA = 2.0
@@ -280,7 +280,7 @@ def refine_corners(
     if method == "paper":
         edges = refine_by_edges(gray, corners, radius, PAPER)
     else:
-        # The edge stage only seeds the junction fit: a radius of 16 px gives
+        # The edge stage only seeds the junction fit: a radius of 10 px gives
         # seeds to a few hundredths of a pixel at a fraction of the cost.
         edges = refine_by_edges(gray, corners, np.minimum(radius, _SEED_RADIUS), IMPROVED)
     edge_ok = np.isfinite(edges.corners).all(axis=1)

@@ -115,8 +115,8 @@ def select_junction_pixels(
     sigma: NDArray,
     radius: NDArray,
     *,
-    band_sigmas: float = 3.5,
-    band_min: float = 2.0,
+    band_sigmas: float = 2.5,
+    band_min: float = 1.5,
     plateau_extent: float = 1.5,
     linear: NDArray | None = None,
     noise: NDArray | None = None,
@@ -141,7 +141,7 @@ def select_junction_pixels(
         ``max(band_min, band_sigmas * sigma) + 1`` pixels: farther pixels
         carry almost no information on the corner position (the Fisher
         information density falls like ``exp(-s^2 / sigma^2)``, below 0.2 %
-        of its peak at 2.5 sigma; 3.5 sigma keeps the grey levels well determined).
+        of its peak at 2.5 sigma; the plateau pins the grey levels).
     plateau_extent : float
         Plateau pixels (farther than the band from both edges) are taken
         within ``plateau_extent * radius`` of the corner, and only inside
@@ -189,7 +189,7 @@ def select_junction_pixels(
     # windows up to 12 px).
     extent = 1.0 if linear is None else plateau_extent
     half_p = int(np.ceil(extent * radius.max())) + 1 if n else 1
-    stride = max(1, int(radius.max() // 12)) if n else 1
+    stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR)) if n else 1
     px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
     spacing = 2.0 * r * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
     plateau = (
@@ -237,6 +237,9 @@ def select_junction_pixels(
         hp, bp, vvp, n_plateau, _fixed_parameters(count, n_plateau),
     )
 
+
+PLATEAU_STRIDE_DIVISOR = 12
+"""Plateau pixels are taken on a grid of stride ``R // 12`` (1 below 24 px)."""
 
 _GRADIENT_PARAMS = [6, 7, 9, 10]
 
