@@ -151,8 +151,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     try:
         det = detect_corners(image, pattern_size, method=detector.method, coarse=detector.coarse,
                              flags=detector.flags, half_window=detector.half_window)
-    except (ValueError, TypeError, ArithmeticError, RuntimeError, ImportError) as exc:
-        # a detector bug must not stop the batch; it is recorded with its message
+    except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
                            image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
@@ -186,6 +185,28 @@ def _mp_context():
     return ctx
 
 
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold back Ctrl-C for the duration of the block and raise it on leaving.
+
+    Python runs signal handlers in the main thread, so swapping the handler
+    defers the interrupt whichever thread the operating system delivered it to.
+    """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
+
+
 def _parallel_map(fn: Callable, items: list, *, jobs: int, progress: bool, desc: str, unit: str) -> list:
     """``[fn(*item) for item in items]`` over `jobs` processes with a tqdm bar on stderr."""
     from tqdm import tqdm
@@ -198,20 +219,31 @@ def _parallel_map(fn: Callable, items: list, *, jobs: int, progress: bool, desc:
                 results[i] = fn(*item)
                 bar.update()
             return results
-        executor = ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=_mp_context(),
-                                       initializer=_worker_init)
+        # Ctrl-C is held back while the workers start, so that it lands in the
+        # wait below with every worker known (and so stoppable).
+        executor = None
         try:
-            futures = {executor.submit(fn, *item): i for i, item in enumerate(items)}
+            with _sigint_deferred():  # a Ctrl-C meanwhile is raised on leaving the block
+                executor = ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=_mp_context(),
+                                               initializer=_worker_init)
+                futures = {executor.submit(fn, *item): i for i, item in enumerate(items)}
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 bar.update()
         except BaseException:
-            # Ctrl-C or a crash: drop queued work and stop the workers this pool started
-            processes = list(getattr(executor, "_processes", {}).values())
-            executor.shutdown(wait=False, cancel_futures=True)
+            # Ctrl-C or a crash: stop the workers this pool started (before the
+            # pool tears down what a starting worker may still be reading), then
+            # drop the queued work
+            if executor is None:
+                raise
+            processes = list((getattr(executor, "_processes", None) or {}).values())
             for p in processes:
                 with contextlib.suppress(Exception):
                     p.terminate()
+            for p in processes:
+                with contextlib.suppress(Exception):
+                    p.join(timeout=5)
+            executor.shutdown(wait=False, cancel_futures=True)
             raise
         executor.shutdown()
         return results
@@ -449,13 +481,23 @@ def _detect_folder(image_dir, config: Config, *, jobs: int, progress: bool):
 
 @contextlib.contextmanager
 def _staging(out_dir: Path):
-    """A temporary folder inside `out_dir`; its files are moved into `out_dir` on success."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".calib-staging-", dir=out_dir))
+    """A temporary folder inside `out_dir`; its files are moved into `out_dir` on success.
+
+    Raises
+    ------
+    InputError
+        ``out_dir: cannot write the outputs (...)`` for any file-system error.
+    """
+    stage = None
     try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=".calib-staging-", dir=out_dir))
         yield stage
+    except OSError as exc:
+        raise InputError(f"{out_dir}: cannot write the outputs ({exc.strerror or exc})") from None
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 def _publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Path]:

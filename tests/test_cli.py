@@ -338,3 +338,117 @@ def test_demo_prints_truth_next_to_the_recovered_values(tmp_path):
     assert "projection error over the image: RMS" in r.output
     assert len(list((tmp_path / "demo" / "images").glob("view*.png"))) == 4
     assert (tmp_path / "demo" / "camera.yaml").is_file()
+
+
+# --------------------------------------------------------------------------- more inputs and failures
+
+
+def test_16bit_and_colour_images(photo_dir, tmp_path):
+    photos = tmp_path / "mixed"
+    photos.mkdir()
+    for i, p in enumerate(sorted(photo_dir.iterdir())):
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if i % 3 == 0:
+            cv2.imwrite(str(photos / f"{p.stem}.tif"), img.astype(np.uint16) * 257)
+        elif i % 3 == 1:
+            cv2.imwrite(str(photos / f"{p.stem}.bmp"), cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+        else:
+            cv2.imwrite(str(photos / f"{p.stem}.pgm"), img)
+    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert re.search(r"images: 7, used \d, rejected \d, no board 0, unreadable 0", r.output)
+
+
+def test_output_folder_that_is_a_file(photo_dir, tmp_path):
+    (tmp_path / "out").write_text("a file")
+    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+               "--jobs", 1)
+    assert r.exit_code == 2 and "Invalid value for '--out'" in r.stderr  # click checks the option
+    from calib.errors import InputError
+    from calib.pipeline import run_calibration
+    from calib.config import load_config
+
+    with pytest.raises(InputError, match=rf"^{tmp_path / 'out'}: cannot write the outputs"):
+        run_calibration(photo_dir, load_config(write_config(tmp_path)), out_dir=tmp_path / "out")
+    assert (tmp_path / "out").read_text() == "a file"
+
+
+def test_detector_failure_is_recorded_not_raised(photo_dir, tmp_path, monkeypatch):
+    import calib.detect
+
+    real = calib.detect.detect_corners
+
+    def flaky(image, pattern_size, **kwargs):
+        if image.shape[1] == 640 and flaky.calls == 0:
+            flaky.calls += 1
+            raise FloatingPointError("synthetic detector bug")
+        return real(image, pattern_size, **kwargs)
+
+    flaky.calls = 0
+    monkeypatch.setattr(calib.detect, "detect_corners", flaky)
+    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+               "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    assert "img00.png: detector failed: FloatingPointError: synthetic detector bug (skipped)" in r.stderr
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert run["images"][0]["status"] == "error"
+
+
+def test_real_ctrl_c_stops_workers_and_leaves_nothing_half_written(tmp_path):
+    """SIGINT to a running ``calib demo --jobs 2``: exit 130, workers gone, no temporary files."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "demo"
+    proc = subprocess.Popen([sys.executable, "-c", "from calib.cli import main; main()", "demo", "--views", "12",
+                             "--jobs", "2", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    children = set()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(children) < 2:  # wait until the pool's workers are busy
+        time.sleep(0.2)
+        children = _descendants(proc.pid)
+    assert children, "no worker processes were started"
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Interrupted; no output was left half-written." in stderr
+    assert "Traceback" not in stderr
+    time.sleep(0.5)
+    alive = [pid for pid in children if _running(pid)]
+    assert not alive, f"worker processes still running: {alive}"
+    leftovers = [p.name for p in out.rglob("*") if p.name.startswith(".")]
+    assert not leftovers
+    assert not (out / "camera.yaml").exists()
+
+
+def _descendants(pid):
+    from pathlib import Path
+
+    found, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            for k in kids:
+                if k not in found:
+                    found.add(k)
+                    todo.append(k)
+    return found
+
+
+def _running(pid):
+    from pathlib import Path
+
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
