@@ -165,32 +165,40 @@ def select_junction_pixels(
     n1 = np.stack([-np.sin(theta[:, 0]), np.cos(theta[:, 0])], axis=1)
     n2 = np.stack([-np.sin(theta[:, 1]), np.cos(theta[:, 1])], axis=1)
 
+    x0 = np.rint(centre[:, 0]).astype(np.intp)
+    y0 = np.rint(centre[:, 1]).astype(np.intp)
+
     def grid(half, stride):
+        """Window pixels as (N, W*W) arrays; offsets broadcast, not tiled."""
         off = np.arange(-half, half + 1, stride)
-        x0 = np.rint(centre[:, 0]).astype(np.intp)
-        y0 = np.rint(centre[:, 1]).astype(np.intp)
-        xs = np.broadcast_to(x0[:, None, None] + off[None, None, :], (n, len(off), len(off))).reshape(n, -1)
-        ys = np.broadcast_to(y0[:, None, None] + off[None, :, None], (n, len(off), len(off))).reshape(n, -1)
-        dx, dy = xs - centre[:, 0:1], ys - centre[:, 1:2]
-        s1 = n1[:, 0:1] * dx + n1[:, 1:2] * dy
-        s2 = n2[:, 0:1] * dx + n2[:, 1:2] * dy
-        inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-        near = (np.abs(s1) <= band) | (np.abs(s2) <= band)
-        return xs, ys, dx, dy, s1, s2, inside, near
+        m = len(off)
+        xs = (x0[:, None] + off)[:, None, :]  # (N, 1, W)
+        ys = (y0[:, None] + off)[:, :, None]  # (N, W, 1)
+        dx = xs - centre[:, 0, None, None]
+        dy = ys - centre[:, 1, None, None]
+        s1 = n1[:, 0, None, None] * dx + n1[:, 1, None, None] * dy
+        s2 = n2[:, 0, None, None] * dx + n2[:, 1, None, None] * dy
+        inside = ((xs >= 0) & (xs < w)) & ((ys >= 0) & (ys < h))
+        near = (np.abs(s1) <= band[:, :, None]) | (np.abs(s2) <= band[:, :, None])
+        flat = lambda a: np.broadcast_to(a, (n, m, m)).reshape(n, m * m)  # noqa: E731
+        return flat(xs), flat(ys), flat(dx), flat(dy), flat(s1), flat(s2), flat(inside), flat(near)
 
     # Band: every pixel of the disc near an edge.
     half = int(np.ceil(radius.max())) + 1 if n else 1
-    xs, ys, dx, dy, _, _, inside, near = grid(half, 1)
+    xs, ys, dx, dy, bs1, bs2, inside, near = grid(half, 1)
     use = inside & near & (dx * dx + dy * dy <= r**2)
 
     # Plateau: inside the four squares that meet at the corner, on a grid of
     # stride ~R/12 (they only pin the six grey-level parameters, for which
     # a few hundred pixels per quadrant are plenty; full resolution in
-    # windows up to 12 px).
+    # windows up to 24 px).
     extent = 1.0 if linear is None else plateau_extent
     half_p = int(np.ceil(extent * radius.max())) + 1 if n else 1
     stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR)) if n else 1
-    px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
+    if half_p == half and stride == 1:
+        px, py, pdx, pdy, s1, s2, p_inside, p_near = xs, ys, dx, dy, bs1, bs2, inside, near
+    else:
+        px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
     spacing = 2.0 * r * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
     plateau = (
         p_inside & ~p_near & (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
@@ -226,14 +234,22 @@ def select_junction_pixels(
     # Compact the band: used pixels to the front of each row, drop the rest.
     count = use.sum(axis=1)
     p = int(count.max()) if n else 0
-    order = np.argsort(~use, axis=1, kind="stable")[:, :p]
-    take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
-    xs, ys, use = take(xs), take(ys), take(use)
-    v = gray[np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)].astype(np.float64)
+    rows, cols = np.nonzero(use)
+    slot = (np.cumsum(use, axis=1) - 1)[rows, cols]
+    bx = np.zeros((n, p))
+    by = np.zeros((n, p))
+    bx[rows, slot] = xs[rows, cols]
+    by[rows, slot] = ys[rows, cols]
+    bw = np.zeros((n, p))
+    bw[rows, slot] = 1.0
+    v = np.zeros((n, p))
+    v[rows, slot] = gray[np.clip(by[rows, slot].astype(np.intp), 0, h - 1), np.clip(bx[rows, slot].astype(np.intp), 0, w - 1)]
     n_plateau = m.sum(axis=1)
+    # Padding slots sit at the window centre with weight 0.
+    bx = np.where(bw > 0, bx, centre[:, 0:1])
+    by = np.where(bw > 0, by, centre[:, 1:2])
     return _Samples(
-        xs.astype(np.float64), ys.astype(np.float64), v, use.astype(np.float64),
-        (xs - centre[:, 0:1]) / r, (ys - centre[:, 1:2]) / r,
+        bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r,
         hp, bp, vvp, n_plateau, _fixed_parameters(count, n_plateau),
     )
 
@@ -274,7 +290,7 @@ def _gradient_prior(params, radius, noise_var):
 
 
 def _model(params, kappa, s: _Samples, with_jacobian: bool):
-    """Model grey values (N, P) and, optionally, the weighted Jacobian (N, P, 11).
+    """Model grey values (N, P) and, optionally, the weighted Jacobian (N, 11, P).
 
     The Jacobian rows of unused pixels (weight 0) are zero.
     """
@@ -303,25 +319,25 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     model = a + bx * s.ux + by * s.uy + gain * prod
     if not with_jacobian:
         return model, None
-    jac = np.empty(model.shape + (N_PARAMS,))
+    jac = np.empty((model.shape[0], N_PARAMS, model.shape[1]))  # (N, 11, P): rows contiguous
     scale = gain * (_SQRT_2_OVER_PI / sig) * s.w
     d1 = scale * E[1] * e[0]  # dI/ds1, weighted
     d2 = scale * E[0] * e[1]
     k1, k2 = 2.0 * kappa[:, 0:1] * along_k[0], 2.0 * kappa[:, 1:2] * along_k[1]
     (c1, s1), (c2, s2) = cs
-    jac[..., 0] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
-    jac[..., 1] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
-    jac[..., 2] = -d1 * (along_k[0] + k1 * across_k[0])
-    jac[..., 3] = -d2 * (along_k[1] + k2 * across_k[1])
-    jac[..., 4] = -(d1 * S[0] + d2 * S[1])
-    jac[..., 5] = s.w
-    jac[..., 6] = s.ux * s.w
-    jac[..., 7] = s.uy * s.w
+    jac[:, 0] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
+    jac[:, 1] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
+    jac[:, 2] = -d1 * (along_k[0] + k1 * across_k[0])
+    jac[:, 3] = -d2 * (along_k[1] + k2 * across_k[1])
+    jac[:, 4] = -(d1 * S[0] + d2 * S[1])
+    jac[:, 5] = s.w
+    jac[:, 6] = s.ux * s.w
+    jac[:, 7] = s.uy * s.w
     pw = prod * s.w
-    jac[..., 8] = pw
-    jac[..., 9] = s.ux * pw
-    jac[..., 10] = s.uy * pw
-    jac *= 1.0 - s.fixed[:, None, :]
+    jac[:, 8] = pw
+    jac[:, 9] = s.ux * pw
+    jac[:, 10] = s.uy * pw
+    jac *= 1.0 - s.fixed[:, :, None]
     return model, jac
 
 
@@ -333,7 +349,7 @@ def _linear_start(params, kappa, s: _Samples):
     tmp[:, 5:] = 0.0
     tmp[:, 8] = 1.0
     model, jac = _model(tmp, kappa, s, True)
-    basis = jac[..., 5:]
+    basis = jac[:, 5:, :].transpose(0, 2, 1)
     free = 1.0 - s.fixed[:, 5:]
     h = np.matmul(basis.transpose(0, 2, 1), basis) + s.hp * free[:, :, None] * free[:, None, :]
     h += (s.fixed[:, 5:, None] + 1e-9) * np.eye(6)
@@ -463,8 +479,8 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     for _ in range(max_iter):
         if len(active) == 0:
             break
-        jt = jac_a.transpose(0, 2, 1)
-        h = np.matmul(jt, jac_a)
+        jt = jac_a
+        h = np.matmul(jt, jac_a.transpose(0, 2, 1))
         g = np.matmul(jt, res_a[..., None])[..., 0]
         free = 1.0 - sa.fixed
         h[:, 5:, 5:] += sa.hp * free[:, 5:, None] * free[:, None, 5:]
@@ -510,7 +526,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     # Still creeping at the end (a flat valley, typically the blur of a very
     # sharp image): converged if the last steps were below 10 x step_tol.
     converged |= last_move < 10 * step_tol
-    h = np.matmul(jac.transpose(0, 2, 1), jac)
+    h = np.matmul(jac, jac.transpose(0, 2, 1))
     free = 1.0 - s.fixed
     h[:, 5:, 5:] += s.hp * free[:, 5:, None] * free[:, None, 5:]
     h += s.fixed[:, :, None] * eye + prior[:, :, None] * eye
