@@ -452,3 +452,12 @@ def _running(pid):
     except OSError:
         return False
     return state not in ("Z", "X")
+
+
+def test_ros_with_a_model_ros_cannot_hold(photo_dir, tmp_path):
+    cfg = write_config(tmp_path).read_text().replace("coefficients: 5", "coefficients: 12")
+    (tmp_path / "c12.yaml").write_text(cfg)
+    r = invoke("run", "--images", photo_dir, "--config", tmp_path / "c12.yaml", "--ros", "--out", tmp_path / "o")
+    assert r.exit_code == 1
+    assert "--ros: output.formats: ROS camera_info has no 12-coefficient model" in r.stderr
+    assert not (tmp_path / "o").exists()

@@ -34,22 +34,21 @@ class _CalibGroup(click.Group):
             ctx.exit(EXIT_INTERRUPTED)
 
 
-class _WarningFormatter(logging.Formatter):
-    def format(self, record: logging.LogRecord) -> str:
-        return f"{record.levelname.lower()}: {record.getMessage()}"
+class _ClickHandler(logging.Handler):
+    """``warning: path: problem`` lines on whatever stderr is current (click's test runner swaps it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            click.echo(f"{record.levelname.lower()}: {record.getMessage()}", err=True)
+        except Exception:  # pragma: no cover - logging must never raise
+            self.handleError(record)
 
 
 def _setup_logging(verbose: int, quiet: bool) -> None:
     logger = logging.getLogger("calib")
-    for handler in list(logger.handlers):
-        if getattr(handler, "_calib_cli", False):
-            logger.removeHandler(handler)
-    handler = logging.StreamHandler(sys.stderr)
-    handler._calib_cli = True  # type: ignore[attr-defined]
-    handler.setFormatter(_WarningFormatter())
-    logger.addHandler(handler)
+    if not any(isinstance(h, _ClickHandler) for h in logger.handlers):
+        logger.addHandler(_ClickHandler())
     logger.setLevel(logging.ERROR if quiet else (logging.INFO if verbose else logging.WARNING))
-    logger.propagate = False
 
 
 def _version() -> str:

@@ -82,9 +82,13 @@ def build_config(
     backend=None,
     extra_formats: tuple[str, ...] = (),
     drop_formats: tuple[str, ...] = (),
+    formats_option: str = "",
     need_square: bool = True,
 ) -> Config:
     """Load the config file (if any) with the command-line values on top.
+
+    `extra_formats` and `drop_formats` add and remove output formats;
+    `formats_option` names the option(s) that asked for that, for messages.
 
     Raises
     ------
@@ -111,7 +115,7 @@ def build_config(
     formats += [f for f in extra_formats if f not in formats]
     if tuple(formats) != config.output.formats:
         overrides["output.formats"] = formats
-        origins["output.formats"] = "--" + "/--".join(extra_formats + drop_formats) if (extra_formats or drop_formats) else "command line"
+        origins["output.formats"] = formats_option or "command line"
         if config_path is None:
             config = parse_config(raw, overrides=overrides, override_origins=origins)
         else:

@@ -51,7 +51,8 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
 
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
                           backend=backend, extra_formats=("ros-yaml",) if ros else (),
-                          drop_formats=("report",) if no_report else ())
+                          drop_formats=("report",) if no_report else (),
+                          formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
     result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
                              progress=ctx.obj["progress"])
     click.echo(result.summary())
