@@ -169,9 +169,8 @@ def select_junction_pixels(
     y0 = np.rint(centre[:, 1]).astype(np.intp)
 
     def grid(half, stride):
-        """Window pixels as (N, W*W) arrays; offsets broadcast, not tiled."""
+        """Window geometry as (N, W, W) arrays (rows along y), built by broadcasting."""
         off = np.arange(-half, half + 1, stride)
-        m = len(off)
         xs = (x0[:, None] + off)[:, None, :]  # (N, 1, W)
         ys = (y0[:, None] + off)[:, :, None]  # (N, W, 1)
         dx = xs - centre[:, 0, None, None]
@@ -180,13 +179,19 @@ def select_junction_pixels(
         s2 = n2[:, 0, None, None] * dx + n2[:, 1, None, None] * dy
         inside = ((xs >= 0) & (xs < w)) & ((ys >= 0) & (ys < h))
         near = (np.abs(s1) <= band[:, :, None]) | (np.abs(s2) <= band[:, :, None])
-        flat = lambda a: np.broadcast_to(a, (n, m, m)).reshape(n, m * m)  # noqa: E731
-        return flat(xs), flat(ys), flat(dx), flat(dy), flat(s1), flat(s2), flat(inside), flat(near)
+        return off, dx, dy, s1, s2, inside, near
+
+    def values(off):
+        """Grey values of the windows, (N, W, W), border pixels repeated."""
+        return gray[np.clip(y0[:, None] + off, 0, h - 1)[:, :, None], np.clip(x0[:, None] + off, 0, w - 1)[:, None, :]]
+
+    r3 = r[:, :, None]
+    band3 = band[:, :, None]
 
     # Band: every pixel of the disc near an edge.
     half = int(np.ceil(radius.max())) + 1 if n else 1
-    xs, ys, dx, dy, bs1, bs2, inside, near = grid(half, 1)
-    use = inside & near & (dx * dx + dy * dy <= r**2)
+    off, dx, dy, bs1, bs2, inside, near = grid(half, 1)
+    use = inside & near & (dx * dx + dy * dy <= r3**2)
 
     # Plateau: inside the four squares that meet at the corner, on a grid of
     # stride ~R/12 (they only pin the six grey-level parameters, for which
@@ -196,55 +201,64 @@ def select_junction_pixels(
     half_p = int(np.ceil(extent * radius.max())) + 1 if n else 1
     stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR)) if n else 1
     if half_p == half and stride == 1:
-        px, py, pdx, pdy, s1, s2, p_inside, p_near = xs, ys, dx, dy, bs1, bs2, inside, near
+        p_off, pdx, pdy, s1, s2, p_inside, p_near = off, dx, dy, bs1, bs2, inside, near
     else:
-        px, py, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
-    spacing = 2.0 * r * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))
+        p_off, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
+    spacing = 2.0 * r3 * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))[:, :, None]
     plateau = (
-        p_inside & ~p_near & (np.abs(s1) <= spacing - band) & (np.abs(s2) <= spacing - band)
-        & (pdx * pdx + pdy * pdy <= (extent * r) ** 2)
+        p_inside & ~p_near & (np.abs(s1) <= spacing - band3) & (np.abs(s2) <= spacing - band3)
+        & (pdx * pdx + pdy * pdy <= (extent * r3) ** 2)
     )
-    ux, uy = pdx / r, pdy / r
-    sign = np.sign(s1) * np.sign(s2)
-    pv = gray[np.clip(py, 0, h - 1), np.clip(px, 0, w - 1)].astype(np.float64)
+    same = (s1 > 0) == (s2 > 0)  # quadrant sign S = +1
+    pv = values(p_off).astype(np.float64)
+    ux_x = pdx / r3  # (N, 1, W): the window's x offsets / R
+    uy_y = pdy / r3  # (N, W, 1)
     if linear is not None:
-        level = linear[:, 0:1] + linear[:, 1:2] * ux + linear[:, 2:3] * uy
-        gain = linear[:, 3:4] + linear[:, 4:5] * ux + linear[:, 5:6] * uy
+        sign = np.where(same, 1.0, -1.0)
+        level = linear[:, 0, None, None] + linear[:, 1, None, None] * ux_x + linear[:, 2, None, None] * uy_y
+        gain = linear[:, 3, None, None] + linear[:, 4, None, None] * ux_x + linear[:, 5, None, None] * uy_y
         resid = np.abs(level + sign * gain - pv)
-        scale = np.full((n, 1), np.inf) if noise is None else np.asarray(noise, dtype=np.float64)[:, None]
+        scale = np.full((n, 1, 1), np.inf) if noise is None else np.asarray(noise, dtype=np.float64)[:, None, None]
         plateau &= resid <= outlier_sigmas * np.maximum(scale, 0.5)
-    m = plateau.astype(np.float64)
-    ms = m * sign
-    mons = (np.ones_like(ux), ux, uy, ux * ux, ux * uy, uy * uy)
-    sum_m = np.stack([np.einsum("np,np->n", mo, m) for mo in mons], axis=1)  # sums of 1, ux, uy, ux2, uxuy, uy2
-    sum_s = np.stack([np.einsum("np,np->n", mo, ms) for mo in mons], axis=1)  # the same times the sign
-    # basis (1, ux, uy, S, S ux, S uy); with S^2 = 1 its products are these sums.
-    pos = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 1): 3, (1, 2): 4, (2, 2): 5}
+    # Separable sums over the plateau of x^a y^b (a + b <= 2), of the same
+    # times the quadrant sign, and of v x^a y^b (a + b <= 1).
+    m_pos = (plateau & same).astype(np.float64)
+    m_neg = (plateau & ~same).astype(np.float64)
+    xp = np.stack([np.ones_like(ux_x[:, 0]), ux_x[:, 0], ux_x[:, 0] ** 2], axis=1)  # (N, 3, W)
+    yp = np.stack([np.ones_like(uy_y[:, :, 0]), uy_y[:, :, 0], uy_y[:, :, 0] ** 2], axis=1)  # (N, 3, W)
+    moments = lambda mask: np.matmul(np.matmul(yp, mask), xp.transpose(0, 2, 1))  # noqa: E731  (N, 3b, 3a)
+    mom_pos, mom_neg = moments(m_pos), moments(m_neg)
+    mom_m, mom_s = mom_pos + mom_neg, mom_pos - mom_neg
+    vmom_pos, vmom_neg = moments(m_pos * pv), moments(m_neg * pv)
+    vmom_m, vmom_s = vmom_pos + vmom_neg, vmom_pos - vmom_neg
+    # Basis (1, ux, uy, S, S ux, S uy) = monomials (a, b) = (0,0), (1,0), (0,1).
+    ab = [(0, 0), (1, 0), (0, 1)]
     hp = np.empty((n, 6, 6))
-    for i in range(3):
-        for j in range(3):
-            k = pos[min(i, j), max(i, j)]
-            hp[:, i, j] = hp[:, i + 3, j + 3] = sum_m[:, k]
-            hp[:, i, j + 3] = hp[:, i + 3, j] = sum_s[:, k]
-    mv, msv = m * pv, ms * pv
-    bp = np.stack([np.einsum("np,np->n", mo, mv) for mo in mons[:3]]
-                  + [np.einsum("np,np->n", mo, msv) for mo in mons[:3]], axis=1)
-    vvp = np.einsum("np,np->n", mv, pv)
+    for i, (ai, bi) in enumerate(ab):
+        for j, (aj, bj) in enumerate(ab):
+            plain = mom_m[:, bi + bj, ai + aj]
+            signed = mom_s[:, bi + bj, ai + aj]
+            hp[:, i, j] = hp[:, i + 3, j + 3] = plain  # S^2 = 1
+            hp[:, i, j + 3] = hp[:, i + 3, j] = signed
+    bp = np.stack([vmom_m[:, b_, a_] for a_, b_ in ab] + [vmom_s[:, b_, a_] for a_, b_ in ab], axis=1)
+    vvp = np.einsum("nij,nij->n", m_pos + m_neg, pv * pv)
+    n_plateau = mom_m[:, 0, 0]
 
-    # Compact the band: used pixels to the front of each row, drop the rest.
+    # Band pixels, compacted to the front of each row.
+    use = use.reshape(n, -1)
     count = use.sum(axis=1)
     p = int(count.max()) if n else 0
     rows, cols = np.nonzero(use)
     slot = (np.cumsum(use, axis=1) - 1)[rows, cols]
+    wwidth = len(off)
     bx = np.zeros((n, p))
     by = np.zeros((n, p))
-    bx[rows, slot] = xs[rows, cols]
-    by[rows, slot] = ys[rows, cols]
     bw = np.zeros((n, p))
-    bw[rows, slot] = 1.0
     v = np.zeros((n, p))
-    v[rows, slot] = gray[np.clip(by[rows, slot].astype(np.intp), 0, h - 1), np.clip(bx[rows, slot].astype(np.intp), 0, w - 1)]
-    n_plateau = m.sum(axis=1)
+    bx[rows, slot] = x0[rows] + off[cols % wwidth]
+    by[rows, slot] = y0[rows] + off[cols // wwidth]
+    bw[rows, slot] = 1.0
+    v[rows, slot] = values(off).reshape(n, -1)[rows, cols]
     # Padding slots sit at the window centre with weight 0.
     bx = np.where(bw > 0, bx, centre[:, 0:1])
     by = np.where(bw > 0, by, centre[:, 1:2])
