@@ -105,7 +105,6 @@ class _Samples:
     bp: NDArray  # (N, 6)
     vvp: NDArray  # (N,)
     n_plateau: NDArray  # (N,)
-    fixed: NDArray  # (N, 11) 1 for parameters held fixed (at their start value), else 0
 
 
 def select_junction_pixels(
@@ -264,7 +263,7 @@ def select_junction_pixels(
     by = np.where(bw > 0, by, centre[:, 1:2])
     return _Samples(
         bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r,
-        hp, bp, vvp, n_plateau, _fixed_parameters(count, n_plateau),
+        hp, bp, vvp, n_plateau,
     )
 
 
@@ -283,11 +282,6 @@ the corner), so in windows with few plateau pixels the data alone cannot
 tell them apart; a zero-mean Gaussian prior of this scale on the four
 gradient parameters (MAP estimate) keeps them physical there and is
 negligible where the plateau pins them down."""
-
-
-def _fixed_parameters(n_band, n_plateau):
-    """No parameter is held fixed (placeholder for callers that need one)."""
-    return np.zeros((len(n_band), N_PARAMS))
 
 
 def _gradient_prior(params, radius, noise_var):
@@ -351,7 +345,6 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     jac[:, 8] = pw
     jac[:, 9] = s.ux * pw
     jac[:, 10] = s.uy * pw
-    jac *= 1.0 - s.fixed[:, :, None]
     return model, jac
 
 
@@ -364,10 +357,8 @@ def _linear_start(params, kappa, s: _Samples):
     tmp[:, 8] = 1.0
     model, jac = _model(tmp, kappa, s, True)
     basis = jac[:, 5:, :].transpose(0, 2, 1)
-    free = 1.0 - s.fixed[:, 5:]
-    h = np.matmul(basis.transpose(0, 2, 1), basis) + s.hp * free[:, :, None] * free[:, None, :]
-    h += (s.fixed[:, 5:, None] + 1e-9) * np.eye(6)
-    g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0] + s.bp * free
+    h = np.matmul(basis.transpose(0, 2, 1), basis) + s.hp + 1e-9 * np.eye(6)
+    g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0] + s.bp
     params[:, 5:] = np.linalg.solve(h, g[..., None])[..., 0]
     return params
 
@@ -493,13 +484,10 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     for _ in range(max_iter):
         if len(active) == 0:
             break
-        jt = jac_a
-        h = np.matmul(jt, jac_a.transpose(0, 2, 1))
-        g = np.matmul(jt, res_a[..., None])[..., 0]
-        free = 1.0 - sa.fixed
-        h[:, 5:, 5:] += sa.hp * free[:, 5:, None] * free[:, None, 5:]
-        g[:, 5:] += _plateau_terms(params[active], sa)[1] * free[:, 5:]
-        h += sa.fixed[:, :, None] * eye
+        h = np.matmul(jac_a, jac_a.transpose(0, 2, 1))
+        g = np.matmul(jac_a, res_a[..., None])[..., 0]
+        h[:, 5:, 5:] += sa.hp
+        g[:, 5:] += _plateau_terms(params[active], sa)[1]
         pa = prior[active]
         h += pa[:, :, None] * eye
         g += pa * params[active]
@@ -541,8 +529,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     # sharp image): converged if the last steps were below 10 x step_tol.
     converged |= last_move < 10 * step_tol
     h = np.matmul(jac, jac.transpose(0, 2, 1))
-    free = 1.0 - s.fixed
-    h[:, 5:, 5:] += s.hp * free[:, 5:, None] * free[:, None, 5:]
-    h += s.fixed[:, :, None] * eye + prior[:, :, None] * eye
+    h[:, 5:, 5:] += s.hp
+    h += prior[:, :, None] * eye
     cost = cost - np.einsum("ni,ni,ni->n", prior, params, params)  # data part only
     return params, cost, h, converged
