@@ -349,16 +349,14 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
 
 
 def _linear_start(params, kappa, s: _Samples):
-    """Solve the six linear parameters for fixed geometry (one LS solve)."""
-    cx, cy, th1, th2, log_sig = (params[:, i : i + 1] for i in range(5))
-    _, _ = cx, cy
-    tmp = params.copy()
-    tmp[:, 5:] = 0.0
-    tmp[:, 8] = 1.0
-    model, jac = _model(tmp, kappa, s, True)
-    basis = jac[:, 5:, :].transpose(0, 2, 1)
-    h = np.matmul(basis.transpose(0, 2, 1), basis) + s.hp + 1e-9 * np.eye(6)
-    g = np.matmul(basis.transpose(0, 2, 1), (s.v * s.w)[..., None])[..., 0] + s.bp
+    """Solve the six linear parameters for fixed geometry (one LS solve).
+
+    The model is linear in them; its Jacobian rows 5..10 are the basis.
+    """
+    _, jac = _model(params, kappa, s, True)
+    basis = jac[:, 5:, :]  # (N, 6, P), weighted
+    h = np.matmul(basis, basis.transpose(0, 2, 1)) + s.hp + 1e-9 * np.eye(6)
+    g = np.matmul(basis, (s.v * s.w)[..., None])[..., 0] + s.bp
     params[:, 5:] = np.linalg.solve(h, g[..., None])[..., 0]
     return params
 
