@@ -226,6 +226,36 @@ def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     return good, checks
 
 
+def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
+    """The junction fit in two passes, seeded by the edge stage.
+
+    Pass 1 starts from the edge-stage corners and angles (the coarse corner
+    and histogram angles where the edge stage failed).  Pass 2 re-centres
+    the window on the fitted corner and, for a whole board, fixes each
+    edge's curvature from the grid lines through the pass-1 corners (those
+    that passed the checks; coarse ones elsewhere), shrinking the window
+    where a line bends more than the parabola model is trusted with.
+
+    Returns the final fit and the radii it used.
+    """
+    n = len(corners)
+    seed = np.where(edge_ok[:, None], edges.corners, corners)
+    seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
+    kappa = None
+    if pattern_size is not None and n == pattern_size[0] * pattern_size[1]:
+        good = _junction_checks(junction, corners, radius)[0]
+        positions = np.where(good[:, None], junction.corners, corners)
+        kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
+        limit = _MAX_SAGITTA / radius[:, None] ** 2
+        kappa = np.clip(kappa, -limit, limit)
+        bend = np.abs(kappa).max(axis=1)
+        radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
+    junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
+                             kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
+    return junction, radius
+
+
 def refine_corners(
     image: NDArray,
     corners: NDArray,
@@ -294,32 +324,15 @@ def refine_corners(
         status[~edge_ok] = "edge stage failed: too few edge points or corner outside the window"
         junction = None
     else:
-        seed = np.where(edge_ok[:, None], edges.corners, corners)
-        seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
-        junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
-        # Second pass: window re-centred on the fitted corner and, for a
-        # board, the grid lines' curvature measured from the fitted corners
-        # (those that passed the checks below; coarse ones elsewhere).
-        kappa = None
-        if pattern_size is not None and n == pattern_size[0] * pattern_size[1]:
-            good = _junction_checks(junction, corners, radius)[0]
-            positions = np.where(good[:, None], junction.corners, corners)
-            kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
-            kappa = np.clip(kappa, -_MAX_SAGITTA / radius[:, None] ** 2, _MAX_SAGITTA / radius[:, None] ** 2)
-            bend = np.abs(kappa).max(axis=1)
-            radius = np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12)))
-            radius = np.maximum(radius, 3.0)
-        junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                                 kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
+        junction, radius = _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size)
         refined = junction.corners.copy()
-        cov = junction.covariance
         residual = junction.residual_rms
-        good, checks = _junction_checks(junction, corners, radius)
+        _, checks = _junction_checks(junction, corners, radius)
         for bad, why in reversed(checks):
             status[bad] = f"not an X-junction: {why}"
         failed = status != "ok"
         refined[failed] = np.nan
-        cov = np.where(failed[:, None, None], np.nan, cov)
+        cov = np.where(failed[:, None, None], np.nan, junction.covariance)
 
     status[outside] = "corner outside the image"
     refined[outside] = np.nan
