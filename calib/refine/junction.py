@@ -107,6 +107,59 @@ class _Samples:
     n_plateau: NDArray  # (N,)
 
 
+def _band_candidates(centre, theta, band, radius, shape):
+    """Integer pixels within `band` of either edge line and `radius` of the corner.
+
+    Each edge is scanned along its major axis (x for edges nearer the
+    horizontal, y otherwise): one column (or row) per integer step, and in
+    it the pixels within the band across the edge.  Pixels near edge 0 are
+    not repeated for edge 1.  This visits O(R * band) pixels per corner
+    instead of the O(R^2) of a full window.
+
+    Returns
+    -------
+    x, y : (N, M) int ndarrays
+        Candidate pixel coordinates (clipped into the image).
+    use : (N, M) bool ndarray
+        Which candidates are band pixels of the disc.
+    """
+    h, w = shape
+    n = len(centre)
+    half = int(np.ceil(radius.max())) + 1 if n else 1
+    major = np.arange(-half, half + 1)
+    reach = int(np.ceil(np.sqrt(2.0) * band.max())) + 1 if n else 1
+    minor = np.arange(-reach, reach + 1)
+    xs, ys, keep = [], [], []
+    normals = []
+    for k in range(2):
+        ct, st = np.cos(theta[:, k]), np.sin(theta[:, k])
+        normals.append((-st, ct))
+        along_x = np.abs(ct) >= np.abs(st)  # scan columns
+        # Major coordinate (integer), and the line's minor coordinate there.
+        c_major = np.where(along_x, centre[:, 0], centre[:, 1])
+        c_minor = np.where(along_x, centre[:, 1], centre[:, 0])
+        slope = np.where(along_x, st / np.where(along_x, ct, 1.0), ct / np.where(along_x, 1.0, st))
+        m = np.rint(c_major)[:, None] + major[None, :]  # (N, U)
+        line_minor = c_minor[:, None] + (m - c_major[:, None]) * slope[:, None]
+        q = np.rint(line_minor)[:, :, None] + minor[None, None, :]  # (N, U, V)
+        m = np.broadcast_to(m[:, :, None], q.shape)
+        x = np.where(along_x[:, None, None], m, q).reshape(n, -1)
+        y = np.where(along_x[:, None, None], q, m).reshape(n, -1)
+        xs.append(x)
+        ys.append(y)
+    x = np.concatenate(xs, axis=1)
+    y = np.concatenate(ys, axis=1)
+    dx, dy = x - centre[:, 0:1], y - centre[:, 1:2]
+    s = [np.abs(nx[:, None] * dx + ny[:, None] * dy) for nx, ny in normals]
+    m0 = xs[0].shape[1]
+    from_edge = np.zeros(x.shape, dtype=bool)
+    from_edge[:, m0:] = True
+    b = band[:, None]
+    use = np.where(from_edge, (s[1] <= b) & (s[0] > b), s[0] <= b)
+    use &= (dx * dx + dy * dy <= radius[:, None] ** 2) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    return np.clip(x, 0, w - 1).astype(np.intp), np.clip(y, 0, h - 1).astype(np.intp), use
+
+
 def select_junction_pixels(
     gray: NDArray,
     centre: NDArray,
@@ -187,10 +240,8 @@ def select_junction_pixels(
     r3 = r[:, :, None]
     band3 = band[:, :, None]
 
-    # Band: every pixel of the disc near an edge.
-    half = int(np.ceil(radius.max())) + 1 if n else 1
-    off, dx, dy, bs1, bs2, inside, near = grid(half, 1)
-    use = inside & near & (dx * dx + dy * dy <= r3**2)
+    # Band: every pixel of the disc near an edge, found along the edges.
+    bx_all, by_all, use = _band_candidates(centre, theta, band[:, 0], radius, (h, w))
 
     # Plateau: inside the four squares that meet at the corner, on a grid of
     # stride ~R/12 (they only pin the six grey-level parameters, for which
@@ -199,10 +250,7 @@ def select_junction_pixels(
     extent = 1.0 if linear is None else plateau_extent
     half_p = int(np.ceil(extent * radius.max())) + 1 if n else 1
     stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR)) if n else 1
-    if half_p == half and stride == 1:
-        p_off, pdx, pdy, s1, s2, p_inside, p_near = off, dx, dy, bs1, bs2, inside, near
-    else:
-        p_off, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
+    p_off, pdx, pdy, s1, s2, p_inside, p_near = grid(half_p, stride)
     spacing = 2.0 * r3 * np.abs(np.sin(theta[:, 0:1] - theta[:, 1:2]))[:, :, None]
     plateau = (
         p_inside & ~p_near & (np.abs(s1) <= spacing - band3) & (np.abs(s2) <= spacing - band3)
@@ -244,20 +292,18 @@ def select_junction_pixels(
     n_plateau = mom_m[:, 0, 0]
 
     # Band pixels, compacted to the front of each row.
-    use = use.reshape(n, -1)
     count = use.sum(axis=1)
     p = int(count.max()) if n else 0
     rows, cols = np.nonzero(use)
     slot = (np.cumsum(use, axis=1) - 1)[rows, cols]
-    wwidth = len(off)
     bx = np.zeros((n, p))
     by = np.zeros((n, p))
     bw = np.zeros((n, p))
     v = np.zeros((n, p))
-    bx[rows, slot] = x0[rows] + off[cols % wwidth]
-    by[rows, slot] = y0[rows] + off[cols // wwidth]
+    bx[rows, slot] = bx_all[rows, cols]
+    by[rows, slot] = by_all[rows, cols]
     bw[rows, slot] = 1.0
-    v[rows, slot] = values(off).reshape(n, -1)[rows, cols]
+    v[rows, slot] = gray[by_all[rows, cols], bx_all[rows, cols]]
     # Padding slots sit at the window centre with weight 0.
     bx = np.where(bw > 0, bx, centre[:, 0:1])
     by = np.where(bw > 0, by, centre[:, 1:2])
