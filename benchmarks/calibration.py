@@ -2,7 +2,7 @@
 
 Three parts (run all, or name one)::
 
-    uv run python benchmarks/calibration.py synthetic [--trials 3] [--views 20] [--jobs 2]
+    uv run python benchmarks/calibration.py synthetic [--trials 10] [--views 20] [--jobs 2]
     uv run python benchmarks/calibration.py real      [--data ../shared/data]
     uv run python benchmarks/calibration.py speed     [--views 20]
 
@@ -87,9 +87,13 @@ def synthetic(args) -> bool:
     from calib.pipeline import compare_to_truth, run_calibration
     from calib.synth import reorder_to_truth
 
+    from calib.calibrate import board_object_points, calibrate
+    from calib.config import CalibrationConfig
+
     methods = [args.method, "opencv"]
     names = ("fx", "fy", "cx", "cy")
     err = {m: {k: [] for k in (*names, "proj", "corner")} for m in methods}
+    agreement = {k: [] for k in names}  # |opencv backend - mrcal backend| / sigma, on calib's corners
     for trial in range(args.trials):
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
@@ -106,6 +110,13 @@ def synthetic(args) -> bool:
                     if rec.corners is not None:
                         d = reorder_to_truth(rec.corners, q, board.pattern_size) - q
                         err[m]["corner"].extend(np.linalg.norm(d, axis=1)[np.isfinite(d[:, 0])])
+                if m == args.method:
+                    found = [r for r in run.records if r.corners is not None]
+                    mc = calibrate(np.stack([r.corners for r in found]), board_object_points((9, 6), 25.0),
+                                   run.image_size, sigma_px=np.stack([r.sigma_px for r in found]),
+                                   config=CalibrationConfig(backend="mrcal", coefficients=5))
+                    for k in names:
+                        agreement[k].append(abs(mc.value_of(k) - c.value_of(k)) / max(mc.std_of(k), c.std_of(k)))
                 print(f"trial {trial}: {m:14s} views used {c.n_views_used}/{args.views}, RMS {c.rms_px:.4f} px, "
                       + ", ".join(f"{k} {err[m][k][-1]:+.4f}" for k in names)
                       + f", projection {err[m]['proj'][-1]:.4f} px", flush=True)
@@ -124,7 +135,12 @@ def synthetic(args) -> bool:
     print(f"{'ratio':16s}" + "".join(f"{ratios[k]:10.2f}" for k in (*names, "proj")))
     ok = all(r <= 0.5 for r in ratios.values())
     print(f"calib's errors at most half of OpenCV's: {'yes' if ok else 'NO'}")
-    return ok
+    worst = {k: max(v) for k, v in agreement.items()}
+    print("OpenCV vs mrcal backend on calib's corners, largest |difference| / sigma over the trials: "
+          + ", ".join(f"{k} {v:.2f}" for k, v in worst.items()))
+    agree = all(v <= 1.0 for v in worst.values())
+    print(f"backends agree within their uncertainties: {'yes' if agree else 'NO'}")
+    return ok and agree
 
 
 def _leave_one_out(image_points, object_points, image_size) -> np.ndarray:
@@ -207,19 +223,21 @@ def main(argv=None) -> int:
 
     logging.basicConfig(level=logging.ERROR, format="%(levelname)s: %(message)s")
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("part", nargs="?", default="all", choices=("all", "synthetic", "real", "speed"))
+    parser.add_argument("parts", nargs="*", default=["all"], choices=("all", "synthetic", "real", "speed"),
+                        help="which parts to run (default all)")
     parser.add_argument("--method", default="subpixel-edge", help="calib's detector method (default subpixel-edge)")
-    parser.add_argument("--trials", type=int, default=3, help="synthetic sets (default 3)")
+    parser.add_argument("--trials", type=int, default=10, help="synthetic sets (default 10)")
     parser.add_argument("--views", type=int, default=20, help="views per synthetic set (default 20)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--data", default=str(DEFAULT_DATA), help="real photo sets (default ../shared/data)")
     args = parser.parse_args(argv)
     ok = True
-    if args.part in ("all", "synthetic"):
+    parts = {"synthetic", "real", "speed"} if "all" in args.parts else set(args.parts)
+    if "synthetic" in parts:
         ok &= synthetic(args)
-    if args.part in ("all", "real"):
+    if "real" in parts:
         ok &= real(args)
-    if args.part in ("all", "speed"):
+    if "speed" in parts:
         ok &= speed(args)
     return 0 if ok else 1
 
