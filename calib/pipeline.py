@@ -671,6 +671,7 @@ def run_calibration(
     jobs: int = 1,
     progress: bool = False,
     report: bool | None = None,
+    baselines: bool = True,
 ) -> RunResult:
     """Detect, calibrate and write every output file of a run.
 
@@ -690,6 +691,9 @@ def run_calibration(
         Build the report (``calib.report.build_report``); default: when
         ``output.formats`` lists ``report``.  A missing or failing report
         module does not fail the run (see ``RunResult.report_error``).
+    baselines : bool
+        Compare the corners with the baselines' in the report (their
+        detection and calibration take time; False reports this method alone).
 
     Returns
     -------
@@ -742,7 +746,7 @@ def run_calibration(
     want_report = ("report" in config.output.formats) if report is None else report
     if want_report:
         t0 = time.perf_counter()
-        run.report_error = _build_report(run.out_dir)
+        run.report_error = _build_report(run.out_dir, baselines=baselines, jobs=jobs, progress=progress)
         timings["report"] = time.perf_counter() - t0
     return run
 
@@ -775,14 +779,14 @@ def _write_outputs(run: RunResult, found: list[ImageRecord]) -> None:
         run.files = _publish(stage, run.out_dir, names)
 
 
-def _build_report(out_dir: Path) -> str:
-    """Call ``calib.report.build_report(out_dir)`` if that module exists; return why not, or ""."""
+def _build_report(out_dir: Path, **options) -> str:
+    """Call ``calib.report.build_report(out_dir, **options)`` if that module exists; return why not, or ""."""
     try:
         from calib.report import build_report
     except ImportError as exc:
         return f"calib.report is not installed ({exc})"
     try:
-        build_report(out_dir)
+        build_report(out_dir, **options)
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # the report is optional: never fail a finished calibration for it
@@ -966,6 +970,10 @@ def run_demo(
     if backend == "mrcal":
         raw["calibration"]["backend"] = "mrcal"
     config = parse_config(raw, overrides={"detector.method": method})
+    from calib.report.truth import write_truth  # the report's error against the truth and the bound
+
+    write_truth(out_dir / "truth.json", camera, board, poses, [item[-1].name for item in items],
+                blur_sigma=blur_sigma, noise_sigma=noise_sigma)
     run = run_calibration(image_dir, config, out_dir=out_dir, jobs=jobs, progress=progress)
     run.timings_s = {"render": t_render, **run.timings_s}
     c = run.calibration

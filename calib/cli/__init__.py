@@ -91,9 +91,13 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
 from calib.cli import demo as _demo  # noqa: E402  (commands register themselves on main)
 from calib.cli import detect as _detect  # noqa: E402
 from calib.cli import run as _run  # noqa: E402
+from calib.cli import compare as _compare  # noqa: E402
+from calib.cli import report as _report  # noqa: E402
 
 main.add_command(_run.run)
 main.add_command(_detect.detect)
 main.add_command(_demo.demo)
+main.add_command(_report.report)
+main.add_command(_compare.compare)
 
 __all__ = ["main", "EXIT_DATA", "EXIT_USAGE", "EXIT_INTERRUPTED"]

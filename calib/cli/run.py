@@ -30,9 +30,11 @@ from calib.cli.options import (
 @square_option
 @click.option("--ros", "ros", is_flag=True, help="Also write camera_info.yaml (ROS camera_info layout).")
 @click.option("--no-report", "no_report", is_flag=True, help="Do not build the report.")
+@click.option("--no-baselines", "no_baselines", is_flag=True,
+              help="Report without the baselines' detection and calibration (faster).")
 @click.pass_context
 def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs: int, backend, method,
-        pattern, square_size, ros: bool, no_report: bool) -> None:
+        pattern, square_size, ros: bool, no_report: bool, no_baselines: bool) -> None:
     """Calibrate a camera from a folder of board photos.
 
     Reads every image in DIR, finds and refines the board's corners in
@@ -54,7 +56,7 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
                           drop_formats=("report",) if no_report else (),
                           formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
     result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
-                             progress=ctx.obj["progress"])
+                             progress=ctx.obj["progress"], baselines=not no_baselines)
     click.echo(result.summary())
     if ctx.obj["verbose"]:
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))

@@ -1,0 +1,55 @@
+"""Stage 4 of the pipeline: the report -- calib's corners against the baselines, on the run's own images.
+
+:func:`build_report` writes ``report.html`` (one self-contained file),
+``report.md`` and ``report.json`` into a run folder: for calib's detector and
+the baselines (OpenCV ``findChessboardCorners`` + ``cornerSubPix``,
+``findChessboardCornersSB``, and the Harris baseline of the paper's
+comparison), each calibrated the same way, the RMS reprojection error per
+view and overall, the leave-one-out hold-out error, the corner-distance
+variance of the paper's eq. (11) in the image and in the board plane, the
+refiner's per-corner uncertainty, what was rejected and why, detections and
+time per method, and on synthetic runs the error against the truth and the
+Cramér–Rao bound.  Every number and its unit is explained in
+``docs/report.md``.
+
+Modules: :mod:`~calib.report.metrics` (pure numerics),
+:mod:`~calib.report.compare` (runs and stores the baselines),
+:mod:`~calib.report.build` (assembles the numbers),
+:mod:`~calib.report.plots` (matplotlib figures), :mod:`~calib.report.render`
+(HTML, Markdown, JSON), :mod:`~calib.report.truth` (synthetic ground truth).
+"""
+
+from __future__ import annotations
+
+from calib.report.build import ReportResult, build_report, compare_detectors, compute_report
+from calib.report.compare import BASELINE_METHODS, compared_methods, run_comparison
+from calib.report.metrics import (
+    DistanceVariance,
+    adjacent_distances,
+    corner_distance_variance,
+    corners_to_board,
+    corners_to_board_homography,
+    holdout_view,
+    pooled_distance_variance,
+    rms_px,
+    view_rms_px,
+)
+
+__all__ = [
+    "BASELINE_METHODS",
+    "DistanceVariance",
+    "ReportResult",
+    "adjacent_distances",
+    "build_report",
+    "compare_detectors",
+    "compared_methods",
+    "compute_report",
+    "corner_distance_variance",
+    "corners_to_board",
+    "corners_to_board_homography",
+    "holdout_view",
+    "pooled_distance_variance",
+    "rms_px",
+    "run_comparison",
+    "view_rms_px",
+]

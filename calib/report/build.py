@@ -1,0 +1,731 @@
+"""Building the report: read a run folder, compute every number once, write three views of it.
+
+:func:`build_report` is what ``calib run`` (through the pipeline),
+``calib report`` and ``calib compare`` call.  :func:`compute_report` turns the
+methods' arrays into one dict of plain numbers; ``report.json`` is that dict,
+and ``report.md`` and ``report.html`` are rendered from it
+(:mod:`calib.report.render`), so the three always agree.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import InputError
+from calib.report import metrics
+from calib.report.compare import (
+    COMPARE_DIR,
+    RUN_JSON,
+    MethodData,
+    compared_methods,
+    config_from_dict,
+    load_methods,
+    run_comparison,
+)
+
+__all__ = ["FRONTAL_TILT_DEG", "REPORT_FILES", "ReportResult", "build_report", "compare_detectors", "compute_report"]
+
+log = logging.getLogger("calib")
+
+FRONTAL_TILT_DEG = 15.0
+"""Views whose board normal is within this angle of the optical axis count as
+near-frontal, where the image form of eq. (11) is meaningful."""
+
+REPORT_FILES = ("report.html", "report.md", "report.json")
+FIGURE_DIR = "report-figures"
+REPORT_VERSION = 1
+
+
+@dataclass
+class ReportResult:
+    """What :func:`build_report` wrote.
+
+    Attributes
+    ----------
+    files : dict
+        ``html``, ``md``, ``json`` -> path, and ``figures`` -> folder.
+    report : dict
+        The numbers (the content of report.json).
+    verdict : str
+        The verdict line.
+    timings_s : dict
+        Wall seconds per stage: ``baselines`` (their detection and
+        calibration, when run), ``holdout`` (the hold-out calibrations, and
+        the Cramér–Rao bounds of a synthetic run), ``figures``, ``total``
+        (everything but writing the files) and ``write``.
+    """
+
+    files: dict[str, Path]
+    report: dict[str, Any]
+    verdict: str
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def _default_jobs() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def build_report(
+    run_dir: str | Path,
+    *,
+    baselines: bool = True,
+    detect: bool = True,
+    jobs: int | None = None,
+    progress: bool = False,
+) -> ReportResult:
+    """Write report.html, report.md and report.json for a run folder.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A folder written by ``calib run`` (or ``calib compare``).
+    baselines : bool
+        Compare against the baselines (OpenCV ``findChessboardCorners`` +
+        ``cornerSubPix``, ``findChessboardCornersSB``, Harris) and calib's
+        own detector; False reports the run's method alone.
+    detect : bool
+        Run the baselines' detection and calibration now, on the run's
+        images, storing them in ``compare/`` (what ``calib run`` does); False
+        uses only what ``compare/`` already holds and never detects (what
+        ``calib report`` does).
+    jobs : int, optional
+        Worker processes for the baselines' detection and for the hold-out
+        calibrations; default all CPUs.
+    progress : bool
+        Progress bars on stderr.
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    InputError
+        The folder holds no run (no run.json or compare/index.json), or its
+        files cannot be read.
+    """
+    from calib.io.run_json import read_run_json
+    from calib.report.render import write_report
+
+    t_start = time.perf_counter()
+    # matplotlib takes a second to import; do it while the baselines and the hold-out fits run
+    threading.Thread(target=_preload_plotting, name="calib-report-preload", daemon=True).start()
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"{run_dir}: no such folder")
+    jobs = _default_jobs() if jobs is None else int(jobs)
+    timings: dict[str, float] = {}
+    run_json = run_dir / RUN_JSON
+    if baselines and detect and run_json.exists():
+        payload = read_run_json(run_json)
+        if payload.get("calibration") is not None:
+            config = config_from_dict(payload["config"])
+            image_dir = Path(payload["image_folder"])
+            if not image_dir.is_dir():
+                raise InputError(f"{image_dir}: the run's image folder is gone; use calib report to rebuild "
+                                 f"from the stored corners")
+            t0 = time.perf_counter()
+            run_comparison(image_dir, config, run_dir, methods=compared_methods(config.detector.method)[1:],
+                           for_run=payload.get("created", ""), jobs=jobs, progress=progress)
+            timings["baselines"] = time.perf_counter() - t0
+    methods, notes = load_methods(run_dir, baselines=baselines)
+    if baselines and len(methods) == 1:
+        notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with baselines "
+                     f"off); run calib run again, or calib compare, to compare")
+    config = config_from_dict(methods[0].payload["config"])
+    truth = None
+    truth_path = run_dir / "truth.json"
+    if truth_path.exists():
+        from calib.report.truth import read_truth
+
+        truth = read_truth(truth_path)
+    report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
+                                    progress=progress, notes=notes, timings=timings)
+    report["run"]["folder"] = str(run_dir.resolve())
+    t0 = time.perf_counter()
+    figures = _figures(methods, report, arrays, run_dir)
+    timings["figures"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start  # all but writing the files (milliseconds)
+    report["timings_s"]["report"] = dict(timings)
+    t0 = time.perf_counter()
+    files = write_report(run_dir, report, figures)
+    timings["write"] = time.perf_counter() - t0
+    return ReportResult(files, report, report["verdict"]["text"], timings)
+
+
+def _preload_plotting() -> None:
+    try:
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+    except Exception:  # pragma: no cover - the figures report their own failure
+        pass
+
+
+# --------------------------------------------------------------------------- the numbers
+
+
+def _single_threaded_blas() -> None:
+    """In a worker process, keep numpy's BLAS to one thread.
+
+    The workers already share the CPUs between them; a multi-threaded
+    OpenBLAS on top of that oversubscribes them, and its threads' spinning
+    makes the small matrix products and inverses of a calibration's
+    covariance hundreds of times slower (0.1 s for a 123x123 inverse against
+    0.5 ms on 2 CPUs).  threadpoolctl does this when installed; otherwise
+    numpy's bundled OpenBLAS is told directly.  Nothing is changed in the
+    main process.
+    """
+    import multiprocessing
+
+    if multiprocessing.parent_process() is None or getattr(_single_threaded_blas, "done", False):
+        return
+    _single_threaded_blas.done = True  # type: ignore[attr-defined]
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import ctypes
+        import glob
+
+        libs = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "*openblas*")
+        for path in glob.glob(libs):
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:
+                continue
+            for name in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_",
+                         "openblas_set_num_threads"):
+                fn = getattr(lib, name, None)
+                if fn is not None:
+                    fn(1)
+                    break
+    else:
+        threadpool_limits(1)
+
+
+def _holdout_task(image_points, object_points, image_size, i_view, config, sigma_px, train_mask):
+    _single_threaded_blas()
+    t0 = time.perf_counter()
+    h = metrics.holdout_view(image_points, object_points, image_size, i_view, config=config, sigma_px=sigma_px,
+                             train_mask=train_mask)
+    return h, time.perf_counter() - t0
+
+
+def _crlb_task(synthetic):
+    from calib.crlb import crlb_for_synthetic
+
+    _single_threaded_blas()
+    return crlb_for_synthetic(synthetic)
+
+
+def _task(kind: str, args: tuple):
+    return _holdout_task(*args) if kind == "holdout" else _crlb_task(*args)
+
+
+def _finite(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _pooled_rms(residuals: list[NDArray]) -> float:
+    if not residuals:
+        return float("nan")
+    return metrics.rms_px(np.concatenate([r.reshape(-1, 2) for r in residuals]))
+
+
+def _board_points(m: MethodData, i: int, object_points: NDArray) -> tuple[NDArray, str]:
+    """Board-plane corners of view i of method m: by its pose, else by a homography."""
+    rays = m.lens.unproject(m.corners[i])
+    if np.isfinite(m.rvecs[i]).all() and np.isfinite(m.tvecs[i]).all():
+        return metrics.corners_to_board(rays, m.rvecs[i], m.tvecs[i]), "pose"
+    return metrics.corners_to_board_homography(rays[:, :2], object_points), "homography"
+
+
+def compute_report(
+    methods: list[MethodData],
+    *,
+    calibration_config=None,
+    truth=None,
+    jobs: int = 1,
+    progress: bool = False,
+    notes: list[str] | None = None,
+    timings: dict[str, float] | None = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every number of the report, from the methods' detections and calibrations.
+
+    Parameters
+    ----------
+    methods : list of MethodData
+        The run's method first (:func:`calib.report.compare.load_methods`).
+    calibration_config : CalibrationConfig, optional
+        How the hold-out calibrations are solved -- the run's settings.
+    truth : SyntheticTruth, optional
+        Ground truth of a synthetic run.
+    jobs : int
+        Worker processes for the hold-out calibrations.
+    progress : bool
+    notes : list of str, optional
+        Remarks carried into the report.
+    timings : dict, optional
+        Filled with seconds per stage.
+
+    Returns
+    -------
+    report : dict
+        Plain numbers (JSON-ready once NaN becomes None); see docs/report.md.
+    arrays : dict
+        Per-method arrays for the figures (hold-out residuals, board points).
+    """
+    from calib.calibrate import board_object_points
+    from calib.pipeline import _parallel_map
+
+    timings = {} if timings is None else timings
+    notes = list(notes or [])
+    primary = methods[0]
+    p = primary.payload
+    pattern = tuple(int(v) for v in p["pattern_size"])
+    square = float(p["square_size"])
+    unit = str(p.get("unit") or "unit")
+    image_size = tuple(p["image_size"])
+    object_points = board_object_points(pattern, square)
+    names = [m.method for m in methods]
+
+    # Hold-out calibrations (and the synthetic bound) in worker processes.  Each trains on what the
+    # method's full calibration kept -- its used views' inlier corners -- with the same model and
+    # backend, so the outlier rounds need not be redone for every left-out view.
+    holdout_config = None
+    if calibration_config is not None:
+        holdout_config = dataclasses.replace(
+            calibration_config, outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
+    items, keys = [], []
+    for m in methods:
+        if m.lens is None or len(m.views) < 2:
+            continue
+        train_mask = (m.corner_status == "inlier") & m.used[:, None]
+        for i in range(len(m.views)):
+            items.append(("holdout", (m.corners, object_points, image_size, i, holdout_config, m.sigma_px,
+                                      train_mask)))
+            keys.append((m.method, i))
+    truth_views = [] if truth is None else [v for v in primary.files if v in truth.views]
+    for name in truth_views:
+        items.append(("crlb", (truth.synthetic_view(name),)))
+        keys.append(("crlb", name))
+    t0 = time.perf_counter()
+    results = _parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
+    timings["holdout"] = time.perf_counter() - t0
+    holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
+    holdout_cpu = collections.Counter()
+    crlb: dict[str, NDArray] = {}
+    for key, res in zip(keys, results):
+        if key[0] == "crlb":
+            crlb[key[1]] = res
+        else:
+            holdout[key[0]][key[1]] = res[0]
+            holdout_cpu[key[0]] += res[1]
+
+    # views every calibrated method found the board in: the comparison's common ground
+    calibrated = [m for m in methods if m.lens is not None]
+    common = [v for v in primary.files if calibrated and all(v in m.view_index for m in calibrated)]
+
+    # tilt of each view, from the first calibrated method that has a pose for it
+    tilt: dict[str, float] = {}
+    for v in primary.files:
+        for m in calibrated:
+            i = m.view_index.get(v)
+            if i is not None and np.isfinite(m.rvecs[i]).all():
+                tilt[v] = metrics.view_tilt_deg(m.rvecs[i])
+                break
+    frontal = [v for v in common if tilt.get(v, 90.0) <= FRONTAL_TILT_DEG]
+
+    per_view: dict[str, dict[str, dict[str, Any]]] = {v: {} for v in primary.files}
+    summary: dict[str, dict[str, Any]] = {}
+    arrays: dict[str, Any] = {"holdout_residuals": {}, "board_points": {}}
+    for m in methods:
+        eq_img: dict[str, metrics.DistanceVariance] = {}
+        eq_board: dict[str, metrics.DistanceVariance] = {}
+        hres: dict[str, NDArray] = {}
+        for i, v in enumerate(m.views):
+            eq_img[v] = metrics.corner_distance_variance(m.corners[i], pattern)
+            row: dict[str, Any] = {
+                "n_corners": int(np.isfinite(m.corners[i]).all(axis=1).sum()),
+                "used": bool(m.used[i]) if m.lens is not None else None,
+                "rms_px": _finite(metrics.rms_px(m.residuals_px[i], m.corner_status[i] == "inlier"))
+                if m.lens is not None else None,
+                "n_outliers": int(np.count_nonzero(m.corner_status[i] == "outlier")),
+                "eq11_image_px2": _finite(eq_img[v].variance),
+                "mean_distance_px": _finite(eq_img[v].mean),
+            }
+            if m.lens is not None:
+                xy, mapping = _board_points(m, i, object_points)
+                arrays["board_points"].setdefault(m.method, {})[v] = xy
+                eq_board[v] = metrics.corner_distance_variance(xy, pattern)
+                row["eq11_board_unit2"] = _finite(eq_board[v].variance)
+                row["board_mapping"] = mapping
+                h = holdout[m.method][i]
+                if h is not None:
+                    row["holdout_rms_px"] = _finite(h.rms_px)
+                    if h.reason:
+                        row["holdout_note"] = h.reason
+                    if np.isfinite(h.rms_px):
+                        hres[v] = h.residuals_px
+            per_view[v][m.method] = row
+        for j, v in enumerate(m.files):
+            if v not in m.view_index:
+                per_view[v][m.method] = {"status": m.status[j], "reason": m.reasons[j]}
+            else:
+                per_view[v][m.method].update(status=m.status[j], reason=m.reasons[j])
+        arrays["holdout_residuals"][m.method] = hres
+        summary[m.method] = _method_summary(m, eq_img, eq_board, hres, common, frontal, holdout_cpu[m.method])
+
+    truth_block = None
+    if truth is not None:
+        truth_block = _truth_summary(methods, truth, crlb, common, pattern)
+
+    views = [{"file": v, "tilt_deg": _finite(tilt.get(v, float("nan"))), "common": v in common,
+              "methods": per_view[v]} for v in primary.files]
+    rejected = [{"method": m.method, "file": v, "status": m.status[j], "reason": m.reasons[j]}
+                for m in methods for j, v in enumerate(m.files) if m.status[j] not in ("used", "found")]
+    outliers = {}
+    for m in methods:
+        rows = []
+        for i, v in enumerate(m.views):
+            for k in np.flatnonzero(m.corner_status[i] == "outlier"):
+                rows.append({"file": v, "corner": int(k), "residual_px": _finite(np.linalg.norm(m.residuals_px[i, k]))})
+        outliers[m.method] = rows
+    verdict = _verdict(summary, names, common, unit)
+    cal = p.get("calibration") or {}
+    report = {
+        "kind": "calib report",
+        "report_version": REPORT_VERSION,
+        "calib_version": _version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "run": {
+            "folder": "",
+            "source": primary.source,
+            "command": p.get("command"),
+            "image_folder": p.get("image_folder"),
+            "image_size": list(image_size),
+            "pattern_size": list(pattern),
+            "square_size": square,
+            "unit": unit,
+            "backend": cal.get("backend"),
+            "model": cal.get("model"),
+            "lensmodel": cal.get("lensmodel"),
+            "n_images": len(primary.files),
+            "synthetic": truth is not None,
+        },
+        "units": {
+            "rms_px": "px", "holdout_rms_px": "px", "eq11_image_px2": "px^2",
+            "eq11_board_unit2": f"{unit}^2", "sigma_px": "px (per axis)", "seconds": "s",
+            "tilt_deg": "degrees",
+        },
+        "primary": primary.method,
+        "methods": names,
+        "frontal_tilt_deg": FRONTAL_TILT_DEG,
+        "common_views": common,
+        "frontal_views": frontal,
+        "verdict": verdict,
+        "summary": summary,
+        "intrinsics": {m.method: _intrinsics(m) for m in methods},
+        "views": views,
+        "rejected": rejected,
+        "outliers": outliers,
+        "projection_uncertainty_px": cal.get("projection_uncertainty_px") or {},
+        "truth": truth_block,
+        "notes": notes,
+        "timings_s": {"methods": {m.method: {"detect": m.timings_s.get("detect"),
+                                             "calibrate": m.timings_s.get("calibrate"),
+                                             "holdout_cpu": holdout_cpu[m.method]} for m in methods}},
+        "figures": [],
+    }
+    return report, arrays
+
+
+def _version() -> str:
+    import calib
+
+    return calib.__version__
+
+
+def _method_summary(m: MethodData, eq_img, eq_board, hres, common, frontal, holdout_cpu) -> dict[str, Any]:
+    located = np.isfinite(m.corners).all(axis=-1)
+    sigma = m.sigma_px[located & np.isfinite(m.sigma_px)] if len(m.views) else np.zeros(0)
+    s: dict[str, Any] = {
+        "n_images": len(m.files),
+        "n_board": len(m.views),
+        "n_no_board": sum(st == "no board" for st in m.status),
+        "n_used": int(np.count_nonzero(m.used)) if m.lens is not None else 0,
+        "n_rejected": int(np.count_nonzero(~m.used)) if m.lens is not None else 0,
+        "n_corners_located": int(located.sum()),
+        "n_corners_missing": int((~located).sum()),
+        "n_outlier_corners": int(np.count_nonzero(m.corner_status == "outlier")),
+        "calibrated": m.lens is not None,
+        "calibration_error": m.calibration_error,
+        "rms_px": _finite(m.calibration["rms_px"]) if m.calibration else None,
+        "detect_s": _finite(m.timings_s.get("detect", float("nan"))),
+        "detect_per_image_s": _finite(np.mean(m.seconds)) if m.seconds else None,
+        "calibrate_s": _finite(m.timings_s.get("calibrate", float("nan"))),
+        "holdout_cpu_s": float(holdout_cpu),
+    }
+    c_img = [eq_img[v] for v in common if v in eq_img]
+    f_img = [eq_img[v] for v in frontal if v in eq_img]
+    c_board = [eq_board[v] for v in common if v in eq_board]
+    s["eq11_image_px2"] = _finite(metrics.pooled_distance_variance(c_img))
+    s["eq11_image_frontal_px2"] = _finite(metrics.pooled_distance_variance(f_img))
+    s["n_frontal_views"] = len(f_img)
+    s["eq11_board_unit2"] = _finite(metrics.pooled_distance_variance(c_board))
+    s["eq11_board_all_unit2"] = _finite(metrics.pooled_distance_variance(list(eq_board.values())))
+    s["holdout_rms_px"] = _finite(_pooled_rms([hres[v] for v in common if v in hres]))
+    s["holdout_rms_all_px"] = _finite(_pooled_rms(list(hres.values())))
+    per_view = [metrics.rms_px(hres[v]) for v in common if v in hres]
+    s["holdout_median_px"] = _finite(np.median(per_view)) if per_view else None
+    s["n_holdout_views"] = len(per_view)
+    # the refiner's own uncertainty, and how it compares with what the calibration saw
+    s["sigma_n"] = int(sigma.size)
+    s["sigma_median_px"] = _finite(np.median(sigma)) if sigma.size else None
+    s["sigma_p90_px"] = _finite(np.percentile(sigma, 90)) if sigma.size else None
+    s["sigma_max_px"] = _finite(sigma.max()) if sigma.size else None
+    inlier = (m.corner_status == "inlier") & np.isfinite(m.sigma_px) & np.isfinite(m.residuals_px).all(axis=-1)
+    if m.lens is not None and inlier.any():
+        per_axis = math.sqrt(float(np.mean(np.sum(m.residuals_px[inlier] ** 2, axis=-1))) / 2.0)
+        s["residual_per_axis_over_sigma"] = _finite(per_axis / math.sqrt(float(np.mean(m.sigma_px[inlier] ** 2))))
+    else:
+        s["residual_per_axis_over_sigma"] = None
+    statuses = collections.Counter(str(st) for im in m.payload["images"] for st in (im.get("detector_status") or []))
+    s["detector_status"] = dict(statuses)
+    return s
+
+
+def _intrinsics(m: MethodData) -> dict[str, Any]:
+    if m.calibration is None:
+        return {}
+    names = m.calibration.get("param_names") or []
+    values = m.calibration.get("intrinsics") or []
+    std = m.calibration.get("param_std") or [None] * len(values)
+    return {n: {"value": v, "std": s} for n, v, s in zip(names[:4], values[:4], std[:4])}
+
+
+def _truth_summary(methods: list[MethodData], truth, crlb: dict[str, NDArray], common: list[str], pattern):
+    from calib.pipeline import compare_to_truth
+    from calib.synth import reorder_to_truth
+
+    out: dict[str, Any] = {
+        "blur_sigma_px": float(truth.render["blur_sigma"]),
+        "noise_sigma_levels": float(truth.render["noise_sigma"]),
+        "camera": {"fx": float(truth.camera.K[0, 0]), "fy": float(truth.camera.K[1, 1]),
+                   "cx": float(truth.camera.K[0, 2]), "cy": float(truth.camera.K[1, 2])},
+        "methods": {},
+    }
+    K = truth.camera.K
+    true_k = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
+    for m in methods:
+        err, bound = [], []
+        for v in common:
+            if v not in truth.views or v not in m.view_index or v not in crlb:
+                continue
+            q_true = truth.views[v]["corners"]
+            q = reorder_to_truth(m.corners[m.view_index[v]], q_true, pattern)
+            ok = np.isfinite(q).all(axis=1)
+            err.append(np.linalg.norm(q[ok] - q_true[ok], axis=1))
+            bound.append(crlb[v][ok])
+        e = np.concatenate(err) if err else np.zeros(0)
+        b = np.concatenate(bound) if bound else np.zeros(0)
+        row: dict[str, Any] = {
+            "n_corners": int(e.size),
+            "corner_rms_px": _finite(np.sqrt(np.mean(e**2))) if e.size else None,
+            "crlb_rms_px": _finite(np.sqrt(np.mean(b**2))) if b.size else None,
+        }
+        row["corner_over_crlb"] = (_finite(row["corner_rms_px"] / row["crlb_rms_px"])
+                                   if row["corner_rms_px"] is not None and row["crlb_rms_px"] else None)
+        if m.lens is not None:
+            proj = compare_to_truth(m.lens, truth.camera)
+            row["projection_rms_px"] = _finite(proj["rms"])
+            row["projection_max_px"] = _finite(proj["max"])
+            cal = m.calibration
+            values = dict(zip(cal["param_names"], cal["intrinsics"]))
+            row["intrinsics_error_px"] = {k: _finite(values[k] - true_k[k]) for k in true_k if k in values}
+        out["methods"][m.method] = row
+    return out
+
+
+def _fmt(v) -> str:
+    from calib.report.render import fmt
+
+    return fmt(v)
+
+
+def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit: str) -> dict[str, Any]:
+    """Which method gave the lowest hold-out error and board-plane eq. (11) variance, and by how much."""
+    out: dict[str, Any] = {"n_common_views": len(common)}
+    sentences = []
+    for key, label, u in (("holdout_rms_px", "hold-out RMS reprojection error", "px"),
+                          ("eq11_board_unit2", "board-plane eq. (11) corner-distance variance", f"{unit}\u00b2")):
+        values = {n: summary[n].get(key) for n in names}
+        ranked = sorted((v, n) for n, v in values.items() if v is not None)
+        entry: dict[str, Any] = {"values": values, "best": None, "runner_up": None, "factor": None,
+                                 "ratio_to_best": {}}
+        if ranked:
+            best_value, best = ranked[0]
+            entry["best"] = best
+            entry["ratio_to_best"] = {n: (v / best_value if best_value else None) for v, n in ranked}
+            text = f"{best} gave the lowest {label}, {_fmt(best_value)} {u}"
+            if len(ranked) > 1:
+                second_value, second = ranked[1]
+                entry["runner_up"] = second
+                entry["factor"] = second_value / best_value if best_value else None
+                text += (f", {_fmt(entry['factor'])}x lower than the next best, {second} ({_fmt(second_value)} {u})")
+                rest = [f"{n} {_fmt(v)} {u}" for v, n in ranked[2:]]
+                if rest:
+                    text += "; " + ", ".join(rest)
+            else:
+                text += " (no other method to compare with)"
+            sentences.append(text)
+        out[key] = entry
+    if not common:
+        out["text"] = "No view was found by every calibrated method, so the methods cannot be compared."
+    elif not sentences:
+        out["text"] = f"No method gave a hold-out error or an eq. (11) variance on the {len(common)} common views."
+    else:
+        out["text"] = f"On the {len(common)} views every method found: " + ". ".join(sentences) + "."
+    return out
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path) -> list[dict[str, Any]]:
+    from calib.report import plots
+
+    figs = []
+    rep_run = report["run"]
+    image_size = tuple(rep_run["image_size"])
+    pattern = tuple(rep_run["pattern_size"])
+    views = [v["file"] for v in report["views"]]
+
+    def add(name, title, caption, fn, *args, **kwargs):
+        try:
+            png = fn(*args, **kwargs)
+        except Exception as exc:  # a figure must not cost the report its numbers
+            log.warning("report figure %s failed: %s: %s", name, type(exc).__name__, exc)
+            report["notes"].append(f"figure {name} could not be drawn ({type(exc).__name__}: {exc})")
+            return
+        if png is not None:
+            figs.append({"name": name, "title": title, "caption": caption, "png": png})
+
+    per_view_rms = {m: [report["views"][j]["methods"].get(m, {}).get("rms_px") for j in range(len(views))]
+                    for m in report["methods"]}
+    per_view_ho = {m: [report["views"][j]["methods"].get(m, {}).get("holdout_rms_px") for j in range(len(views))]
+                   for m in report["methods"]}
+    add("view_errors", "Per-view error for each method",
+        "Top: RMS reprojection error of each view in the calibration (inlier corners). Bottom: hold-out error "
+        "(intrinsics from the other views, pose refitted). Pixels; a missing bar means no board or no calibration.",
+        plots.plot_view_errors, views, per_view_rms, per_view_ho)
+    per_view_eq = {m: [report["views"][j]["methods"].get(m, {}).get("eq11_board_unit2") for j in range(len(views))]
+                   for m in report["methods"]}
+    add("eq11_views", "Eq. (11) corner-distance variance per view",
+        f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent corners "
+        f"mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
+        ylabel=f"eq. (11), {rep_run['unit']}$^2$", log=True)
+    calibrated = [m for m in methods if m.lens is not None]
+    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
+    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
+    add("residual_vectors", "Residual vectors over the image",
+        "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
+        "and scaled per panel as its key says; outlier corners in red; rejected views are left out.",
+        plots.plot_residual_vectors,
+        {m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated}, image_size)
+    add("residual_histogram", "Residual histogram",
+        "Length of the calibration residual of every inlier corner of the used views, pixels, per method.",
+        plots.plot_residual_histogram,
+        {m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1) for m in calibrated})
+    primary = methods[0]
+    add("coverage", "Coverage of the sensor",
+        f"Where the corners of {primary.method} fell on the {image_size[0]}x{image_size[1]} sensor: each view's "
+        f"board outline, its corners, and the count of corners per cell.",
+        plots.plot_coverage, primary.corners, pattern, image_size)
+    add("board_error", "Per-corner error against position on the board",
+        "RMS over the used views of each corner's calibration residual (inliers), at the corner's place on the "
+        "board (each method's own grid order), pixels.", plots.plot_board_error,
+        {m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern)
+    if report.get("truth"):
+        add("truth", "Error against the ground truth and the Cramér–Rao bound",
+            "RMS radial corner error against the true corners, and the bound for the same corners (pixels).",
+            plots.plot_truth, report["truth"]["methods"])
+    cal = primary.calibration or {}
+    if cal.get("backend") == "mrcal" and (run_dir / "camera.cameramodel").exists():
+        add("projection_uncertainty", "Projection uncertainty (mrcal)",
+            "Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
+            "uncertainty (mrcal's projection_uncertainty, at infinity), pixels. It does not include lens-model "
+            "error.", plots.plot_projection_uncertainty, run_dir / "camera.cameramodel")
+    return figs
+
+
+def compare_detectors(
+    image_dir: str | Path,
+    config,
+    out_dir: str | Path,
+    *,
+    jobs: int | None = None,
+    progress: bool = False,
+) -> ReportResult:
+    """The detector comparison alone: every method detected and calibrated, then the report.
+
+    What ``calib compare`` runs: no camera files are written, only
+    ``compare/`` (each method's corners and calibration) and the report.
+
+    Parameters
+    ----------
+    image_dir : str or Path
+        Folder of board photos.
+    config : Config
+        Board, detector (its method leads the report) and calibration settings.
+    out_dir : str or Path
+        Where ``compare/`` and the report go (created if needed).
+    jobs : int, optional
+        Worker processes; default all CPUs.
+    progress : bool
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    InputError
+        Missing or empty image folder, images of different sizes.
+    CalibrationError
+        No method could calibrate from these images.
+    """
+    from calib.errors import CalibrationError
+
+    jobs = _default_jobs() if jobs is None else int(jobs)
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out_dir}: cannot create the output folder ({exc.strerror or exc})") from None
+    t0 = time.perf_counter()
+    run_comparison(image_dir, config, out_dir, methods=compared_methods(config.detector.method), jobs=jobs,
+                   progress=progress)
+    seconds = time.perf_counter() - t0
+    result = build_report(out_dir, detect=False, jobs=jobs, progress=progress)
+    if not any(result.report["summary"][m]["calibrated"] for m in result.report["methods"]):
+        raise CalibrationError(f"{image_dir}: no method could calibrate: "
+                               + "; ".join(f"{m}: {result.report['summary'][m]['calibration_error']}"
+                                           for m in result.report["methods"]))
+    result.timings_s = {"detect_and_calibrate": seconds, **result.timings_s}
+    return result

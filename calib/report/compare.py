@@ -1,0 +1,500 @@
+"""Detector comparison: calib's corners and the baselines', calibrated the same way.
+
+For each method, :func:`run_comparison` runs the run's own pipeline
+(:func:`calib.pipeline.run_calibration` without output files) on the same
+image folder with the same configuration, changing only
+``detector.method``; the detections and the calibration are stored as
+``compare/<method>.json`` in the run's ``run.json`` schema, so that
+``calib report RUN_DIR`` rebuilds the report from them without detecting
+again.  :func:`load_methods` reads them back, together with the run's own
+``run.json``, as :class:`MethodData` arrays.
+
+Layout of a run folder::
+
+    run.json                    the run's own method (calib run)
+    camera.cameramodel          (mrcal runs) with its optimisation inputs
+    compare/index.json          which methods, for which run
+    compare/<method>.json       one per compared method, run.json schema
+    compare/<method>.cameramodel   (splined mrcal models) to unproject with
+    truth.json                  (synthetic runs, calib demo) the ground truth
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibrationError, ConfigError, InputError
+
+__all__ = [
+    "BASELINE_METHODS",
+    "CALIB_METHOD",
+    "COMPARE_DIR",
+    "LensModel",
+    "MethodData",
+    "compared_methods",
+    "config_from_dict",
+    "load_methods",
+    "run_comparison",
+]
+
+log = logging.getLogger("calib")
+
+CALIB_METHOD = "subpixel-edge"
+"""calib's own detector."""
+
+BASELINE_METHODS = ("opencv", "sb", "harris")
+"""What calib is compared against: ``findChessboardCorners`` + ``cornerSubPix``
+(11x11), ``findChessboardCornersSB`` (``CALIB_CB_ACCURACY``), and the Harris
+baseline of the paper's comparison (:func:`calib.baselines.harris_refine`)."""
+
+COMPARE_DIR = "compare"
+INDEX_NAME = "index.json"
+RUN_JSON = "run.json"
+
+_USED, _REJECTED = "used", "rejected"
+
+
+def compared_methods(primary: str, *, baselines: bool = True) -> list[str]:
+    """The methods a report compares, the run's own first.
+
+    Examples
+    --------
+    >>> compared_methods("subpixel-edge")
+    ['subpixel-edge', 'opencv', 'sb', 'harris']
+    >>> compared_methods("opencv")
+    ['opencv', 'subpixel-edge', 'sb', 'harris']
+    >>> compared_methods("paper", baselines=False)
+    ['paper']
+    """
+    if not baselines:
+        return [primary]
+    return [primary] + [m for m in (CALIB_METHOD, *BASELINE_METHODS) if m != primary]
+
+
+def config_from_dict(d: dict[str, Any]):
+    """Rebuild a :class:`calib.config.Config` from its ``to_dict()`` form (run.json's ``config``).
+
+    The values were validated when the run was made, so they are taken as
+    they are; keys this version does not know are ignored.
+
+    Raises
+    ------
+    InputError
+        When a section is missing or malformed.
+    """
+    from calib import config as cfg
+
+    def build(cls, raw, **nested):
+        if not isinstance(raw, dict):
+            raise InputError(f"run.json: config: expected a mapping for {cls.__name__}; got {raw!r}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        kwargs = {k: v for k, v in raw.items() if k in names and k not in nested}
+        kwargs.update(nested)
+        for key, value in kwargs.items():
+            if isinstance(value, list):
+                kwargs[key] = tuple(value)
+        return cls(**kwargs)
+
+    try:
+        cal = d["calibration"]
+        return cfg.Config(
+            board=build(cfg.BoardConfig, d["board"]),
+            images=build(cfg.ImagesConfig, d.get("images", {})),
+            detector=build(cfg.DetectorConfig, d.get("detector", {})),
+            calibration=build(cfg.CalibrationConfig, cal,
+                              outliers=build(cfg.OutlierConfig, cal.get("outliers", {}))),
+            output=build(cfg.OutputConfig, d.get("output", {})),
+            source=d.get("source"),
+        )
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise InputError(f"run.json: config: cannot be read back ({type(exc).__name__}: {exc})") from None
+
+
+def _with_method(config, method: str):
+    return dataclasses.replace(config, detector=dataclasses.replace(config.detector, method=method))
+
+
+def _method_payload(config, run, command: str, error: str = "") -> dict[str, Any]:
+    # the run.json schema, from the pipeline's own writer, so both read the same way
+    from calib.pipeline import _run_json, _weights
+
+    payload = _run_json(config, run.image_dir, run.records, run.image_size, run.calibration,
+                        _weights(run.records), run.timings_s, command)
+    payload["calibration_error"] = error
+    return payload
+
+
+def _detect_and_calibrate(image_dir: Path, config, *, jobs: int, progress: bool) -> tuple[dict[str, Any], Any]:
+    from calib.pipeline import run_calibration, run_detection
+
+    try:
+        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress, report=False)
+        return _method_payload(config, run, "compare"), run.calibration
+    except (CalibrationError, ConfigError) as exc:
+        # too few views or no board with this detector: keep its detections, say why it did not calibrate
+        log.warning("%s: %s could not be calibrated: %s", image_dir, config.detector.method, exc)
+        run = run_detection(image_dir, config, jobs=jobs, progress=progress)
+        return _method_payload(config, run, "compare", error=str(exc)), None
+
+
+def run_comparison(
+    image_dir: str | Path,
+    config,
+    out_dir: str | Path,
+    *,
+    methods: list[str] | None = None,
+    primary: str | None = None,
+    for_run: str = "",
+    jobs: int = 1,
+    progress: bool = False,
+) -> dict[str, float]:
+    """Detect and calibrate with every compared method; store each under ``out_dir/compare``.
+
+    Parameters
+    ----------
+    image_dir : str or Path
+        The run's image folder.
+    config : Config
+        The run's configuration; only ``detector.method`` changes per method.
+    out_dir : str or Path
+        The run folder; ``compare/<method>.json`` (and, for splined mrcal
+        models, ``compare/<method>.cameramodel``) are written there
+        atomically, then ``compare/index.json``.
+    methods : list of str, optional
+        Methods to run; default the baselines of ``config.detector.method``
+        (:func:`compared_methods` without the first).
+    primary : str, optional
+        The method the report leads with (default ``config.detector.method``).
+    for_run : str
+        The ``created`` stamp of the run.json these baselines belong to
+        ("" when there is none, as for ``calib compare``).
+    jobs : int
+        Worker processes for detection.
+    progress : bool
+        Progress bars on stderr.
+
+    Returns
+    -------
+    dict
+        Wall time per method (detection and calibration), in seconds.
+
+    Raises
+    ------
+    InputError
+        Missing or empty image folder (a method that finds no board, or too
+        few views to calibrate, is stored with its detections and the reason).
+    """
+    from calib.io.cameramodel import write_cameramodel
+    from calib.io.run_json import write_run_json
+
+    image_dir = Path(image_dir)
+    out = Path(out_dir) / COMPARE_DIR
+    primary = primary or config.detector.method
+    if methods is None:
+        methods = compared_methods(config.detector.method)[1:]
+    out.mkdir(parents=True, exist_ok=True)
+    seconds = {}
+    for method in methods:
+        t0 = time.perf_counter()
+        payload, result = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs,
+                                                progress=progress)
+        seconds[method] = time.perf_counter() - t0
+        if result is not None and result.K is None and result.cameramodel is not None:
+            write_cameramodel(out / f"{method}.cameramodel", result, note=f"calib compare, {method} corners")
+        write_run_json(out / f"{method}.json", payload)
+    write_run_json(out / INDEX_NAME, {
+        "primary": primary,
+        "methods": [primary] + [m for m in methods if m != primary],
+        "image_folder": str(image_dir.resolve()),
+        "for_run": for_run,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "seconds": seconds,
+    })
+    return seconds
+
+
+# --------------------------------------------------------------------------- reading back
+
+
+class LensModel:
+    """A solved camera read back from run.json, with ``project`` and ``unproject``.
+
+    Parameters
+    ----------
+    calibration : dict
+        run.json's ``calibration`` block.
+    cameramodel : mrcal.cameramodel, optional
+        Needed for splined mrcal models (no camera matrix).
+
+    Notes
+    -----
+    Duck-types the parts of :class:`calib.calibrate.CalibrationResult` that
+    :func:`calib.pipeline.compare_to_truth` and
+    :func:`calib.report.metrics.fit_view_pose` use.
+    """
+
+    def __init__(self, calibration: dict[str, Any], cameramodel=None):
+        self.model = calibration["model"]
+        self.backend = calibration["backend"]
+        self.image_size = tuple(calibration["image_size"])
+        K = calibration.get("camera_matrix")
+        self.K = None if K is None else np.asarray(K, dtype=np.float64)
+        dist = calibration.get("distortion_coefficients")
+        self.dist = None if dist is None else np.asarray(dist, dtype=np.float64).ravel()
+        self.cameramodel = cameramodel
+        if self.K is None and cameramodel is None:
+            raise InputError(f"the {self.model} model has no camera matrix and its .cameramodel file is missing")
+
+    def project(self, p_cam: NDArray) -> NDArray[np.float64]:
+        p_cam = np.asarray(p_cam, dtype=np.float64)
+        flat = p_cam.reshape(-1, 3)
+        if self.model == "fisheye":
+            q, _ = cv2.fisheye.projectPoints(flat.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist)
+        elif self.K is not None:
+            q, _ = cv2.projectPoints(flat, np.zeros(3), np.zeros(3), self.K, self.dist)
+        else:
+            import mrcal
+
+            q = mrcal.project(flat, *self.cameramodel.intrinsics())
+        return np.asarray(q, dtype=np.float64).reshape(p_cam.shape[:-1] + (2,))
+
+    def unproject(self, q: NDArray) -> NDArray[np.float64]:
+        """Rays ``(x, y, 1)`` of pixels; NaN in, NaN out."""
+        q = np.asarray(q, dtype=np.float64)
+        flat = q.reshape(-1, 2)
+        out = np.full((len(flat), 3), np.nan)
+        ok = np.isfinite(flat).all(axis=1)
+        if ok.any():
+            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+            src = flat[ok].reshape(-1, 1, 2)
+            if self.model == "fisheye":
+                xy = cv2.fisheye.undistortPoints(src, self.K, self.dist, criteria=crit).reshape(-1, 2)
+            elif self.K is not None:
+                xy = cv2.undistortPoints(src, self.K, self.dist, criteria=crit).reshape(-1, 2)
+            else:
+                import mrcal
+
+                v = mrcal.unproject(flat[ok], *self.cameramodel.intrinsics())
+                xy = v[:, :2] / v[:, 2:3]
+            out[ok] = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+        return out.reshape(q.shape[:-1] + (3,))
+
+
+def _array(values, shape_tail: tuple[int, ...], n: int) -> NDArray[np.float64]:
+    if values is None:
+        return np.full((n, *shape_tail), np.nan)
+    a = np.array(values, dtype=np.float64)  # JSON null -> nan
+    return a.reshape((n, *shape_tail)) if a.size else np.full((n, *shape_tail), np.nan)
+
+
+@dataclass
+class MethodData:
+    """One method's detections and calibration, as arrays.
+
+    Attributes
+    ----------
+    method : str
+    source : str
+        The file it was read from, relative to the run folder.
+    payload : dict
+        The whole file (run.json schema).
+    files : list of str
+        Every image file of the run, in order.
+    status : list of str
+        Per image: ``used``, ``rejected``, ``no board``, ... (run.json).
+    reasons : list of str
+        Per image, why it was not used ("" if it was).
+    views : list of str
+        The images with a board (status used or rejected), in order.
+    corners : (V, N, 2) float64 ndarray
+        Their corners, (x, y) pixels, NaN where not located.
+    sigma_px : (V, N) float64 ndarray
+        The detector's per-axis 1-sigma, pixels (NaN where it gives none).
+    residuals_px : (V, N, 2) float64 ndarray
+        Calibration residuals ``q_obs - q_proj``, pixels (NaN if none).
+    corner_status : (V, N) object ndarray
+        ``inlier``, ``outlier`` or ``missing``.
+    used : (V,) bool ndarray
+        Whether the calibration used the view.
+    rvecs, tvecs : (V, 3) float64 ndarray
+        Pose of each view under the final calibration (NaN if none).
+    seconds : list of float
+        Detection time per image, seconds.
+    lens : LensModel or None
+        The calibration (None if the method could not calibrate).
+    calibration : dict or None
+        run.json's calibration block.
+    calibration_error : str
+        Why there is no calibration.
+    """
+
+    method: str
+    source: str
+    payload: dict[str, Any]
+    files: list[str]
+    status: list[str]
+    reasons: list[str]
+    views: list[str]
+    corners: NDArray[np.float64]
+    sigma_px: NDArray[np.float64]
+    residuals_px: NDArray[np.float64]
+    corner_status: NDArray
+    used: NDArray[np.bool_]
+    rvecs: NDArray[np.float64]
+    tvecs: NDArray[np.float64]
+    seconds: list[float]
+    lens: LensModel | None = None
+    calibration: dict[str, Any] | None = None
+    calibration_error: str = ""
+    view_index: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def timings_s(self) -> dict[str, float]:
+        return dict(self.payload.get("timings_s") or {})
+
+
+def method_data(payload: dict[str, Any], source: str, cameramodel=None) -> MethodData:
+    """Arrays of one method from its run.json-schema payload."""
+    cols, rows = payload["pattern_size"]
+    n = int(cols) * int(rows)
+    images = payload["images"]
+    if not images:
+        raise InputError(f"{source}: no images listed")
+    method = images[0].get("method") or payload["config"]["detector"]["method"]
+    calibrated = payload.get("calibration") is not None
+    board_status = (_USED, _REJECTED) if calibrated else ("found",)
+    with_board = [im for im in images if im["status"] in board_status and im.get("corners") is not None]
+    v = len(with_board)
+    corners = np.stack([_array(im["corners"], (2,), n) for im in with_board]) if v else np.zeros((0, n, 2))
+    sigma = np.stack([_array(im.get("sigma_px"), (), n) for im in with_board]) if v else np.zeros((0, n))
+    residuals = (np.stack([_array(im.get("residuals_px"), (2,), n) for im in with_board]) if v
+                 else np.zeros((0, n, 2)))
+    status = np.array([im.get("calibration_status") or ["missing" if not np.isfinite(c).all() else "inlier"
+                                                        for c in corners[i]]
+                       for i, im in enumerate(with_board)], dtype=object).reshape(v, n)
+    used = np.array([bool(im.get("used", False)) for im in with_board], dtype=bool)
+    rvecs = np.stack([_array(im.get("rvec"), (), 3) for im in with_board]) if v else np.zeros((0, 3))
+    tvecs = np.stack([_array(im.get("tvec"), (), 3) for im in with_board]) if v else np.zeros((0, 3))
+    lens = None
+    if calibrated:
+        lens = LensModel(payload["calibration"], cameramodel)
+    views = [im["file"] for im in with_board]
+    return MethodData(
+        method=method, source=source, payload=payload,
+        files=[im["file"] for im in images], status=[im["status"] for im in images],
+        reasons=[im.get("rejection_reason") or im.get("reason") or "" for im in images],
+        views=views, corners=corners, sigma_px=sigma, residuals_px=residuals, corner_status=status, used=used,
+        rvecs=rvecs, tvecs=tvecs, seconds=[float(im.get("seconds") or 0.0) for im in images], lens=lens,
+        calibration=payload.get("calibration"), calibration_error=payload.get("calibration_error", ""),
+        view_index={name: i for i, name in enumerate(views)},
+    )
+
+
+def _read_cameramodel(path: Path):
+    from calib.io.cameramodel import read_cameramodel
+
+    if not path.exists():
+        return None
+    try:
+        return read_cameramodel(path)
+    except (ValueError, ImportError) as exc:
+        log.warning("%s: %s", path, exc)
+        return None
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    from calib.io.run_json import read_run_json
+
+    try:
+        return read_run_json(path)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot be read ({exc})") from None
+
+
+def load_methods(run_dir: str | Path, *, baselines: bool = True) -> tuple[list[MethodData], list[str]]:
+    """Read a run folder's methods: its own (run.json) first, then the stored comparisons.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A folder written by ``calib run`` (run.json, maybe compare/) or by
+        ``calib compare`` (compare/ only).
+    baselines : bool
+        Read the stored comparisons too.
+
+    Returns
+    -------
+    methods : list of MethodData
+        The run's method first.
+    notes : list of str
+        Comparisons skipped, and why (stale, unreadable).
+
+    Raises
+    ------
+    InputError
+        Neither run.json nor compare/index.json is there, or it cannot be
+        read.
+    """
+    run_dir = Path(run_dir)
+    index_path = run_dir / COMPARE_DIR / INDEX_NAME
+    notes: list[str] = []
+    index = _read_json(index_path) if index_path.exists() else None
+    run_json = run_dir / RUN_JSON
+    run_payload = _read_json(run_json) if run_json.exists() else None
+    if run_payload is not None and run_payload.get("calibration") is None:
+        run_payload = None  # a `calib detect` record: nothing to report on
+    use_compare = index is not None and (
+        run_payload is None
+        or (index.get("for_run") == "" and str(index.get("created", "")) >= str(run_payload.get("created", "")))
+    )
+    if use_compare:
+        # a `calib compare` folder: every method, the primary too, is in compare/
+        name = index["primary"]
+        path = run_dir / COMPARE_DIR / f"{name}.json"
+        if not path.exists():
+            raise InputError(f"{path}: missing (the comparison named {name} as its first method)")
+        primary = method_data(_read_json(path), f"{COMPARE_DIR}/{name}.json",
+                              _read_cameramodel(run_dir / COMPARE_DIR / f"{name}.cameramodel"))
+    elif run_payload is not None:
+        cm = None
+        if run_payload["calibration"].get("camera_matrix") is None:
+            cm = _read_cameramodel(run_dir / "camera.cameramodel")
+        primary = method_data(run_payload, RUN_JSON, cm)
+        if index is not None and index.get("for_run") != run_payload.get("created"):
+            if baselines:
+                notes.append(f"{COMPARE_DIR}/ holds the baselines of another run (made {index.get('created')}); "
+                             f"they are left out -- calib run or calib compare makes new ones")
+            index = None
+    else:
+        raise InputError(f"{run_dir}: not a calibration run folder (no {RUN_JSON} with a calibration and no "
+                         f"{COMPARE_DIR}/{INDEX_NAME}); make one with calib run or calib compare")
+    methods = [primary]
+    if not baselines or index is None:
+        return methods, notes
+    for name in index.get("methods", []):
+        if name == primary.method:
+            continue
+        path = run_dir / COMPARE_DIR / f"{name}.json"
+        if not path.exists():
+            notes.append(f"{COMPARE_DIR}/{name}.json is missing; {name} is left out")
+            continue
+        try:
+            data = method_data(_read_json(path), f"{COMPARE_DIR}/{name}.json",
+                               _read_cameramodel(run_dir / COMPARE_DIR / f"{name}.cameramodel"))
+        except (InputError, KeyError, ValueError) as exc:
+            notes.append(f"{COMPARE_DIR}/{name}.json cannot be used ({exc}); {name} is left out")
+            continue
+        if data.files != primary.files:
+            notes.append(f"{COMPARE_DIR}/{name}.json lists other images than {primary.source}; {name} is left out")
+            continue
+        methods.append(data)
+    return methods, notes
