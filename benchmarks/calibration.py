@@ -22,7 +22,8 @@ real
     On each real set: leave-one-out hold-out reprojection error.  For every
     view found by both detectors, the intrinsics come from the other views
     and the pose from the held-out view's own corners (``solvePnP``); the
-    held-out RMS is printed per detector.  The bar: calib's is no worse.
+    held-out RMS is printed per detector, for each model of
+    ``--real-models`` (5 and 8 coefficients).  The bar: calib's is no worse.
 
 speed
     Renders ``--views`` 1280x960 photos once and runs ``run_calibration`` on
@@ -93,7 +94,10 @@ def synthetic(args) -> bool:
     methods = [args.method, "opencv"]
     names = ("fx", "fy", "cx", "cy")
     err = {m: {k: [] for k in (*names, "proj", "corner")} for m in methods}
-    agreement = {k: [] for k in names}  # |opencv backend - mrcal backend| / sigma, on calib's corners
+    # |opencv backend - mrcal backend| / sigma on calib's corners: uniform weights (the same
+    # estimator up to mrcal's regularisation and board warp), and mrcal with the refiner's weights
+    agreement = {k: [] for k in names}
+    agreement_weighted = {k: [] for k in names}
     for trial in range(args.trials):
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
@@ -112,11 +116,13 @@ def synthetic(args) -> bool:
                         err[m]["corner"].extend(np.linalg.norm(d, axis=1)[np.isfinite(d[:, 0])])
                 if m == args.method:
                     found = [r for r in run.records if r.corners is not None]
-                    mc = calibrate(np.stack([r.corners for r in found]), board_object_points((9, 6), 25.0),
-                                   run.image_size, sigma_px=np.stack([r.sigma_px for r in found]),
-                                   config=CalibrationConfig(backend="mrcal", coefficients=5))
-                    for k in names:
-                        agreement[k].append(abs(mc.value_of(k) - c.value_of(k)) / max(mc.std_of(k), c.std_of(k)))
+                    q = np.stack([r.corners for r in found])
+                    obj = board_object_points((9, 6), 25.0)
+                    mrcal_config = CalibrationConfig(backend="mrcal", coefficients=5)
+                    for sigma, table in ((None, agreement), (np.stack([r.sigma_px for r in found]), agreement_weighted)):
+                        mc = calibrate(q, obj, run.image_size, sigma_px=sigma, config=mrcal_config)
+                        for k in names:
+                            table[k].append(abs(mc.value_of(k) - c.value_of(k)) / max(mc.std_of(k), c.std_of(k)))
                 print(f"trial {trial}: {m:14s} views used {c.n_views_used}/{args.views}, RMS {c.rms_px:.4f} px, "
                       + ", ".join(f"{k} {err[m][k][-1]:+.4f}" for k in names)
                       + f", projection {err[m]['proj'][-1]:.4f} px", flush=True)
@@ -135,15 +141,17 @@ def synthetic(args) -> bool:
     print(f"{'ratio':16s}" + "".join(f"{ratios[k]:10.2f}" for k in (*names, "proj")))
     ok = all(r <= 0.5 for r in ratios.values())
     print(f"calib's errors at most half of OpenCV's: {'yes' if ok else 'NO'}")
-    worst = {k: max(v) for k, v in agreement.items()}
-    print("OpenCV vs mrcal backend on calib's corners, largest |difference| / sigma over the trials: "
-          + ", ".join(f"{k} {v:.2f}" for k, v in worst.items()))
-    agree = all(v <= 1.0 for v in worst.values())
-    print(f"backends agree within their uncertainties: {'yes' if agree else 'NO'}")
+    print("OpenCV vs mrcal backend (LENSMODEL_OPENCV5) on calib's corners, |difference| / sigma, "
+          "largest and RMS over the trials:")
+    for label, table in (("same weights", agreement), ("mrcal weighted by the refiner's sigma", agreement_weighted)):
+        print(f"  {label}: " + ", ".join(f"{k} {max(v):.2f} ({np.sqrt(np.mean(np.square(v))):.2f})"
+                                         for k, v in table.items()))
+    agree = all(max(v) <= 1.0 for v in agreement.values())
+    print(f"backends agree within their uncertainties (same weights): {'yes' if agree else 'NO'}")
     return ok and agree
 
 
-def _leave_one_out(image_points, object_points, image_size) -> np.ndarray:
+def _leave_one_out(image_points, object_points, image_size, coefficients: int) -> np.ndarray:
     import cv2
 
     from calib.calibrate import calibrate
@@ -153,7 +161,7 @@ def _leave_one_out(image_points, object_points, image_size) -> np.ndarray:
     n = len(image_points)
     for i in range(n):
         train = np.delete(image_points, i, axis=0)
-        res = calibrate(train, object_points, image_size, config=CalibrationConfig(coefficients=5))
+        res = calibrate(train, object_points, image_size, config=CalibrationConfig(coefficients=coefficients))
         q = image_points[i]
         ok = np.isfinite(q).all(axis=1)
         _, rvec, tvec = cv2.solvePnP(object_points[ok], q[ok], res.K, res.dist, flags=cv2.SOLVEPNP_ITERATIVE)
@@ -171,28 +179,33 @@ def real(args) -> bool:
         print(f"real: {data} not present; skipped")
         return True
     methods = [args.method, "opencv"]
-    all_ok = True
-    print(f"\nreal: leave-one-out hold-out RMS reprojection error (px), views found by both detectors; "
-          f"OpenCV backend, 5 coefficients")
-    print(f"{'set':20s}{'views':>6s}" + "".join(f"{m + ' mean':>20s}{'median':>9s}" for m in methods) + f"{'ratio':>8s}")
+    models = [int(n) for n in args.real_models.split(",")]
+    detections = {}
     for name, (folder, pattern, square) in REAL_SETS.items():
         image_dir = data / folder
-        if not image_dir.is_dir():
-            continue
-        runs = {m: run_detection(image_dir, _config(m, pattern, square), jobs=args.jobs) for m in methods}
-        common = [i for i, recs in enumerate(zip(*(runs[m].records for m in methods)))
-                  if all(r.status == "found" and np.isfinite(r.corners).all() for r in recs)]
-        obj = board_object_points(pattern, 1.0)
-        size = runs[methods[0]].image_size
-        errs = {m: _leave_one_out(np.stack([runs[m].records[i].corners for i in common]), obj, size)
-                for m in methods}
-        ratio = errs[args.method].mean() / errs["opencv"].mean()
-        ok = ratio <= 1.0
-        all_ok &= ok
-        print(f"{name:20s}{len(common):6d}" + "".join(f"{errs[m].mean():20.4f}{np.median(errs[m]):9.4f}"
-                                                    for m in methods) + f"{ratio:8.2f}{'' if ok else '  WORSE'}",
-              flush=True)
-    print(f"calib's hold-out error no worse than OpenCV's on every set: {'yes' if all_ok else 'NO'}")
+        if image_dir.is_dir():
+            detections[name] = (pattern, {m: run_detection(image_dir, _config(m, pattern, square), jobs=args.jobs)
+                                          for m in methods})
+    all_ok = True
+    for n in models:
+        print(f"\nreal: leave-one-out hold-out RMS reprojection error (px) over the views found by both "
+              f"detectors; OpenCV backend, {n} coefficients")
+        print(f"{'set':20s}{'views':>6s}" + "".join(f"{m + ' mean':>20s}{'median':>9s}" for m in methods)
+              + f"{'ratio':>8s}")
+        for name, (pattern, runs) in detections.items():
+            common = [i for i, recs in enumerate(zip(*(runs[m].records for m in methods)))
+                      if all(r.status == "found" and np.isfinite(r.corners).all() for r in recs)]
+            obj = board_object_points(pattern, 1.0)
+            size = runs[methods[0]].image_size
+            errs = {m: _leave_one_out(np.stack([runs[m].records[i].corners for i in common]), obj, size, n)
+                    for m in methods}
+            ratio = errs[args.method].mean() / errs["opencv"].mean()
+            ok = ratio <= 1.0
+            all_ok &= ok
+            print(f"{name:20s}{len(common):6d}" + "".join(f"{errs[m].mean():20.4f}{np.median(errs[m]):9.4f}"
+                                                        for m in methods) + f"{ratio:8.2f}{'' if ok else '  WORSE'}",
+                  flush=True)
+    print(f"calib's hold-out error no worse than OpenCV's on every set and model: {'yes' if all_ok else 'NO'}")
     return all_ok
 
 
@@ -230,6 +243,7 @@ def main(argv=None) -> int:
     parser.add_argument("--views", type=int, default=20, help="views per synthetic set (default 20)")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--data", default=str(DEFAULT_DATA), help="real photo sets (default ../shared/data)")
+    parser.add_argument("--real-models", default="5,8", help="distortion coefficient counts for 'real' (default 5,8)")
     args = parser.parse_args(argv)
     ok = True
     parts = {"synthetic", "real", "speed"} if "all" in args.parts else set(args.parts)

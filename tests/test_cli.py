@@ -54,9 +54,12 @@ def write_config(tmp_path, method="opencv", extra="", name="board.yaml"):
     return p
 
 
-def invoke(*args):
-    result = CliRunner().invoke(main, [str(a) for a in args], prog_name="calib", catch_exceptions=False)
-    return result
+def invoke(*args, report=False):
+    """Run the CLI; ``calib run`` skips the report unless `report` (it is tested with a stub below)."""
+    args = [str(a) for a in args]
+    if args and args[0] == "run" and not report and "--help" not in args:
+        args.append("--no-report")
+    return CliRunner().invoke(main, args, prog_name="calib", catch_exceptions=False)
 
 
 def summary_value(stdout, name):
@@ -340,6 +343,51 @@ def test_demo_prints_truth_next_to_the_recovered_values(tmp_path):
     assert (tmp_path / "demo" / "camera.yaml").is_file()
 
 
+@pytest.fixture
+def fake_report(monkeypatch):
+    """A stand-in ``calib.report`` module whose build_report records its calls (or fails)."""
+    import sys
+    import types
+
+    module = types.ModuleType("calib.report")
+    module.calls = []
+    module.fail = False
+
+    def build_report(run_dir, **options):
+        module.calls.append((Path(run_dir), options))
+        if module.fail:
+            raise RuntimeError("plotting exploded")
+
+    module.build_report = build_report
+    monkeypatch.setitem(sys.modules, "calib.report", module)
+    return module
+
+
+def test_run_calls_the_report_hook(photo_dir, tmp_path, fake_report):
+    out = tmp_path / "out"
+    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", out, "--jobs", 1,
+               report=True)
+    assert r.exit_code == 0, r.output
+    assert [c[0] for c in fake_report.calls] == [out]
+    assert (out / "run.json").is_file()  # the report reads the run's files, so they exist first
+    assert "report not written" not in r.output
+
+
+def test_a_failing_report_does_not_fail_the_run(photo_dir, tmp_path, fake_report):
+    fake_report.fail = True
+    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+               "--jobs", 1, report=True)
+    assert r.exit_code == 0, r.output
+    assert "report not written: RuntimeError: plotting exploded" in r.output
+    assert (tmp_path / "out" / "camera.yaml").is_file()
+
+
+def test_no_report_skips_the_hook(photo_dir, tmp_path, fake_report):
+    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+               "--jobs", 1)
+    assert r.exit_code == 0 and fake_report.calls == []
+
+
 # --------------------------------------------------------------------------- more inputs and failures
 
 
@@ -459,5 +507,5 @@ def test_ros_with_a_model_ros_cannot_hold(photo_dir, tmp_path):
     (tmp_path / "c12.yaml").write_text(cfg)
     r = invoke("run", "--images", photo_dir, "--config", tmp_path / "c12.yaml", "--ros", "--out", tmp_path / "o")
     assert r.exit_code == 1
-    assert "--ros: output.formats: ROS camera_info has no 12-coefficient model" in r.stderr
+    assert re.search(r"Error: --ros( --no-report)?: output\.formats: ROS camera_info has no 12-coefficient model", r.stderr)
     assert not (tmp_path / "o").exists()

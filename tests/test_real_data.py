@@ -21,7 +21,8 @@ SETS = {
 
 
 def config_for(pattern, square, **sections):
-    raw = {"board": {"pattern": list(pattern), "square_size": square}, "images": {"size_mismatch": "skip"}}
+    raw = {"board": {"pattern": list(pattern), "square_size": square}, "images": {"size_mismatch": "skip"},
+           "output": {"formats": ["opencv-yaml", "corners-vnl", "json"]}}  # the report has its own tests
     raw.update(sections)
     return parse_config(raw)
 
@@ -95,7 +96,8 @@ def test_mrcal_backend_on_bouguet(data_dir, tmp_path):
     opencv = run_calibration(folder, config_for((9, 6), "30 mm", detector={"method": "opencv"},
                                                 calibration={"coefficients": 5}), jobs=2)
     mrcal = run_calibration(folder, config_for((9, 6), "30 mm", detector={"method": "opencv"},
-                                               calibration={"backend": "mrcal", "coefficients": 5}),
+                                               calibration={"backend": "mrcal", "coefficients": 5},
+                                               output={"formats": ["cameramodel", "json"]}),
                             jobs=2, out_dir=tmp_path)
     for key in ("fx", "fy", "cx", "cy"):
         sigma = max(opencv.calibration.std_of(key), mrcal.calibration.std_of(key))
