@@ -216,7 +216,7 @@ def test_report_files_and_verdict(synthetic_run):
     assert report["methods"] == ["subpixel-edge", "opencv", "sb", "harris"]
     assert report["units"]["eq11_image_px2"] == "px^2" and report["units"]["eq11_board_unit2"] == "mm^2"
     s = report["summary"]
-    for key in ("holdout_rms_px", "eq11_board_unit2"):
+    for key in ("holdout_median_px", "eq11_board_unit2"):
         values = {m: s[m][key] for m in report["methods"] if s[m][key] is not None}
         best = min(values, key=values.get)
         v = report["verdict"][key]
@@ -225,7 +225,7 @@ def test_report_files_and_verdict(synthetic_run):
         assert v["factor"] == pytest.approx(second / values[best], rel=1e-12)
         assert best in report["verdict"]["text"]
     # calib's corners win on this synthetic set by a wide margin (benchmarks: <= 0.5x OpenCV's error)
-    assert report["verdict"]["holdout_rms_px"]["best"] == "subpixel-edge"
+    assert report["verdict"]["holdout_median_px"]["best"] == "subpixel-edge"
     assert s["subpixel-edge"]["holdout_rms_px"] <= 0.5 * s["opencv"]["holdout_rms_px"]
     # every figure the issue asks for (no mrcal here, so no uncertainty map)
     names = {f["name"] for f in report["figures"]}
@@ -379,6 +379,8 @@ def test_holdout_recomputed_with_opencv(synthetic_run):
         if v["file"] in per_view:
             assert v["methods"]["subpixel-edge"]["holdout_rms_px"] == pytest.approx(per_view[v["file"]], abs=1e-5)
     assert report["summary"]["subpixel-edge"]["holdout_rms_px"] == pytest.approx(math.sqrt(np.mean(pooled)), abs=1e-5)
+    median = np.median([per_view[v] for v in report["common_views"]])
+    assert report["summary"]["subpixel-edge"]["holdout_median_px"] == pytest.approx(median, abs=1e-5)
 
 
 def test_synthetic_truth_and_bound(synthetic_run):
@@ -473,7 +475,7 @@ def test_cli_report_rebuilds_without_detecting(synthetic_run, tmp_path, monkeypa
     (run_dir / "report.json").unlink()
     result = invoke("report", run_dir, "--jobs", 2)
     assert result.exit_code == 0, result.output
-    assert "gave the lowest hold-out RMS reprojection error" in result.output
+    assert "gave the lowest hold-out reprojection error" in result.output
     after = _load(run_dir / "report.json")
     assert after["verdict"]["text"] == before["verdict"]["text"]
     for m in before["methods"]:

@@ -569,10 +569,17 @@ def _fmt(v) -> str:
 
 
 def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit: str) -> dict[str, Any]:
-    """Which method gave the lowest hold-out error and board-plane eq. (11) variance, and by how much."""
+    """Which method gave the lowest hold-out error and board-plane eq. (11) variance, and by how much.
+
+    The hold-out figure is the median over the common views of each view's hold-out RMS: a view that
+    covers a part of the image no other view does is extrapolated when it is left out, for every
+    detector alike, and its large error would otherwise decide the comparison (the pooled RMS is in
+    the summary table).
+    """
     out: dict[str, Any] = {"n_common_views": len(common)}
     sentences = []
-    for key, label, u in (("holdout_rms_px", "hold-out RMS reprojection error", "px"),
+    for key, label, u in (("holdout_median_px", "hold-out reprojection error (median over the views of each "
+                                               "view's hold-out RMS)", "px"),
                           ("eq11_board_unit2", "board-plane eq. (11) corner-distance variance", f"{unit}\u00b2")):
         values = {n: summary[n].get(key) for n in names}
         ranked = sorted((v, n) for n, v in values.items() if v is not None)

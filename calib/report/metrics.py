@@ -513,10 +513,14 @@ def holdout_view(
     sigma = None if sigma_px is None else np.asarray(sigma_px, dtype=np.float64)[keep]
     try:
         lens = calibrate(train, object_points, image_size, config=config, sigma_px=sigma)
-    except (CalibrationError, cv2.error, np.linalg.LinAlgError, ValueError) as exc:
-        return Holdout(float("nan"), nan, f"calibration without this view failed: {exc}")
+    except (CalibrationError, cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
+        # one view's hold-out must not stop the others: it becomes NaN with the reason
+        return Holdout(float("nan"), nan, f"calibration without this view failed: {type(exc).__name__}: {exc}")
     q = image_points[i_view]
-    pose = fit_view_pose(q, object_points, lens)
+    try:
+        pose = fit_view_pose(q, object_points, lens)
+    except (cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
+        return Holdout(float("nan"), nan, f"pose fit failed: {type(exc).__name__}: {exc}")
     if pose is None:
         return Holdout(float("nan"), nan, "pose fit failed")
     residuals = q - _project_view(lens, object_points, *pose)
