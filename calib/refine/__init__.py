@@ -198,6 +198,13 @@ _MAX_SAGITTA = 2.0
 (``|kappa| R^2``); a larger curvature comes from a bad neighbour and is
 clipped."""
 
+_CURVATURE_PASSES = 2
+"""Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
+
+_KAPPA_TOL = 0.005
+"""Change of curvature, as sag over the window radius in pixels, below which
+the curvature passes stop."""
+
 _FIT_SAGITTA = 0.25
 """Largest sag over the window that the junction model's parabola is trusted
 with, pixels.  Where a grid line bends more, the window radius shrinks to
@@ -234,7 +241,13 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     the window on the fitted corner and, for a whole board, fixes each
     edge's curvature from the grid lines through the pass-1 corners (those
     that passed the checks; coarse ones elsewhere), shrinking the window
-    where a line bends more than the parabola model is trusted with.
+    where a line bends more than the parabola model is trusted with.  The
+    pass-1 corners are themselves biased where lines bend (they had no
+    curvature), and a polynomial's second derivative at the end of a grid
+    line leans on them heavily, so while the curvature still changes by more
+    than `_KAPPA_TOL` px of sag over the window, one more pass follows (at
+    most `_CURVATURE_PASSES` in all; on a strongly distorted demo view the
+    third pass took the last column from 0.15 to 0.01 px).
 
     Returns the final fit and the radii it used.
     """
@@ -242,17 +255,22 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
     junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
+    grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
     kappa = None
-    if pattern_size is not None and n == pattern_size[0] * pattern_size[1]:
-        good = _junction_checks(junction, corners, radius)[0]
-        positions = np.where(good[:, None], junction.corners, corners)
-        kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
-        limit = _MAX_SAGITTA / radius[:, None] ** 2
-        kappa = np.clip(kappa, -limit, limit)
-        bend = np.abs(kappa).max(axis=1)
-        radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
-    junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                             kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
+    for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
+        if grid:
+            good = _junction_checks(junction, corners, radius)[0]
+            positions = np.where(good[:, None], junction.corners, corners)
+            new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
+            limit = _MAX_SAGITTA / radius[:, None] ** 2
+            new_kappa = np.clip(new_kappa, -limit, limit)
+            if kappa is not None and np.max(np.abs(new_kappa - kappa) * radius[:, None] ** 2) < _KAPPA_TOL:
+                break
+            kappa = new_kappa
+            bend = np.abs(kappa).max(axis=1)
+            radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
+        junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
+                                 kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
     return junction, radius
 
 
