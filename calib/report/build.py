@@ -44,7 +44,6 @@ FRONTAL_TILT_DEG = 15.0
 near-frontal, where the image form of eq. (11) is meaningful."""
 
 REPORT_FILES = ("report.html", "report.md", "report.json")
-FIGURE_DIR = "report-figures"
 REPORT_VERSION = 1
 
 
