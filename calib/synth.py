@@ -1711,7 +1711,8 @@ def reorder_to_truth(detected: NDArray, truth: NDArray, pattern_size: tuple[int,
     (N, 2) float64 ndarray
         ``detected`` permuted by the grid symmetry (identity, row reversal,
         column reversal, both; for square patterns also the transposes) with
-        the smallest RMS distance to ``truth``.
+        the smallest RMS distance to ``truth`` over the corners that are
+        finite (NaN rows, corners a detector could not place, stay NaN).
     """
     board = Board(pattern_size, 1.0)
     n = board.n_corners
@@ -1722,11 +1723,12 @@ def reorder_to_truth(detected: NDArray, truth: NDArray, pattern_size: tuple[int,
     t = np.asarray(truth, dtype=np.float64)
     if t.shape != (n, 2):
         raise ValueError(f"truth must have shape ({n}, 2) for pattern_size {pattern_size}; got {t.shape}")
-    best, best_rms = None, np.inf
+    best, best_rms = q, np.inf
     for perm in _grid_orderings(board.pattern_size):
         # detected[perm] puts the detected corner that sits at grid index perm[i] into slot i
         cand = q[perm]
-        rms = float(np.sqrt(np.mean(np.sum((cand - t) ** 2, axis=1))))
+        d2 = np.sum((cand - t) ** 2, axis=1)
+        rms = float(np.sqrt(np.mean(d2[np.isfinite(d2)]))) if np.isfinite(d2).any() else np.inf
         if rms < best_rms:
             best, best_rms = cand, rms
     return best

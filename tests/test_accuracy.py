@@ -75,3 +75,32 @@ def test_16bit_refines_at_full_depth(scenario):
     assert found and corners.dtype == np.float32
     rms = _rms(match_to_truth(corners.reshape(-1, 2), base.corners, base.pattern_size))
     assert rms <= 1.35 * float(np.sqrt(np.mean(crlb_for_synthetic(base) ** 2)))
+
+
+def test_strongly_distorted_border_corners():
+    """A tilted board in the corner of a k1 = -0.3 frame (the demo's view 9):
+    the grid lines bend most at the board's last column, where one corner
+    fails its first fit.  Leaving it out of the curvature fits and repeating
+    the curvature pass keep the worst corner within 4x the bound (0.16 px
+    with neither, 0.045 px with the first only)."""
+    from calib.synth import Board, Camera, render_board
+
+    camera = Camera(
+        np.array([[762.7223, 0.0, 643.2], [0.0, 755.1706, 476.9], [0.0, 0.0, 1.0]]),
+        np.array([-0.3, 0.09, 0.0003, -0.0002, -0.01]),
+        (1280, 960),
+    )
+    board = Board((9, 6), 25.0, 1.0)
+    rvec = np.array([-0.69856, -0.23674, 0.22741])
+    tvec = np.array([72.633, -195.773, 356.424])
+    shot = render_board(camera, rvec, tvec, board, blur_sigma=1.0, noise_sigma=2.0, rng=np.random.default_rng([0, 9]))
+    ok, coarse = cv2.findChessboardCorners(shot.image, (9, 6))
+    assert ok
+    result = calib.refine_corners(shot.image, coarse, pattern_size=(9, 6))
+    errors = match_to_truth(result.corners, shot.corners, (9, 6))
+    worst = float(np.nanmax(np.linalg.norm(errors, axis=1)))
+    rms = _rms(errors)
+    bound = float(np.sqrt(np.mean(crlb_for_synthetic(shot) ** 2)))
+    assert (result.status == "ok").sum() >= 53
+    assert rms <= 1.5 * bound, f"{rms:.4f} px vs CRLB {bound:.4f} px"
+    assert worst < 4 * bound, f"worst corner {worst:.3f} px"

@@ -207,3 +207,20 @@ def test_grid_curvature_of_a_parabola_row():
     # Junction convention: s = n.d - kappa t^2 with n = (0, 1) for theta = 0:
     # the row bends towards +y, so its edge curvature is +k at the vertex.
     assert per_edge[2, 0] == pytest.approx(k, rel=1e-6)
+
+
+def test_grid_curvature_leaves_out_invalid_corners():
+    cols, rows = 7, 3
+    k = 1e-3
+    xs = np.arange(cols) * 30.0
+    grid = np.array([[[x, 40.0 * r + k * (x - 90.0) ** 2] for x in xs] for r in range(rows)]).reshape(-1, 2)
+    clean, _ = grid_line_curvature(grid, (cols, rows))
+    spoiled = grid.copy()
+    spoiled[cols + 6] += [0.0, 3.0]  # a coarse corner 3 px off at the end of row 1
+    valid = np.ones(len(grid), dtype=bool)
+    valid[cols + 6] = False
+    bad, _ = grid_line_curvature(spoiled, (cols, rows))
+    fixed, _ = grid_line_curvature(spoiled, (cols, rows), valid)
+    row1 = slice(cols, 2 * cols)
+    assert np.abs(bad[row1, 0] - clean[row1, 0]).max() > 1e-3  # the stray corner spoils its row
+    np.testing.assert_allclose(fixed[row1, 0], clean[row1, 0], atol=2e-5)

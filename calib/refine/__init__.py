@@ -240,7 +240,8 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     and histogram angles where the edge stage failed).  Pass 2 re-centres
     the window on the fitted corner and, for a whole board, fixes each
     edge's curvature from the grid lines through the pass-1 corners (those
-    that passed the checks; coarse ones elsewhere), shrinking the window
+    that passed the checks; the others are left out of the line fits),
+    shrinking the window
     where a line bends more than the parabola model is trusted with.  The
     pass-1 corners are themselves biased where lines bend (they had no
     curvature), and a polynomial's second derivative at the end of a grid
@@ -261,7 +262,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
         if grid:
             good = _junction_checks(junction, corners, radius)[0]
             positions = np.where(good[:, None], junction.corners, corners)
-            new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size), junction.theta)
+            new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size, good), junction.theta)
             limit = _MAX_SAGITTA / radius[:, None] ** 2
             new_kappa = np.clip(new_kappa, -limit, limit)
             if kappa is not None and np.max(np.abs(new_kappa - kappa) * radius[:, None] ** 2) < _KAPPA_TOL:

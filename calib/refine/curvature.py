@@ -17,13 +17,17 @@ from numpy.typing import NDArray
 __all__ = ["grid_line_curvature", "curvature_per_edge"]
 
 
-def _line_curvature(points: NDArray) -> tuple[NDArray, NDArray]:
+def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
     """Local curvature along polylines of grid corners, by polynomial fits.
 
     Parameters
     ----------
     points : (L, M, 2) ndarray
         L grid lines of M >= 3 corners each (x, y), pixels.
+    valid : (L, M) bool ndarray
+        Corners to fit; the others (whose positions need only be roughly
+        right) get the fitted curve's curvature at their place.  Lines with
+        fewer than 3 valid corners get zero curvature.
 
     Returns
     -------
@@ -44,7 +48,11 @@ def _line_curvature(points: NDArray) -> tuple[NDArray, NDArray]:
     neighbours, keeps the fourth-order part of a strongly distorted line
     from biasing the corner (by 5x less, for the window of half a square).
     """
-    first, last = points[:, :1, :], points[:, -1:, :]
+    # Chord between the first and last valid corners of each line.
+    i_first = np.argmax(valid, axis=1)
+    i_last = points.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
+    first = np.take_along_axis(points, i_first[:, None, None], axis=1)
+    last = np.take_along_axis(points, i_last[:, None, None], axis=1)
     chord = last - first
     u = chord / np.maximum(np.linalg.norm(chord, axis=-1, keepdims=True), 1e-12)
     v = np.stack([-u[..., 1], u[..., 0]], axis=-1)
@@ -54,20 +62,27 @@ def _line_curvature(points: NDArray) -> tuple[NDArray, NDArray]:
     h = (d * v).sum(-1) / scale
     m = points.shape[1]
     degree = min(4, m - 1)
+    wv = valid.astype(np.float64)
+    n_valid = valid.sum(axis=1)
+    degree = min(degree, max(int(n_valid.min()) - 1, 2))
     vander = t[..., None] ** np.arange(degree + 1)  # (L, M, degree+1)
-    coef = np.matmul(np.linalg.pinv(vander), h[..., None])[..., 0]  # (L, degree+1)
+    weighted = vander * wv[..., None]
+    coef = np.matmul(np.linalg.pinv(weighted), (h * wv)[..., None])[..., 0]  # (L, degree+1)
     k = np.arange(degree + 1)
     d1 = (coef[:, None, 1:] * k[1:] * t[..., None] ** (k[1:] - 1)).sum(-1)
     d2 = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * t[..., None] ** (k[2:] - 2)).sum(-1)
     slope = 1.0 + d1 * d1
     kappa = d2 / (2.0 * slope**1.5) / scale  # back to 1/pixels
+    kappa = np.where((n_valid >= 3)[:, None], kappa, 0.0)
     cos_phi = 1.0 / np.sqrt(slope)
     sin_phi = d1 * cos_phi
     normal = cos_phi[..., None] * v - sin_phi[..., None] * u
     return kappa, normal
 
 
-def grid_line_curvature(corners: NDArray, pattern_size: tuple[int, int]) -> tuple[NDArray, NDArray]:
+def grid_line_curvature(
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray | None = None
+) -> tuple[NDArray, NDArray]:
     """Curvature of the grid row and column through every corner.
 
     Parameters
@@ -76,6 +91,10 @@ def grid_line_curvature(corners: NDArray, pattern_size: tuple[int, int]) -> tupl
         (x, y) pixels in OpenCV's grid order (row-major, `pattern_size[0]`
         corners per row).
     pattern_size : (cols, rows)
+    valid : (N,) bool ndarray, optional
+        Corners to trust; the others (e.g. failed refinements, given at
+        their coarse positions) are left out of the line fits.  Default: the
+        finite ones.
 
     Returns
     -------
@@ -93,12 +112,15 @@ def grid_line_curvature(corners: NDArray, pattern_size: tuple[int, int]) -> tupl
     """
     cols, rows = pattern_size
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
+    finite = np.isfinite(grid).all(axis=2)
+    ok = finite if valid is None else finite & np.asarray(valid, dtype=bool).reshape(rows, cols)
+    grid = np.where(finite[..., None], grid, 0.0)
     kappa = np.zeros((rows, cols, 2))
     normal = np.full((rows, cols, 2, 2), np.nan)
     if cols >= 3:
-        kappa[..., 0], normal[..., 0, :] = _line_curvature(grid)
+        kappa[..., 0], normal[..., 0, :] = _line_curvature(grid, ok)
     if rows >= 3:
-        k, v = _line_curvature(grid.transpose(1, 0, 2))
+        k, v = _line_curvature(grid.transpose(1, 0, 2), ok.T)
         kappa[..., 1], normal[..., 1, :] = k.T, v.transpose(1, 0, 2)
     return kappa.reshape(-1, 2), normal.reshape(-1, 2, 2)
 
