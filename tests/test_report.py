@@ -578,3 +578,22 @@ def test_mrcal_run_has_projection_uncertainty_map(synthetic_run, tmp_path):
     assert report["run"]["backend"] == "mrcal"
     assert "projection_uncertainty" in {f["name"] for f in report["figures"]}
     assert report["summary"]["subpixel-edge"]["holdout_rms_px"] < 0.05  # px; the views are clean
+
+
+def test_demo_writes_its_truth_for_the_report(tmp_path, monkeypatch):
+    """``calib demo``'s run folder holds truth.json, so its report shows the error against the truth and the bound."""
+    import calib.pipeline
+    from calib.pipeline import run_demo
+    from calib.report import build_report
+
+    monkeypatch.setattr(calib.pipeline, "_build_report", lambda out_dir, **options: "")  # built below, alone
+    demo = run_demo(tmp_path, n_views=3, jobs=2)
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert [v["file"] for v in truth["views"]] == ["view00.png", "view01.png", "view02.png"]
+    np.testing.assert_allclose(truth["camera"]["K"], demo.camera.K, rtol=0, atol=0)
+    result = build_report(tmp_path, baselines=False, jobs=1)
+    t = result.report["truth"]["methods"]["subpixel-edge"]
+    assert t["n_corners"] == 3 * 54
+    assert t["corner_rms_px"] <= 1.5 * t["crlb_rms_px"]
+    # the report's projection error is the demo's own comparison with the true camera
+    assert t["projection_rms_px"] == pytest.approx(demo.projection_error_px["rms"], rel=1e-6)
