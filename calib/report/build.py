@@ -185,35 +185,17 @@ def _single_threaded_blas() -> None:
     OpenBLAS on top of that oversubscribes them, and its threads' spinning
     makes the small matrix products and inverses of a calibration's
     covariance hundreds of times slower (0.1 s for a 123x123 inverse against
-    0.5 ms on 2 CPUs).  threadpoolctl does this when installed; otherwise
-    numpy's bundled OpenBLAS is told directly.  Nothing is changed in the
+    0.5 ms on 2 CPUs).  Nothing is changed in the
     main process.
     """
     import multiprocessing
 
+    from threadpoolctl import threadpool_limits
+
     if multiprocessing.parent_process() is None or getattr(_single_threaded_blas, "done", False):
         return
     _single_threaded_blas.done = True  # type: ignore[attr-defined]
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        import ctypes
-        import glob
-
-        libs = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "*openblas*")
-        for path in glob.glob(libs):
-            try:
-                lib = ctypes.CDLL(path)
-            except OSError:
-                continue
-            for name in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_",
-                         "openblas_set_num_threads"):
-                fn = getattr(lib, name, None)
-                if fn is not None:
-                    fn(1)
-                    break
-    else:
-        threadpool_limits(1)
+    threadpool_limits(1)
 
 
 def _holdout_task(image_points, object_points, image_size, i_view, config, sigma_px, train_mask):
