@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import erf
 
 __all__ = ["JunctionFit", "fit_junctions", "select_junction_pixels"]
 
@@ -348,6 +347,7 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
 
     The Jacobian rows of unused pixels (weight 0) are zero.
     """
+    from scipy.special import erf  # here, so that ``import calib`` stays fast
     cx, cy, th1, th2, log_sig = (params[:, i : i + 1] for i in range(5))
     a, bx, by, c, ex, ey = (params[:, i : i + 1] for i in range(5, 11))
     sig = np.exp(log_sig)
