@@ -7,6 +7,7 @@ The public API is flat::
     corners = calib.cornerSubPix(gray, corners, (11, 11), (-1, -1), criteria)
     result = calib.refine_corners(gray, coarse, method="subpixel-edge")
     detection = calib.detect_corners(gray, (9, 6), method="paper")
+    run = calib.run_calibration("photos/", calib.load_config("board.yaml"))
 
 Coordinates are (x, y) pixels; integer values are pixel centres (OpenCV's
 convention; see docs/conventions.md).  Heavy optional modules (mrcal,
@@ -21,6 +22,26 @@ from calib.compat import cornerSubPix, findChessboardCorners, last_diagnostics
 from calib.detect import DETECTOR_METHODS, Detection, detect_corners, find_coarse_corners
 from calib.errors import CalibError, CalibrationError, ConfigError, InputError
 from calib.refine import REFINE_METHODS, ArctanFit, RefineResult, fit_arctan_edge, refine_corners
+
+# The pipeline, configuration and report pull in more (mrcal, matplotlib
+# inside their functions); they are imported on first use.
+_LAZY = {
+    "run_calibration": "calib.pipeline",
+    "run_detection": "calib.pipeline",
+    "run_demo": "calib.pipeline",
+    "load_config": "calib.config",
+    "build_report": "calib.report",
+    "compare_detectors": "calib.report",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'calib' has no attribute {name!r}")
+
 
 try:
     __version__ = version("calib")
@@ -38,11 +59,17 @@ __all__ = [
     "InputError",
     "RefineResult",
     "__version__",
+    "build_report",
+    "compare_detectors",
     "cornerSubPix",
     "detect_corners",
     "find_coarse_corners",
     "findChessboardCorners",
     "fit_arctan_edge",
     "last_diagnostics",
+    "load_config",
     "refine_corners",
+    "run_calibration",
+    "run_demo",
+    "run_detection",
 ]

@@ -155,3 +155,10 @@ def test_diagnostics_expose_edge_points_and_lines(frontal):
     dist = np.abs(np.einsum("mi,mi->m", points, normal[edge]) - rho[edge])
     assert np.median(dist) < 0.05  # px
     assert result.residual_rms[20] == pytest.approx(frontal.noise_sigma, rel=0.25)  # grey levels
+
+
+def test_flat_public_api_resolves_every_name():
+    for name in calib.__all__:
+        assert getattr(calib, name) is not None, name
+    with pytest.raises(AttributeError, match="no attribute 'not_a_function'"):
+        calib.not_a_function  # noqa: B018
