@@ -161,18 +161,7 @@ def calibrate(
         K, dist = fin["K"], fin["dist"]
         intrinsics = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
         names = pinhole_param_names(len(dist), config.model)
-        extra = dict(
-            lensmodel=None,
-            flags=solution.state["flags"],
-            param_std=fin["param_std"],
-            rvecs=fin["rvecs"],
-            tvecs=fin["tvecs"],
-            pose_std=fin["pose_std"],
-            residuals=fin["residuals_px"],
-            uncertainty=fin["projection_uncertainty"],
-            board_warp=None,
-            cameramodel=None,
-        )
+        extra = dict(lensmodel=None, flags=solution.state["flags"], board_warp=None, cameramodel=None)
     elif config.backend == "mrcal":
         from calib.calibrate.mrcal_backend import finish_mrcal, solve_mrcal
 
@@ -184,20 +173,13 @@ def calibrate(
         )
         fin = finish_mrcal(solution, image_points, object_points, image_size, config=config)
         K, dist, intrinsics, names = fin["K"], fin["dist"], fin["intrinsics"], fin["param_names"]
-        extra = dict(
-            lensmodel=config.lensmodel,
-            flags=0,
-            param_std=fin["param_std"],
-            rvecs=fin["rvecs"],
-            tvecs=fin["tvecs"],
-            pose_std=fin["pose_std"],
-            residuals=fin["residuals_px"],
-            uncertainty=fin["projection_uncertainty"],
-            board_warp=fin["board_warp"],
-            cameramodel=fin["cameramodel"],
-        )
+        extra = dict(lensmodel=config.lensmodel, flags=0, board_warp=fin["board_warp"],
+                     cameramodel=fin["cameramodel"])
     else:
         raise ValueError(f"config.backend must be 'opencv' or 'mrcal'; got {config.backend!r}")
+    # What both backends' finishing steps report, under the result's names.
+    extra.update(param_std=fin["param_std"], rvecs=fin["rvecs"], tvecs=fin["tvecs"], pose_std=fin["pose_std"],
+                 residuals=fin["residuals_px"], uncertainty=fin["projection_uncertainty"])
 
     inlier = valid & view_used[:, None] & ~outlier
     status = np.full((n_views, n_corners), "inlier", dtype=object)
