@@ -89,7 +89,7 @@ def harris_response(
         The response; ``window="box"`` is exactly ``cv2.cornerHarris``.
     """
     if window == "box":
-        return cv2.cornerHarris(gray, block_size, ksize, k)
+        return np.asarray(cv2.cornerHarris(gray, block_size, ksize, k), dtype=np.float32)
     gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=ksize)
     gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=ksize)
     m_xx = cv2.GaussianBlur(gx * gx, (0, 0), integration_sigma)

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from calib._image import as_gray_uint8
 from calib.detect import _CLASSIC_DEFAULT_FLAGS
-from calib.refine import RefineResult, refine_corners
+from calib.refine import RefineMethod, RefineResult, refine_corners
 
 __all__ = ["findChessboardCorners", "cornerSubPix", "last_diagnostics"]
 
@@ -59,7 +59,7 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     corners: NDArray | None = None,
     flags: int | None = None,
     *,
-    method: str = "subpixel-edge",
+    method: RefineMethod = "subpixel-edge",
     coarse: str = "classic",
 ):
     """Find the chessboard's inner corners and refine them to sub-pixel accuracy.
@@ -111,7 +111,8 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
         _last["result"] = None
         return found, coarse_corners
     c0 = coarse_corners.reshape(-1, 2).astype(np.float64)
-    result = refine_corners(image, c0, method=method, pattern_size=tuple(patternSize))
+    cols, rows = patternSize
+    result = refine_corners(image, c0, method=method, pattern_size=(int(cols), int(rows)))
     if not np.isfinite(result.corners).all():
         fallback = cv2.cornerSubPix(
             gray8, coarse_corners.reshape(-1, 1, 2).copy(), _FALLBACK_WINDOW, (-1, -1), _FALLBACK_CRITERIA
@@ -130,7 +131,7 @@ def cornerSubPix(  # noqa: N802 - OpenCV's name is the contract
     zeroZone: tuple[int, int],  # noqa: N803
     criteria: tuple[int, int, float],
     *,
-    method: str = "subpixel-edge",
+    method: RefineMethod = "subpixel-edge",
 ) -> NDArray[np.float32]:
     """Refine corner locations, with OpenCV's signature and semantics.
 

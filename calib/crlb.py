@@ -154,12 +154,12 @@ def fisher_information(
     n, n_params = p.shape
     h = np.broadcast_to(np.asarray(steps, dtype=np.float64), (n, n_params))
     w = np.asarray(weights, dtype=np.float64)
-    jac = []
+    columns = []
     for k in range(n_params):
         dp = np.zeros_like(p)
         dp[:, k] = h[:, k]
-        jac.append((model(p + dp) - model(p - dp)) / (2.0 * h[:, k, None]))
-    jac = np.stack(jac, axis=-1)  # (N, M, P)
+        columns.append((model(p + dp) - model(p - dp)) / (2.0 * h[:, k, None]))
+    jac = np.stack(columns, axis=-1)  # (N, M, P)
     info = np.einsum("nmk,nm,nml->nkl", jac, w, jac)
     return info / np.broadcast_to(np.asarray(noise_variance, dtype=np.float64), (n,))[:, None, None]
 
@@ -476,7 +476,7 @@ def crlb_for_synthetic(
     high = float(synthetic.white) * gain
     dtype = np.asarray(synthetic.image).dtype
     q_step = 1.0 / 257.0 if dtype == np.uint16 else 1.0 if dtype == np.uint8 else 0.0
-    return corner_crlb(
+    bound = corner_crlb(
         corners,
         theta1,
         theta2,
@@ -489,6 +489,7 @@ def crlb_for_synthetic(
         pixel_model=pixel_model,
         subsamples=subsamples,
     )
+    return np.atleast_1d(np.asarray(bound, dtype=np.float64))
 
 
 def _illumination_gain(synthetic, corners: NDArray[np.float64]) -> NDArray[np.float64]:

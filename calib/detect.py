@@ -12,7 +12,7 @@ convention, see ``docs/conventions.md``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, cast
 
 import cv2
 import numpy as np
@@ -207,9 +207,9 @@ def detect_corners(
         corners = harris_refine(image, coarse_corners, half_window=half_window or 5)
         return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
 
-    from calib.refine import refine_corners
+    from calib.refine import RefineMethod, refine_corners
 
     result = refine_corners(
-        image, coarse_corners, method=method, half_window=half_window, pattern_size=pattern_size
+        image, coarse_corners, method=cast(RefineMethod, method), half_window=half_window, pattern_size=pattern_size
     )
     return Detection(True, result.corners, result.sigma_px, result.status, method, details=result)

@@ -651,7 +651,7 @@ def pose_looking_at(
     R = R_face @ R_roll @ R_tilt
     p_centre = distance * ray
     tvec = p_centre - R @ board.centre
-    rvec = cv2.Rodrigues(R)[0].reshape(3)
+    rvec = np.asarray(cv2.Rodrigues(R)[0], dtype=np.float64).reshape(3)
     return rvec, tvec
 
 

@@ -27,6 +27,7 @@ from calib.refine.junction import JunctionFit, fit_junctions
 __all__ = [
     "REFINE_METHODS",
     "ArctanFit",
+    "RefineMethod",
     "EdgeOptions",
     "RefineResult",
     "fit_arctan_edge",
