@@ -223,11 +223,13 @@ def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     refined = junction.corners
     angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
     shift = np.linalg.norm(refined - coarse, axis=1)
+    level = np.abs(junction.params[:, 5]) + junction.contrast  # grey level, for a floor on the contrast
     checks = [
         (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
         (~(shift <= radius), "junction fit moved out of the window"),
         (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
-        (~(junction.contrast >= 4.0 * junction.residual_rms), "contrast below 4x the residual"),
+        (~(junction.contrast >= np.maximum(4.0 * junction.residual_rms, 1e-3 * level)),
+         "contrast below 4x the residual"),
         (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
     ]
     good = ~np.any([bad for bad, _ in checks], axis=0)

@@ -166,6 +166,10 @@ def refine_by_edges(
     n = len(corners)
     corners = np.asarray(corners, dtype=np.float64)
     radius = np.asarray(radius, dtype=np.float64)
+    if n == 0:
+        z = np.zeros
+        return EdgeResult(z((0, 2)), z(0, np.intp), z((0, 2)), z((0, 2)), z((0, 2, 2)), z((0, 2)), z((0, 2, 2, 2)),
+                          z((0, 2, 2)), z(0), z(0, np.intp), z(0), z(0), z((0, 2)), z(0, np.intp), z(0, np.intp), z(0))
     half = int(np.ceil(radius.max())) + 2 if n else 3
     windows = gather_windows(gray, corners, half)
     theta0, _ = estimate_edge_angles(windows, radius)

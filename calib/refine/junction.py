@@ -497,7 +497,8 @@ def _plateau_terms(params, s: _Samples):
     h_lin = np.matmul(s.hp, lin[..., None])[..., 0]
     grad = h_lin - s.bp
     cost = np.einsum("ni,ni->n", lin, h_lin) - 2.0 * np.einsum("ni,ni->n", lin, s.bp) + s.vvp
-    return cost, grad
+    # A sum of squares, expanded: rounding can take a perfect fit below zero.
+    return np.maximum(cost, 0.0), grad
 
 
 def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=1e-3, log_sigma_bounds=(-1.4, 2.5)):
