@@ -132,7 +132,7 @@ def synthetic(args) -> bool:
 
     print(f"\nsynthetic: {args.trials} sets of {args.views} views, 1280x960, barrel distortion, blur 1 px, "
           f"noise 2 levels; OpenCV backend, 5 coefficients")
-    print(f"RMS over trials of the error vs truth, in pixels")
+    print("RMS over trials of the error vs truth, in pixels")
     header = f"{'corners':16s}" + "".join(f"{k:>10s}" for k in names) + f"{'proj.':>10s}{'corner':>10s}"
     print(header)
     for m in methods:

@@ -1000,7 +1000,7 @@ class _Renderer:
         """Sample values (n, Bk, Bk) of band blocks (gy, gx) of the block grid ``blk``."""
         B, k = _BLOCK, self.k
         Bk = B * k
-        scene, view = self.scene, self.view
+        scene = self.scene
         n = gy.size
         off = (np.arange(Bk) + 0.5) / k - 0.5 - 0.5 * (B - 1)  # sample offsets from the block centre
         dx = np.broadcast_to(off[None, None, :], (n, Bk, Bk))

@@ -444,7 +444,6 @@ def test_detector_failure_is_recorded_not_raised(photo_dir, tmp_path, monkeypatc
 
 def test_real_ctrl_c_stops_workers_and_leaves_nothing_half_written(tmp_path):
     """SIGINT to a running ``calib demo --jobs 2``: exit 130, workers gone, no temporary files."""
-    import os
     import signal
     import subprocess
     import sys

@@ -285,7 +285,6 @@ def finish_mrcal(solution: Solution, image_points: NDArray, object_points: NDArr
 
     st = solution.state
     oi = st["oi"]
-    lensmodel = oi["lensmodel"]
     intrinsics = np.asarray(oi["intrinsics"][0], dtype=np.float64).copy()
     splined = config.is_splined
     n = len(intrinsics)

@@ -128,7 +128,7 @@ def _band_candidates(centre, theta, band, radius, shape):
     major = np.arange(-half, half + 1)
     reach = int(np.ceil(np.sqrt(2.0) * band.max())) + 1 if n else 1
     minor = np.arange(-reach, reach + 1)
-    xs, ys, keep = [], [], []
+    xs, ys = [], []
     normals = []
     for k in range(2):
         ct, st = np.cos(theta[:, k]), np.sin(theta[:, k])

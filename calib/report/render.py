@@ -167,7 +167,7 @@ def report_tables(report: dict[str, Any]) -> list[Table]:
         t.rows.append(cells)
     tables.append(t)
 
-    t = Table("views-eq11", f"Per view: eq. (11) corner-distance variance",
+    t = Table("views-eq11", "Per view: eq. (11) corner-distance variance",
               ["view"] + [f"{m} {c}" for m in methods for c in ("image (px²)", f"board ({unit}²)")],
               note=(f"Image: the paper's form, over the image distances of adjacent corners, px²; board: over "
                     f"their distances in the board plane (undistorted, mapped by the view's pose), {unit}²."))
