@@ -170,42 +170,30 @@ def refine_by_edges(
         z = np.zeros
         return EdgeResult(z((0, 2)), z(0, np.intp), z((0, 2)), z((0, 2)), z((0, 2, 2)), z((0, 2)), z((0, 2, 2, 2)),
                           z((0, 2, 2)), z(0), z(0, np.intp), z(0), z(0), z((0, 2)), z(0, np.intp), z(0, np.intp), z(0))
-    half = int(np.ceil(radius.max())) + 2 if n else 3
+    half = int(np.ceil(radius.max())) + 2
     windows = gather_windows(gray, corners, half)
     theta0, _ = estimate_edge_angles(windows, radius)
-    blur = _estimate_blur(windows, radius) if n else np.zeros(0)
+    blur = _estimate_blur(windows, radius)
 
     min_distance = options.min_distance
     if min_distance is None:
         min_distance_px = np.maximum(2.0, 2.0 * blur + 1.0)
     else:
         min_distance_px = np.full(n, float(min_distance))
-    pixels = find_edge_pixels(windows, theta0, radius, min_distance=float(min_distance_px.min(initial=1.0)))
+    pixels = find_edge_pixels(windows, theta0, radius, min_distance=float(min_distance_px.min()))
     c, e = pixels.corner, pixels.edge
 
     ref = np.stack([-np.sin(theta0[c, e]), np.cos(theta0[c, e])], axis=1)
     normals, _ = edge_normals_5x5(pixels.maps, c, e, pixels.row, pixels.col, ref)
 
-    if options.n_samples is None:
-        # One profile length per image (one batched fit), from the median blur.
-        half_len = max(2, int(np.ceil(2.0 * np.median(blur)))) if n else 2
-        n_samples_per_corner = np.full(n, 2 * half_len + 1)
-    else:
-        n_samples_per_corner = np.full(n, options.n_samples)
-    points = np.zeros((len(c), 2))
-    good = np.zeros(len(c), dtype=bool)
-    rms = np.full(len(c), np.inf)
-    amp = np.zeros(len(c))
-    for ns in np.unique(n_samples_per_corner[c]) if len(c) else []:
-        sel = n_samples_per_corner[c] == ns
-        prof = sample_normal_profiles(gray, pixels.xy[sel], normals[sel], n_samples=int(ns))
-        params, rms_s, ok = fit_arctan_profiles(prof)
-        offset = -params[:, 2] / params[:, 1] - (ns + 1) / 2.0  # eq. (10), from the centre pixel
-        ok &= np.abs(offset) <= 1.0
-        points[sel] = pixels.xy[sel] + offset[:, None] * normals[sel]
-        good[sel] = ok
-        rms[sel] = rms_s
-        amp[sel] = np.pi * np.abs(params[:, 0])
+    # One profile length per image (one batched fit); from the median blur if not given.
+    n_samples = options.n_samples or 2 * max(2, int(np.ceil(2.0 * np.median(blur)))) + 1
+    prof = sample_normal_profiles(gray, pixels.xy, normals, n_samples=n_samples)
+    params, rms, good = fit_arctan_profiles(prof)
+    offset = -params[:, 2] / params[:, 1] - (n_samples + 1) / 2.0  # eq. (10), from the centre pixel
+    good &= np.abs(offset) <= 1.0
+    points = pixels.xy + offset[:, None] * normals
+    amp = np.pi * np.abs(params[:, 0])
 
     # Arms: which side of the corner each edge point lies on, along its edge.
     along = (points[:, 0] - corners[c, 0]) * np.cos(theta0[c, e]) + (points[:, 1] - corners[c, 1]) * np.sin(
