@@ -294,7 +294,8 @@ def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_ima
     Returns
     -------
     list of (image name, (cols, rows))
-        The sizes found, at most one per image.
+        The largest accepted size per image (a board also shows its smaller
+        sub-boards), at most one per image.
     """
     import cv2
 
@@ -321,11 +322,11 @@ def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_ima
         scale = min(1.0, 1000.0 / max(gray.shape))
         if scale < 1.0:
             gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        for size in candidates:
-            ok, _ = cv2.findChessboardCorners(gray, size, flags=flags)
-            if ok:
-                found.append((path.name, size))
-                break
+        # A board also shows every smaller sub-board, so the largest accepted
+        # size is the likely one.
+        accepted = [size for size in candidates if cv2.findChessboardCorners(gray, size, flags=flags)[0]]
+        if accepted:
+            found.append((path.name, max(accepted, key=lambda s: (s[0] * s[1], s))))
     return found
 
 
