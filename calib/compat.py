@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from calib._image import as_gray_uint8
 from calib.detect import _CLASSIC_DEFAULT_FLAGS
-from calib.refine import RefineMethod, RefineResult, refine_corners
+from calib.refine import RefineMethod, RefineResult, infer_grid, refine_corners
 
 __all__ = ["findChessboardCorners", "cornerSubPix", "last_diagnostics"]
 
@@ -161,9 +161,13 @@ def cornerSubPix(  # noqa: N802 - OpenCV's name is the contract
 
     Notes
     -----
-    Without the board's grid the neighbourhood radius is half the distance
-    to the nearest other input corner, capped by `winSize`, and no grid-line
-    curvature correction is made; :func:`findChessboardCorners` has both.
+    When the corners are a whole board in OpenCV's grid order (as
+    ``findChessboardCorners`` returns them; see
+    :func:`calib.refine.infer_grid`), the neighbourhood radius is half the
+    local square size and the junction fit corrects for the grid lines'
+    curvature, as in :func:`findChessboardCorners`; otherwise the radius is
+    half the distance to the nearest other corner, with no curvature.
+    `winSize` caps the radius either way.
     Points that are not checkerboard X-junctions keep OpenCV's result and
     their status in :func:`last_diagnostics` says so.
     """
@@ -173,7 +177,9 @@ def cornerSubPix(  # noqa: N802 - OpenCV's name is the contract
                                 winSize, zeroZone, criteria)
     c0 = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
     half = float(min(winSize))
-    result = refine_corners(image, c0, method=method, half_window=half)
+    # Corners from findChessboardCorners are a whole board in grid order:
+    # then the grid gives each corner's square size and lines' curvature.
+    result = refine_corners(image, c0, method=method, half_window=half, pattern_size=infer_grid(c0))
     refined = _merge_fallback(result, fallback.reshape(-1, 2).astype(np.float64))
     _last["result"] = result
     out = refined.astype(np.float32).reshape(fallback.shape)

@@ -224,3 +224,18 @@ def test_grid_curvature_leaves_out_invalid_corners():
     row1 = slice(cols, 2 * cols)
     assert np.abs(bad[row1, 0] - clean[row1, 0]).max() > 1e-3  # the stray corner spoils its row
     np.testing.assert_allclose(fixed[row1, 0], clean[row1, 0], atol=2e-5)
+
+
+def test_infer_grid_finds_opencv_order_and_rejects_others():
+    from calib.refine import infer_grid
+
+    xs, ys = np.meshgrid(np.arange(9) * 30.0, np.arange(6) * 28.0)
+    grid = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    # Perspective-like stretch and a bend keep it a grid.
+    warped = grid + np.stack([0.002 * grid[:, 0] * grid[:, 1], 1e-3 * (grid[:, 0] - 120) ** 2], axis=1)
+    assert infer_grid(grid) == (9, 6)
+    assert infer_grid(warped) == (9, 6)
+    assert infer_grid(grid.reshape(6, 9, 2).transpose(1, 0, 2).reshape(-1, 2)) == (6, 9)
+    rng = np.random.default_rng(0)
+    assert infer_grid(rng.permutation(grid)) is None
+    assert infer_grid(grid[:53]) is None  # 53 = prime: no factorisation

@@ -32,6 +32,7 @@ __all__ = [
     "RefineResult",
     "fit_arctan_edge",
     "fit_arctan_profiles",
+    "infer_grid",
     "refine_corners",
     "window_radius",
 ]
@@ -124,6 +125,55 @@ def _check_corners(corners) -> NDArray[np.float64]:
     if not np.isfinite(arr).all():
         raise ValueError("corners must be finite")
     return arr
+
+
+def infer_grid(corners: NDArray, *, max_bend: float = 0.35) -> tuple[int, int] | None:
+    """The board's (cols, rows) if `corners` are a whole grid in OpenCV's order.
+
+    Parameters
+    ----------
+    corners : (N, 2) ndarray
+        (x, y) pixels.
+    max_bend : float
+        Largest second difference along a grid line, as a fraction of the
+        median corner spacing: perspective and lens distortion bend and
+        stretch a real grid line a little from one square to the next, but a
+        wrong row length wraps to the next row, a jump of a whole row.
+
+    Returns
+    -------
+    (cols, rows) or None
+        The factorisation of N (both at least 3) under which every row and
+        every column is a smooth line of evenly advancing corners; None if
+        there is none or more than one.
+
+    Examples
+    --------
+    >>> xs, ys = np.meshgrid(np.arange(9) * 30.0, np.arange(6) * 30.0)
+    >>> infer_grid(np.stack([xs.ravel(), ys.ravel()], axis=1))
+    (9, 6)
+    """
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    n = len(corners)
+    found = []
+    for cols in range(3, n // 3 + 1):
+        if n % cols:
+            continue
+        rows = n // cols
+        if rows < 3:
+            continue
+        g = corners.reshape(rows, cols, 2)
+        ok = True
+        for axis in (1, 0):
+            step = np.diff(g, axis=axis)
+            spacing = np.median(np.linalg.norm(step, axis=2))
+            bend = np.linalg.norm(np.diff(step, axis=axis), axis=2)
+            if not (spacing > 0 and bend.max() <= max_bend * spacing):
+                ok = False
+                break
+        if ok:
+            found.append((cols, rows))
+    return found[0] if len(found) == 1 else None
 
 
 def window_radius(
