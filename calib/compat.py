@@ -98,7 +98,7 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     >>> import calib
     >>> found, corners = calib.findChessboardCorners(gray, (9, 6))  # doctest: +SKIP
     """
-    gray8 = as_gray_uint8(image) if image.dtype != np.uint8 or image.ndim == 3 else image
+    gray8 = as_gray_uint8(image)  # the image itself when it is already 8-bit grey
     if coarse == "classic":
         found, coarse_corners = cv2.findChessboardCorners(
             gray8, patternSize, None, _CLASSIC_DEFAULT_FLAGS if flags is None else flags

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from calib.cli.options import (
+    echo_report,
     backend_option,
     build_config,
     config_option,
@@ -49,10 +50,4 @@ def compare(ctx, images: Path, config_path: Path | None, out_dir: Path, jobs: in
 
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method, backend=backend)
     result = compare_detectors(images, config, out_dir, jobs=jobs, progress=ctx.obj["progress"])
-    click.echo(result.verdict)
-    for note in result.report["notes"]:
-        click.echo(f"note: {note}")
-    for key in ("html", "md", "json"):
-        click.echo(f"wrote {result.files[key]}")
-    if ctx.obj["verbose"]:
-        click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+    echo_report(ctx, result)

@@ -73,6 +73,17 @@ backend_option = click.option(
 )
 
 
+def echo_report(ctx: click.Context, result) -> None:
+    """Print a built report's verdict, notes and files (and, with -v, its times)."""
+    click.echo(result.verdict)
+    for note in result.report["notes"]:
+        click.echo(f"note: {note}")
+    for key in ("html", "md", "json"):
+        click.echo(f"wrote {result.files[key]}")
+    if ctx.obj["verbose"]:
+        click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+
+
 def build_config(
     config_path: Path | None,
     *,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from calib.cli.options import jobs_option
+from calib.cli.options import echo_report, jobs_option
 
 
 @click.command()
@@ -30,10 +30,4 @@ def report(ctx, run_dir: Path, no_baselines: bool, jobs: int) -> None:
 
     result = build_report(run_dir, baselines=not no_baselines, detect=False, jobs=jobs,
                           progress=ctx.obj["progress"])
-    click.echo(result.verdict)
-    for note in result.report["notes"]:
-        click.echo(f"note: {note}")
-    for key in ("html", "md", "json"):
-        click.echo(f"wrote {result.files[key]}")
-    if ctx.obj["verbose"]:
-        click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+    echo_report(ctx, result)

@@ -226,7 +226,6 @@ def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
     """
     n = len(edges.corners)
     rms = np.nan_to_num(edges.line_rms, nan=np.inf)
-    var = np.full((n, 2), np.inf)
     counts = np.stack([np.bincount(edges.point_corner[edges.point_edge == k], minlength=n) for k in (0, 1)], 1)
     var = np.where(counts > 0, rms[:, None] ** 2 / np.maximum(counts, 1), np.inf)
     mat = edges.edge_normal  # (N, 2 edges, 2)
