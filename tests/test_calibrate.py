@@ -8,10 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from calib.calibrate import board_object_points, calibrate, corner_weights
+from calib.calibrate import calibrate, corner_weights
 from calib.calibrate.outliers import robust_sigma
 from calib.config import CalibrationConfig, OutlierConfig
 from calib.errors import CalibrationError
+from calib.observations import Board, Observations
 
 SIZE = (640, 480)
 K_TRUE = np.array([[800.0, 0.0, 330.5], [0.0, 790.0, 243.2], [0.0, 0.0, 1.0]])  # fx != fy, cx, cy off centre
@@ -19,16 +20,22 @@ DIST_TRUE = np.array([-0.25, 0.08, 4e-4, -3e-4, -0.01])
 PATTERN = (9, 6)
 SQUARE = 25.0
 NOISE_PX = 0.1  # per-coordinate sigma of the corner noise
-OBJ = board_object_points(PATTERN, SQUARE)
+BOARD = Board.chessboard(PATTERN, SQUARE)
+OBJ = BOARD.object_points
 NO_OUTLIERS = OutlierConfig(enabled=False)
 
 
+def solve(image_points, *, config=None, sigma_px=None, size=SIZE):
+    """calibrate() on one camera's full-board views given as a (V, N, 2) array."""
+    return calibrate(Observations.from_arrays(BOARD, image_points, sigma_px=sigma_px, image_size=size), config=config)
+
+
 def _poses(n_views, seed=0):
-    from calib.pipeline import _demo_poses
-    from calib.synth import Board, Camera
+    from calib.demo import demo_poses
+    from calib.synth import Board as SynthBoard, Camera
 
     camera = Camera(K=K_TRUE, dist=DIST_TRUE, image_size=SIZE)
-    return _demo_poses(n_views, camera, Board(PATTERN, SQUARE, margin=1.0), seed, 0.5)
+    return demo_poses(n_views, camera, SynthBoard(PATTERN, SQUARE, margin=1.0), seed, 0.5)
 
 
 def project(poses, K=K_TRUE, dist=DIST_TRUE, model="pinhole"):
@@ -59,7 +66,7 @@ def noisy(exact):
 
 
 def test_exact_corners_give_exact_intrinsics(exact):
-    res = calibrate(exact, OBJ, SIZE, config=CalibrationConfig(outliers=NO_OUTLIERS))
+    res = solve(exact, config=CalibrationConfig(outliers=NO_OUTLIERS))
     np.testing.assert_allclose(res.K, K_TRUE, atol=1e-6)
     np.testing.assert_allclose(res.dist, DIST_TRUE, atol=1e-8)
     assert res.rms_px < 1e-6
@@ -68,7 +75,7 @@ def test_exact_corners_give_exact_intrinsics(exact):
 
 
 def test_errors_are_within_the_reported_uncertainty(noisy):
-    res = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(outliers=NO_OUTLIERS))
+    res = solve(noisy, config=CalibrationConfig(outliers=NO_OUTLIERS))
     truth = dict(fx=800.0, fy=790.0, cx=330.5, cy=243.2)
     for name, value in truth.items():
         assert abs(res.value_of(name) - value) < 4.0 * res.std_of(name), name
@@ -81,7 +88,7 @@ def test_std_matches_opencv_calibrate_camera_extended(noisy, coefficients):
     from calib.calibrate.opencv_backend import opencv_flags
 
     config = CalibrationConfig(coefficients=coefficients, outliers=NO_OUTLIERS)
-    res = calibrate(noisy, OBJ, SIZE, config=config)
+    res = solve(noisy, config=config)
     out = cv2.calibrateCameraExtended([OBJ.astype(np.float32)] * len(noisy), [v.astype(np.float32) for v in noisy],
                                       SIZE, None, None, flags=opencv_flags(config),
                                       criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
@@ -93,22 +100,22 @@ def test_std_matches_opencv_calibrate_camera_extended(noisy, coefficients):
 
 @pytest.mark.parametrize("coefficients", [4, 5, 8, 12, 14])
 def test_coefficient_counts(exact, coefficients):
-    res = calibrate(exact, OBJ, SIZE, config=CalibrationConfig(coefficients=coefficients, outliers=NO_OUTLIERS))
+    res = solve(exact, config=CalibrationConfig(coefficients=coefficients, outliers=NO_OUTLIERS))
     assert res.dist.shape == (coefficients,)
     assert len(res.param_std) == 4 + coefficients
     assert res.rms_px < 0.01
 
 
 def test_fix_flags(noisy):
-    res = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(fix=("principal_point", "zero_tangent"),
+    res = solve(noisy, config=CalibrationConfig(fix=("principal_point", "zero_tangent"),
                                                                outliers=NO_OUTLIERS))
     assert res.std_of("cx") == 0.0 and res.std_of("p1") == 0.0
     assert res.value_of("cx") == pytest.approx((SIZE[0] - 1) / 2, abs=0.6)
     assert res.value_of("p1") == 0.0 and res.value_of("p2") == 0.0
-    res = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(fix=("aspect_ratio",), outliers=NO_OUTLIERS))
+    res = solve(noisy, config=CalibrationConfig(fix=("aspect_ratio",), outliers=NO_OUTLIERS))
     assert res.value_of("fx") == pytest.approx(res.value_of("fy"), rel=1e-12)
     assert res.std_of("fx") == pytest.approx(res.std_of("fy"), rel=1e-6)
-    res = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(fix=("k3",), outliers=NO_OUTLIERS))
+    res = solve(noisy, config=CalibrationConfig(fix=("k3",), outliers=NO_OUTLIERS))
     assert res.value_of("k3") == 0.0 and res.std_of("k3") == 0.0
 
 
@@ -116,7 +123,7 @@ def test_fisheye_recovers_a_fisheye_camera(poses):
     K = np.array([[420.0, 0, 322.0], [0, 415.0, 236.0], [0, 0, 1]])
     D = np.array([0.05, -0.02, 0.004, -0.001])
     q = project(poses, K, D, model="fisheye")
-    res = calibrate(q, OBJ, SIZE, config=CalibrationConfig(model="fisheye", coefficients=4, outliers=NO_OUTLIERS))
+    res = solve(q, config=CalibrationConfig(model="fisheye", coefficients=4, outliers=NO_OUTLIERS))
     np.testing.assert_allclose(res.K, K, atol=1e-3)
     np.testing.assert_allclose(res.dist, D, atol=1e-5)
     assert res.param_names[-4:] == ("k1", "k2", "k3", "k4")
@@ -126,17 +133,17 @@ def test_fisheye_recovers_a_fisheye_camera(poses):
 def test_gross_corner_outlier_is_rejected(noisy):
     q = noisy.copy()
     q[3, 17] += (4.0, -3.0)  # 5 px off
-    res = calibrate(q, OBJ, SIZE)
+    res = solve(q)
     assert res.corner_status[3, 17] == "outlier"
     assert np.count_nonzero(res.corner_status == "outlier") <= 3  # 4-sigma rule: few false rejections
-    clean = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(outliers=NO_OUTLIERS))
+    clean = solve(noisy, config=CalibrationConfig(outliers=NO_OUTLIERS))
     assert abs(res.value_of("fx") - clean.value_of("fx")) < 0.5 * clean.std_of("fx")
 
 
 def test_bad_view_is_rejected_with_its_reason(noisy):
     q = noisy.copy()
     q[5] += np.random.default_rng(1).normal(0, 2.0, q[5].shape)  # one view 20x noisier
-    res = calibrate(q, OBJ, SIZE)
+    res = solve(q)
     assert not res.view_used[5]
     assert res.view_used.sum() == len(q) - 1
     assert res.view_reasons[5].startswith(("51 of 54 corners are outliers", "52 of 54", "53 of 54", "54 of 54"))
@@ -148,7 +155,7 @@ def test_view_rms_rule(noisy):
     q = noisy.copy()
     q[5] += np.random.default_rng(1).normal(0, 0.6, q[5].shape)  # RMS about 6 x the others'
     config = CalibrationConfig(outliers=OutlierConfig(corner_threshold=1e6))  # corners never fail
-    res = calibrate(q, OBJ, SIZE, config=config)
+    res = solve(q, config=config)
     assert res.view_used.sum() == len(q) - 1 and not res.view_used[5]
     assert "more than 3 x the median view RMS" in res.view_reasons[5]
 
@@ -156,7 +163,7 @@ def test_view_rms_rule(noisy):
 def test_view_with_too_few_corners_is_rejected(noisy):
     q = noisy.copy()
     q[2, 10:] = np.nan
-    res = calibrate(q, OBJ, SIZE)
+    res = solve(q)
     assert not res.view_used[2]
     assert res.view_reasons[2] == "only 10 of 54 corners were located (need 27)"
     assert (res.corner_status[2, 10:] == "missing").all()
@@ -165,7 +172,7 @@ def test_view_with_too_few_corners_is_rejected(noisy):
 def test_missing_corners_are_tolerated(noisy):
     q = noisy.copy()
     q[0, :5] = np.nan
-    res = calibrate(q, OBJ, SIZE)
+    res = solve(q)
     assert res.view_used[0] and (res.corner_status[0, :5] == "missing").all()
     assert np.isnan(res.residuals_px[0, :5]).all()
 
@@ -173,34 +180,45 @@ def test_missing_corners_are_tolerated(noisy):
 def test_outlier_rejection_can_be_disabled(noisy):
     q = noisy.copy()
     q[3, 17] += (4.0, -3.0)
-    res = calibrate(q, OBJ, SIZE, config=CalibrationConfig(outliers=NO_OUTLIERS))
+    res = solve(q, config=CalibrationConfig(outliers=NO_OUTLIERS))
     assert not (res.corner_status == "outlier").any() and res.iterations == 1
 
 
 def test_too_few_views(noisy):
     with pytest.raises(CalibrationError, match=r"too few usable views to calibrate: 2 found, 3 needed"):
-        calibrate(noisy[:2], OBJ, SIZE)
+        solve(noisy[:2])
     with pytest.raises(CalibrationError, match=r"4 found, 5 needed"):
-        calibrate(noisy[:4], OBJ, SIZE, config=CalibrationConfig(min_views=5))
+        solve(noisy[:4], config=CalibrationConfig(min_views=5))
 
 
 @pytest.mark.parametrize(
-    "args, match",
+    "points, size, match",
     [
-        ((np.zeros((3, 54)), OBJ, SIZE), r"image_points must have shape \(V, N, 2\); got \(3, 54\)"),
-        ((np.zeros((3, 54, 2)), OBJ[:50], SIZE), r"object_points must have shape \(54, 3\)"),
-        ((np.zeros((3, 54, 2)), OBJ, (640,)), r"image_size must be \(width, height\)"),
-        ((np.zeros((3, 54, 2)), OBJ, (4, 4)), r"at least 8 pixels"),
+        (np.zeros((3, 54)), SIZE, r"image_points must have shape \(V, 54, 2\) for this board; got \(3, 54\)"),
+        (np.zeros((3, 50, 2)), SIZE, r"image_points must have shape \(V, 54, 2\)"),
+        (np.zeros((3, 54, 2)), None, r"carry no image size"),
+        (np.zeros((3, 54, 2)), (4, 4), r"at least 8 pixels"),
     ],
 )
-def test_input_guards(args, match):
+def test_input_guards(points, size, match):
     with pytest.raises(ValueError, match=match):
-        calibrate(*args)
+        solve(points, size=size)
+
+
+def test_camera_guards(exact):
+    obs = Observations.from_arrays(BOARD, exact, image_size=SIZE, camera="left")
+    with pytest.raises(ValueError, match="camera must name one of left; got 'right'"):
+        calibrate(obs, camera="right")
+    both = Observations(BOARD, obs.views + Observations.from_arrays(BOARD, exact, image_size=SIZE,
+                                                                      camera="right").views)
+    with pytest.raises(ValueError, match="camera must name one of left, right"):
+        calibrate(both)
+    assert calibrate(both, camera="right", config=CalibrationConfig(outliers=NO_OUTLIERS)).rms_px < 1e-6
 
 
 def test_unknown_backend(exact):
     with pytest.raises(ValueError, match="config.backend must be"):
-        calibrate(exact, OBJ, SIZE, config=CalibrationConfig(backend="ceres"))
+        solve(exact, config=CalibrationConfig(backend="ceres"))
 
 
 def test_corner_weights():
@@ -219,7 +237,7 @@ def test_robust_sigma_ignores_outliers():
 
 
 def test_project_and_unproject_are_inverse(noisy):
-    res = calibrate(noisy, OBJ, SIZE)
+    res = solve(noisy)
     q = np.array([[10.0, 20.0], [320.0, 240.0], [630.0, 470.0]])
     np.testing.assert_allclose(res.project(res.unproject(q)), q, atol=1e-6)
 
@@ -230,12 +248,12 @@ def test_project_and_unproject_are_inverse(noisy):
 @pytest.fixture(scope="session")
 def mrcal_opencv5(noisy):
     config = CalibrationConfig(backend="mrcal", coefficients=5)
-    return calibrate(noisy, OBJ, SIZE, config=config)
+    return solve(noisy, config=config)
 
 
 @pytest.fixture(scope="session")
 def opencv5(noisy):
-    return calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(coefficients=5))
+    return solve(noisy, config=CalibrationConfig(coefficients=5))
 
 
 def test_backends_agree_within_their_uncertainties(mrcal_opencv5, opencv5):
@@ -268,8 +286,8 @@ def test_mrcal_result_has_model_and_uncertainty(mrcal_opencv5):
 
 def test_projection_uncertainty_matches_mrcals_method(noisy):
     """The OpenCV backend's uncertainty follows mrcal's at-infinity mean-pcam method."""
-    o = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(outliers=NO_OUTLIERS))
-    m = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(backend="mrcal", coefficients=5, board_warp=False,
+    o = solve(noisy, config=CalibrationConfig(outliers=NO_OUTLIERS))
+    m = solve(noisy, config=CalibrationConfig(backend="mrcal", coefficients=5, board_warp=False,
                                                              regularization=False, outliers=NO_OUTLIERS))
     for key, value in m.projection_uncertainty_px.items():
         assert o.projection_uncertainty_px[key] == pytest.approx(value, rel=0.15), key
@@ -282,8 +300,8 @@ def test_mrcal_uses_the_weights(exact):
     sigma[:4] = 1.0  # four views 20x noisier, and the sigmas say so
     q = exact + rng.normal(0.0, 1.0, exact.shape) * sigma[..., None]
     config = CalibrationConfig(backend="mrcal", coefficients=5, outliers=NO_OUTLIERS)
-    weighted = calibrate(q, OBJ, SIZE, config=config, sigma_px=sigma)
-    unweighted = calibrate(q, OBJ, SIZE, config=config)
+    weighted = solve(q, config=config, sigma_px=sigma)
+    unweighted = solve(q, config=config)
     assert weighted.std_of("fx") < unweighted.std_of("fx") / 3
     for name, value in dict(fx=800.0, fy=790.0, cx=330.5, cy=243.2).items():
         assert abs(weighted.value_of(name) - value) < 4.0 * weighted.std_of(name), name
@@ -291,7 +309,7 @@ def test_mrcal_uses_the_weights(exact):
 
 def test_mrcal_splined_model(noisy):
     model = "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=8_Ny=6_fov_x_deg=70"
-    res = calibrate(noisy, OBJ, SIZE, config=CalibrationConfig(backend="mrcal", model=model, coefficients=0))
+    res = solve(noisy, config=CalibrationConfig(backend="mrcal", model=model, coefficients=0))
     assert res.K is None and res.dist is None and res.lensmodel == model
     assert res.cameramodel.intrinsics()[0] == model
     assert res.rms_px == pytest.approx(NOISE_PX * np.sqrt(2), rel=0.15)
@@ -311,5 +329,5 @@ def test_mrcal_splined_model(noisy):
 def test_mrcal_rejects_a_gross_corner(noisy):
     q = noisy.copy()
     q[3, 17] += (4.0, -3.0)
-    res = calibrate(q, OBJ, SIZE, config=CalibrationConfig(backend="mrcal", coefficients=5))
+    res = solve(q, config=CalibrationConfig(backend="mrcal", coefficients=5))
     assert res.corner_status[3, 17] == "outlier"

@@ -28,13 +28,13 @@ calibration:
 @pytest.fixture(scope="session")
 def photo_dir(tmp_path_factory):
     """Seven rendered 640x480 photos of a 9x6 board with blur, noise and barrel distortion."""
-    from calib.pipeline import _demo_poses
+    from calib.demo import demo_poses
     from calib.synth import Board, Camera, render_board
 
     camera = Camera(K=K_TRUE, dist=DIST_TRUE, image_size=(640, 480))
     board = Board((9, 6), 25.0, margin=1.0)
     folder = tmp_path_factory.mktemp("photos")
-    for i, (rvec, tvec) in enumerate(_demo_poses(7, camera, board, 3, 0.8)):
+    for i, (rvec, tvec) in enumerate(demo_poses(7, camera, board, 3, 0.8)):
         view = render_board(camera, rvec, tvec, board, blur_sigma=0.8, noise_sigma=1.5, rng=np.random.default_rng(i))
         assert cv2.imwrite(str(folder / f"img{i:02d}.png"), view.image)
     return folder
@@ -312,7 +312,7 @@ def test_ctrl_c_exits_130(monkeypatch, tmp_path, photo_dir):
 
 def test_interrupt_stops_the_workers(monkeypatch, tmp_path):
     """A Ctrl-C while workers run terminates them and leaves nothing running."""
-    import calib.pipeline as pipeline
+    import calib.parallel as parallel
 
     calls = []
 
@@ -320,9 +320,9 @@ def test_interrupt_stops_the_workers(monkeypatch, tmp_path):
         calls.append(len(futures))
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline, "as_completed", fake_as_completed)
+    monkeypatch.setattr(parallel, "as_completed", fake_as_completed)
     with pytest.raises(KeyboardInterrupt):
-        pipeline._parallel_map(pow, [(2, 3), (3, 2)], jobs=2, progress=False, desc="x", unit="x")
+        parallel.parallel_map(pow, [(2, 3), (3, 2)], jobs=2, progress=False, desc="x", unit="x")
     assert calls == [2]
 
 
@@ -345,22 +345,20 @@ def test_demo_prints_truth_next_to_the_recovered_values(tmp_path):
 
 @pytest.fixture
 def fake_report(monkeypatch):
-    """A stand-in ``calib.report`` module whose build_report records its calls (or fails)."""
-    import sys
+    """calib.report's build_report replaced by a stand-in that records its calls (or fails)."""
     import types
 
-    module = types.ModuleType("calib.report")
-    module.calls = []
-    module.fail = False
+    import calib.report.build
+
+    record = types.SimpleNamespace(calls=[], fail=False)
 
     def build_report(run_dir, **options):
-        module.calls.append((Path(run_dir), options))
-        if module.fail:
+        record.calls.append((Path(run_dir), options))
+        if record.fail:
             raise RuntimeError("plotting exploded")
 
-    module.build_report = build_report
-    monkeypatch.setitem(sys.modules, "calib.report", module)
-    return module
+    monkeypatch.setattr(calib.report.build, "build_report", build_report)
+    return record
 
 
 def test_run_calls_the_report_hook(photo_dir, tmp_path, fake_report):

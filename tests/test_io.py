@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 import yaml
 
-from calib.calibrate import board_object_points, calibrate
+from calib.calibrate import calibrate
 from calib.config import CalibrationConfig
 from calib.errors import InputError
+from calib.observations import Board, Observations
 from calib.io import (
     atomic_open,
     atomic_path,
@@ -31,7 +32,13 @@ from calib.io import (
 SIZE = (640, 480)
 K_TRUE = np.array([[800.0, 0.0, 330.5], [0.0, 790.0, 243.2], [0.0, 0.0, 1.0]])
 PATTERN = (9, 6)
-OBJ = board_object_points(PATTERN, 25.0)
+BOARD = Board.chessboard(PATTERN, 25.0)
+OBJ = BOARD.object_points
+
+
+def solve(image_points, *, config=None):
+    """calibrate() on full-board views given as a (V, N, 2) array."""
+    return calibrate(Observations.from_arrays(BOARD, image_points, image_size=SIZE), config=config)
 
 
 def _views(K, dist, *, fisheye=False, n=10, seed=0):
@@ -52,13 +59,13 @@ def _views(K, dist, *, fisheye=False, n=10, seed=0):
 def result5():
     q = _views(K_TRUE, np.array([-0.2, 0.05, 1e-3, -1e-3, 0.0]))
     q[2, :3] = np.nan  # missing corners show up as '-' rows
-    return calibrate(q, OBJ, SIZE, config=CalibrationConfig(coefficients=5))
+    return solve(q, config=CalibrationConfig(coefficients=5))
 
 
 @pytest.fixture(scope="module")
 def result_mrcal():
     q = _views(K_TRUE, np.array([-0.2, 0.05, 1e-3, -1e-3, 0.0]))
-    return calibrate(q, OBJ, SIZE, config=CalibrationConfig(backend="mrcal", coefficients=8))
+    return solve(q, config=CalibrationConfig(backend="mrcal", coefficients=8))
 
 
 # --------------------------------------------------------------------------- images
@@ -200,7 +207,11 @@ def test_opencv_yaml_round_trip_through_filestorage(tmp_path, result5):
 def test_opencv_yaml_refuses_splined(tmp_path, result5):
     import dataclasses
 
-    splined = dataclasses.replace(result5, K=None, dist=None, model="LENSMODEL_SPLINED_STEREOGRAPHIC_x")
+    from calib.calibrate import Lens
+
+    lens = Lens("LENSMODEL_SPLINED_STEREOGRAPHIC_x", SIZE, lensmodel="LENSMODEL_SPLINED_STEREOGRAPHIC_x",
+                intrinsics=np.zeros(8))
+    splined = dataclasses.replace(result5, lens=lens)
     with pytest.raises(ValueError, match="has none"):
         write_opencv_yaml(tmp_path / "c.yaml", splined, pattern_size=PATTERN, square_size=25.0)
     assert list(tmp_path.iterdir()) == []
@@ -239,9 +250,9 @@ def test_ros_layout(tmp_path, result5):
 
 def test_ros_models(tmp_path):
     q = _views(K_TRUE, np.zeros(8))
-    r4 = calibrate(q, OBJ, SIZE, config=CalibrationConfig(coefficients=4))
-    r8 = calibrate(q, OBJ, SIZE, config=CalibrationConfig(coefficients=8))
-    r12 = calibrate(q, OBJ, SIZE, config=CalibrationConfig(coefficients=12))
+    r4 = solve(q, config=CalibrationConfig(coefficients=4))
+    r8 = solve(q, config=CalibrationConfig(coefficients=8))
+    r12 = solve(q, config=CalibrationConfig(coefficients=12))
     doc = read_ros_yaml(write_ros_yaml(tmp_path / "a.yaml", r4))
     assert doc["distortion_model"] == "plumb_bob" and doc["distortion_coefficients"].shape == (1, 5)
     assert doc["distortion_coefficients"][0, 4] == 0.0
@@ -252,7 +263,7 @@ def test_ros_models(tmp_path):
     assert not (tmp_path / "c.yaml").exists()
     Kf = np.array([[300.0, 0, 321.0], [0, 298.0, 239.0], [0, 0, 1]])
     qf = _views(Kf, np.array([0.02, -0.01, 0.002, 0.0]), fisheye=True)
-    rf = calibrate(qf, OBJ, SIZE, config=CalibrationConfig(model="fisheye", coefficients=4))
+    rf = solve(qf, config=CalibrationConfig(model="fisheye", coefficients=4))
     doc = read_ros_yaml(write_ros_yaml(tmp_path / "f.yaml", rf, camera_name="wide angle"))
     assert doc["distortion_model"] == "equidistant" and doc["distortion_coefficients"].shape == (1, 4)
     assert doc["camera_name"] == "wide angle"

@@ -107,6 +107,7 @@ def synthetic_run(tmp_path_factory):
     """8 rendered 640x480 views with their truth, calibrated by ``run_calibration`` with the report."""
     from calib.config import parse_config
     from calib.pipeline import run_calibration
+    from calib.report import build_report_or_reason
     from calib.report.truth import write_truth
     from calib.synth import Board, Camera, render_calibration_set
 
@@ -125,6 +126,7 @@ def synthetic_run(tmp_path_factory):
                            "calibration": {"coefficients": 5}})
     t0 = time.perf_counter()
     run = run_calibration(images, config, out_dir=root, jobs=2)
+    run.report_error = build_report_or_reason(root, jobs=2)
     run.wall_s = time.perf_counter() - t0
     assert run.report_error == ""
     return run
@@ -540,13 +542,14 @@ def test_report_on_bouguet_left(data_dir, tmp_path):
     """A real run: the formats agree and the eq. (11) numbers are those of the saved corners."""
     from calib.config import parse_config
     from calib.pipeline import run_calibration
+    from calib.report import build_report_or_reason
 
     images = data_dir / BOUGUET_LEFT
     if not images.is_dir():
         pytest.skip(f"{images} not present")
     config = parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}})
-    run = run_calibration(images, config, out_dir=tmp_path, jobs=2)
-    assert run.report_error == ""
+    run_calibration(images, config, out_dir=tmp_path, jobs=2)
+    assert build_report_or_reason(tmp_path, jobs=2) == ""
     report = _load(tmp_path / "report.json")
     assert report["methods"] == ["subpixel-edge", "opencv", "sb", "harris"]
     assert report["run"]["n_images"] == 13
@@ -569,11 +572,12 @@ def test_report_on_bouguet_left(data_dir, tmp_path):
 def test_mrcal_run_has_projection_uncertainty_map(synthetic_run, tmp_path):
     from calib.config import parse_config
     from calib.pipeline import run_calibration
+    from calib.report import build_report_or_reason
 
     config = parse_config({"board": {"pattern": list(PATTERN), "square_size": "25 mm"},
                            "calibration": {"backend": "mrcal", "coefficients": 5}})
-    run = run_calibration(synthetic_run.out_dir / "images", config, out_dir=tmp_path, jobs=2, baselines=False)
-    assert run.report_error == ""
+    run_calibration(synthetic_run.out_dir / "images", config, out_dir=tmp_path, jobs=2)
+    assert build_report_or_reason(tmp_path, baselines=False, jobs=2) == ""
     report = _load(tmp_path / "report.json")
     assert report["run"]["backend"] == "mrcal"
     assert "projection_uncertainty" in {f["name"] for f in report["figures"]}
@@ -582,12 +586,10 @@ def test_mrcal_run_has_projection_uncertainty_map(synthetic_run, tmp_path):
 
 def test_demo_writes_its_truth_for_the_report(tmp_path, monkeypatch):
     """``calib demo``'s run folder holds truth.json, so its report shows the error against the truth and the bound."""
-    import calib.pipeline
-    from calib.pipeline import run_demo
+    from calib.demo import run_demo
     from calib.report import build_report
 
-    monkeypatch.setattr(calib.pipeline, "_build_report", lambda out_dir, **options: "")  # built below, alone
-    demo = run_demo(tmp_path, n_views=3, jobs=2)
+    demo = run_demo(tmp_path, n_views=3, jobs=2, report=False)  # the report is built below, alone
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert [v["file"] for v in truth["views"]] == ["view00.png", "view01.png", "view02.png"]
     np.testing.assert_allclose(truth["camera"]["K"], demo.camera.K, rtol=0, atol=0)

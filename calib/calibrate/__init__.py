@@ -1,9 +1,10 @@
-"""Stage 3 of the pipeline: solve the camera from located corners.
+"""Stage 3 of the pipeline: solve the camera from its observations of the board.
 
-:func:`calibrate` runs one backend (OpenCV or mrcal) inside the shared
-outlier-rejection loop (:mod:`calib.calibrate.outliers`) and returns a
-:class:`CalibrationResult` in the same form for both, so the writers and the
-report need not know which backend ran.
+:func:`calibrate` takes an :class:`calib.observations.Observations` (one
+camera's views of one board), runs one backend (OpenCV or mrcal) inside the
+shared outlier-rejection loop (:mod:`calib.calibrate.outliers`) and returns
+a :class:`CalibrationResult` in the same form for both, with the solved
+:class:`Lens`, so the writers and the report need not know which backend ran.
 """
 
 from __future__ import annotations
@@ -13,22 +14,23 @@ import functools
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibrate.outliers import reject_outliers, view_rms
-from calib.calibrate.result import (
-    UNCERTAINTY_POINTS,
-    CalibrationResult,
-    board_object_points,
-    pinhole_param_names,
-)
+from calib.calibrate.lens import Lens
+from calib.calibrate.outliers import reject_outliers
+from calib.calibrate.residuals import rms_px, view_rms_px
+from calib.calibrate.result import UNCERTAINTY_POINTS, BackendFit, CalibrationResult
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
+from calib.observations import Observations
 
 __all__ = [
+    "BackendFit",
     "CalibrationResult",
+    "Lens",
     "UNCERTAINTY_POINTS",
-    "board_object_points",
     "calibrate",
     "corner_weights",
+    "rms_px",
+    "view_rms_px",
 ]
 
 MAX_WEIGHT_RATIO = 10.0
@@ -74,82 +76,76 @@ def corner_weights(sigma_px: NDArray | None, shape: tuple[int, int]) -> NDArray[
     return w
 
 
-def _check_inputs(image_points, object_points, image_size):
-    image_points = np.asarray(image_points, dtype=np.float64)
-    object_points = np.asarray(object_points, dtype=np.float64)
-    if image_points.ndim != 3 or image_points.shape[2] != 2:
-        raise ValueError(f"image_points must have shape (V, N, 2); got {image_points.shape}")
-    if object_points.shape != (image_points.shape[1], 3):
-        raise ValueError(
-            f"object_points must have shape ({image_points.shape[1]}, 3) to match image_points; "
-            f"got {object_points.shape}"
-        )
-    try:
-        w, h = (int(v) for v in image_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"image_size must be (width, height); got {image_size!r}") from None
-    if w < 8 or h < 8:
-        raise ValueError(f"image_size must be (width, height) of at least 8 pixels; got {image_size!r}")
-    return image_points, object_points, (w, h)
-
-
 def calibrate(
-    image_points: NDArray,
-    object_points: NDArray,
-    image_size: tuple[int, int],
+    observations: Observations,
     *,
+    camera: str | None = None,
     config: CalibrationConfig | None = None,
-    sigma_px: NDArray | None = None,
 ) -> CalibrationResult:
-    """Calibrate one camera from board observations.
+    """Calibrate one camera from its observations of the board.
 
     Parameters
     ----------
-    image_points : (V, N, 2) array_like
-        (x, y) pixel coordinates of the N board corners in each of V views,
-        in the order of `object_points`; NaN rows for corners not located.
-        Integer values are pixel centres.
-    object_points : (N, 3) array_like
-        Board corners in the board frame (z = 0), in the square-size unit
-        (see :func:`board_object_points`).
-    image_size : (int, int)
-        (width, height) in pixels.
+    observations : Observations
+        Views of one board; each view's image points are (x, y) pixels,
+        integer values at pixel centres, and its sigma_px (NaN where unknown)
+        become weights by :func:`corner_weights`.  The camera's image size
+        comes from the observations.
+    camera : str, optional
+        Which camera to solve; default the only one.
     config : CalibrationConfig, optional
         Backend, model, fix list, outlier rejection; defaults to OpenCV's
         5-coefficient pinhole model.
-    sigma_px : (V, N) array_like, optional
-        Per-corner 1-sigma uncertainty in pixels (NaN where unknown), turned
-        into weights by :func:`corner_weights`.
 
     Returns
     -------
     CalibrationResult
+        Per-view arrays are in the order of ``observations.of_camera(camera)``.
 
     Raises
     ------
     CalibrationError
         Too few usable views, or the solver failed.
+    ValueError
+        No such camera, several cameras and none named, or no image size.
 
     Examples
     --------
     >>> import cv2
+    >>> from calib.observations import Board, Observations
     >>> K = np.array([[800.0, 0, 330], [0, 790, 245], [0, 0, 1]])
-    >>> obj = board_object_points((9, 6), 30.0)
+    >>> board = Board.chessboard((9, 6), 30.0)
     >>> views = []
     >>> for i in range(6):
     ...     rvec = np.array([0.3 * np.sin(i), 0.3 * np.cos(i), 0.1 * i])
-    ...     q, _ = cv2.projectPoints(obj, rvec, np.array([-120.0, -80, 600 + 40 * i]), K, None)
+    ...     q, _ = cv2.projectPoints(board.object_points, rvec, np.array([-120.0, -80, 600 + 40 * i]), K, None)
     ...     views.append(q.reshape(-1, 2))
-    >>> res = calibrate(np.array(views), obj, (640, 480))
+    >>> res = calibrate(Observations.from_arrays(board, np.array(views), image_size=(640, 480)))
     >>> print(f"fx={res.value_of('fx'):.1f} cy={res.value_of('cy'):.1f} rms<0.01: {res.rms_px < 0.01}")
     fx=800.0 cy=245.0 rms<0.01: True
     """
     config = CalibrationConfig() if config is None else config
-    image_points, object_points, image_size = _check_inputs(image_points, object_points, image_size)
+    cameras = observations.cameras
+    if camera is None:
+        if len(cameras) > 1:
+            raise ValueError(f"camera must name one of {', '.join(cameras)}")
+        camera = cameras[0] if cameras else "camera"
+    elif camera not in cameras:
+        raise ValueError(f"camera must name one of {', '.join(cameras) or '(none)'}; got {camera!r}")
+    image_size = observations.image_size(camera)
+    if image_size is None:
+        raise ValueError(f"the observations of camera {camera!r} carry no image size")
+    w, h = image_size
+    if w < 8 or h < 8:
+        raise ValueError(f"image_size must be (width, height) of at least 8 pixels; got {image_size!r}")
+    board = observations.board
+    image_points, sigma_px = observations.dense(camera)
+    object_points = board.object_points
     n_views, n_corners = image_points.shape[:2]
     valid = np.isfinite(image_points).all(axis=-1)
     weights = corner_weights(sigma_px, (n_views, n_corners))
 
+    fit: BackendFit
     if config.backend == "opencv":
         from calib.calibrate.opencv_backend import finish_opencv, solve_opencv
 
@@ -157,65 +153,47 @@ def calibrate(
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views
         )
-        fin = finish_opencv(solution, image_points, object_points, image_size, config=config)
-        K, dist = fin["K"], fin["dist"]
-        intrinsics = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
-        names = pinhole_param_names(len(dist), config.model)
-        extra = dict(lensmodel=None, flags=solution.state["flags"], board_warp=None, cameramodel=None)
+        fit = finish_opencv(solution, image_points, object_points, image_size, config=config)
     elif config.backend == "mrcal":
         from calib.calibrate.mrcal_backend import finish_mrcal, solve_mrcal
 
-        solve = functools.partial(
-            solve_mrcal, image_points, object_points, image_size, weights=weights, config=config
-        )
+        solve = functools.partial(solve_mrcal, image_points, board, image_size, weights=weights, config=config)
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views, reject_corners=False
         )
-        fin = finish_mrcal(solution, image_points, object_points, image_size, config=config)
-        K, dist, intrinsics, names = fin["K"], fin["dist"], fin["intrinsics"], fin["param_names"]
-        extra = dict(lensmodel=config.lensmodel, flags=0, board_warp=fin["board_warp"],
-                     cameramodel=fin["cameramodel"])
+        fit = finish_mrcal(solution, image_points, board, image_size, config=config)
     else:
         raise ValueError(f"config.backend must be 'opencv' or 'mrcal'; got {config.backend!r}")
-    # What both backends' finishing steps report, under the result's names.
-    extra.update(param_std=fin["param_std"], rvecs=fin["rvecs"], tvecs=fin["tvecs"], pose_std=fin["pose_std"],
-                 residuals=fin["residuals_px"], uncertainty=fin["projection_uncertainty"])
 
     inlier = valid & view_used[:, None] & ~outlier
     status = np.full((n_views, n_corners), "inlier", dtype=object)
     status[~valid] = "missing"
     status[valid & outlier] = "outlier"
-    residuals = extra["residuals"]
-    per_view = view_rms(residuals, inlier)
+    residuals = fit.residuals_px
+    per_view = view_rms_px(residuals, inlier)
     # rejected views: RMS over all their located corners under the final model
-    rejected_rms = view_rms(residuals, valid & ~view_used[:, None])
+    rejected_rms = view_rms_px(residuals, valid & ~view_used[:, None])
     per_view = np.where(view_used, per_view, rejected_rms)
-    sq = np.sum(residuals**2, axis=-1)[inlier]
-    if sq.size == 0:
+    if not inlier.any():
         raise CalibrationError("no inlier corners remain after outlier rejection")
-    rms = float(np.sqrt(np.mean(sq)))
     return CalibrationResult(
         backend=config.backend,
-        model=config.model,
-        lensmodel=extra["lensmodel"],
-        image_size=image_size,
-        K=K,
-        dist=dist,
-        intrinsics=np.asarray(intrinsics, dtype=np.float64),
-        param_names=tuple(names),
-        param_std=np.asarray(extra["param_std"], dtype=np.float64),
-        flags=int(extra["flags"]),
-        rms_px=rms,
+        lens=fit.lens,
+        intrinsics=np.asarray(fit.intrinsics, dtype=np.float64),
+        param_names=tuple(fit.param_names),
+        param_std=np.asarray(fit.param_std, dtype=np.float64),
+        flags=int(fit.flags),
+        rms_px=rms_px(residuals, inlier),
         view_used=view_used,
         view_reasons=reasons,
-        rvecs=extra["rvecs"],
-        tvecs=extra["tvecs"],
+        rvecs=fit.rvecs,
+        tvecs=fit.tvecs,
         view_rms_px=per_view,
-        pose_std=extra["pose_std"],
+        pose_std=fit.pose_std,
         residuals_px=residuals,
         corner_status=status,
-        projection_uncertainty_px=dict(zip(UNCERTAINTY_POINTS, map(float, extra["uncertainty"]))),
+        projection_uncertainty_px=dict(zip(UNCERTAINTY_POINTS, map(float, fit.projection_uncertainty))),
         iterations=iterations,
-        board_warp=extra["board_warp"],
-        cameramodel=extra["cameramodel"],
+        board_warp=fit.board_warp,
+        cameramodel=fit.cameramodel,
     )

@@ -30,35 +30,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.calibrate.opencv_backend import fit_pose
+from calib.calibrate.lens import Lens
 from calib.calibrate.outliers import Solution
-from calib.calibrate.result import pinhole_param_names, uncertainty_pixels
+from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_pixels
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
+from calib.observations import Board
 
-__all__ = ["solve_mrcal", "finish_mrcal", "grid_shape"]
-
-
-def grid_shape(object_points: NDArray) -> tuple[int, int, float]:
-    """(cols, rows, spacing) of a regular board grid in OpenCV's corner order.
-
-    Raises
-    ------
-    ValueError
-        If `object_points` is not such a grid (mrcal needs one).
-    """
-    obj = np.asarray(object_points, dtype=np.float64)
-    n = len(obj)
-    if n < 4:
-        raise ValueError(f"object_points must be a board grid of at least 2 x 2; got {n} points")
-    spacing = float(obj[1, 0] - obj[0, 0])
-    cols = int(np.count_nonzero(np.abs(obj[:, 1] - obj[0, 1]) < 1e-9 * max(spacing, 1.0)))
-    rows = n // max(cols, 1)
-    from calib.calibrate.result import board_object_points
-
-    if spacing <= 0 or cols * rows != n or not np.allclose(obj, board_object_points((cols, rows), spacing)):
-        raise ValueError("object_points must be a flat square grid in OpenCV's order (see board_object_points) for mrcal")
-    return cols, rows, spacing
+__all__ = ["solve_mrcal", "finish_mrcal"]
 
 
 def _focal_estimate(image_points, object_points, image_size, used, corner_ok) -> float:
@@ -141,7 +120,7 @@ def _board_points(cols, rows, spacing, warp):
 
 def solve_mrcal(
     image_points: NDArray,
-    object_points: NDArray,
+    board: Board,
     image_size: tuple[int, int],
     view_used: NDArray,
     corner_ok: NDArray,
@@ -155,8 +134,8 @@ def solve_mrcal(
     ----------
     image_points : (V, N, 2) float64 ndarray
         Observed (x, y) pixels, NaN where missing.
-    object_points : (N, 3) float64 ndarray
-        A regular board grid (:func:`calib.calibrate.board_object_points`).
+    board : Board
+        The board; mrcal takes its regular grid (cols, rows, spacing).
     image_size : (int, int)
         (width, height).
     view_used : (V,) bool ndarray
@@ -173,7 +152,8 @@ def solve_mrcal(
     """
     import mrcal
 
-    cols, rows, spacing = grid_shape(object_points)
+    cols, rows, spacing = board.grid
+    object_points = board.object_points
     used = np.flatnonzero(view_used)
     n_used = len(used)
     obs = np.zeros((n_used, rows, cols, 3), dtype=np.float64)
@@ -270,17 +250,9 @@ def _state_covariance(oi: dict) -> tuple[NDArray, NDArray, bool]:
     return cov[i0 : i0 + n, i0 : i0 + n], pose_std, bool(oi["do_optimize_intrinsics_core"])
 
 
-def finish_mrcal(solution: Solution, image_points: NDArray, object_points: NDArray, image_size, *,
-                 config: CalibrationConfig) -> dict:
-    """Model, uncertainties and rejected-view poses for the final mrcal solve.
-
-    Returns
-    -------
-    dict
-        K, dist (None for splined), intrinsics, param_names, param_std,
-        rvecs, tvecs, pose_std, residuals_px, projection_uncertainty, board_warp,
-        cameramodel.
-    """
+def finish_mrcal(solution: Solution, image_points: NDArray, board: Board, image_size, *,
+                 config: CalibrationConfig) -> BackendFit:
+    """Model, uncertainties and rejected-view poses for the final mrcal solve."""
     import mrcal
 
     st = solution.state
@@ -315,23 +287,25 @@ def finish_mrcal(solution: Solution, image_points: NDArray, object_points: NDArr
     except Exception:  # uncertainty is diagnostic; never fail the run for it
         unc = np.full(len(q), np.nan)
 
+    lens = Lens("pinhole" if not splined else config.model, tuple(image_size), K=K, dist=dist,
+                lensmodel=config.lensmodel, intrinsics=intrinsics.copy())
     rvecs, tvecs = st["rvecs"].copy(), st["tvecs"].copy()
     residuals = solution.residuals_px.copy()
     valid = np.isfinite(image_points).all(axis=-1)
+    object_points = board.object_points
     if not splined:
         for i in range(len(image_points)):
             if i in st["used"] or valid[i].sum() < 4:
                 continue
-            pose = fit_pose("pinhole", K, dist, object_points[valid[i]], image_points[i][valid[i]])
+            pose = lens.fit_pose(object_points, image_points[i])
             if pose is None:
                 continue
             rvecs[i], tvecs[i] = pose
-            qp, _ = cv2.projectPoints(object_points, rvecs[i], tvecs[i], K, dist)
-            residuals[i] = np.where(valid[i][:, None], image_points[i] - qp.reshape(-1, 2), np.nan)
+            qp = lens.project_board(object_points, rvecs[i], tvecs[i])
+            residuals[i] = np.where(valid[i][:, None], image_points[i] - qp, np.nan)
     warp = None if oi["calobject_warp"] is None else np.asarray(oi["calobject_warp"], dtype=np.float64).copy()
-    return dict(
-        K=K,
-        dist=dist,
+    return BackendFit(
+        lens=lens,
         intrinsics=intrinsics,
         param_names=names,
         param_std=std,

@@ -19,11 +19,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.calibrate.outliers import Solution
-from calib.calibrate.result import pinhole_param_names, uncertainty_pixels
+from calib.calibrate.lens import Lens
+from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_pixels
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 
-__all__ = ["opencv_flags", "solve_opencv", "intrinsics_covariance", "fit_pose", "projection_uncertainty"]
+__all__ = ["opencv_flags", "solve_opencv", "finish_opencv", "intrinsics_covariance", "projection_uncertainty"]
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 
@@ -242,20 +243,6 @@ def projection_uncertainty(
     return np.array(out)
 
 
-def fit_pose(model: str, K: NDArray, dist: NDArray, obj: NDArray, img: NDArray) -> tuple[NDArray, NDArray] | None:
-    """Pose (rvec, tvec) of one view under fixed intrinsics, or None if it fails."""
-    if len(obj) < 4:
-        return None
-    if model == "fisheye":
-        und = cv2.fisheye.undistortPoints(img.reshape(-1, 1, 2), K, dist, criteria=_CRITERIA)
-        ok, rvec, tvec = cv2.solvePnP(obj, und, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
-    else:
-        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
-    if not ok:
-        return None
-    return rvec.ravel(), tvec.ravel()
-
-
 def solve_opencv(
     image_points: NDArray,
     object_points: NDArray,
@@ -340,15 +327,13 @@ def _project(model: str, obj: NDArray, rvec, tvec, K, dist) -> NDArray[np.float6
 
 
 def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDArray, image_size, *,
-                  config: CalibrationConfig):
+                  config: CalibrationConfig) -> BackendFit:
     """Covariance, poses of the rejected views and their residuals, for the final solve.
 
     Returns
     -------
-    dict
-        K, dist (trimmed to the model's coefficient count), param_std,
-        cov_intrinsics, rvecs, tvecs, residuals_px, projection_uncertainty,
-        pose_std.
+    BackendFit
+        The dist of its lens is trimmed to the model's coefficient count.
     """
     st = solution.state
     K, dist = st["K"], st["dist"]
@@ -358,30 +343,32 @@ def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDAr
         config, K, dist, rvecs_used, [st["tvecs"][i] for i in used], st["obj"], st["img"]
     )
     cov, pose_std_used = covariance["cov_intrinsics"], covariance["pose_std"]
+    n_keep = 4 if config.model == "fisheye" else config.coefficients
+    lens = Lens(config.model, tuple(image_size), K=K, dist=dist[:n_keep].copy())
     rvecs, tvecs = st["rvecs"].copy(), st["tvecs"].copy()
     residuals = solution.residuals_px.copy()
     valid = np.isfinite(image_points).all(axis=-1)
     for i in range(len(image_points)):
         if i in used or valid[i].sum() < 4:
             continue
-        pose = fit_pose(config.model, K, dist, object_points[valid[i]], image_points[i][valid[i]])
+        pose = lens.fit_pose(object_points, image_points[i])
         if pose is None:
             continue
         rvecs[i], tvecs[i] = pose
-        q = _project(config.model, object_points, rvecs[i], tvecs[i], K, dist)
+        q = lens.project_board(object_points, rvecs[i], tvecs[i])
         residuals[i] = np.where(valid[i][:, None], image_points[i] - q, np.nan)
     pose_std = np.full((len(image_points), 6), np.nan)
     pose_std[used] = pose_std_used
-    n_keep = 4 if config.model == "fisheye" else config.coefficients
     std = np.sqrt(np.clip(np.diag(cov), 0, None))[: 4 + n_keep]
-    return dict(
-        K=K,
-        dist=dist[:n_keep].copy(),
+    return BackendFit(
+        lens=lens,
+        intrinsics=np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], lens.dist]),
+        param_names=pinhole_param_names(n_keep, config.model),
         param_std=std,
-        cov_intrinsics=cov[: 4 + n_keep, : 4 + n_keep],
         rvecs=rvecs,
         tvecs=tvecs,
         pose_std=pose_std,
         residuals_px=residuals,
         projection_uncertainty=projection_uncertainty(config.model, K, dist, rvecs_used, covariance, image_size),
+        flags=int(st["flags"]),
     )

@@ -20,10 +20,11 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibrate.residuals import view_rms_px
 from calib.config import OutlierConfig
 from calib.errors import CalibrationError
 
-__all__ = ["Solution", "RAYLEIGH_MEDIAN", "reject_outliers", "robust_sigma", "view_rms"]
+__all__ = ["Solution", "RAYLEIGH_MEDIAN", "reject_outliers", "robust_sigma"]
 
 RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))
 """Median of |e| / sigma for a 2-D isotropic Gaussian residual e (Rayleigh)."""
@@ -71,15 +72,6 @@ def robust_sigma(norm_residuals: NDArray) -> float:
     if norm_residuals.size == 0:
         return float("nan")
     return float(np.median(norm_residuals) / RAYLEIGH_MEDIAN)
-
-
-def view_rms(residuals_px: NDArray, corner_ok: NDArray) -> NDArray[np.float64]:
-    """Per-view RMS of the residual norms over the given corners (NaN if none), in pixels."""
-    sq = np.sum(residuals_px**2, axis=-1)
-    sq = np.where(corner_ok, sq, 0.0)
-    n = np.count_nonzero(corner_ok, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, np.sqrt(np.sum(sq, axis=-1) / np.maximum(n, 1)), np.nan)
 
 
 def reject_outliers(
@@ -165,7 +157,7 @@ def reject_outliers(
         # Views are judged on their corners that pass the corner test, so one
         # gross corner does not condemn its whole view.
         kept_ok = corner_ok & ~tentative
-        rms = view_rms(residuals, kept_ok)
+        rms = view_rms_px(residuals, kept_ok)
         kept = kept_ok.sum(axis=1)
         bad: dict[int, str] = {}
         for i in np.flatnonzero(view_used):

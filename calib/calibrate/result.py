@@ -11,13 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibrate.lens import Lens
+
 __all__ = [
+    "BackendFit",
     "CalibrationResult",
-    "board_object_points",
     "pinhole_param_names",
     "UNCERTAINTY_POINTS",
 ]
@@ -43,35 +44,6 @@ def pinhole_param_names(n_coefficients: int, model: str = "pinhole") -> tuple[st
     return ("fx", "fy", "cx", "cy") + _PINHOLE_DIST_NAMES[:n_coefficients]
 
 
-def board_object_points(pattern_size: tuple[int, int], square_size: float) -> NDArray[np.float64]:
-    """Inner-corner positions of a flat board, in OpenCV's corner order.
-
-    Parameters
-    ----------
-    pattern_size : (int, int)
-        Inner corners per row (cols) and per column (rows).
-    square_size : float
-        Side of one square, in the caller's unit.
-
-    Returns
-    -------
-    (cols * rows, 3) float64 ndarray
-        ``(i * square_size, j * square_size, 0)`` for row j, column i.
-
-    Examples
-    --------
-    >>> board_object_points((3, 2), 30.0)[[0, 1, 3]]
-    array([[ 0.,  0.,  0.],
-           [30.,  0.,  0.],
-           [ 0., 30.,  0.]])
-    """
-    cols, rows = pattern_size
-    j, i = np.mgrid[0:rows, 0:cols]
-    return np.stack([i.ravel() * square_size, j.ravel() * square_size, np.zeros(cols * rows)], axis=1).astype(
-        np.float64
-    )
-
-
 @dataclass
 class CalibrationResult:
     """A solved camera, and how every view and corner fared.
@@ -79,18 +51,9 @@ class CalibrationResult:
     Attributes
     ----------
     backend : {"opencv", "mrcal"}
-    model : str
-        ``"pinhole"``, ``"fisheye"`` or an mrcal ``LENSMODEL_SPLINED_...`` name.
-    lensmodel : str or None
-        The mrcal lens model name (``LENSMODEL_OPENCVn`` for a pinhole model
-        solved by mrcal), None for the OpenCV backend.
-    image_size : (int, int)
-        (width, height) in pixels.
-    K : (3, 3) float64 ndarray or None
-        Camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in pixels;
-        None for a splined model (see `intrinsics`).
-    dist : (n,) float64 ndarray or None
-        OpenCV distortion coefficients (4, 5, 8, 12 or 14; 4 for fisheye).
+    lens : Lens
+        The solved lens model (``model``, ``image_size``, ``K``, ``dist`` and
+        ``lensmodel`` are its attributes, also readable here).
     intrinsics : (n,) float64 ndarray
         All intrinsic parameters, named by `param_names`.
     param_names : tuple of str
@@ -132,11 +95,7 @@ class CalibrationResult:
     """
 
     backend: str
-    model: str
-    lensmodel: str | None
-    image_size: tuple[int, int]
-    K: NDArray[np.float64] | None
-    dist: NDArray[np.float64] | None
+    lens: Lens
     intrinsics: NDArray[np.float64]
     param_names: tuple[str, ...]
     param_std: NDArray[np.float64]
@@ -167,57 +126,77 @@ class CalibrationResult:
         """Value of the named intrinsic parameter."""
         return float(self.intrinsics[self.param_names.index(name)])
 
+    @property
+    def model(self) -> str:
+        """``"pinhole"``, ``"fisheye"`` or an mrcal ``LENSMODEL_SPLINED_...`` name."""
+        return self.lens.model
+
+    @property
+    def lensmodel(self) -> str | None:
+        """mrcal's lens model name (None for the OpenCV backend)."""
+        return self.lens.lensmodel
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height), pixels."""
+        return self.lens.image_size
+
+    @property
+    def K(self) -> NDArray[np.float64] | None:  # noqa: N802 - OpenCV's name
+        """Camera matrix, pixels; None for a splined model."""
+        return self.lens.K
+
+    @property
+    def dist(self) -> NDArray[np.float64] | None:
+        """OpenCV distortion coefficients; None for a splined model."""
+        return self.lens.dist
+
     def project(self, p_cam: NDArray) -> NDArray[np.float64]:
-        """Project camera-frame points to pixels with the solved model.
-
-        Parameters
-        ----------
-        p_cam : (..., 3) array_like
-            Points in the camera frame (z forward).
-
-        Returns
-        -------
-        (..., 2) float64 ndarray
-            (x, y) pixels.
-        """
-        p_cam = np.asarray(p_cam, dtype=np.float64)
-        flat = p_cam.reshape(-1, 3)
-        if self.model == "fisheye":
-            q, _ = cv2.fisheye.projectPoints(flat.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist)
-        elif self.model == "pinhole":
-            q, _ = cv2.projectPoints(flat, np.zeros(3), np.zeros(3), self.K, self.dist)
-        else:
-            import mrcal
-
-            q = mrcal.project(flat, *self.cameramodel.intrinsics())
-        return np.asarray(q, dtype=np.float64).reshape(p_cam.shape[:-1] + (2,))
+        """:meth:`Lens.project` of the solved lens."""
+        return self.lens.project(p_cam)
 
     def unproject(self, q: NDArray) -> NDArray[np.float64]:
-        """Unproject pixels to camera-frame rays ``(x, y, 1)`` with the solved model.
+        """:meth:`Lens.unproject` of the solved lens."""
+        return self.lens.unproject(q)
 
-        Parameters
-        ----------
-        q : (..., 2) array_like
-            (x, y) pixels.
 
-        Returns
-        -------
-        (..., 3) float64 ndarray
-            Rays scaled to z = 1.
-        """
-        q = np.asarray(q, dtype=np.float64)
-        flat = q.reshape(-1, 1, 2)
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-        if self.model == "fisheye":
-            xy = cv2.fisheye.undistortPoints(flat, self.K, self.dist, criteria=crit).reshape(-1, 2)
-        elif self.model == "pinhole":
-            xy = cv2.undistortPoints(flat, self.K, self.dist, criteria=crit).reshape(-1, 2)
-        else:
-            import mrcal
+@dataclass
+class BackendFit:
+    """What a backend's final solve gives, in the same form for both backends.
 
-            v = mrcal.unproject(q.reshape(-1, 2), *self.cameramodel.intrinsics())
-            xy = v[:, :2] / v[:, 2:3]
-        return np.concatenate([xy, np.ones((len(xy), 1))], axis=1).reshape(q.shape[:-1] + (3,))
+    Attributes
+    ----------
+    lens : Lens
+    intrinsics : (n,) float64 ndarray
+        All intrinsic parameters, named by `param_names`.
+    param_names : tuple of str
+    param_std : (n,) float64 ndarray
+        1-sigma of each intrinsic parameter (0 for fixed ones).
+    rvecs, tvecs : (V, 3) float64 ndarray
+        ``rt_cam_board`` of every view (NaN if none).
+    pose_std : (V, 6) float64 ndarray
+    residuals_px : (V, N, 2) float64 ndarray
+        ``q_obs - q_proj``, NaN where a point is missing.
+    projection_uncertainty : (5,) float64 ndarray
+        At :data:`UNCERTAINTY_POINTS`, pixels.
+    flags : int
+        OpenCV's ``CALIB_*`` flags (0 for mrcal).
+    board_warp : (2,) float64 ndarray or None
+    cameramodel : mrcal.cameramodel or None
+    """
+
+    lens: Lens
+    intrinsics: NDArray[np.float64]
+    param_names: tuple[str, ...]
+    param_std: NDArray[np.float64]
+    rvecs: NDArray[np.float64]
+    tvecs: NDArray[np.float64]
+    pose_std: NDArray[np.float64]
+    residuals_px: NDArray[np.float64]
+    projection_uncertainty: NDArray[np.float64]
+    flags: int = 0
+    board_warp: NDArray[np.float64] | None = None
+    cameramodel: object = field(default=None, repr=False)
 
 
 def uncertainty_pixels(image_size: tuple[int, int]) -> NDArray[np.float64]:

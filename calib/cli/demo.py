@@ -30,7 +30,7 @@ def demo(ctx, out_dir: Path, n_views: int, seed: int, jobs: int, backend, method
     Example:
       calib demo --out demo/ --jobs 2
     """
-    from calib.pipeline import run_demo
+    from calib.demo import run_demo
 
     result = run_demo(out_dir, n_views=n_views, jobs=jobs, backend=backend, method=method, seed=seed,
                       progress=ctx.obj["progress"])

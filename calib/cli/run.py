@@ -49,6 +49,8 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
     Example:
       calib run --images photos/ --config configs/opencv-9x6-30mm.yaml --out out/ --jobs 4
     """
+    import time
+
     from calib.pipeline import run_calibration
 
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
@@ -56,7 +58,14 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
                           drop_formats=("report",) if no_report else (),
                           formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
     result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
-                             progress=ctx.obj["progress"], baselines=not no_baselines)
+                             progress=ctx.obj["progress"])
+    if "report" in config.output.formats and result.out_dir is not None:
+        from calib.report import build_report_or_reason
+
+        t0 = time.perf_counter()
+        result.report_error = build_report_or_reason(result.out_dir, baselines=not no_baselines, jobs=jobs,
+                                                     progress=ctx.obj["progress"])
+        result.timings_s["report"] = time.perf_counter() - t0
     click.echo(result.summary())
     if ctx.obj["verbose"]:
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))

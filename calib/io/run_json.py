@@ -14,14 +14,20 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
 from calib.io.atomic import atomic_open
+from calib.observations import STATUS_REJECTED, STATUS_USED, ImageRecord
 
-__all__ = ["to_jsonable", "write_run_json", "read_run_json"]
+if TYPE_CHECKING:
+    from calib.calibrate import CalibrationResult
+    from calib.config import Config
+
+__all__ = ["calibration_record", "image_record", "run_record", "to_jsonable", "write_run_json", "read_run_json"]
 
 
 def to_jsonable(value: Any) -> Any:
@@ -62,3 +68,120 @@ def write_run_json(path: str | Path, run: dict[str, Any]) -> Path:
 def read_run_json(path: str | Path) -> dict[str, Any]:
     """Read a run record written by :func:`write_run_json`."""
     return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+# --------------------------------------------------------------------------- the schema
+
+
+def image_record(rec: ImageRecord, calibration_rows: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """One entry of run.json's ``images`` list: what happened to one image.
+
+    `calibration_rows` (``used``, ``rejection_reason``, ``view_rms_px``,
+    ``calibration_status``, ``residuals_px``, ``rvec``, ``tvec``,
+    ``pose_std``) are added for an image that took part in the calibration.
+    """
+    corners = rec.corners
+    d: dict[str, Any] = {
+        "file": rec.name,
+        "status": rec.status,
+        "reason": rec.reason,
+        "image_size": rec.image_size,
+        "method": rec.method,
+        "seconds": round(rec.seconds, 4),
+        "n_corners": None if corners is None else int(np.isfinite(corners).all(axis=1).sum()),
+        "corners": corners,
+        "sigma_px": rec.sigma_px,
+        "detector_status": None if rec.corner_status is None else [str(s) for s in rec.corner_status],
+    }
+    if calibration_rows is not None:
+        d.update(calibration_rows)
+    return d
+
+
+def calibration_record(c: CalibrationResult) -> dict[str, Any]:
+    """run.json's ``calibration`` block; it carries every key of :meth:`calib.calibrate.Lens.to_dict`."""
+    return {
+        "backend": c.backend,
+        "model": c.model,
+        "lensmodel": c.lensmodel,
+        "image_size": c.image_size,
+        "camera_matrix": c.K,
+        "distortion_coefficients": c.dist,
+        "param_names": list(c.param_names),
+        "intrinsics": c.intrinsics,
+        "param_std": c.param_std,
+        "flags": c.flags,
+        "rms_px": c.rms_px,
+        "n_views_used": c.n_views_used,
+        "n_views_rejected": int(len(c.view_used) - c.n_views_used),
+        "n_outlier_corners": int(np.count_nonzero(c.corner_status == "outlier")),
+        "projection_uncertainty_px": c.projection_uncertainty_px,
+        "board_warp": c.board_warp,
+        "iterations": c.iterations,
+    }
+
+
+def run_record(
+    config: Config,
+    image_dir: Path,
+    records: Sequence[ImageRecord],
+    image_size: tuple[int, int] | None,
+    calibration: CalibrationResult | None,
+    weights_by_name: Mapping[str, Any],
+    timings: Mapping[str, float],
+    command: str,
+) -> dict[str, Any]:
+    """The whole run.json document of a run (see the module docstring for its keys).
+
+    Parameters
+    ----------
+    config : Config
+    image_dir : Path
+    records : sequence of ImageRecord
+        Every image of the run, in order; those with status used/rejected
+        are, in order, the views of `calibration`.
+    image_size : (int, int) or None
+    calibration : CalibrationResult or None
+        None for a detection-only run.
+    weights_by_name : mapping
+        Image name -> (N,) corner weights (see :func:`calib.calibrate.corner_weights`).
+    timings : mapping
+        Stage -> wall seconds.
+    command : str
+        ``run``, ``detect`` or ``compare``.
+    """
+    from calib import __version__
+
+    calib_rows: dict[str, dict] = {}
+    if calibration is not None:
+        names = [r.name for r in records if r.status in (STATUS_USED, STATUS_REJECTED)]
+        for i, name in enumerate(names):
+            calib_rows[name] = {
+                "used": bool(calibration.view_used[i]),
+                "rejection_reason": calibration.view_reasons[i],
+                "view_rms_px": calibration.view_rms_px[i],
+                "calibration_status": [str(s) for s in calibration.corner_status[i]],
+                "residuals_px": calibration.residuals_px[i],
+                "rvec": calibration.rvecs[i],
+                "tvec": calibration.tvecs[i],
+                "pose_std": calibration.pose_std[i],
+            }
+    images = []
+    for rec in records:
+        d = image_record(rec, calib_rows.get(rec.name))
+        d["weights"] = weights_by_name.get(rec.name)
+        images.append(d)
+    return {
+        "calib_version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "command": command,
+        "image_folder": str(Path(image_dir).resolve()),
+        "image_size": image_size,
+        "pattern_size": config.board.pattern,
+        "square_size": config.board.square_size,
+        "unit": config.board.unit,
+        "config": config.to_dict(),
+        "images": images,
+        "calibration": None if calibration is None else calibration_record(calibration),
+        "timings_s": dict(timings),
+    }

@@ -21,8 +21,9 @@ Modules: :mod:`~calib.report.metrics` (pure numerics),
 
 from __future__ import annotations
 
-from calib.report.build import ReportResult, build_report, compare_detectors, compute_report
+from calib.report.build import ReportResult, build_report, build_report_or_reason, compare_detectors, compute_report
 from calib.report.compare import BASELINE_METHODS, compared_methods, run_comparison
+from calib.report.truth import compare_to_truth
 from calib.report.metrics import (
     DistanceVariance,
     adjacent_distances,
@@ -41,7 +42,9 @@ __all__ = [
     "ReportResult",
     "adjacent_distances",
     "build_report",
+    "build_report_or_reason",
     "compare_detectors",
+    "compare_to_truth",
     "compared_methods",
     "compute_report",
     "corner_distance_variance",

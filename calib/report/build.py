@@ -13,7 +13,6 @@ import collections
 import dataclasses
 import logging
 import math
-import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import InputError
+from calib.parallel import default_jobs, parallel_map
 from calib.report import metrics
 from calib.report.compare import (
     COMPARE_DIR,
@@ -35,7 +35,15 @@ from calib.report.compare import (
     run_comparison,
 )
 
-__all__ = ["FRONTAL_TILT_DEG", "REPORT_FILES", "ReportResult", "build_report", "compare_detectors", "compute_report"]
+__all__ = [
+    "FRONTAL_TILT_DEG",
+    "REPORT_FILES",
+    "ReportResult",
+    "build_report",
+    "build_report_or_reason",
+    "compare_detectors",
+    "compute_report",
+]
 
 log = logging.getLogger("calib")
 
@@ -70,13 +78,6 @@ class ReportResult:
     report: dict[str, Any]
     verdict: str
     timings_s: dict[str, float] = field(default_factory=dict)
-
-
-def _default_jobs() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 def build_report(
@@ -127,7 +128,7 @@ def build_report(
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: no such folder")
-    jobs = _default_jobs() if jobs is None else int(jobs)
+    jobs = default_jobs() if jobs is None else int(jobs)
     timings: dict[str, float] = {}
     run_json = run_dir / RUN_JSON
     if baselines and detect and run_json.exists():
@@ -167,6 +168,23 @@ def build_report(
     return ReportResult(files, report, report["verdict"]["text"], timings)
 
 
+def build_report_or_reason(run_dir: str | Path, **options) -> str:
+    """:func:`build_report` for a finished calibration; why it failed, or "".
+
+    The report is optional: a failure is logged as a warning on the ``calib``
+    logger and returned, never raised, so that it does not fail the
+    calibration whose files are already written (Ctrl-C still stops it).
+    """
+    try:
+        build_report(run_dir, **options)
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # noqa: BLE001 - see the docstring
+        log.warning("%s: report failed: %s: %s", run_dir, type(exc).__name__, exc)
+        return f"{type(exc).__name__}: {exc}"
+    return ""
+
+
 def _preload_plotting() -> None:
     try:
         import matplotlib.backends.backend_agg  # noqa: F401
@@ -198,10 +216,10 @@ def _single_threaded_blas() -> None:
     threadpool_limits(1)
 
 
-def _holdout_task(image_points, object_points, image_size, i_view, config, sigma_px, train_mask):
+def _holdout_task(image_points, board, image_size, i_view, config, sigma_px, train_mask):
     _single_threaded_blas()
     t0 = time.perf_counter()
-    h = metrics.holdout_view(image_points, object_points, image_size, i_view, config=config, sigma_px=sigma_px,
+    h = metrics.holdout_view(image_points, board, image_size, i_view, config=config, sigma_px=sigma_px,
                              train_mask=train_mask)
     return h, time.perf_counter() - t0
 
@@ -271,8 +289,7 @@ def compute_report(
     arrays : dict
         Per-method arrays for the figures (hold-out residuals, board points).
     """
-    from calib.calibrate import board_object_points
-    from calib.pipeline import _parallel_map
+    from calib.observations import Board
 
     timings = {} if timings is None else timings
     notes = list(notes or [])
@@ -282,7 +299,8 @@ def compute_report(
     square = float(p["square_size"])
     unit = str(p.get("unit") or "unit")
     image_size = tuple(p["image_size"])
-    object_points = board_object_points(pattern, square)
+    board = Board.chessboard(pattern, square, unit)
+    object_points = board.object_points
     names = [m.method for m in methods]
 
     # Hold-out calibrations (and the synthetic bound) in worker processes.  Each trains on what the
@@ -298,7 +316,7 @@ def compute_report(
             continue
         train_mask = (m.corner_status == "inlier") & m.used[:, None]
         for i in range(len(m.views)):
-            items.append(("holdout", (m.corners, object_points, image_size, i, holdout_config, m.sigma_px,
+            items.append(("holdout", (m.corners, board, image_size, i, holdout_config, m.sigma_px,
                                       train_mask)))
             keys.append((m.method, i))
     truth_views = [] if truth is None else [v for v in primary.files if v in truth.views]
@@ -306,7 +324,7 @@ def compute_report(
         items.append(("crlb", (truth.synthetic_view(name),)))
         keys.append(("crlb", name))
     t0 = time.perf_counter()
-    results = _parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
+    results = parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
     timings["holdout"] = time.perf_counter() - t0
     holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
     holdout_cpu = collections.Counter()
@@ -501,7 +519,7 @@ def _intrinsics(m: MethodData) -> dict[str, Any]:
 
 
 def _truth_summary(methods: list[MethodData], truth, crlb: dict[str, NDArray], common: list[str], pattern):
-    from calib.pipeline import compare_to_truth
+    from calib.report.truth import compare_to_truth
     from calib.synth import reorder_to_truth
 
     out: dict[str, Any] = {
@@ -700,7 +718,7 @@ def compare_detectors(
     """
     from calib.errors import CalibrationError
 
-    jobs = _default_jobs() if jobs is None else int(jobs)
+    jobs = default_jobs() if jobs is None else int(jobs)
     out_dir = Path(out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)

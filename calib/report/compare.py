@@ -15,7 +15,6 @@ Layout of a run folder::
     camera.cameramodel          (mrcal runs) with its optimisation inputs
     compare/index.json          which methods, for which run
     compare/<method>.json       one per compared method, run.json schema
-    compare/<method>.cameramodel   (splined mrcal models) to unproject with
     truth.json                  (synthetic runs, calib demo) the ground truth
 """
 
@@ -28,17 +27,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.calibrate.lens import Lens
 from calib.errors import CalibrationError, ConfigError, InputError
 
 __all__ = [
     "BASELINE_METHODS",
     "CALIB_METHOD",
     "COMPARE_DIR",
-    "LensModel",
     "MethodData",
     "compared_methods",
     "config_from_dict",
@@ -123,27 +121,24 @@ def _with_method(config, method: str):
     return dataclasses.replace(config, detector=dataclasses.replace(config.detector, method=method))
 
 
-def _method_payload(config, run, command: str, error: str = "") -> dict[str, Any]:
-    # the run.json schema, from the pipeline's own writer, so both read the same way
-    from calib.pipeline import _run_json, _weights
-
-    payload = _run_json(config, run.image_dir, run.records, run.image_size, run.calibration,
-                        _weights(run.records), run.timings_s, command)
+def _method_payload(run, command: str, error: str = "") -> dict[str, Any]:
+    # the run.json schema, from the pipeline's own record, so both read the same way
+    payload = run.to_record(command)
     payload["calibration_error"] = error
     return payload
 
 
-def _detect_and_calibrate(image_dir: Path, config, *, jobs: int, progress: bool) -> tuple[dict[str, Any], Any]:
+def _detect_and_calibrate(image_dir: Path, config, *, jobs: int, progress: bool) -> dict[str, Any]:
     from calib.pipeline import run_calibration, run_detection
 
     try:
-        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress, report=False)
-        return _method_payload(config, run, "compare"), run.calibration
+        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress)
+        return _method_payload(run, "compare")
     except (CalibrationError, ConfigError) as exc:
         # too few views or no board with this detector: keep its detections, say why it did not calibrate
         log.warning("%s: %s could not be calibrated: %s", image_dir, config.detector.method, exc)
         run = run_detection(image_dir, config, jobs=jobs, progress=progress)
-        return _method_payload(config, run, "compare", error=str(exc)), None
+        return _method_payload(run, "compare", error=str(exc))
 
 
 def run_comparison(
@@ -166,8 +161,7 @@ def run_comparison(
     config : Config
         The run's configuration; only ``detector.method`` changes per method.
     out_dir : str or Path
-        The run folder; ``compare/<method>.json`` (and, for splined mrcal
-        models, ``compare/<method>.cameramodel``) are written there
+        The run folder; ``compare/<method>.json`` are written there
         atomically, then ``compare/index.json``.
     methods : list of str, optional
         Methods to run; default the baselines of ``config.detector.method``
@@ -193,7 +187,6 @@ def run_comparison(
         Missing or empty image folder (a method that finds no board, or too
         few views to calibrate, is stored with its detections and the reason).
     """
-    from calib.io.cameramodel import write_cameramodel
     from calib.io.run_json import write_run_json
 
     image_dir = Path(image_dir)
@@ -205,11 +198,9 @@ def run_comparison(
     seconds = {}
     for method in methods:
         t0 = time.perf_counter()
-        payload, result = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs,
+        payload = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs,
                                                 progress=progress)
         seconds[method] = time.perf_counter() - t0
-        if result is not None and result.K is None and result.cameramodel is not None:
-            write_cameramodel(out / f"{method}.cameramodel", result, note=f"calib compare, {method} corners")
         write_run_json(out / f"{method}.json", payload)
     write_run_json(out / INDEX_NAME, {
         "primary": primary,
@@ -223,70 +214,6 @@ def run_comparison(
 
 
 # --------------------------------------------------------------------------- reading back
-
-
-class LensModel:
-    """A solved camera read back from run.json, with ``project`` and ``unproject``.
-
-    Parameters
-    ----------
-    calibration : dict
-        run.json's ``calibration`` block.
-    cameramodel : mrcal.cameramodel, optional
-        Needed for splined mrcal models (no camera matrix).
-
-    Notes
-    -----
-    Duck-types the parts of :class:`calib.calibrate.CalibrationResult` that
-    :func:`calib.pipeline.compare_to_truth` and
-    :func:`calib.report.metrics.fit_view_pose` use.
-    """
-
-    def __init__(self, calibration: dict[str, Any], cameramodel=None):
-        self.model = calibration["model"]
-        self.backend = calibration["backend"]
-        self.image_size = tuple(calibration["image_size"])
-        K = calibration.get("camera_matrix")
-        self.K = None if K is None else np.asarray(K, dtype=np.float64)
-        dist = calibration.get("distortion_coefficients")
-        self.dist = None if dist is None else np.asarray(dist, dtype=np.float64).ravel()
-        self.cameramodel = cameramodel
-        if self.K is None and cameramodel is None:
-            raise InputError(f"the {self.model} model has no camera matrix and its .cameramodel file is missing")
-
-    def project(self, p_cam: NDArray) -> NDArray[np.float64]:
-        p_cam = np.asarray(p_cam, dtype=np.float64)
-        flat = p_cam.reshape(-1, 3)
-        if self.model == "fisheye":
-            q, _ = cv2.fisheye.projectPoints(flat.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist)
-        elif self.K is not None:
-            q, _ = cv2.projectPoints(flat, np.zeros(3), np.zeros(3), self.K, self.dist)
-        else:
-            import mrcal
-
-            q = mrcal.project(flat, *self.cameramodel.intrinsics())
-        return np.asarray(q, dtype=np.float64).reshape(p_cam.shape[:-1] + (2,))
-
-    def unproject(self, q: NDArray) -> NDArray[np.float64]:
-        """Rays ``(x, y, 1)`` of pixels; NaN in, NaN out."""
-        q = np.asarray(q, dtype=np.float64)
-        flat = q.reshape(-1, 2)
-        out = np.full((len(flat), 3), np.nan)
-        ok = np.isfinite(flat).all(axis=1)
-        if ok.any():
-            crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-            src = flat[ok].reshape(-1, 1, 2)
-            if self.model == "fisheye":
-                xy = cv2.fisheye.undistortPoints(src, self.K, self.dist, criteria=crit).reshape(-1, 2)
-            elif self.K is not None:
-                xy = cv2.undistortPoints(src, self.K, self.dist, criteria=crit).reshape(-1, 2)
-            else:
-                import mrcal
-
-                v = mrcal.unproject(flat[ok], *self.cameramodel.intrinsics())
-                xy = v[:, :2] / v[:, 2:3]
-            out[ok] = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-        return out.reshape(q.shape[:-1] + (3,))
 
 
 def _array(values, shape_tail: tuple[int, ...], n: int) -> NDArray[np.float64]:
@@ -329,7 +256,7 @@ class MethodData:
         Pose of each view under the final calibration (NaN if none).
     seconds : list of float
         Detection time per image, seconds.
-    lens : LensModel or None
+    lens : Lens or None
         The calibration (None if the method could not calibrate).
     calibration : dict or None
         run.json's calibration block.
@@ -352,7 +279,7 @@ class MethodData:
     rvecs: NDArray[np.float64]
     tvecs: NDArray[np.float64]
     seconds: list[float]
-    lens: LensModel | None = None
+    lens: Lens | None = None
     calibration: dict[str, Any] | None = None
     calibration_error: str = ""
     view_index: dict[str, int] = field(default_factory=dict)
@@ -362,7 +289,7 @@ class MethodData:
         return dict(self.payload.get("timings_s") or {})
 
 
-def method_data(payload: dict[str, Any], source: str, cameramodel=None) -> MethodData:
+def method_data(payload: dict[str, Any], source: str) -> MethodData:
     """Arrays of one method from its run.json-schema payload."""
     cols, rows = payload["pattern_size"]
     n = int(cols) * int(rows)
@@ -386,7 +313,10 @@ def method_data(payload: dict[str, Any], source: str, cameramodel=None) -> Metho
     tvecs = np.stack([_array(im.get("tvec"), (), 3) for im in with_board]) if v else np.zeros((0, 3))
     lens = None
     if calibrated:
-        lens = LensModel(payload["calibration"], cameramodel)
+        try:
+            lens = Lens.from_dict(payload["calibration"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{source}: calibration: cannot be read back ({exc})") from None
     views = [im["file"] for im in with_board]
     return MethodData(
         method=method, source=source, payload=payload,
@@ -397,18 +327,6 @@ def method_data(payload: dict[str, Any], source: str, cameramodel=None) -> Metho
         calibration=payload.get("calibration"), calibration_error=payload.get("calibration_error", ""),
         view_index={name: i for i, name in enumerate(views)},
     )
-
-
-def _read_cameramodel(path: Path):
-    from calib.io.cameramodel import read_cameramodel
-
-    if not path.exists():
-        return None
-    try:
-        return read_cameramodel(path)
-    except (ValueError, ImportError) as exc:
-        log.warning("%s: %s", path, exc)
-        return None
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -462,13 +380,9 @@ def load_methods(run_dir: str | Path, *, baselines: bool = True) -> tuple[list[M
         path = run_dir / COMPARE_DIR / f"{name}.json"
         if not path.exists():
             raise InputError(f"{path}: missing (the comparison named {name} as its first method)")
-        primary = method_data(_read_json(path), f"{COMPARE_DIR}/{name}.json",
-                              _read_cameramodel(run_dir / COMPARE_DIR / f"{name}.cameramodel"))
+        primary = method_data(_read_json(path), f"{COMPARE_DIR}/{name}.json")
     elif run_payload is not None:
-        cm = None
-        if run_payload["calibration"].get("camera_matrix") is None:
-            cm = _read_cameramodel(run_dir / "camera.cameramodel")
-        primary = method_data(run_payload, RUN_JSON, cm)
+        primary = method_data(run_payload, RUN_JSON)
         if index is not None and index.get("for_run") != run_payload.get("created"):
             if baselines:
                 notes.append(f"{COMPARE_DIR}/ holds the baselines of another run (made {index.get('created')}); "
@@ -488,8 +402,7 @@ def load_methods(run_dir: str | Path, *, baselines: bool = True) -> tuple[list[M
             notes.append(f"{COMPARE_DIR}/{name}.json is missing; {name} is left out")
             continue
         try:
-            data = method_data(_read_json(path), f"{COMPARE_DIR}/{name}.json",
-                               _read_cameramodel(run_dir / COMPARE_DIR / f"{name}.cameramodel"))
+            data = method_data(_read_json(path), f"{COMPARE_DIR}/{name}.json")
         except (InputError, KeyError, ValueError) as exc:
             notes.append(f"{COMPARE_DIR}/{name}.json cannot be used ({exc}); {name} is left out")
             continue

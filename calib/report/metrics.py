@@ -27,11 +27,13 @@ square size; poses are ``rt_cam_board`` (``p_cam = R @ p_board + t``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from calib.calibrate.residuals import rms_px, view_rms_px
+from calib.observations import Board, Observations
 
 __all__ = [
     "DistanceVariance",
@@ -40,7 +42,6 @@ __all__ = [
     "corner_distance_variance",
     "corners_to_board",
     "corners_to_board_homography",
-    "fit_view_pose",
     "holdout_view",
     "pooled_distance_variance",
     "rms_px",
@@ -328,110 +329,6 @@ def view_tilt_deg(rvec: NDArray) -> float:
     return float(np.degrees(np.arccos(np.clip(abs(R[2, 2]), 0.0, 1.0))))
 
 
-def rms_px(residuals_px: NDArray, mask: NDArray | None = None) -> float:
-    """RMS reprojection error, OpenCV's definition: ``sqrt(sum |r|^2 / n)``, in pixels.
-
-    Parameters
-    ----------
-    residuals_px : (..., 2) array_like
-        ``q_obs - q_proj`` per corner, pixels; NaN rows are skipped.
-    mask : (...) bool array_like, optional
-        Corners to count (e.g. the inliers).
-
-    Returns
-    -------
-    float
-        NaN when no corner counts.
-
-    Examples
-    --------
-    >>> print(rms_px([[3.0, 4.0], [0.0, 0.0], [np.nan, np.nan]]))
-    3.5355339059327378
-    """
-    r = np.asarray(residuals_px, dtype=np.float64)
-    sq = np.sum(r**2, axis=-1)
-    ok = np.isfinite(sq)
-    if mask is not None:
-        ok &= np.asarray(mask, dtype=bool)
-    if not ok.any():
-        return float("nan")
-    return float(np.sqrt(np.mean(sq[ok])))
-
-
-def view_rms_px(residuals_px: NDArray, mask: NDArray | None = None) -> NDArray[np.float64]:
-    """Per-view RMS reprojection error, in pixels.
-
-    Parameters
-    ----------
-    residuals_px : (V, N, 2) array_like
-    mask : (V, N) bool array_like, optional
-
-    Returns
-    -------
-    (V,) float64 ndarray
-        NaN for a view with no counted corner.
-    """
-    r = np.asarray(residuals_px, dtype=np.float64)
-    if r.ndim != 3 or r.shape[2] != 2:
-        raise ValueError(f"residuals_px must have shape (V, N, 2); got {r.shape}")
-    m = np.ones(r.shape[:2], dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    return np.array([rms_px(r[i], m[i]) for i in range(len(r))])
-
-
-def fit_view_pose(q: NDArray, object_points: NDArray, lens: Any) -> tuple[NDArray, NDArray] | None:
-    """Pose of one view with the intrinsics held fixed, minimising the pixel error.
-
-    Parameters
-    ----------
-    q : (N, 2) array_like
-        The view's corners, (x, y) pixels; NaN rows are skipped.
-    object_points : (N, 3) array_like
-        Board points, in the board's unit.
-    lens : CalibrationResult or LensModel
-        Anything with ``model``, ``K``, ``dist``, ``project`` and
-        ``unproject`` (see :class:`calib.report.compare.LensModel`).
-
-    Returns
-    -------
-    (rvec, tvec) or None
-        ``rt_cam_board``; None with fewer than 4 corners or if the fit fails.
-
-    Notes
-    -----
-    Pinhole models use ``cv2.solvePnP`` (iterative, pixel error).  Others
-    (fisheye, mrcal's splined models) start from ``solvePnP`` on the
-    undistorted corners and refine the six pose parameters by least squares
-    on the pixel error through the model's own projection.
-    """
-    q = _check_points(q, "q")
-    obj = np.asarray(object_points, dtype=np.float64)
-    ok = np.isfinite(q).all(axis=1)
-    if ok.sum() < 4:
-        return None
-    if lens.model == "pinhole":
-        good, rvec, tvec = cv2.solvePnP(obj[ok], q[ok], lens.K, lens.dist, flags=cv2.SOLVEPNP_ITERATIVE)
-        return (rvec.ravel(), tvec.ravel()) if good else None
-    from scipy.optimize import least_squares
-
-    v = lens.unproject(q[ok])
-    xy = v[:, :2] / v[:, 2:3]
-    good, rvec, tvec = cv2.solvePnP(obj[ok], xy, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
-    if not good:
-        return None
-
-    def residual(x):
-        R, _ = cv2.Rodrigues(x[:3].reshape(3, 1))
-        return (lens.project(obj[ok] @ R.T + x[3:]) - q[ok]).ravel()
-
-    fit = least_squares(residual, np.concatenate([rvec.ravel(), tvec.ravel()]), method="lm", xtol=1e-12)
-    return fit.x[:3].copy(), fit.x[3:].copy()
-
-
-def _project_view(lens: Any, object_points: NDArray, rvec: NDArray, tvec: NDArray) -> NDArray[np.float64]:
-    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
-    return lens.project(np.asarray(object_points, dtype=np.float64) @ R.T + np.asarray(tvec).reshape(3))
-
-
 @dataclass(frozen=True)
 class Holdout:
     """The hold-out error of one view.
@@ -455,7 +352,7 @@ class Holdout:
 
 def holdout_view(
     image_points: NDArray,
-    object_points: NDArray,
+    board: Board,
     image_size: tuple[int, int],
     i_view: int,
     *,
@@ -469,8 +366,8 @@ def holdout_view(
     ----------
     image_points : (V, N, 2) array_like
         Every view's corners, (x, y) pixels, NaN rows for missing ones.
-    object_points : (N, 3) array_like
-        Board points, in the board's unit.
+    board : Board
+        The board the views saw (its points in the board's unit).
     image_size : (int, int)
         (width, height), pixels.
     i_view : int
@@ -493,7 +390,7 @@ def holdout_view(
     -----
     The intrinsics come from :func:`calib.calibrate.calibrate` on the other
     views (those of `train_mask`); the held-out view's pose is then fitted to its own corners
-    with those intrinsics fixed (:func:`fit_view_pose`), and the RMS of its
+    with those intrinsics fixed (:meth:`calib.calibrate.Lens.fit_pose`), and the RMS of its
     reprojection residuals over all its located corners is the hold-out
     error.  No corner of the held-out view is rejected: a detector's outlier
     counts against it.
@@ -511,17 +408,19 @@ def holdout_view(
     keep[i_view] = False
     train = train[keep]
     sigma = None if sigma_px is None else np.asarray(sigma_px, dtype=np.float64)[keep]
+    object_points = board.object_points
     try:
-        lens = calibrate(train, object_points, image_size, config=config, sigma_px=sigma)
+        observations = Observations.from_arrays(board, train, sigma_px=sigma, image_size=image_size)
+        lens = calibrate(observations, config=config).lens
     except (CalibrationError, cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
         # one view's hold-out must not stop the others: it becomes NaN with the reason
         return Holdout(float("nan"), nan, f"calibration without this view failed: {type(exc).__name__}: {exc}")
     q = image_points[i_view]
     try:
-        pose = fit_view_pose(q, object_points, lens)
+        pose = lens.fit_pose(object_points, q)
     except (cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
         return Holdout(float("nan"), nan, f"pose fit failed: {type(exc).__name__}: {exc}")
     if pose is None:
         return Holdout(float("nan"), nan, "pose fit failed")
-    residuals = q - _project_view(lens, object_points, *pose)
+    residuals = q - lens.project_board(object_points, *pose)
     return Holdout(rms_px(residuals), residuals)

@@ -133,7 +133,7 @@ def read_truth(path: str | Path) -> SyntheticTruth:
     """
     import json
 
-    from calib.calibrate import board_object_points
+    from calib.observations import board_object_points
     from calib.synth import Camera
 
     path = Path(path)
@@ -151,3 +151,35 @@ def read_truth(path: str | Path) -> SyntheticTruth:
         return SyntheticTruth(camera, pattern, square, board_object_points(pattern, square), dict(d["render"]), views)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(f"{path}: not a usable calib truth file ({exc})") from None
+
+
+def compare_to_truth(result, camera, *, grid: tuple[int, int] = (32, 24)) -> dict[str, float]:
+    """Projection error of a calibration against a known camera, over the image.
+
+    For a grid of pixels q over the image, the true camera's ray through q
+    (exact inverse of its distortion) is projected with the calibrated model;
+    the error is ``|q_calibrated - q|`` in pixels.
+
+    Parameters
+    ----------
+    result : CalibrationResult
+    camera : calib.synth.Camera
+        The truth.
+    grid : (int, int)
+        Samples across and down.
+
+    Returns
+    -------
+    dict
+        ``rms`` and ``max`` of the error, in pixels.
+    """
+    from calib.synth import undistort_points_exact
+
+    w, h = camera.image_size
+    xs = np.linspace(0, w - 1, grid[0])
+    ys = np.linspace(0, h - 1, grid[1])
+    q = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    xy, ok = undistort_points_exact(q, camera)
+    rays = np.concatenate([xy[ok], np.ones((int(ok.sum()), 1))], axis=1)
+    err = np.linalg.norm(result.project(rays) - q[ok], axis=1)
+    return {"rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
