@@ -67,14 +67,15 @@ def _config(method: str, pattern=(9, 6), square="25 mm", **calibration):
 
 def render_set(folder: Path, n_views: int, seed: int, jobs: int) -> object:
     """Render the demo camera's photos into `folder`; return the true camera."""
-    from calib.pipeline import _demo_poses, _parallel_map, _render_one, demo_camera
+    from calib.demo import demo_camera, demo_poses, render_view
+    from calib.parallel import parallel_map
     from calib.synth import Board
 
     camera = demo_camera()
     board = Board((9, 6), 25.0, margin=1.0)
-    poses = _demo_poses(n_views, camera, board, seed, 1.0)
+    poses = demo_poses(n_views, camera, board, seed, 1.0)
     items = [(camera, r, t, board, 1.0, 2.0, seed, i, folder / f"view{i:02d}.png") for i, (r, t) in enumerate(poses)]
-    _parallel_map(_render_one, items, jobs=jobs, progress=False, desc="render", unit="image")
+    parallel_map(render_view, items, jobs=jobs, progress=False, desc="render", unit="image")
     return camera, board, poses
 
 
@@ -85,11 +86,12 @@ def _true_corners(camera, board, poses):
 
 
 def synthetic(args) -> bool:
-    from calib.pipeline import compare_to_truth, run_calibration
-    from calib.synth import reorder_to_truth
-
-    from calib.calibrate import board_object_points, calibrate
+    from calib.calibrate import calibrate
     from calib.config import CalibrationConfig
+    from calib.observations import Observations
+    from calib.pipeline import run_calibration
+    from calib.report.truth import compare_to_truth
+    from calib.synth import reorder_to_truth
 
     methods = [args.method, "opencv"]
     names = ("fx", "fy", "cx", "cy")
@@ -115,12 +117,12 @@ def synthetic(args) -> bool:
                         d = reorder_to_truth(rec.corners, q, board.pattern_size) - q
                         err[m]["corner"].extend(np.linalg.norm(d, axis=1)[np.isfinite(d[:, 0])])
                 if m == args.method:
-                    found = [r for r in run.records if r.corners is not None]
-                    q = np.stack([r.corners for r in found])
-                    obj = board_object_points((9, 6), 25.0)
+                    observed = run.observations
+                    q, sigma_px = observed.dense("camera")
                     mrcal_config = CalibrationConfig(backend="mrcal", coefficients=5)
-                    for sigma, table in ((None, agreement), (np.stack([r.sigma_px for r in found]), agreement_weighted)):
-                        mc = calibrate(q, obj, run.image_size, sigma_px=sigma, config=mrcal_config)
+                    for sigma, table in ((None, agreement), (sigma_px, agreement_weighted)):
+                        views = Observations.from_arrays(observed.board, q, sigma_px=sigma, image_size=run.image_size)
+                        mc = calibrate(views, config=mrcal_config)
                         for k in names:
                             table[k].append(abs(mc.value_of(k) - c.value_of(k)) / max(mc.std_of(k), c.std_of(k)))
                 print(f"trial {trial}: {m:14s} views used {c.n_views_used}/{args.views}, RMS {c.rms_px:.4f} px, "
@@ -151,17 +153,19 @@ def synthetic(args) -> bool:
     return ok and agree
 
 
-def _leave_one_out(image_points, object_points, image_size, coefficients: int) -> np.ndarray:
+def _leave_one_out(image_points, board, image_size, coefficients: int) -> np.ndarray:
     import cv2
 
     from calib.calibrate import calibrate
     from calib.config import CalibrationConfig
+    from calib.observations import Observations
 
     out = []
     n = len(image_points)
+    object_points = board.object_points
     for i in range(n):
-        train = np.delete(image_points, i, axis=0)
-        res = calibrate(train, object_points, image_size, config=CalibrationConfig(coefficients=coefficients))
+        train = Observations.from_arrays(board, np.delete(image_points, i, axis=0), image_size=image_size)
+        res = calibrate(train, config=CalibrationConfig(coefficients=coefficients))
         q = image_points[i]
         ok = np.isfinite(q).all(axis=1)
         _, rvec, tvec = cv2.solvePnP(object_points[ok], q[ok], res.K, res.dist, flags=cv2.SOLVEPNP_ITERATIVE)
@@ -171,7 +175,7 @@ def _leave_one_out(image_points, object_points, image_size, coefficients: int) -
 
 
 def real(args) -> bool:
-    from calib.calibrate import board_object_points
+    from calib.observations import Board
     from calib.pipeline import run_detection
 
     data = Path(args.data)
@@ -195,9 +199,9 @@ def real(args) -> bool:
         for name, (pattern, runs) in detections.items():
             common = [i for i, recs in enumerate(zip(*(runs[m].records for m in methods)))
                       if all(r.status == "found" and np.isfinite(r.corners).all() for r in recs)]
-            obj = board_object_points(pattern, 1.0)
+            board = Board.chessboard(pattern, 1.0)
             size = runs[methods[0]].image_size
-            errs = {m: _leave_one_out(np.stack([runs[m].records[i].corners for i in common]), obj, size, n)
+            errs = {m: _leave_one_out(np.stack([runs[m].records[i].corners for i in common]), board, size, n)
                     for m in methods}
             ratio = errs[args.method].mean() / errs["opencv"].mean()
             ok = ratio <= 1.0

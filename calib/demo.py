@@ -21,7 +21,7 @@ from calib.pipeline import RunResult, check_jobs, run_calibration
 from calib.report.build import build_report_or_reason
 from calib.report.truth import compare_to_truth
 
-__all__ = ["DemoResult", "demo_camera", "demo_poses", "run_demo"]
+__all__ = ["DemoResult", "demo_camera", "demo_poses", "render_view", "run_demo"]
 
 
 @dataclass
@@ -83,7 +83,7 @@ def demo_poses(n_views: int, camera, board, seed: int, blur_sigma: float):
     return poses
 
 
-def _render_one(camera, rvec, tvec, board, blur_sigma, noise_sigma, seed, index, path):
+def render_view(camera, rvec, tvec, board, blur_sigma, noise_sigma, seed, index, path):
     from calib.io.atomic import atomic_path
     from calib.synth import render_board
 
@@ -159,7 +159,7 @@ def run_demo(
     items = [(camera, rvec, tvec, board, blur_sigma, noise_sigma, seed, i, image_dir / f"view{i:02d}.png")
              for i, (rvec, tvec) in enumerate(poses)]
     t0 = time.perf_counter()
-    parallel_map(_render_one, items, jobs=jobs, progress=progress, desc="render", unit="image")
+    parallel_map(render_view, items, jobs=jobs, progress=progress, desc="render", unit="image")
     t_render = time.perf_counter() - t0
 
     raw: dict[str, Any] = {"board": {"pattern": [9, 6], "square_size": "25 mm"},
