@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy import optimize, special
 
-from calib import synth
 from calib.synth import (
     SCENARIO_NAMES,
     Board,
@@ -27,6 +26,9 @@ from calib.synth import (
     undistort_points_exact,
     unproject_to_board,
 )
+from calib.synth.camera import _View
+from calib.synth.renderer import _Renderer, _Scene
+from calib.synth.scenarios import _SCENARIOS
 
 # Asymmetric intrinsics everywhere (fx != fy, cx, cy off centre) so a swapped x / y shows.
 K_SMALL = np.array([[410.0, 0.0, 163.7], [0.0, 404.0, 117.2], [0.0, 0.0, 1.0]])
@@ -250,9 +252,9 @@ def test_supersampling_converges():
 
 def test_skipping_constant_blocks_and_samples_is_exact():
     camera, board, rvec, tvec = _distorted_view()
-    view, scene = synth._View(camera, rvec, tvec), synth._Scene(board, 30.0, 220.0, 77.0)
-    default = synth._Renderer(view, scene, 1.0, 4).render()
-    everything = synth._Renderer(view, scene, 1.0, 4, block_slack_px=8.0, sample_slack_px=8.0).render()
+    view, scene = _View(camera, rvec, tvec), _Scene(board, 30.0, 220.0, 77.0)
+    default = _Renderer(view, scene, 1.0, 4).render()
+    everything = _Renderer(view, scene, 1.0, 4, block_slack_px=8.0, sample_slack_px=8.0).render()
     np.testing.assert_allclose(default, everything, rtol=0, atol=1e-9)
 
 
@@ -364,10 +366,10 @@ def test_scenario_parameters():
     steps = np.linalg.norm(np.diff(shot.corners.reshape(6, 9, 2), axis=1), axis=-1)
     assert 10.0 < np.median(steps) < 14.0  # squares about 12 px
     assert shot.camera.image_size == (640, 480)
-    assert synth._SCENARIOS["5mp"]["size"] == (2592, 1944)
-    assert synth._SCENARIOS["blur2"]["render"]["blur_sigma"] == 2.0
-    assert synth._SCENARIOS["noisy"]["render"]["noise_sigma"] == 7.0
-    assert synth._SCENARIOS["barrel"]["dist"][0] <= -0.3
+    assert _SCENARIOS["5mp"]["size"] == (2592, 1944)
+    assert _SCENARIOS["blur2"]["render"]["blur_sigma"] == 2.0
+    assert _SCENARIOS["noisy"]["render"]["noise_sigma"] == 7.0
+    assert _SCENARIOS["barrel"]["dist"][0] <= -0.3
 
 
 def test_calibration_set_spreads_poses_and_recovers_the_camera():
