@@ -30,7 +30,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +51,9 @@ from calib.observations import (
     Observations,
 )
 from calib.parallel import parallel_map
+
+if TYPE_CHECKING:
+    from calib.detect import CoarseName
 
 __all__ = [
     "OUTPUT_NAMES",
@@ -112,13 +115,13 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
                            method=detector.method, seconds=time.perf_counter() - t0)
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
-        det = detect_corners(image, pattern_size, method=detector.method, coarse=detector.coarse,
+        det = detect_corners(image, pattern_size, method=detector.method, coarse=cast("CoarseName", detector.coarse),
                              flags=detector.flags, half_window=detector.half_window)
     except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
                            image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
-    if not det.found:
+    if not det.found or det.corners is None:
         return ImageRecord(path, STATUS_NO_BOARD, reason=det.reason or "board not found", image_size=size,
                            method=detector.method, seconds=seconds)
     n = len(det.corners)
@@ -199,11 +202,10 @@ def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_ima
             continue
         tried += 1
         scale = min(1.0, 1000.0 / max(gray.shape))
-        if scale < 1.0:
-            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1.0 else gray
         # A board also shows every smaller sub-board, so the largest accepted
         # size is the likely one.
-        accepted = [size for size in candidates if cv2.findChessboardCorners(gray, size, flags=flags)[0]]
+        accepted = [size for size in candidates if cv2.findChessboardCorners(small, size, flags=flags)[0]]
         if accepted:
             found.append((path.name, max(accepted, key=lambda s: (s[0] * s[1], s))))
     return found
@@ -328,7 +330,7 @@ def _apply_size_policy(records: list[ImageRecord], config: Config) -> tuple[int,
     odd = [r for r in records if r.image_size is not None and r.image_size != size]
     if odd:
         if config.images.size_mismatch == "error":
-            listed = ", ".join(f"{r.name} ({r.image_size[0]}x{r.image_size[1]})" for r in odd[:10])
+            listed = ", ".join(f"{r.name} ({_size_text(r.image_size)})" for r in odd[:10])
             more = f" and {len(odd) - 10} more" if len(odd) > 10 else ""
             raise InputError(
                 f"{records[0].path.parent}: images differ in size: most are {size[0]}x{size[1]}, "
@@ -336,9 +338,13 @@ def _apply_size_policy(records: list[ImageRecord], config: Config) -> tuple[int,
             )
         for r in odd:
             r.status = STATUS_SIZE
-            r.reason = f"{r.image_size[0]}x{r.image_size[1]}, not {size[0]}x{size[1]} like the others"
+            r.reason = f"{_size_text(r.image_size)}, not {size[0]}x{size[1]} like the others"
             log.warning("%s: %s (skipped)", r.path, r.reason)
     return size
+
+
+def _size_text(size: tuple[int, int] | None) -> str:
+    return "unreadable" if size is None else f"{size[0]}x{size[1]}"
 
 
 def _breakdown(records: list[ImageRecord]) -> str:
@@ -364,18 +370,19 @@ def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config)
     return ConfigError(message)
 
 
-def _detect_folder(image_dir, config: Config, *, jobs: int, progress: bool):
+def _detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool
+                   ) -> tuple[Path, list[ImageRecord], tuple[int, int] | None, float]:
     from calib.io.images import list_images
 
-    image_dir = Path(image_dir)
-    paths = list_images(image_dir)
+    folder = Path(image_dir)
+    paths = list_images(folder)
     t0 = time.perf_counter()
     records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress)
     t_detect = time.perf_counter() - t0
     if all(r.image_size is None for r in records):
-        raise InputError(f"{image_dir}: none of the {len(records)} image files could be read")
+        raise InputError(f"{folder}: none of the {len(records)} image files could be read")
     size = _apply_size_policy(records, config)
-    return image_dir, records, size, t_detect
+    return folder, records, size, t_detect
 
 
 @contextlib.contextmanager
@@ -413,12 +420,12 @@ def weights_by_image(records: list[ImageRecord]) -> dict[str, NDArray]:
     """Image name -> (N,) corner weights (:func:`calib.calibrate.corner_weights`) over the run's boards."""
     from calib.calibrate import corner_weights
 
-    found = [r for r in records if r.has_board]
+    found = [r.observation for r in records if r.has_board and r.observation is not None]
     if not found:
         return {}
-    sigma = np.stack([r.sigma_px for r in found])
+    sigma = np.stack([o.sigma_px for o in found])
     w = corner_weights(sigma, sigma.shape)
-    return {r.name: w[i] for i, r in enumerate(found)}
+    return {o.frame: w[i] for i, o in enumerate(found)}
 
 
 def _write_corner_files(stage: Path, config: Config, records, weights, payload) -> dict[str, str]:
@@ -471,16 +478,16 @@ def run_detection(
         Missing or empty folder, no readable image, images of different sizes.
     """
     jobs = check_jobs(jobs)
-    image_dir, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
-    run = RunResult(config, image_dir, None if out_dir is None else Path(out_dir), records, image_size=size,
-                    timings_s={"detect": t_detect})
-    if out_dir is not None:
+    folder, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    out = None if out_dir is None else Path(out_dir)
+    run = RunResult(config, folder, out, records, image_size=size, timings_s={"detect": t_detect})
+    if out is not None:
         t0 = time.perf_counter()
         weights = weights_by_image(records)
         payload = run.to_record("detect")
-        with _staging(run.out_dir) as stage:
+        with _staging(out) as stage:
             names = _write_corner_files(stage, config, records, weights, payload)
-            run.files = _publish(stage, run.out_dir, names)
+            run.files = _publish(stage, out, names)
         run.timings_s["write"] = time.perf_counter() - t0
     return run
 
@@ -524,14 +531,14 @@ def run_calibration(
     from calib.calibrate import calibrate
 
     jobs = check_jobs(jobs)
-    image_dir, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    folder, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
     timings = {"detect": t_detect}
     found = [r for r in records if r.status == STATUS_FOUND]
     if not found:
-        raise _no_board_error(image_dir, records, config)
+        raise _no_board_error(folder, records, config)
     if len(found) < config.calibration.min_views:
         raise CalibrationError(
-            f"{image_dir}: too few usable views to calibrate: {len(found)} found, "
+            f"{folder}: too few usable views to calibrate: {len(found)} found, "
             f"{config.calibration.min_views} needed ({_breakdown(records)})"
         )
 
@@ -541,23 +548,23 @@ def run_calibration(
     try:
         result = calibrate(observations, config=config.calibration)
     except CalibrationError as exc:
-        raise CalibrationError(f"{image_dir}: {exc}") from None
+        raise CalibrationError(f"{folder}: {exc}") from None
     for i, rec in enumerate(found):
         rec.status = STATUS_USED if result.view_used[i] else STATUS_REJECTED
         rec.reason = result.view_reasons[i]
     timings["calibrate"] = time.perf_counter() - t0
 
-    run = RunResult(config, image_dir, None if out_dir is None else Path(out_dir), records, image_size=size,
-                    calibration=result, timings_s=timings)
-    if out_dir is None:
+    out = None if out_dir is None else Path(out_dir)
+    run = RunResult(config, folder, out, records, image_size=size, calibration=result, timings_s=timings)
+    if out is None:
         return run
     t0 = time.perf_counter()
-    _write_outputs(run, found)
+    _write_outputs(run, out, found)
     timings["write"] = time.perf_counter() - t0
     return run
 
 
-def _write_outputs(run: RunResult, found: list[ImageRecord]) -> None:
+def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> None:
     from calib.io.cameramodel import write_cameramodel
     from calib.io.opencv_yaml import write_opencv_yaml
     from calib.io.ros_yaml import write_ros_yaml
@@ -566,7 +573,7 @@ def _write_outputs(run: RunResult, found: list[ImageRecord]) -> None:
     formats = config.output.formats
     weights = weights_by_image(run.records)
     names: dict[str, str] = {}
-    with _staging(run.out_dir) as stage:
+    with _staging(out_dir) as stage:
         if "opencv-yaml" in formats and result.K is not None:
             write_opencv_yaml(stage / OUTPUT_NAMES["opencv-yaml"], result, pattern_size=config.board.pattern,
                               square_size=config.board.square_size, unit=config.board.unit,
@@ -581,4 +588,4 @@ def _write_outputs(run: RunResult, found: list[ImageRecord]) -> None:
             names["cameramodel"] = OUTPUT_NAMES["cameramodel"]
         payload = run.to_record("run")
         names.update(_write_corner_files(stage, config, run.records, weights, payload))
-        run.files = _publish(stage, run.out_dir, names)
+        run.files = _publish(stage, out_dir, names)

@@ -65,6 +65,12 @@ class Lens:
     def is_splined(self) -> bool:
         return self.K is None
 
+    def _opencv(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(K, dist) for OpenCV's functions (a splined lens has none)."""
+        if self.K is None:
+            raise ValueError(f"the {self.model} lens has no OpenCV camera matrix")
+        return self.K, (np.zeros(0) if self.dist is None else self.dist)
+
     # ------------------------------------------------------------------ projection
 
     def project(self, p_cam: NDArray) -> NDArray[np.float64]:
@@ -83,9 +89,9 @@ class Lens:
         p_cam = np.asarray(p_cam, dtype=np.float64)
         flat = p_cam.reshape(-1, 3)
         if self.model == "fisheye":
-            q, _ = cv2.fisheye.projectPoints(flat.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist)
+            q, _ = cv2.fisheye.projectPoints(flat.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), *self._opencv())
         elif self.K is not None:
-            q, _ = cv2.projectPoints(flat, np.zeros(3), np.zeros(3), self.K, self.dist)
+            q, _ = cv2.projectPoints(flat, np.zeros(3), np.zeros(3), *self._opencv())
         else:
             import mrcal
 
@@ -111,9 +117,9 @@ class Lens:
         if ok.any():
             src = flat[ok].reshape(-1, 1, 2)
             if self.model == "fisheye":
-                xy = cv2.fisheye.undistortPoints(src, self.K, self.dist, criteria=_CRITERIA).reshape(-1, 2)
+                xy = cv2.fisheye.undistortPoints(src, *self._opencv(), criteria=_CRITERIA).reshape(-1, 2)
             elif self.K is not None:
-                xy = cv2.undistortPoints(src, self.K, self.dist, criteria=_CRITERIA).reshape(-1, 2)
+                xy = cv2.undistortPoints(src, *self._opencv(), criteria=_CRITERIA).reshape(-1, 2)
             else:
                 import mrcal
 
@@ -125,14 +131,14 @@ class Lens:
     def project_board(self, object_points: NDArray, rvec: NDArray, tvec: NDArray) -> NDArray[np.float64]:
         """(N, 2) pixels of board points (N, 3) seen at pose ``rt_cam_board = (rvec, tvec)``."""
         obj = np.asarray(object_points, dtype=np.float64)
+        r = np.asarray(rvec, dtype=np.float64)
+        t = np.asarray(tvec, dtype=np.float64)
         if self.model == "fisheye":
-            q, _ = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), np.asarray(rvec, dtype=np.float64),
-                                             np.asarray(tvec, dtype=np.float64), self.K, self.dist)
-            return q.reshape(-1, 2)
+            q, _ = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), r, t, *self._opencv())
+            return np.asarray(q, dtype=np.float64).reshape(-1, 2)
         if self.K is not None:
-            q, _ = cv2.projectPoints(obj, np.asarray(rvec, dtype=np.float64), np.asarray(tvec, dtype=np.float64),
-                                     self.K, self.dist)
-            return q.reshape(-1, 2)
+            q, _ = cv2.projectPoints(obj, r, t, *self._opencv())
+            return np.asarray(q, dtype=np.float64).reshape(-1, 2)
         R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
         return self.project(obj @ R.T + np.asarray(tvec, dtype=np.float64).reshape(3))
 
@@ -166,7 +172,7 @@ class Lens:
         if ok.sum() < 4:
             return None
         if self.model == "pinhole" and self.K is not None:
-            good, rvec, tvec = cv2.solvePnP(obj[ok], q[ok], self.K, self.dist, flags=cv2.SOLVEPNP_ITERATIVE)
+            good, rvec, tvec = cv2.solvePnP(obj[ok], q[ok], *self._opencv(), flags=cv2.SOLVEPNP_ITERATIVE)
             return (rvec.ravel(), tvec.ravel()) if good else None
         from scipy.optimize import least_squares
 

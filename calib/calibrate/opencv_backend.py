@@ -86,6 +86,7 @@ def _free_parameter_map(config: CalibrationConfig, n_dist: int, K: NDArray) -> N
     n = 4 + n_dist
     fixed = set(config.fix)
     columns = []
+    names: tuple[str, ...]
     if config.model == "fisheye":
         names = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
     else:
@@ -290,12 +291,12 @@ def solve_opencv(
                 criteria=_CRITERIA,
             )
         else:
-            K0 = np.eye(3) if "aspect_ratio" in config.fix else None
-            _, K, dist, rvecs, tvecs, *_ = cv2.calibrateCameraExtended(
+            K_start = np.eye(3) if "aspect_ratio" in config.fix else None
+            _, K, dist, rvecs, tvecs, *_ = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
                 obj,  # float64: float32 would round the corners to ~1e-4 px
                 img,
                 image_size,
-                K0,
+                K_start,
                 None,
                 flags=flags,
                 criteria=_CRITERIA,
@@ -309,21 +310,14 @@ def solve_opencv(
     tv = np.full((n_views, 3), np.nan)
     residuals = np.full((n_views, n_corners, 2), np.nan)
     valid = np.isfinite(image_points).all(axis=-1)
+    lens = Lens(config.model, (int(image_size[0]), int(image_size[1])), K=np.asarray(K, dtype=np.float64), dist=dist)
     for k, i in enumerate(used):
         rv[i] = np.asarray(rvecs[k]).ravel()
         tv[i] = np.asarray(tvecs[k]).ravel()
-        q = _project(config.model, object_points, rv[i], tv[i], K, dist)
+        q = lens.project_board(object_points, rv[i], tv[i])
         residuals[i] = np.where(valid[i][:, None], image_points[i] - q, np.nan)
     state = dict(K=K, dist=dist, rvecs=rv, tvecs=tv, flags=flags, obj=obj, img=img, used=used)
     return Solution(residuals_px=residuals, corner_ok=corner_ok.copy(), state=state)
-
-
-def _project(model: str, obj: NDArray, rvec, tvec, K, dist) -> NDArray[np.float64]:
-    if model == "fisheye":
-        q, _ = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, K, dist)
-    else:
-        q, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
-    return q.reshape(-1, 2)
 
 
 def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDArray, image_size, *,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +49,7 @@ class Solution:
 
     residuals_px: NDArray[np.float64]
     corner_ok: NDArray[np.bool_]
-    state: object = field(default=None, repr=False)
+    state: Any = field(default=None, repr=False)
 
 
 def robust_sigma(norm_residuals: NDArray) -> float:
@@ -127,7 +127,7 @@ def reject_outliers(
     if config.enabled:
         need = max(need, math.ceil(config.min_corner_fraction * n_corners))
     view_used = counts >= need
-    for i in np.flatnonzero(~view_used):
+    for i in map(int, np.flatnonzero(~view_used)):
         reasons[i] = f"only {counts[i]} of {n_corners} corners were located (need {need})"
     if view_used.sum() < min_views:
         raise CalibrationError(
@@ -160,7 +160,7 @@ def reject_outliers(
         rms = view_rms_px(residuals, kept_ok)
         kept = kept_ok.sum(axis=1)
         bad: dict[int, str] = {}
-        for i in np.flatnonzero(view_used):
+        for i in map(int, np.flatnonzero(view_used)):
             if kept[i] < max(MIN_CORNERS_PER_VIEW, config.min_corner_fraction * counts[i]):
                 n_out = int(counts[i] - kept[i])
                 bad[i] = (
@@ -168,7 +168,7 @@ def reject_outliers(
                     f"(more than {1 - config.min_corner_fraction:.0%})"
                 )
         median_rms = float(np.median(rms[view_used]))
-        for i in np.flatnonzero(view_used):
+        for i in map(int, np.flatnonzero(view_used)):
             if i not in bad and rms[i] > config.view_threshold * median_rms:
                 bad[i] = (
                     f"RMS {rms[i]:.3f} px is more than {config.view_threshold:g} x "

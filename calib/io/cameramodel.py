@@ -31,7 +31,7 @@ def to_cameramodel(result: CalibrationResult):
         return result.cameramodel
     import mrcal
 
-    if result.model != "pinhole" or result.dist is None or len(result.dist) not in (4, 5, 8, 12):
+    if result.model != "pinhole" or result.K is None or result.dist is None or len(result.dist) not in (4, 5, 8, 12):
         n = "?" if result.dist is None else len(result.dist)
         raise ValueError(f"mrcal has no lens model for the OpenCV {result.model} model with {n} coefficients")
     K = result.K

@@ -93,7 +93,7 @@ def read_corners_vnl(path: str | Path) -> dict[str, tuple[NDArray[np.float64] | 
         ``path:line: ...`` for a malformed row.
     """
     path = Path(path)
-    blocks: dict[str, list[tuple[float, float, float]]] = {}
+    blocks: dict[str, list[tuple[float, ...]]] = {}
     for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -109,7 +109,7 @@ def read_corners_vnl(path: str | Path) -> dict[str, tuple[NDArray[np.float64] | 
         if len(parsed) == 2:
             parsed.append(1.0 if math.isfinite(parsed[0]) else float("nan"))
         blocks.setdefault(name, []).append(tuple(parsed))
-    out = {}
+    out: dict[str, tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]] = {}
     for name, rows in blocks.items():
         arr = np.array(rows, dtype=np.float64)
         if len(arr) == 1 and not np.isfinite(arr[0, 0]):

@@ -248,6 +248,8 @@ def _pooled_rms(residuals: list[NDArray]) -> float:
 
 def _board_points(m: MethodData, i: int, object_points: NDArray) -> tuple[NDArray, str]:
     """Board-plane corners of view i of method m: by its pose, else by a homography."""
+    if m.lens is None:
+        raise ValueError(f"{m.method} has no calibration to take its corners to the board")
     rays = m.lens.unproject(m.corners[i])
     if np.isfinite(m.rvecs[i]).all() and np.isfinite(m.tvecs[i]).all():
         return metrics.corners_to_board(rays, m.rvecs[i], m.tvecs[i]), "pose"
@@ -295,10 +297,11 @@ def compute_report(
     notes = list(notes or [])
     primary = methods[0]
     p = primary.payload
-    pattern = tuple(int(v) for v in p["pattern_size"])
+    cols, rows = (int(v) for v in p["pattern_size"])
+    pattern = (cols, rows)
     square = float(p["square_size"])
     unit = str(p.get("unit") or "unit")
-    image_size = tuple(p["image_size"])
+    image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
     board = Board.chessboard(pattern, square, unit)
     object_points = board.object_points
     names = [m.method for m in methods]
@@ -310,7 +313,8 @@ def compute_report(
     if calibration_config is not None:
         holdout_config = dataclasses.replace(
             calibration_config, outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
-    items, keys = [], []
+    items: list[tuple[str, tuple]] = []
+    keys: list[tuple[str, Any]] = []
     for m in methods:
         if m.lens is None or len(m.views) < 2:
             continue
@@ -327,7 +331,7 @@ def compute_report(
     results = parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
     timings["holdout"] = time.perf_counter() - t0
     holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
-    holdout_cpu = collections.Counter()
+    holdout_cpu: collections.Counter[str] = collections.Counter()
     crlb: dict[str, NDArray] = {}
     for key, res in zip(keys, results):
         if key[0] == "crlb":
@@ -344,9 +348,9 @@ def compute_report(
     tilt: dict[str, float] = {}
     for v in primary.files:
         for m in calibrated:
-            i = m.view_index.get(v)
-            if i is not None and np.isfinite(m.rvecs[i]).all():
-                tilt[v] = metrics.view_tilt_deg(m.rvecs[i])
+            j_view = m.view_index.get(v)
+            if j_view is not None and np.isfinite(m.rvecs[j_view]).all():
+                tilt[v] = metrics.view_tilt_deg(m.rvecs[j_view])
                 break
     frontal = [v for v in common if tilt.get(v, 90.0) <= FRONTAL_TILT_DEG]
 
@@ -400,11 +404,12 @@ def compute_report(
                 for m in methods for j, v in enumerate(m.files) if m.status[j] not in ("used", "found")]
     outliers = {}
     for m in methods:
-        rows = []
+        outlier_rows: list[dict[str, Any]] = []
         for i, v in enumerate(m.views):
             for k in np.flatnonzero(m.corner_status[i] == "outlier"):
-                rows.append({"file": v, "corner": int(k), "residual_px": _finite(np.linalg.norm(m.residuals_px[i, k]))})
-        outliers[m.method] = rows
+                outlier_rows.append({"file": v, "corner": int(k),
+                                     "residual_px": _finite(np.linalg.norm(m.residuals_px[i, k]))})
+        outliers[m.method] = outlier_rows
     verdict = _verdict(summary, names, common, unit)
     cal = p.get("calibration") or {}
     report = {
@@ -554,8 +559,8 @@ def _truth_summary(methods: list[MethodData], truth, crlb: dict[str, NDArray], c
             proj = compare_to_truth(m.lens, truth.camera)
             row["projection_rms_px"] = _finite(proj["rms"])
             row["projection_max_px"] = _finite(proj["max"])
-            cal = m.calibration
-            values = dict(zip(cal["param_names"], cal["intrinsics"]))
+            cal = m.calibration or {}
+            values = dict(zip(cal.get("param_names", []), cal.get("intrinsics", [])))
             row["intrinsics_error_px"] = {k: _finite(values[k] - true_k[k]) for k in true_k if k in values}
         out["methods"][m.method] = row
     return out

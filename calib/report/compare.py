@@ -374,7 +374,7 @@ def load_methods(run_dir: str | Path, *, baselines: bool = True) -> tuple[list[M
         run_payload is None
         or (index.get("for_run") == "" and str(index.get("created", "")) >= str(run_payload.get("created", "")))
     )
-    if use_compare:
+    if use_compare and index is not None:
         # a `calib compare` folder: every method, the primary too, is in compare/
         name = index["primary"]
         path = run_dir / COMPARE_DIR / f"{name}.json"

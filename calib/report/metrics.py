@@ -265,8 +265,8 @@ def corners_to_board(rays: NDArray, rvec: NDArray, tvec: NDArray) -> NDArray[np.
     n = R[:, 2]
     denom = v @ n
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = float(n @ t) / denom
-    s = np.where(np.isfinite(s) & (s > 0), s, np.nan)
+        scale = np.asarray(float(n @ t) / denom, dtype=np.float64)
+    s = np.where(np.isfinite(scale) & (scale > 0), scale, np.nan)
     p_board = (s[:, None] * v - t) @ R
     return p_board[:, :2]
 

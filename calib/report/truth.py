@@ -144,7 +144,8 @@ def read_truth(path: str | Path) -> SyntheticTruth:
         cam = d["camera"]
         camera = Camera(K=np.array(cam["K"], float), dist=np.array(cam["dist"], float),
                         image_size=tuple(cam["image_size"]))
-        pattern = tuple(int(v) for v in d["board"]["pattern_size"])
+        cols, rows = (int(v) for v in d["board"]["pattern_size"])
+        pattern = (cols, rows)
         square = float(d["board"]["square_size"])
         views = {v["file"]: {"rvec": np.array(v["rvec"], float), "tvec": np.array(v["tvec"], float),
                              "corners": np.array(v["corners"], float)} for v in d["views"]}

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calib import observations
+
 __all__ = [
     "Board",
     "board_object_points",
@@ -124,10 +126,5 @@ def board_object_points(pattern_size: tuple[int, int], square_size: float) -> ND
            [10.,  0.,  0.],
            [ 0., 10.,  0.]])
     """
-    board = Board(pattern_size, square_size)
-    cols, rows = board.pattern_size
-    i_row, i_col = np.mgrid[0:rows, 0:cols]
-    p = np.zeros((cols * rows, 3))
-    p[:, 0] = i_col.ravel() * board.square_size
-    p[:, 1] = i_row.ravel() * board.square_size
-    return p
+    board = Board(pattern_size, square_size)  # validates the pattern and the square size
+    return observations.board_object_points(board.pattern_size, board.square_size)
