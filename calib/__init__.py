@@ -10,56 +10,87 @@ The public API is flat::
     run = calib.run_calibration("photos/", calib.load_config("board.yaml"))
 
 Coordinates are (x, y) pixels; integer values are pixel centres (OpenCV's
-convention; see docs/conventions.md).  Heavy optional modules (mrcal,
-matplotlib) are imported only by the functions that need them.
+convention; see docs/conventions.md).
+
+Every name is imported on first use (PEP 562), so ``import calib`` and
+``calib --help`` do not load OpenCV, mrcal or matplotlib until something
+needs them.
 """
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from calib.compat import cornerSubPix, findChessboardCorners, last_diagnostics
-from calib.detect import DETECTOR_METHODS, Detection, detect_corners, find_coarse_corners
-from calib.errors import CalibError, CalibrationError, ConfigError, InputError
-from calib.refine import REFINE_METHODS, ArctanFit, RefineResult, fit_arctan_edge, refine_corners
+if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
+    from calib.calibrate import CalibrationResult, board_object_points, calibrate
+    from calib.compat import cornerSubPix, findChessboardCorners, last_diagnostics
+    from calib.config import Config, load_config, parse_config
+    from calib.detect import DETECTOR_METHODS, Detection, detect_corners, find_coarse_corners
+    from calib.errors import CalibError, CalibrationError, ConfigError, InputError
+    from calib.io import (
+        list_images,
+        read_cameramodel,
+        read_corners_vnl,
+        read_image,
+        read_opencv_yaml,
+        read_ros_yaml,
+        write_cameramodel,
+        write_corners_vnl,
+        write_opencv_yaml,
+        write_ros_yaml,
+    )
+    from calib.pipeline import run_calibration, run_demo, run_detection
+    from calib.refine import REFINE_METHODS, ArctanFit, RefineResult, fit_arctan_edge, refine_corners
+    from calib.report import build_report, compare_detectors
 
-# The pipeline, configuration and report pull in more (mrcal, matplotlib
-# inside their functions); they are imported on first use.
+    __version__: str
+
+# public name -> the module that defines it
 _LAZY = {
-    "run_calibration": "calib.pipeline",
-    "run_detection": "calib.pipeline",
-    "run_demo": "calib.pipeline",
-    "Config": "calib.config",
-    "load_config": "calib.config",
-    "parse_config": "calib.config",
-    "CalibrationResult": "calib.calibrate",
-    "board_object_points": "calib.calibrate",
-    "calibrate": "calib.calibrate",
-    "build_report": "calib.report",
-    "compare_detectors": "calib.report",
-    **{
-        name: "calib.io"
-        for name in (
+    **dict.fromkeys(("cornerSubPix", "findChessboardCorners", "last_diagnostics"), "calib.compat"),
+    **dict.fromkeys(("DETECTOR_METHODS", "Detection", "detect_corners", "find_coarse_corners"), "calib.detect"),
+    **dict.fromkeys(("CalibError", "CalibrationError", "ConfigError", "InputError"), "calib.errors"),
+    **dict.fromkeys(("REFINE_METHODS", "ArctanFit", "RefineResult", "fit_arctan_edge", "refine_corners"),
+                    "calib.refine"),
+    **dict.fromkeys(("run_calibration", "run_detection", "run_demo"), "calib.pipeline"),
+    **dict.fromkeys(("Config", "load_config", "parse_config"), "calib.config"),
+    **dict.fromkeys(("CalibrationResult", "board_object_points", "calibrate"), "calib.calibrate"),
+    **dict.fromkeys(("build_report", "compare_detectors"), "calib.report"),
+    **dict.fromkeys(
+        (
             "list_images", "read_image",
             "read_opencv_yaml", "write_opencv_yaml", "read_ros_yaml", "write_ros_yaml",
             "read_cameramodel", "write_cameramodel", "read_corners_vnl", "write_corners_vnl",
-        )
-    },
+        ),
+        "calib.io",
+    ),
 }
 
 
-def __getattr__(name: str):
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("calib")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0.0.0"
+
+
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
-        import importlib
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+    elif name == "__version__":
+        value = _version()
+    else:
+        raise AttributeError(f"module 'calib' has no attribute {name!r}")
+    globals()[name] = value  # later look-ups skip __getattr__
+    return value
 
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'calib' has no attribute {name!r}")
 
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
 
-try:
-    __version__ = version("calib")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0"
 
 __all__ = [
     "DETECTOR_METHODS",

@@ -51,17 +51,19 @@ def _setup_logging(verbose: int, quiet: bool) -> None:
     logger.setLevel(logging.ERROR if quiet else (logging.INFO if verbose else logging.WARNING))
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+def _print_version(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    """``--version``; importlib.metadata is read only then (it slows every start-up by ~50 ms)."""
+    if not value or ctx.resilient_parsing:
+        return
+    import calib
 
-    try:
-        return version("calib")
-    except PackageNotFoundError:  # pragma: no cover - running from a source tree
-        return "0.0.0"
+    click.echo(f"calib {calib.__version__}")
+    ctx.exit()
 
 
 @click.group(cls=_CalibGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
-@click.version_option(_version(), "--version", "-V", prog_name="calib", message="%(prog)s %(version)s")
+@click.option("--version", "-V", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
+              help="Show the version and exit.")
 @click.option("--verbose", "-v", count=True, help="Say more (per-stage timings).")
 @click.option("--quiet", "-q", is_flag=True, help="Only errors; no progress bar or warnings.")
 @click.pass_context
