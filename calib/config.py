@@ -1,6 +1,6 @@
 """Run configuration: schema, defaults and validation of ``board.yaml`` files.
 
-A configuration is a YAML mapping with four sections, all optional except
+A configuration is a YAML mapping with five sections, all optional except
 ``board``::
 
     board:        # what the camera looked at
@@ -16,7 +16,7 @@ A configuration is a YAML mapping with four sections, all optional except
     calibration:  # how the camera is solved
       backend: opencv        # opencv | mrcal
       model: pinhole         # pinhole | fisheye | LENSMODEL_OPENCV8 | LENSMODEL_SPLINED_...
-      coefficients: null     # pinhole: 4, 5, 8, 12 or 14 (default 5; 8 with mrcal)
+      coefficients: null     # pinhole: 4, 5, 8, 12 or 14 (null: see default_coefficients)
       fix: []                # OpenCV fix flags, e.g. [zero_tangent, k3]
       min_views: 3
       focal_estimate: null   # px; seed for mrcal (default from OpenCV's initCameraMatrix2D)
@@ -28,9 +28,19 @@ A configuration is a YAML mapping with four sections, all optional except
       formats: auto          # or a list of opencv-yaml, ros-yaml, cameramodel, corners-vnl, json, report
       camera_name: camera    # ROS camera_info's camera_name
 
+The defaults live in the dataclasses below and nowhere else; the two that
+depend on other keys are decided in one place each: the number of distortion
+coefficients by :func:`default_coefficients`, the ``auto`` output formats by
+the table :data:`FORMAT_SUPPORT` (which also says which explicit formats a
+model can be written in).  ``Config.to_dict()`` is the YAML form again, so
+``parse_config(config.to_dict()) == config``.
+
 Unknown keys are errors.  Every error is a :class:`calib.errors.ConfigError`
 whose message starts with ``file:line:`` (when the value came from a file)
 and names the key path, the bad value and what was expected.
+
+This module imports neither OpenCV nor the detectors (``calib --help`` stays
+fast); the detector names come from :mod:`calib.methods`.
 """
 
 from __future__ import annotations
@@ -39,12 +49,10 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping, overload
 
-import yaml
-
-from calib.detect import DETECTOR_METHODS
 from calib.errors import ConfigError
+from calib.methods import CB_FLAGS, COARSE_FINDERS, DETECTOR_METHODS
 
 __all__ = [
     "BACKENDS",
@@ -52,11 +60,16 @@ __all__ = [
     "CalibrationConfig",
     "Config",
     "DetectorConfig",
+    "FORMAT_SUPPORT",
+    "FormatRule",
     "ImagesConfig",
     "OUTPUT_FORMATS",
     "OutlierConfig",
     "OutputConfig",
     "PINHOLE_COEFFICIENTS",
+    "auto_formats",
+    "default_coefficients",
+    "format_square_size",
     "load_config",
     "parse_config",
     "parse_pattern",
@@ -66,7 +79,6 @@ __all__ = [
 BACKENDS = ("opencv", "mrcal")
 PINHOLE_COEFFICIENTS = (4, 5, 8, 12, 14)
 MRCAL_OPENCV_COEFFICIENTS = (4, 5, 8, 12)
-OUTPUT_FORMATS = ("opencv-yaml", "ros-yaml", "cameramodel", "corners-vnl", "json", "report")
 SIZE_MISMATCH = ("error", "skip")
 UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
 
@@ -84,11 +96,43 @@ PINHOLE_FIX = (
     "tauxy",
 )
 FISHEYE_FIX = ("principal_point", "k1", "k2", "k3", "k4")
-CB_FLAGS = ("adaptive_thresh", "normalize_image", "filter_quads", "fast_check", "exhaustive", "accuracy",
-            "largest", "marker")
 
 _SPLINED_RE = re.compile(r"^LENSMODEL_SPLINED_STEREOGRAPHIC_order=(\d+)_Nx=(\d+)_Ny=(\d+)_fov_x_deg=(\d+)$")
+_OPENCVN_RE = re.compile(r"^LENSMODEL_OPENCV(\d+)$")
 _SQUARE_RE = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*([a-z]+)\s*$")
+
+
+def default_coefficients(backend: str, model: str) -> int:
+    """Number of distortion coefficients when ``calibration.coefficients`` is not given.
+
+    The one place this default is decided (:class:`CalibrationConfig` and
+    :func:`parse_config` both ask here):
+
+    =============================  =====  ==========================================
+    model                          n      why
+    =============================  =====  ==========================================
+    ``pinhole``, opencv backend    5      OpenCV's default model (k1 k2 p1 p2 k3)
+    ``pinhole``, mrcal backend     8      ``LENSMODEL_OPENCV8``, mrcal's usual one
+    ``LENSMODEL_OPENCVn`` (mrcal)  n      the name says it
+    ``fisheye``                    4      OpenCV's fisheye model (k1..k4)
+    ``LENSMODEL_SPLINED_...``      0      the spline has no OpenCV coefficients
+    =============================  =====  ==========================================
+
+    Examples
+    --------
+    >>> default_coefficients("opencv", "pinhole"), default_coefficients("mrcal", "pinhole")
+    (5, 8)
+    >>> default_coefficients("mrcal", "LENSMODEL_OPENCV12")
+    12
+    """
+    m = _OPENCVN_RE.match(model)
+    if m:
+        return int(m.group(1))
+    if model == "fisheye":
+        return 4
+    if model.startswith("LENSMODEL_SPLINED"):
+        return 0
+    return 8 if backend == "mrcal" else 5
 
 
 @dataclass(frozen=True)
@@ -131,19 +175,21 @@ class DetectorConfig:
     Attributes
     ----------
     method : str
-        One of ``calib.detect.DETECTOR_METHODS``.
+        One of :data:`calib.methods.DETECTOR_METHODS`.
     coarse : {"classic", "sb"}
         The OpenCV board finder that gives the grid order.
     half_window : int or None
         Half side of the refinement window, in pixels; None = per corner.
-    flags : int or None
-        ``cv2.CALIB_CB_*`` flags for the board finder; None = OpenCV defaults.
+    flags : tuple of str or None
+        Board-finder flag names (keys of :data:`calib.methods.CB_FLAGS`, e.g.
+        ``("adaptive_thresh", "fast_check")``); None = OpenCV's defaults.
+        :func:`calib.detect.cb_flags` turns them into ``cv2.CALIB_CB_*`` flags.
     """
 
     method: str = "subpixel-edge"
     coarse: str = "classic"
     half_window: int | None = None
-    flags: int | None = None
+    flags: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -184,10 +230,13 @@ class CalibrationConfig:
     backend : {"opencv", "mrcal"}
     model : str
         ``"pinhole"`` or ``"fisheye"`` (OpenCV models), or an mrcal
-        ``LENSMODEL_...`` name.  With the mrcal backend ``"pinhole"`` with n
-        coefficients becomes ``LENSMODEL_OPENCVn``.
+        ``LENSMODEL_SPLINED_...`` name.  mrcal's ``LENSMODEL_OPENCVn`` is
+        stored as ``"pinhole"`` with n coefficients; with the mrcal backend
+        ``"pinhole"`` with n coefficients is solved as ``LENSMODEL_OPENCVn``.
     coefficients : int
-        Number of OpenCV distortion coefficients (4 for fisheye; 0 for splined).
+        Number of OpenCV distortion coefficients (4 for fisheye; 0 for
+        splined).  None when constructing means the model's default, from
+        :func:`default_coefficients`; after construction it is always an int.
     fix : tuple of str
         Parameters held fixed (OpenCV backend only).
     min_views : int
@@ -199,17 +248,36 @@ class CalibrationConfig:
     regularization : bool
         mrcal: apply its light regularisation in the final solve.
     outliers : OutlierConfig
+
+    Examples
+    --------
+    >>> CalibrationConfig().coefficients, CalibrationConfig(backend="mrcal").coefficients
+    (5, 8)
+    >>> c = CalibrationConfig(backend="mrcal", model="LENSMODEL_OPENCV12")
+    >>> c.model, c.coefficients, c.lensmodel
+    ('pinhole', 12, 'LENSMODEL_OPENCV12')
     """
 
     backend: str = "opencv"
     model: str = "pinhole"
-    coefficients: int = 5
+    coefficients: int | None = None
     fix: tuple[str, ...] = ()
     min_views: int = 3
     focal_estimate: float | None = None
     board_warp: bool = True
     regularization: bool = True
     outliers: OutlierConfig = field(default_factory=OutlierConfig)
+
+    def __post_init__(self) -> None:
+        m = _OPENCVN_RE.match(self.model) if isinstance(self.model, str) else None
+        if m:
+            implied = int(m.group(1))
+            if self.coefficients not in (None, implied):
+                raise ValueError(f"model {self.model} has {implied} coefficients; got coefficients={self.coefficients!r}")
+            object.__setattr__(self, "model", "pinhole")
+            object.__setattr__(self, "coefficients", implied)
+        elif self.coefficients is None:
+            object.__setattr__(self, "coefficients", default_coefficients(self.backend, self.model))
 
     @property
     def lensmodel(self) -> str:
@@ -222,6 +290,83 @@ class CalibrationConfig:
     def is_splined(self) -> bool:
         return self.model.startswith("LENSMODEL_SPLINED")
 
+    @property
+    def model_kind(self) -> str:
+        """``"pinholeN"`` (N coefficients), ``"fisheye"`` or ``"splined"``, as :data:`FORMAT_SUPPORT` names them."""
+        if self.is_splined:
+            return "splined"
+        if self.model == "pinhole":
+            return f"pinhole{self.coefficients}"
+        return self.model
+
+
+@dataclass(frozen=True)
+class FormatRule:
+    """What one output format holds (a row of :data:`FORMAT_SUPPORT`).
+
+    Attributes
+    ----------
+    auto : tuple of str
+        The backends whose runs write this format when ``output.formats`` is
+        ``auto`` (unless the model is one it cannot hold).
+    cannot_hold : mapping of str to str
+        Model kinds (:attr:`CalibrationConfig.model_kind`) this format cannot
+        be written for, each with the reason given to the user.
+    """
+
+    auto: tuple[str, ...]
+    cannot_hold: Mapping[str, str] = field(default_factory=dict)
+
+
+_SPLINED_AS_YAML = "a splined model cannot be written as OpenCV or ROS YAML; use cameramodel"
+
+FORMAT_SUPPORT: dict[str, FormatRule] = {
+    "opencv-yaml": FormatRule(auto=BACKENDS, cannot_hold={"splined": _SPLINED_AS_YAML}),
+    "ros-yaml": FormatRule(auto=(), cannot_hold={
+        "splined": _SPLINED_AS_YAML,
+        "pinhole12": "ROS camera_info has no 12-coefficient model (plumb_bob has 5, rational_polynomial 8)",
+        "pinhole14": "ROS camera_info has no 14-coefficient model (plumb_bob has 5, rational_polynomial 8)",
+    }),
+    "cameramodel": FormatRule(auto=("mrcal",), cannot_hold={
+        "fisheye": "mrcal's .cameramodel has no OpenCV fisheye model",
+        "pinhole14": "mrcal's .cameramodel has no 14-coefficient OpenCV model",
+    }),
+    "corners-vnl": FormatRule(auto=BACKENDS),
+    "json": FormatRule(auto=BACKENDS),
+    "report": FormatRule(auto=BACKENDS),
+}
+"""Which backend and model writes which output format: the one table behind
+``output.formats: auto`` and the check of an explicit list.
+
+============  ==================  =========================================
+format        ``auto`` writes it  cannot hold
+============  ==================  =========================================
+opencv-yaml   opencv, mrcal       splined
+ros-yaml      never (``--ros``)   splined, pinhole 12 and 14
+cameramodel   mrcal               fisheye, pinhole 14
+corners-vnl   opencv, mrcal
+json          opencv, mrcal
+report        opencv, mrcal
+============  ==================  =========================================
+"""
+
+OUTPUT_FORMATS = tuple(FORMAT_SUPPORT)
+
+
+def auto_formats(calibration: CalibrationConfig) -> tuple[str, ...]:
+    """The formats ``output.formats: auto`` means for `calibration` (from :data:`FORMAT_SUPPORT`).
+
+    Examples
+    --------
+    >>> auto_formats(CalibrationConfig())
+    ('opencv-yaml', 'corners-vnl', 'json', 'report')
+    >>> auto_formats(CalibrationConfig(backend="mrcal"))
+    ('opencv-yaml', 'cameramodel', 'corners-vnl', 'json', 'report')
+    """
+    kind = calibration.model_kind
+    return tuple(name for name, rule in FORMAT_SUPPORT.items()
+                 if calibration.backend in rule.auto and kind not in rule.cannot_hold)
+
 
 @dataclass(frozen=True)
 class OutputConfig:
@@ -230,29 +375,134 @@ class OutputConfig:
     Attributes
     ----------
     formats : tuple of str
-        Subset of :data:`OUTPUT_FORMATS`.
+        Subset of :data:`OUTPUT_FORMATS`.  None (``auto``) when constructing
+        means :func:`auto_formats` of the calibration; a :class:`Config`
+        resolves it, so ``config.output.formats`` is always a tuple.
     camera_name : str
         ``camera_name`` of the ROS camera_info file.
     """
 
-    formats: tuple[str, ...] = ("opencv-yaml", "corners-vnl", "json", "report")
+    formats: tuple[str, ...] | None = None
     camera_name: str = "camera"
 
 
 @dataclass(frozen=True)
 class Config:
-    """A validated run configuration (see the module docstring for the schema)."""
+    """A validated run configuration (see the module docstring for the schema).
+
+    `source` (the file it was read from, for messages) is not part of the
+    value: two configs that say the same are equal wherever they came from.
+
+    Examples
+    --------
+    >>> cfg = Config(board=BoardConfig((9, 6), 30.0), calibration=CalibrationConfig(backend="mrcal"))
+    >>> cfg.output.formats
+    ('opencv-yaml', 'cameramodel', 'corners-vnl', 'json', 'report')
+    >>> cfg == parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"},
+    ...                      "calibration": {"backend": "mrcal"}})
+    True
+    """
 
     board: BoardConfig
     images: ImagesConfig = field(default_factory=ImagesConfig)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
-    source: str | None = None
+    source: str | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.output.formats is None:
+            object.__setattr__(self, "output",
+                               dataclasses.replace(self.output, formats=auto_formats(self.calibration)))
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data form (for the run JSON)."""
-        return dataclasses.asdict(self)
+        """The configuration in the ``board.yaml`` form, every default written out.
+
+        Plain data (lists, not tuples) that :func:`parse_config` reads back to
+        an equal config, and that ``yaml.safe_dump`` writes as a valid config
+        file; run.json stores it.  `source` is not included.
+
+        Examples
+        --------
+        >>> cfg = parse_config({"board": {"pattern": "9x6", "square_size": "2.5cm"}})
+        >>> cfg.to_dict()["board"]
+        {'pattern': [9, 6], 'square_size': '2.5 cm'}
+        >>> parse_config(cfg.to_dict()) == cfg
+        True
+        """
+        d = _plain(dataclasses.asdict(self))
+        del d["source"]
+        d["board"] = {"pattern": list(self.board.pattern),
+                      "square_size": format_square_size(self.board.square_size, self.board.unit)}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], *, source: str | None = None) -> Config:
+        """Read back a :meth:`to_dict` form (run.json's ``config``), validated by :func:`parse_config`.
+
+        Also reads the form calib 0.1.0 wrote to run.json (``dataclasses.asdict``:
+        ``board.square_size`` a number with a separate ``board.unit``,
+        ``detector.flags`` a ``cv2.CALIB_CB_*`` int, a top-level ``source``).
+
+        Parameters
+        ----------
+        d : mapping
+            The stored config.
+        source : str, optional
+            Where it was read from, for messages (e.g. the run.json path).
+
+        Raises
+        ------
+        ConfigError
+            As :func:`parse_config`.
+        """
+        return parse_config(_from_calib_0_1(d), source=source)
+
+
+def format_square_size(size: float, unit: str) -> str:
+    """The ``board.square_size`` text of a length: the inverse of :func:`parse_square_size`.
+
+    The number is written with as many digits as it takes to read back the
+    same float.
+
+    Examples
+    --------
+    >>> format_square_size(30.0, "mm"), format_square_size(0.1, "m"), format_square_size(1e-5, "m")
+    ('30 mm', '0.1 m', '1e-05 m')
+    """
+    text = repr(float(size))
+    return f"{text.removesuffix('.0')} {unit}"
+
+
+def _plain(value):
+    """Tuples to lists, all the way down (what YAML's safe dumper and JSON write)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _from_calib_0_1(d):
+    """calib 0.1.0's run.json config (``dataclasses.asdict``) in today's form; anything else as it is."""
+    if not isinstance(d, Mapping):
+        return d
+    board = d.get("board")
+    if "source" not in d and not (isinstance(board, Mapping) and "unit" in board):
+        return d
+    d = {k: _deepcopy(v) for k, v in d.items() if k != "source"}
+    if isinstance(board, Mapping) and "unit" in board:
+        board = d["board"]
+        unit, size = board.pop("unit"), board.get("square_size")
+        if isinstance(size, (int, float)) and not isinstance(size, bool) and isinstance(unit, str):
+            board["square_size"] = format_square_size(size, unit)
+    detector = d.get("detector")
+    if isinstance(detector, dict):
+        flags = detector.get("flags")
+        known = sum(CB_FLAGS.values())
+        if isinstance(flags, int) and not isinstance(flags, bool) and flags & ~known == 0:
+            detector["flags"] = [name for name, bit in CB_FLAGS.items() if flags & bit]
+    return d
 
 
 # --------------------------------------------------------------------------- parsing helpers
@@ -288,6 +538,8 @@ class _Where:
 
 def _node_lines(node, prefix: str = "", out: dict[str, int] | None = None) -> dict[str, int]:
     """Map dotted key paths to 1-based line numbers of a composed YAML tree."""
+    import yaml
+
     out = {} if out is None else out
     if isinstance(node, yaml.MappingNode):
         for key_node, value_node in node.value:
@@ -310,6 +562,10 @@ def _bool(where: _Where, path: str, value) -> bool:
     return value
 
 
+@overload
+def _int(where: _Where, path: str, value, *, minimum: int, allow_none: Literal[False] = ...) -> int: ...
+@overload
+def _int(where: _Where, path: str, value, *, minimum: int, allow_none: Literal[True]) -> int | None: ...
 def _int(where: _Where, path: str, value, *, minimum: int, allow_none: bool = False) -> int | None:
     if value is None and allow_none:
         return None
@@ -318,6 +574,12 @@ def _int(where: _Where, path: str, value, *, minimum: int, allow_none: bool = Fa
     return value
 
 
+@overload
+def _float(where: _Where, path: str, value, *, minimum: float, allow_none: Literal[False] = ...,
+           strict: bool = True) -> float: ...
+@overload
+def _float(where: _Where, path: str, value, *, minimum: float, allow_none: Literal[True],
+           strict: bool = True) -> float | None: ...
 def _float(where: _Where, path: str, value, *, minimum: float, allow_none: bool = False,
            strict: bool = True) -> float | None:
     if value is None and allow_none:
@@ -403,22 +665,26 @@ def parse_square_size(value, *, where: _Where | None = None, path: str = "board.
     return float(m.group(1)), m.group(2)
 
 
-def _cb_flags(where: _Where, path: str, value) -> int | None:
+def _cb_flags(where: _Where, path: str, value) -> tuple[str, ...] | None:
     if value is None:
         return None
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
         raise where.error(path, f"expected a list of board-finder flag names ({', '.join(CB_FLAGS)}); got {value!r}")
-    import cv2
-
-    flags = 0
     for name in value:
         if name not in CB_FLAGS:
             raise where.error(path, f"unknown flag {name!r}; expected some of {', '.join(CB_FLAGS)}")
-        flags |= int(getattr(cv2, f"CALIB_CB_{name.upper()}"))
-    return flags
+    return tuple(dict.fromkeys(value))
+
+
+def _keys(cls) -> tuple[str, ...]:
+    """A section's keys: its dataclass's fields."""
+    return tuple(f.name for f in dataclasses.fields(cls))
 
 
 # --------------------------------------------------------------------------- sections
+#
+# Each parser reads a missing key as its dataclass's default (``d = Section()``);
+# no default is written twice.
 
 
 def _parse_board(where: _Where, raw) -> BoardConfig:
@@ -435,26 +701,29 @@ def _parse_board(where: _Where, raw) -> BoardConfig:
 
 
 def _parse_images(where: _Where, raw) -> ImagesConfig:
-    raw = _section(where, "images", raw, ("size_mismatch",))
+    raw = _section(where, "images", raw, _keys(ImagesConfig))
+    d = ImagesConfig()
     return ImagesConfig(
-        size_mismatch=_choice(where, "images.size_mismatch", raw.get("size_mismatch", "error"), SIZE_MISMATCH)
+        size_mismatch=_choice(where, "images.size_mismatch", raw.get("size_mismatch", d.size_mismatch), SIZE_MISMATCH)
     )
 
 
 def _parse_detector(where: _Where, raw) -> DetectorConfig:
-    raw = _section(where, "detector", raw, ("method", "coarse", "half_window", "flags"))
+    p = "detector"
+    raw = _section(where, p, raw, _keys(DetectorConfig))
+    d = DetectorConfig()
     return DetectorConfig(
-        method=_choice(where, "detector.method", raw.get("method", "subpixel-edge"), DETECTOR_METHODS),
-        coarse=_choice(where, "detector.coarse", raw.get("coarse", "classic"), ("classic", "sb")),
-        half_window=_int(where, "detector.half_window", raw.get("half_window"), minimum=2, allow_none=True),
-        flags=_cb_flags(where, "detector.flags", raw.get("flags")),
+        method=_choice(where, f"{p}.method", raw.get("method", d.method), DETECTOR_METHODS),
+        coarse=_choice(where, f"{p}.coarse", raw.get("coarse", d.coarse), COARSE_FINDERS),
+        half_window=_int(where, f"{p}.half_window", raw.get("half_window", d.half_window), minimum=2,
+                         allow_none=True),
+        flags=_cb_flags(where, f"{p}.flags", raw.get("flags", d.flags)),
     )
 
 
 def _parse_outliers(where: _Where, raw) -> OutlierConfig:
     p = "calibration.outliers"
-    raw = _section(where, p, raw, ("enabled", "corner_threshold", "view_threshold", "min_corner_fraction",
-                                   "max_iterations"))
+    raw = _section(where, p, raw, _keys(OutlierConfig))
     d = OutlierConfig()
     fraction = _float(where, f"{p}.min_corner_fraction", raw.get("min_corner_fraction", d.min_corner_fraction),
                       minimum=0.0, strict=False)
@@ -473,15 +742,15 @@ def _parse_outliers(where: _Where, raw) -> OutlierConfig:
 
 def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
     p = "calibration"
-    raw = _section(where, p, raw, ("backend", "model", "coefficients", "fix", "min_views", "focal_estimate",
-                                   "board_warp", "regularization", "outliers"))
-    backend = _choice(where, f"{p}.backend", raw.get("backend", "opencv"), BACKENDS)
-    model = raw.get("model", "pinhole")
-    coefficients = raw.get("coefficients")
-    fix = raw.get("fix", [])
+    raw = _section(where, p, raw, _keys(CalibrationConfig))
+    d = CalibrationConfig()
+    backend = _choice(where, f"{p}.backend", raw.get("backend", d.backend), BACKENDS)
+    model = raw.get("model", d.model)
+    coefficients = raw.get("coefficients")  # None: default_coefficients(backend, model)
+    fix = raw.get("fix", d.fix)
     if fix is None:
-        fix = []
-    if not isinstance(fix, list) or not all(isinstance(v, str) for v in fix):
+        fix = ()
+    if not isinstance(fix, (list, tuple)) or not all(isinstance(v, str) for v in fix):
         raise where.error(f"{p}.fix", f"expected a list of parameter names; got {fix!r}")
 
     if backend == "opencv":
@@ -498,8 +767,8 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
                 "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=100 (say); "
                 f"got {model!r}",
             )
-        if model.startswith("LENSMODEL_OPENCV"):
-            implied = int(model.removeprefix("LENSMODEL_OPENCV"))
+        if _OPENCVN_RE.match(model):
+            implied = default_coefficients(backend, model)
             if coefficients is not None and coefficients != implied:
                 raise where.error(f"{p}.coefficients", f"{model} has {implied} coefficients; got {coefficients!r}")
             model, coefficients = "pinhole", implied
@@ -510,24 +779,22 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
                 raise where.error(f"{p}.model", f"expected order 2 or 3, Nx and Ny >= 2 and 0 < fov_x_deg < 360; got {model!r}")
             if coefficients not in (None, 0):
                 raise where.error(f"{p}.coefficients", f"a splined model takes no coefficients; got {coefficients!r}")
-            coefficients = 0
         if fix:
-            raise where.error(f"{p}.fix", f"only the opencv backend can fix parameters; got {fix!r}")
+            raise where.error(f"{p}.fix", f"only the opencv backend can fix parameters; got {list(fix)!r}")
 
+    if coefficients is None:
+        coefficients = default_coefficients(backend, model)
     if model == "pinhole":
         allowed = PINHOLE_COEFFICIENTS if backend == "opencv" else MRCAL_OPENCV_COEFFICIENTS
-        if coefficients is None:
-            coefficients = 5 if backend == "opencv" else 8
         if isinstance(coefficients, bool) or coefficients not in allowed:
             raise where.error(
                 f"{p}.coefficients",
                 f"expected one of {', '.join(map(str, allowed))} for the {backend} pinhole model; got {coefficients!r}",
             )
-        fix_names = PINHOLE_FIX
+        fix_names: tuple[str, ...] = PINHOLE_FIX
     elif model == "fisheye":
-        if coefficients not in (None, 4):
+        if coefficients != 4:
             raise where.error(f"{p}.coefficients", f"the fisheye model has 4 coefficients; got {coefficients!r}")
-        coefficients = 4
         fix_names = FISHEYE_FIX
     else:
         fix_names = ()
@@ -536,14 +803,14 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
             raise where.error(f"{p}.fix", f"unknown parameter {name!r} for the {model} model; expected some of "
                                           f"{', '.join(fix_names)}")
 
-    d = CalibrationConfig()
     return CalibrationConfig(
         backend=backend,
         model=model,
         coefficients=int(coefficients),
         fix=tuple(fix),
         min_views=_int(where, f"{p}.min_views", raw.get("min_views", d.min_views), minimum=2),
-        focal_estimate=_float(where, f"{p}.focal_estimate", raw.get("focal_estimate"), minimum=0.0, allow_none=True),
+        focal_estimate=_float(where, f"{p}.focal_estimate", raw.get("focal_estimate", d.focal_estimate),
+                              minimum=0.0, allow_none=True),
         board_warp=_bool(where, f"{p}.board_warp", raw.get("board_warp", d.board_warp)),
         regularization=_bool(where, f"{p}.regularization", raw.get("regularization", d.regularization)),
         outliers=_parse_outliers(where, raw.get("outliers")),
@@ -552,29 +819,24 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
 
 def _parse_output(where: _Where, raw, calibration: CalibrationConfig) -> OutputConfig:
     p = "output"
-    raw = _section(where, p, raw, ("formats", "camera_name"))
+    raw = _section(where, p, raw, _keys(OutputConfig))
+    d = OutputConfig()
     formats = raw.get("formats", "auto")
     if formats == "auto":
-        formats = (["opencv-yaml"] if not calibration.is_splined else []) + (
-            ["cameramodel"] if calibration.backend == "mrcal" else []) + ["corners-vnl", "json", "report"]
-    elif not isinstance(formats, list) or not all(isinstance(v, str) and v in OUTPUT_FORMATS for v in formats):
+        formats = d.formats  # None: the Config resolves it with auto_formats(calibration)
+    elif not isinstance(formats, (list, tuple)) or not all(isinstance(v, str) and v in OUTPUT_FORMATS
+                                                           for v in formats):
         raise where.error(f"{p}.formats", f"expected auto or a list of {', '.join(OUTPUT_FORMATS)}; got {formats!r}")
     else:
-        explicit = f"{p}.formats"
-        if calibration.is_splined and ("opencv-yaml" in formats or "ros-yaml" in formats):
-            raise where.error(explicit, "a splined model cannot be written as OpenCV or ROS YAML; "
-                                        "use cameramodel")
-        if "ros-yaml" in formats and (calibration.coefficients in (12, 14)):
-            raise where.error(explicit, f"ROS camera_info has no {calibration.coefficients}-coefficient model "
-                                        "(plumb_bob has 5, rational_polynomial 8)")
-        if "cameramodel" in formats and calibration.model == "fisheye":
-            raise where.error(explicit, "mrcal's .cameramodel has no OpenCV fisheye model")
-        if "cameramodel" in formats and calibration.coefficients == 14:
-            raise where.error(explicit, "mrcal's .cameramodel has no 14-coefficient OpenCV model")
-    name = raw.get("camera_name", "camera")
+        kind = calibration.model_kind
+        for name, rule in FORMAT_SUPPORT.items():
+            if name in formats and kind in rule.cannot_hold:
+                raise where.error(f"{p}.formats", rule.cannot_hold[kind])
+        formats = tuple(dict.fromkeys(formats))
+    name = raw.get("camera_name", d.camera_name)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_./-]+", name):
         raise where.error(f"{p}.camera_name", f"expected a name of letters, digits and _ . / -; got {name!r}")
-    return OutputConfig(formats=tuple(dict.fromkeys(formats)), camera_name=name)
+    return OutputConfig(formats=formats, camera_name=name)
 
 
 # --------------------------------------------------------------------------- entry points
@@ -638,7 +900,7 @@ def parse_config(
         raw = {}
     if not isinstance(raw, Mapping):
         raise where.error("(top level)", f"expected a mapping with keys board, images, detector, calibration, output; got {raw!r}")
-    raw = _deepcopy(raw)
+    raw = dict(_deepcopy(raw))
     applied = []
     for dotted, value in (overrides or {}).items():
         if value is not None:
@@ -663,7 +925,7 @@ def parse_config(
     )
 
 
-def _deepcopy(value):
+def _deepcopy(value: Any) -> Any:
     if isinstance(value, Mapping):
         return {k: _deepcopy(v) for k, v in value.items()}
     if isinstance(value, list):
@@ -693,6 +955,8 @@ def load_config(
         ``path:line:column: invalid YAML: ...`` for broken YAML; otherwise as
         :func:`parse_config`.
     """
+    import yaml  # here, not at the top: ``calib --help`` need not load it
+
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

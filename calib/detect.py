@@ -11,6 +11,7 @@ convention, see ``docs/conventions.md``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, cast
 
@@ -19,23 +20,60 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib._image import as_gray_uint8
+from calib.methods import CB_FLAGS, DETECTOR_METHODS
 
 __all__ = [
     "DETECTOR_METHODS",
     "Detection",
+    "cb_flags",
     "check_pattern_size",
     "detect_corners",
     "find_coarse_corners",
 ]
-
-DETECTOR_METHODS = ("subpixel-edge", "paper", "opencv", "sb", "harris")
-"""Names accepted by :func:`detect_corners` (and the config's ``detector.method``)."""
 
 CoarseName = Literal["classic", "sb"]
 
 _CLASSIC_DEFAULT_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _OPENCV_SUBPIX_WINDOW = (11, 11)
 _OPENCV_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
+
+
+def cb_flags(names: Sequence[str] | None) -> int | None:
+    """The ``cv2.CALIB_CB_*`` flags named in the config's ``detector.flags``.
+
+    Parameters
+    ----------
+    names : sequence of str or None
+        Flag names from :data:`calib.methods.CB_FLAGS`, e.g.
+        ``("adaptive_thresh", "fast_check")``; None for OpenCV's defaults.
+
+    Returns
+    -------
+    int or None
+        The flags OR-ed together (0 for an empty list), or None when `names` is None.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not a board-finder flag.
+
+    Examples
+    --------
+    >>> cb_flags(["adaptive_thresh", "fast_check"]) == cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_FAST_CHECK
+    True
+    >>> cb_flags(None) is None
+    True
+    """
+    if names is None:
+        return None
+    if isinstance(names, str):
+        raise ValueError(f"flags must be a list of board-finder flag names; got {names!r}")
+    flags = 0
+    for name in names:
+        if name not in CB_FLAGS:
+            raise ValueError(f"unknown board-finder flag {name!r}; expected some of {', '.join(CB_FLAGS)}")
+        flags |= CB_FLAGS[name]
+    return flags
 
 
 def check_pattern_size(pattern_size) -> tuple[int, int]:

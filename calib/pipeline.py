@@ -137,7 +137,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     -------
     ImageRecord
     """
-    from calib.detect import detect_corners
+    from calib.detect import cb_flags, detect_corners
     from calib.io.images import read_image
 
     path = Path(path)
@@ -150,7 +150,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
         det = detect_corners(image, pattern_size, method=detector.method, coarse=detector.coarse,
-                             flags=detector.flags, half_window=detector.half_window)
+                             flags=cb_flags(detector.flags), half_window=detector.half_window)
     except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
                            image_size=size, method=detector.method, seconds=time.perf_counter() - t0)

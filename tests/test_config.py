@@ -1,12 +1,23 @@
-"""Config schema: defaults, every guard, YAML errors with line numbers, overrides."""
+"""Config schema: defaults, every guard, YAML errors with line numbers, overrides, the to_dict round trip."""
 
+import json
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from calib.config import (
+    FORMAT_SUPPORT,
+    BoardConfig,
     CalibrationConfig,
     Config,
+    OutputConfig,
+    auto_formats,
+    default_coefficients,
+    format_square_size,
     load_config,
     parse_config,
     parse_pattern,
@@ -233,8 +244,215 @@ def test_empty_file_means_missing_board(tmp_path):
         load_config(p)
 
 
-def test_to_dict_round_trips_to_plain_data():
-    d = cfg(calibration={"fix": ["k3"]}).to_dict()
-    assert d["board"]["pattern"] == (9, 6)
-    assert d["calibration"]["fix"] == ("k3",)
+# --------------------------------------------------------------------------- to_dict <-> parse_config
+
+SPLINED = "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=100"
+
+ROUND_TRIP = {
+    "defaults": {},
+    "pinhole4": {"calibration": {"coefficients": 4}},
+    "pinhole5-fix": {"calibration": {"coefficients": 5, "fix": ["zero_tangent", "k3", "aspect_ratio"]}},
+    "pinhole8": {"calibration": {"coefficients": 8, "fix": ["principal_point"]}},
+    "pinhole12-ros-not": {"calibration": {"coefficients": 12}, "output": {"formats": ["opencv-yaml", "json"]}},
+    "pinhole14": {"calibration": {"coefficients": 14, "fix": ["tauxy", "s1s2s3s4"]}},
+    "fisheye": {"calibration": {"model": "fisheye", "fix": ["principal_point", "k4"]},
+                "output": {"formats": ["opencv-yaml", "ros-yaml"]}},
+    "mrcal-default": {"calibration": {"backend": "mrcal"}},
+    "mrcal-opencv12": {"calibration": {"backend": "mrcal", "model": "LENSMODEL_OPENCV12"}},
+    "mrcal-pinhole4": {"calibration": {"backend": "mrcal", "coefficients": 4, "focal_estimate": 1234.5}},
+    "mrcal-splined": {"calibration": {"backend": "mrcal", "model": SPLINED, "board_warp": False,
+                                      "regularization": False, "min_views": 5}},
+    "detector": {"detector": {"method": "paper", "coarse": "sb", "half_window": 7,
+                              "flags": ["adaptive_thresh", "fast_check"]}},
+    "no-flags": {"detector": {"method": "harris", "flags": []}},
+    "outliers": {"calibration": {"outliers": {"enabled": False, "corner_threshold": 3.5, "view_threshold": 2.5,
+                                              "min_corner_fraction": 0.75, "max_iterations": 3}}},
+    "no-formats": {"output": {"formats": []}},
+    "ros-camera-name": {"output": {"formats": ["ros-yaml", "corners-vnl", "report"], "camera_name": "left/cam_0"}},
+    "size-mismatch": {"images": {"size_mismatch": "skip"}},
+    "board-11x8-inches": {"board": {"pattern": "11x8", "square_size": "1 in"}},
+    "board-metres": {"board": {"pattern": [7, 5], "square_size": "0.1 m"}},
+    "board-odd-size": {"board": {"pattern": [9, 6], "square_size": "30.123456789012 mm"}},
+    "board-tiny": {"board": {"pattern": [9, 6], "square_size": "1.5e-05 m"}},
+}
+
+
+@pytest.mark.parametrize("sections", ROUND_TRIP.values(), ids=ROUND_TRIP.keys())
+def test_to_dict_round_trips_through_parse_config_yaml_and_json(sections, tmp_path):
+    c = cfg(**sections)
+    d = c.to_dict()
+    assert parse_config(d) == c
+    assert parse_config(d).to_dict() == d  # and writes the same again
+    assert parse_config(json.loads(json.dumps(d))) == c  # run.json
+    p = tmp_path / "board.yaml"
+    p.write_text(yaml.safe_dump(d, sort_keys=False))  # safe_dump fails on tuples or other non-YAML data
+    assert load_config(p) == c
+    assert Config.from_dict(d) == c
+
+
+def test_to_dict_is_the_yaml_form():
+    d = cfg(detector={"flags": ["fast_check"]}, calibration={"fix": ["k3"]}).to_dict()
+    assert d["board"] == {"pattern": [9, 6], "square_size": "30 mm"}
+    assert d["detector"]["flags"] == ["fast_check"]
+    assert d["calibration"]["fix"] == ["k3"]
+    assert d["calibration"]["coefficients"] == 5  # defaults are written out
     assert d["calibration"]["outliers"]["corner_threshold"] == 4.0
+    assert d["output"]["formats"] == ["opencv-yaml", "corners-vnl", "json", "report"]
+    assert "source" not in d and set(d) == {"board", "images", "detector", "calibration", "output"}
+
+
+def test_source_is_kept_but_not_part_of_the_value(tmp_path):
+    p = write(tmp_path, "board:\n  pattern: [9, 6]\n  square_size: 30 mm\n")
+    c = load_config(p)
+    assert c.source == str(p) and cfg() == c
+    assert Config.from_dict(c.to_dict(), source="run.json").source == "run.json"
+
+
+@pytest.mark.parametrize(
+    "size, unit, text",
+    [(30.0, "mm", "30 mm"), (2.5, "cm", "2.5 cm"), (0.1, "m", "0.1 m"), (1e-5, "m", "1e-05 m"),
+     (30.123456789012, "mm", "30.123456789012 mm"), (1e16, "mm", "1e+16 mm")],
+)
+def test_format_square_size_reads_back_exactly(size, unit, text):
+    assert format_square_size(size, unit) == text
+    assert parse_square_size(text) == (size, unit)
+
+
+# calib 0.1.0 stored dataclasses.asdict(config) in run.json: this is one, as json.loads reads it
+CONFIG_0_1 = {
+    "board": {"pattern": [9, 6], "square_size": 30.0, "unit": "mm"},
+    "images": {"size_mismatch": "error"},
+    "detector": {"method": "subpixel-edge", "coarse": "classic", "half_window": None, "flags": 9},
+    "calibration": {"backend": "opencv", "model": "pinhole", "coefficients": 5, "fix": ["k3"], "min_views": 3,
+                    "focal_estimate": None, "board_warp": True, "regularization": True,
+                    "outliers": {"enabled": True, "corner_threshold": 4.0, "view_threshold": 3.0,
+                                 "min_corner_fraction": 0.5, "max_iterations": 10}},
+    "output": {"formats": ["opencv-yaml", "corners-vnl", "json", "report"], "camera_name": "camera"},
+    "source": "board.yaml",
+}
+
+
+def test_from_dict_reads_the_run_json_of_calib_0_1():
+    c = Config.from_dict(CONFIG_0_1)
+    assert c == cfg(detector={"flags": ["adaptive_thresh", "fast_check"]}, calibration={"fix": ["k3"]})
+    assert c.detector.flags == ("adaptive_thresh", "fast_check")  # 9 = 1 | 8
+    mrcal = dict(CONFIG_0_1, board={"pattern": [11, 8], "square_size": 0.025, "unit": "m"},
+                 detector=dict(CONFIG_0_1["detector"], flags=None),
+                 calibration=dict(CONFIG_0_1["calibration"], backend="mrcal", coefficients=8, fix=[]),
+                 output={"formats": ["cameramodel", "json"], "camera_name": "camera"}, source=None)
+    c = Config.from_dict(mrcal)
+    assert (c.board.pattern, c.board.square_size, c.board.unit) == ((11, 8), 0.025, "m")
+    assert c.calibration.lensmodel == "LENSMODEL_OPENCV8" and c.detector.flags is None
+
+
+def test_from_dict_validates_and_names_the_key():
+    bad = dict(CONFIG_0_1, calibration=dict(CONFIG_0_1["calibration"], backend="ceres"))
+    with pytest.raises(ConfigError, match=r"^run\.json: calibration\.backend: expected one of opencv, mrcal; "
+                                          r"got 'ceres'$"):
+        Config.from_dict(bad, source="run.json")
+    with pytest.raises(ConfigError, match=r"^run\.json: detector\.flags: expected a list of board-finder flag "
+                                          r"names .*got 4096$"):
+        Config.from_dict(dict(CONFIG_0_1, detector={"flags": 4096}), source="run.json")
+    with pytest.raises(ConfigError, match=r"^run\.json: calibration\.colour: unknown key"):
+        Config.from_dict({"board": BOARD, "calibration": {"colour": "red"}}, source="run.json")
+
+
+# --------------------------------------------------------------------------- defaults only in the dataclasses
+
+
+@pytest.mark.parametrize(
+    "calibration",
+    [{}, {"backend": "mrcal"}, {"model": "fisheye"}, {"backend": "mrcal", "model": SPLINED},
+     {"backend": "mrcal", "model": "LENSMODEL_OPENCV4"}, {"coefficients": 12}, {"backend": "mrcal", "coefficients": 5}],
+    ids=repr,
+)
+def test_dataclass_defaults_are_what_parse_config_gives(calibration):
+    parsed = cfg(calibration=calibration)
+    assert CalibrationConfig(**calibration) == parsed.calibration
+    built = Config(board=BoardConfig((9, 6), 30.0), calibration=CalibrationConfig(**calibration))
+    assert built == parsed
+    assert built.output.formats == auto_formats(parsed.calibration)
+
+
+@pytest.mark.parametrize(
+    "backend, model, n",
+    [("opencv", "pinhole", 5), ("mrcal", "pinhole", 8), ("opencv", "fisheye", 4), ("mrcal", SPLINED, 0),
+     ("mrcal", "LENSMODEL_OPENCV12", 12)],
+)
+def test_default_coefficients(backend, model, n):
+    assert default_coefficients(backend, model) == n
+    assert cfg(calibration={"backend": backend, "model": model}).calibration.coefficients == n
+
+
+def test_dataclass_rejects_a_coefficient_count_its_model_name_contradicts():
+    with pytest.raises(ValueError, match=r"model LENSMODEL_OPENCV8 has 8 coefficients; got coefficients=5"):
+        CalibrationConfig(backend="mrcal", model="LENSMODEL_OPENCV8", coefficients=5)
+
+
+def test_output_formats_auto_is_resolved_by_the_config():
+    assert OutputConfig().formats is None  # auto: depends on the calibration
+    assert cfg(output={"formats": "auto"}) == cfg()
+
+
+# --------------------------------------------------------------------------- the format table
+
+
+@pytest.mark.parametrize(
+    "calibration, expected",
+    [({}, ("opencv-yaml", "corners-vnl", "json", "report")),
+     ({"model": "fisheye"}, ("opencv-yaml", "corners-vnl", "json", "report")),
+     ({"backend": "mrcal"}, ("opencv-yaml", "cameramodel", "corners-vnl", "json", "report")),
+     ({"backend": "mrcal", "model": SPLINED}, ("cameramodel", "corners-vnl", "json", "report"))],
+    ids=repr,
+)
+def test_auto_formats(calibration, expected):
+    assert cfg(calibration=calibration).output.formats == expected
+
+
+MODELS = {"pinhole4": {"coefficients": 4}, "pinhole5": {}, "pinhole8": {"coefficients": 8},
+          "pinhole12": {"coefficients": 12}, "pinhole14": {"coefficients": 14}, "fisheye": {"model": "fisheye"},
+          "splined": {"backend": "mrcal", "model": SPLINED}}
+
+
+@pytest.mark.parametrize("kind", MODELS)
+@pytest.mark.parametrize("fmt", FORMAT_SUPPORT)
+def test_explicit_formats_follow_the_table(fmt, kind):
+    sections = {"calibration": MODELS[kind], "output": {"formats": [fmt]}}
+    assert cfg(calibration=MODELS[kind]).calibration.model_kind == kind
+    reason = FORMAT_SUPPORT[fmt].cannot_hold.get(kind)
+    if reason is None:
+        assert cfg(**sections).output.formats == (fmt,)
+    else:
+        with pytest.raises(ConfigError, match=rf"^output\.formats: {re.escape(reason)}$"):
+            cfg(**sections)
+
+
+def test_every_model_kind_in_the_table_exists():
+    kinds = {kind for rule in FORMAT_SUPPORT.values() for kind in rule.cannot_hold}
+    assert kinds <= set(MODELS)
+
+
+# --------------------------------------------------------------------------- flags, and no OpenCV
+
+
+def test_board_finder_flag_values_are_opencvs():
+    import cv2
+
+    from calib.detect import cb_flags
+    from calib.methods import CB_FLAGS
+
+    for name, value in CB_FLAGS.items():
+        assert value == getattr(cv2, f"CALIB_CB_{name.upper()}"), name
+    assert cb_flags(("adaptive_thresh", "normalize_image")) == cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    assert cb_flags(()) == 0 and cb_flags(None) is None
+    with pytest.raises(ValueError, match=r"unknown board-finder flag 'adaptive'; expected some of adaptive_thresh"):
+        cb_flags(["adaptive"])
+    with pytest.raises(ValueError, match=r"flags must be a list of board-finder flag names; got 'fast_check'"):
+        cb_flags("fast_check")
+
+
+def test_config_and_cli_do_not_import_opencv():
+    code = ("import sys, calib.config, calib.cli; "
+            "print(sorted(m for m in ('cv2', 'numpy', 'calib.detect', 'mrcal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

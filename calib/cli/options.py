@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 
 from calib.config import BACKENDS, Config, load_config, parse_config, parse_pattern, parse_square_size
-from calib.detect import DETECTOR_METHODS
 from calib.errors import ConfigError
+from calib.methods import DETECTOR_METHODS
 
 
 def default_jobs() -> int:
@@ -122,9 +122,10 @@ def build_config(
         config = parse_config(raw, overrides=overrides, override_origins=origins)
     else:
         config = load_config(config_path, overrides=overrides, override_origins=origins)
-    formats = [f for f in config.output.formats if f not in drop_formats]
+    configured = config.output.formats or ()  # a Config has resolved auto already
+    formats = [f for f in configured if f not in drop_formats]
     formats += [f for f in extra_formats if f not in formats]
-    if tuple(formats) != config.output.formats:
+    if tuple(formats) != configured:
         overrides["output.formats"] = formats
         origins["output.formats"] = formats_option or "command line"
         if config_path is None:

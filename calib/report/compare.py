@@ -81,42 +81,19 @@ def compared_methods(primary: str, *, baselines: bool = True) -> list[str]:
 
 
 def config_from_dict(d: dict[str, Any]):
-    """Rebuild a :class:`calib.config.Config` from its ``to_dict()`` form (run.json's ``config``).
+    """The run's :class:`calib.config.Config` from run.json's ``config`` (see :meth:`calib.config.Config.from_dict`).
 
-    The values were validated when the run was made, so they are taken as
-    they are; keys this version does not know are ignored.
+    Validated again by :func:`calib.config.parse_config`; run.json files of
+    calib 0.1.0 are read too.
 
     Raises
     ------
-    InputError
-        When a section is missing or malformed.
+    ConfigError
+        ``run.json: key.path: problem`` when the stored config is not valid.
     """
-    from calib import config as cfg
+    from calib.config import Config
 
-    def build(cls, raw, **nested):
-        if not isinstance(raw, dict):
-            raise InputError(f"run.json: config: expected a mapping for {cls.__name__}; got {raw!r}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        kwargs = {k: v for k, v in raw.items() if k in names and k not in nested}
-        kwargs.update(nested)
-        for key, value in kwargs.items():
-            if isinstance(value, list):
-                kwargs[key] = tuple(value)
-        return cls(**kwargs)
-
-    try:
-        cal = d["calibration"]
-        return cfg.Config(
-            board=build(cfg.BoardConfig, d["board"]),
-            images=build(cfg.ImagesConfig, d.get("images", {})),
-            detector=build(cfg.DetectorConfig, d.get("detector", {})),
-            calibration=build(cfg.CalibrationConfig, cal,
-                              outliers=build(cfg.OutlierConfig, cal.get("outliers", {}))),
-            output=build(cfg.OutputConfig, d.get("output", {})),
-            source=d.get("source"),
-        )
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise InputError(f"run.json: config: cannot be read back ({type(exc).__name__}: {exc})") from None
+    return Config.from_dict(d, source=RUN_JSON)
 
 
 def _with_method(config, method: str):
