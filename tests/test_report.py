@@ -597,3 +597,31 @@ def test_demo_writes_its_truth_for_the_report(tmp_path, monkeypatch):
     assert t["corner_rms_px"] <= 1.5 * t["crlb_rms_px"]
     # the report's projection error is the demo's own comparison with the true camera
     assert t["projection_rms_px"] == pytest.approx(demo.projection_error_px["rms"], rel=1e-6)
+
+
+def test_cli_report_reads_a_run_folder_of_calib_0_1(synthetic_run, tmp_path):
+    """calib 0.1.0 stored ``dataclasses.asdict(config)`` in run.json; calib report still rebuilds from it."""
+    from calib.config import parse_square_size
+    from calib.detect import cb_flags
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images"))
+    before = _load(run_dir / "report.json")
+    payload = _load(run_dir / "run.json")
+    config = payload["config"]
+    size, unit = parse_square_size(config["board"]["square_size"])
+    config["board"].update(square_size=size, unit=unit)
+    config["detector"]["flags"] = cb_flags(config["detector"]["flags"])
+    config["source"] = None
+    (run_dir / "run.json").write_text(json.dumps(payload))
+    result = invoke("report", run_dir, "--no-baselines", "--jobs", 1)
+    assert result.exit_code == 0, result.output
+    after = _load(run_dir / "report.json")
+    assert after["summary"]["subpixel-edge"]["holdout_rms_px"] == pytest.approx(
+        before["summary"]["subpixel-edge"]["holdout_rms_px"], rel=1e-9)
+    # a stored config this version cannot read is named, with its key
+    payload["config"]["calibration"]["backend"] = "ceres"
+    (run_dir / "run.json").write_text(json.dumps(payload))
+    result = invoke("report", run_dir, "--no-baselines", "--jobs", 1)
+    assert result.exit_code == 1
+    assert "Error: run.json: calibration.backend: expected one of opencv, mrcal; got 'ceres'" in result.output
