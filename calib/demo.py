@@ -172,7 +172,7 @@ def run_demo(
     write_truth(out_dir / "truth.json", camera, board, poses, [item[-1].name for item in items],
                 blur_sigma=blur_sigma, noise_sigma=noise_sigma)
     run = run_calibration(image_dir, config, out_dir=out_dir, jobs=jobs, progress=progress)
-    if report and "report" in config.output.formats:
+    if report and "report" in config.formats:
         t0 = time.perf_counter()
         run.report_error = build_report_or_reason(out_dir, jobs=jobs, progress=progress)
         run.timings_s["report"] = time.perf_counter() - t0

@@ -14,7 +14,7 @@ import os
 import signal
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable
+from typing import Callable, Iterator
 
 __all__ = ["default_jobs", "parallel_map"]
 
@@ -47,7 +47,7 @@ def _mp_context():
 
 
 @contextlib.contextmanager
-def _sigint_deferred():
+def _sigint_deferred() -> Iterator[None]:
     """Hold back Ctrl-C for the duration of the block and raise it on leaving.
 
     Python runs signal handlers in the main thread, so swapping the handler

@@ -103,7 +103,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     -------
     ImageRecord
     """
-    from calib.detect import detect_corners
+    from calib.detect import cb_flags, detect_corners
     from calib.io.images import read_image
 
     path = Path(path)
@@ -116,7 +116,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
         det = detect_corners(image, pattern_size, method=detector.method, coarse=cast("CoarseName", detector.coarse),
-                             flags=detector.flags, half_window=detector.half_window)
+                             flags=cb_flags(detector.flags), half_window=detector.half_window)
     except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
                            image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
@@ -433,12 +433,12 @@ def _write_corner_files(stage: Path, config: Config, records, weights, payload) 
     from calib.io.run_json import write_run_json
 
     names = {}
-    if "corners-vnl" in config.output.formats:
+    if "corners-vnl" in config.formats:
         obs = [(r.name, r.corners if r.has_board else None, weights.get(r.name)) for r in records
                if r.image_size is not None]
         write_corners_vnl(stage / OUTPUT_NAMES["corners-vnl"], obs)
         names["corners-vnl"] = OUTPUT_NAMES["corners-vnl"]
-    if "json" in config.output.formats:
+    if "json" in config.formats:
         write_run_json(stage / OUTPUT_NAMES["json"], payload)
         names["json"] = OUTPUT_NAMES["json"]
     return names
@@ -570,7 +570,7 @@ def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> N
     from calib.io.ros_yaml import write_ros_yaml
 
     config, result = run.config, run.calibration
-    formats = config.output.formats
+    formats = config.formats
     weights = weights_by_image(run.records)
     names: dict[str, str] = {}
     with _staging(out_dir) as stage:

@@ -71,7 +71,7 @@ def opencv_flags(config: CalibrationConfig) -> int:
         for name in config.fix:
             flags |= _FISHEYE_FIX_FLAGS[name]
         return int(flags)
-    flags = _MODEL_FLAGS[config.coefficients]
+    flags = _MODEL_FLAGS[config.n_coefficients]
     for name in config.fix:
         flags |= _PINHOLE_FIX_FLAGS[name]
     return int(flags)
@@ -337,7 +337,7 @@ def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDAr
         config, K, dist, rvecs_used, [st["tvecs"][i] for i in used], st["obj"], st["img"]
     )
     cov, pose_std_used = covariance["cov_intrinsics"], covariance["pose_std"]
-    n_keep = 4 if config.model == "fisheye" else config.coefficients
+    n_keep = 4 if config.model == "fisheye" else config.n_coefficients
     lens = Lens(config.model, tuple(image_size), K=K, dist=dist[:n_keep].copy())
     rvecs, tvecs = st["rvecs"].copy(), st["tvecs"].copy()
     residuals = solution.residuals_px.copy()

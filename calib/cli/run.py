@@ -59,7 +59,7 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
                           formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
     result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
                              progress=ctx.obj["progress"])
-    if "report" in config.output.formats and result.out_dir is not None:
+    if "report" in config.formats and result.out_dir is not None:
         from calib.report import build_report_or_reason
 
         t0 = time.perf_counter()
