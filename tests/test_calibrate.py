@@ -331,3 +331,21 @@ def test_mrcal_rejects_a_gross_corner(noisy):
     q[3, 17] += (4.0, -3.0)
     res = solve(q, config=CalibrationConfig(backend="mrcal", coefficients=5))
     assert res.corner_status[3, 17] == "outlier"
+
+
+def test_flat_api_calibrate_is_callable_whatever_was_imported_first(exact):
+    """``calib.calibrate(...)`` solves even when ``calib.calibrate`` is the package (a submodule was imported)."""
+    import subprocess
+    import sys
+
+    code = ("import calib.calibrate.lens, calib, numpy as np\n"
+            "from calib.observations import Board, Observations\n"
+            "q = np.load(__import__('sys').argv[1])\n"
+            "res = calib.calibrate(Observations.from_arrays(Board.chessboard((9, 6), 25.0), q, image_size=(640, 480)))\n"
+            "print(f'{res.value_of(\"fx\"):.3f}')\n")
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        path = f"{tmp}/q.npy"
+        np.save(path, exact)
+        out = subprocess.run([sys.executable, "-c", code, path], capture_output=True, text=True, check=True)
+    assert float(out.stdout) == pytest.approx(K_TRUE[0, 0], abs=1e-3)

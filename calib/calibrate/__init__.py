@@ -10,6 +10,8 @@ a :class:`CalibrationResult` in the same form for both, with the solved
 from __future__ import annotations
 
 import functools
+import sys
+import types
 
 import numpy as np
 from numpy.typing import NDArray
@@ -197,3 +199,18 @@ def calibrate(
         board_warp=fit.board_warp,
         cameramodel=fit.cameramodel,
     )
+
+
+class _CallableModule(types.ModuleType):
+    """This package, callable as :func:`calibrate`.
+
+    ``calib.calibrate`` is both the flat API's function and, once any of its
+    submodules is imported, this package (Python sets the attribute of the
+    parent package on import); calling either solves the camera.
+    """
+
+    def __call__(self, *args, **kwargs) -> CalibrationResult:
+        return calibrate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
