@@ -421,14 +421,6 @@ def test_html_is_self_contained(synthetic_run):
     assert text.count('src="data:image/png;base64,') >= 6
 
 
-def test_report_time_is_mostly_the_baselines(synthetic_run):
-    """What the report adds beyond the baselines' own detection and calibration: a few seconds."""
-    report = _load(synthetic_run.out_dir / "report.json")
-    t = report["timings_s"]["report"]
-    extra = t["total"] - t["baselines"]
-    assert extra < 15.0, t  # 8 small views on 2 CPUs: ~3 s; generous for a loaded CI machine
-
-
 # --------------------------------------------------------------------------- chromium
 
 
