@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import click
@@ -10,14 +9,7 @@ import click
 from calib.config import BACKENDS, Config, load_config, parse_config, parse_pattern, parse_square_size
 from calib.errors import ConfigError
 from calib.methods import DETECTOR_METHODS
-
-
-def default_jobs() -> int:
-    """Worker processes by default: the CPUs this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
+from calib.parallel import default_jobs
 
 
 def _pattern(ctx, param, value):
