@@ -1,0 +1,159 @@
+"""Self-check of refined corners against their grid neighbours.
+
+The board's rows and columns image as smooth curves under any lens, and the
+corners advance smoothly along them.  Each corner is predicted from the
+other corners of its row and of its column (a local polynomial in the grid
+index, the corner itself left out); a corner far from both predictions was
+refined onto the wrong spot (or its coarse corner was far off) and is
+re-located (:mod:`calib.refine.relocate`).
+
+Coordinates are (x, y) pixels; integer values are pixel centres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["GRID_TOL_PX", "GRID_TOL_SQUARE", "grid_predictions", "grid_disagreement"]
+
+_HALF_SPAN = 5
+"""Neighbours used on each side of a corner along its line (grid steps)."""
+
+_DEGREE = 4
+"""Degree of the local polynomial in the grid index (fewer with fewer neighbours);
+a quartic over 5 steps each side leaves 1/4 of the quadratic's error over 3."""
+
+GRID_TOL_PX = 0.25
+"""Floor of the disagreement tolerance, pixels."""
+
+GRID_TOL_SQUARE = 0.02
+"""Disagreement tolerance as a fraction of the local square size.  On exact
+corners of 119 random wide-angle views (k1 = -0.40, 11x8 board filling
+60-95% of a 1280x960 image, tilts to 50 degrees) the leave-one-out quartic's
+distance across a line reaches 1.1% of a square (99th percentile 1.06%,
+largest at the ends of lines, where it extrapolates), so this keeps a
+margin of ~1.8x.  It catches gross errors (a fit on the wrong spot, a coarse
+corner pixels away), not hundredths of a pixel."""
+
+
+def _line_predictions(points: NDArray, valid: NDArray) -> NDArray[np.float64]:
+    """Leave-one-out prediction of every corner of L lines of M corners.
+
+    Parameters
+    ----------
+    points : (L, M, 2) ndarray
+        (x, y) pixels; rows that are not `valid` may hold anything finite.
+    valid : (L, M) bool ndarray
+
+    Returns
+    -------
+    prediction : (L, M, 2) float64 ndarray
+        The local polynomial (in the index) through the valid corners within
+        `_HALF_SPAN` steps, the corner itself excluded, evaluated at the
+        corner; NaN where fewer than 2 such corners exist.
+    tangent : (L, M, 2) float64 ndarray
+        Unit tangent of that polynomial at the corner.
+    """
+    n_lines, m, _ = points.shape
+    idx = np.arange(m, dtype=np.float64)
+    offset = idx[None, :] - idx[:, None]  # (M target, M source)
+    near = (np.abs(offset) <= _HALF_SPAN) & (offset != 0)
+    weight = near[None] & valid[:, None, :]  # (L, M, M)
+    count = weight.sum(axis=2)
+    degree = np.clip(count - 1, 0, _DEGREE)  # (L, M)
+    powers = np.arange(_DEGREE + 1)
+    vander = offset[..., None] ** powers  # (M, M, D+1)
+    used = powers[None, None, :] <= degree[..., None]  # (L, M, D+1)
+    a = vander[None] * weight[..., None] * used[:, :, None, :]  # (L, M, M, D+1)
+    b = np.where(weight[..., None], points[:, None, :, :], 0.0)  # (L, M, M, 2)
+    coef = np.matmul(np.linalg.pinv(a), b)  # (L, M, D+1, 2); row 0 is the value at offset 0
+    pred = np.where((count >= 2)[..., None], coef[:, :, 0, :], np.nan)
+    tangent = coef[:, :, 1, :]
+    tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-12)
+    return pred, np.where((count >= 2)[..., None], tangent, np.nan)
+
+
+def grid_predictions(
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each corner predicted from its row and from its column.
+
+    Parameters
+    ----------
+    corners : (N, 2) ndarray
+        (x, y) pixels in OpenCV's grid order (row-major, ``pattern_size[0]``
+        corners per row).
+    pattern_size : (cols, rows)
+    valid : (N,) bool ndarray
+        Corners to predict from.
+
+    Returns
+    -------
+    prediction : (N, 2 lines, 2) float64 ndarray
+        (x, y) pixels from the row [:, 0] and from the column [:, 1]; NaN
+        where the line has too few valid neighbours.
+    tangent : (N, 2 lines, 2) float64 ndarray
+        Unit tangent of the row and of the column curve at the corner.
+    """
+    cols, rows = pattern_size
+    grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
+    ok = np.asarray(valid, dtype=bool).reshape(rows, cols) & np.isfinite(grid).all(axis=2)
+    grid = np.where(ok[..., None], grid, 0.0)
+    row_p, row_t = _line_predictions(grid, ok)
+    col_p, col_t = (a.transpose(1, 0, 2) for a in _line_predictions(grid.transpose(1, 0, 2), ok.T))
+    prediction = np.stack([row_p.reshape(-1, 2), col_p.reshape(-1, 2)], axis=1)
+    tangent = np.stack([row_t.reshape(-1, 2), col_t.reshape(-1, 2)], axis=1)
+    return prediction, tangent
+
+
+def grid_disagreement(
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray, square_px: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """How far each corner is off its grid row and column.
+
+    Parameters
+    ----------
+    corners : (N, 2) ndarray
+        (x, y) pixels in OpenCV's grid order.
+    pattern_size : (cols, rows)
+    valid : (N,) bool ndarray
+        Corners trusted as neighbours (e.g. the fits that passed their checks).
+    square_px : (N,) ndarray
+        Local square size, pixels (sets the tolerance).
+
+    Returns
+    -------
+    distance : (N,) float64 ndarray
+        Larger of the distances across the row curve and across the column
+        curve through the neighbours (the along-line position is left out:
+        perspective changes the spacing far more than the lines' shape),
+        pixels; NaN where neither curve exists.
+    predicted : (N, 2) float64 ndarray
+        Where the two curves cross (the mean of the two predictions where
+        only one exists or they are near parallel), (x, y) pixels: where
+        the corner should be.
+    disagrees : (N,) bool ndarray
+        ``distance`` above ``max(GRID_TOL_PX, GRID_TOL_SQUARE * square_px)``
+        (False where there is no prediction).
+    """
+    corners = np.asarray(corners, dtype=np.float64)
+    prediction, tangent = grid_predictions(corners, pattern_size, valid)
+    normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # (N, 2, 2)
+    across = np.abs(np.einsum("nli,nli->nl", corners[:, None, :] - prediction, normal))
+    have = np.isfinite(across)
+    distance = np.where(have.any(axis=1), np.max(np.where(have, across, -np.inf), axis=1), np.nan)
+    # Crossing of the row's and the column's tangent lines: normal_l . q = normal_l . prediction_l
+    rhs = np.einsum("nli,nli->nl", normal, prediction)
+    det = normal[:, 0, 0] * normal[:, 1, 1] - normal[:, 0, 1] * normal[:, 1, 0]
+    good = np.isfinite(det) & (np.abs(det) > 0.2) & np.isfinite(rhs).all(axis=1)
+    safe = np.where(good, det, 1.0)
+    rhs = np.nan_to_num(rhs)
+    cross = np.stack([(normal[:, 1, 1] * rhs[:, 0] - normal[:, 0, 1] * rhs[:, 1]) / safe,
+                      (normal[:, 0, 0] * rhs[:, 1] - normal[:, 1, 0] * rhs[:, 0]) / safe], axis=1)
+    n_pred = np.isfinite(prediction).all(axis=2).sum(axis=1)
+    mean = np.nansum(prediction, axis=1) / np.maximum(n_pred, 1)[:, None]
+    predicted = np.where(good[:, None], cross, np.where((n_pred > 0)[:, None], mean, np.nan))
+    tol = np.maximum(GRID_TOL_PX, GRID_TOL_SQUARE * np.asarray(square_px, dtype=np.float64))
+    disagrees = np.isfinite(distance) & (distance > tol)
+    return distance, predicted, disagrees
