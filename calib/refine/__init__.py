@@ -22,7 +22,9 @@ from calib._image import as_gray_float
 from calib.refine.arctan import ArctanFit, fit_arctan_edge, fit_arctan_profiles
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeOptions, EdgeResult, refine_by_edges
+from calib.refine.grid_check import grid_disagreement
 from calib.refine.junction import JunctionFit, fit_junctions
+from calib.refine.relocate import corner_subpix_by_square, local_square_size
 
 __all__ = [
     "REFINE_METHODS",
@@ -75,7 +77,17 @@ class RefineResult:
     edges : EdgeResult
         The edge stage: sub-pixel edge points and fitted lines.
     junction : JunctionFit or None
-        The junction-model fit (``subpixel-edge`` only).
+        The junction-model fit (``subpixel-edge`` only).  For re-located
+        corners, `edges` and `junction` describe the first attempt.
+    grid_distance : (N,) float64 ndarray or None
+        Distance of each refined corner across its grid row and column
+        curves through the neighbours, pixels
+        (:func:`calib.refine.grid_check.grid_disagreement`); None without a
+        whole board.
+    relocated : (N,) bool ndarray or None
+        Corners that failed or disagreed with their grid neighbours at first
+        and were re-located and fitted again (:mod:`calib.refine.relocate`);
+        None without a whole board.
     """
 
     corners: NDArray[np.float64]
@@ -88,6 +100,8 @@ class RefineResult:
     method: str
     edges: EdgeResult
     junction: JunctionFit | None = None
+    grid_distance: NDArray[np.float64] | None = None
+    relocated: NDArray[np.bool_] | None = None
 
     def edge_points(self, i_corner: int) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
         """Sub-pixel edge points of one corner and the edge (0 or 1) of each.
@@ -366,6 +380,20 @@ def refine_corners(
         raise ValueError(f"method must be one of {', '.join(REFINE_METHODS)}; got {method!r}")
     gray = as_gray_float(image)
     corners = _check_corners(corners)
+    result = _refine_once(gray, corners, method, half_window, pattern_size)
+    if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:
+        relocated = np.zeros(len(corners), dtype=bool)
+        for _ in range(_RELOCATE_ROUNDS):
+            result, redo = _relocate_and_refit(gray, corners, result, pattern_size, half_window)
+            relocated |= redo
+            if not redo.any():
+                break
+        result.relocated = relocated
+    return result
+
+
+def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResult:
+    """One refinement of all corners from their coarse positions (see :func:`refine_corners`)."""
     n = len(corners)
     radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
     status = np.full(n, "ok", dtype=object)
@@ -409,3 +437,61 @@ def refine_corners(
     refined[outside] = np.nan
     sigma = np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1]))
     return RefineResult(refined, sigma, cov, status, edges.form, residual, radius, method, edges, junction)
+
+
+_RELOCATE_ROUNDS = 3
+"""Rounds of self-check and re-location at most (each round refines the
+board again when some corner is doubtful; a round with none stops)."""
+
+
+def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_window):
+    """Self-check every corner against its grid neighbours and re-locate the doubtful ones.
+
+    A corner is doubtful when its fit failed its checks or it disagrees with
+    the row and column curves through the trusted neighbours
+    (:func:`calib.refine.grid_check.grid_disagreement`; the check runs twice,
+    the second time without the first round's disagreeing corners as
+    neighbours).  Each doubtful corner starts again from where its grid
+    predicts it (its coarse position where there is no prediction), is
+    brought near the true corner by ``cv2.cornerSubPix`` with a window of
+    0.4 square (:func:`calib.refine.relocate.corner_subpix_by_square`), and
+    the whole board is refined once more from there; the doubtful corners
+    take the new fit, the others keep theirs.  A re-located corner that
+    still fails, or still disagrees, is NaN with a status saying why.
+
+    Returns the merged result and the (N,) bool of the corners re-located.
+    """
+    outside = result.status == "corner outside the image"
+    ok = result.status == "ok"
+    positions = np.where(ok[:, None], result.corners, corners)
+    square = local_square_size(positions, pattern_size)
+    _, _, disagrees = grid_disagreement(positions, pattern_size, ok, square)
+    trusted = ok & ~disagrees
+    distance, predicted, disagrees = grid_disagreement(positions, pattern_size, trusted, square)
+    redo = (~ok | disagrees) & ~outside
+    if not redo.any():
+        result.grid_distance = distance
+        return result, redo
+    start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
+    searched, _ = corner_subpix_by_square(gray.astype(np.float32), start[redo], square[redo])
+    coarse = corners.copy()
+    coarse[redo] = searched
+    second = _refine_once(gray, coarse, result.method, half_window, pattern_size)
+    merged = RefineResult(
+        result.corners.copy(), result.sigma_px.copy(), result.covariance.copy(), result.status.copy(),
+        result.form.copy(), result.residual_rms.copy(), result.radius.copy(), result.method, result.edges,
+        result.junction,
+    )
+    for name in ("corners", "sigma_px", "covariance", "status", "form", "residual_rms", "radius"):
+        getattr(merged, name)[redo] = getattr(second, name)[redo]
+    ok = merged.status == "ok"
+    distance, _, disagrees = grid_disagreement(np.where(ok[:, None], merged.corners, corners), pattern_size,
+                                               ok & ~(redo & disagrees), square)
+    still = ok & disagrees & redo
+    merged.status[still] = [f"disagrees with its grid neighbours after re-location ({d:.2f} px across a line,"
+                            " or slipped along one)" for d in distance[still]]
+    merged.corners[still] = np.nan
+    merged.covariance[still] = np.nan
+    merged.sigma_px[still] = np.nan
+    merged.grid_distance = distance
+    return merged, redo

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GRID_TOL_PX", "GRID_TOL_SQUARE", "grid_predictions", "grid_disagreement"]
+__all__ = ["GRID_ALONG_TOL_SQUARE", "GRID_TOL_PX", "GRID_TOL_SQUARE", "grid_predictions", "grid_disagreement"]
 
 _HALF_SPAN = 5
 """Neighbours used on each side of a corner along its line (grid steps)."""
@@ -35,6 +35,12 @@ distance across a line reaches 1.1% of a square (99th percentile 1.06%,
 largest at the ends of lines, where it extrapolates), so this keeps a
 margin of ~1.8x.  It catches gross errors (a fit on the wrong spot, a coarse
 corner pixels away), not hundredths of a pixel."""
+
+
+GRID_ALONG_TOL_SQUARE = 0.2
+"""Tolerance along a line, as a fraction of the local square size: the
+spacing changes with perspective, so the along-line prediction is looser
+(on the same exact wide-angle corners it reaches 3.8% of a square)."""
 
 
 def _line_predictions(points: NDArray, valid: NDArray) -> NDArray[np.float64]:
@@ -134,13 +140,17 @@ def grid_disagreement(
         only one exists or they are near parallel), (x, y) pixels: where
         the corner should be.
     disagrees : (N,) bool ndarray
-        ``distance`` above ``max(GRID_TOL_PX, GRID_TOL_SQUARE * square_px)``
-        (False where there is no prediction).
+        ``distance`` above ``max(GRID_TOL_PX, GRID_TOL_SQUARE * square_px)``,
+        or the corner more than ``GRID_ALONG_TOL_SQUARE * square_px`` along
+        a line from its prediction (a corner that slipped towards a
+        neighbour); False where there is no prediction.
     """
     corners = np.asarray(corners, dtype=np.float64)
     prediction, tangent = grid_predictions(corners, pattern_size, valid)
     normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # (N, 2, 2)
-    across = np.abs(np.einsum("nli,nli->nl", corners[:, None, :] - prediction, normal))
+    off = corners[:, None, :] - prediction
+    across = np.abs(np.einsum("nli,nli->nl", off, normal))
+    along = np.abs(np.einsum("nli,nli->nl", off, tangent))
     have = np.isfinite(across)
     distance = np.where(have.any(axis=1), np.max(np.where(have, across, -np.inf), axis=1), np.nan)
     # Crossing of the row's and the column's tangent lines: normal_l . q = normal_l . prediction_l
@@ -154,6 +164,8 @@ def grid_disagreement(
     n_pred = np.isfinite(prediction).all(axis=2).sum(axis=1)
     mean = np.nansum(prediction, axis=1) / np.maximum(n_pred, 1)[:, None]
     predicted = np.where(good[:, None], cross, np.where((n_pred > 0)[:, None], mean, np.nan))
-    tol = np.maximum(GRID_TOL_PX, GRID_TOL_SQUARE * np.asarray(square_px, dtype=np.float64))
-    disagrees = np.isfinite(distance) & (distance > tol)
+    square_px = np.asarray(square_px, dtype=np.float64)
+    tol = np.maximum(GRID_TOL_PX, GRID_TOL_SQUARE * square_px)
+    slipped = (np.where(have, along, 0.0) > GRID_ALONG_TOL_SQUARE * square_px[:, None]).any(axis=1)
+    disagrees = (np.isfinite(distance) & (distance > tol)) | slipped
     return distance, predicted, disagrees

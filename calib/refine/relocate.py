@@ -1,0 +1,100 @@
+"""Coarse-to-fine re-location of corners that the fine fit cannot trust.
+
+OpenCV's coarse corner can be several pixels from the true corner (on a
+wide-angle lens, at the border of the image), more than the junction fit's
+basin.  A corner whose fit failed, or which disagrees with its grid
+neighbours (:mod:`calib.refine.grid_check`), is re-located before it is fitted
+again: it starts from where its row and column predict it (or its coarse
+position), and ``cv2.cornerSubPix`` with a window of a good part of the local
+square size (which converges from far away, but only to a few hundredths of
+a pixel) brings it near the true corner for the fine fit.
+
+Coordinates are (x, y) pixels; integer values are pixel centres.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SEARCH_FRACTION", "local_square_size", "search_half_window", "corner_subpix_by_square"]
+
+SEARCH_FRACTION = 0.4
+"""Half side of the re-location window, as a fraction of the local square
+size: the window reaches well beyond any coarse error of a few pixels but
+holds no other corner (the nearest is one square away)."""
+
+_MIN_HALF = 2
+_MAX_HALF = 40
+"""Bounds of the re-location half-window, pixels (the upper one bounds the cost
+on very large squares)."""
+
+_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 60, 0.001)
+
+
+def local_square_size(corners: NDArray, pattern_size: tuple[int, int]) -> NDArray[np.float64]:
+    """Median distance from each corner to its grid neighbours, pixels.
+
+    Parameters
+    ----------
+    corners : (N, 2) ndarray
+        (x, y) pixels in OpenCV's grid order; a few pixels of error change
+        the result by as much, which is all the search window needs.
+    pattern_size : (cols, rows)
+
+    Returns
+    -------
+    (N,) float64 ndarray
+    """
+    cols, rows = pattern_size
+    g = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
+    steps = np.full((rows, cols, 4), np.nan)
+    if cols > 1:
+        dc = np.linalg.norm(np.diff(g, axis=1), axis=2)
+        steps[:, 1:, 0], steps[:, :-1, 1] = dc, dc
+    if rows > 1:
+        dr = np.linalg.norm(np.diff(g, axis=0), axis=2)
+        steps[1:, :, 2], steps[:-1, :, 3] = dr, dr
+    return np.nanmedian(steps, axis=2).reshape(-1)
+
+
+def search_half_window(square_px: NDArray) -> NDArray[np.intp]:
+    """Half-window of the re-location search for each corner, whole pixels."""
+    half = np.floor(SEARCH_FRACTION * np.nan_to_num(np.asarray(square_px, dtype=np.float64), nan=0.0))
+    return np.clip(half, _MIN_HALF, _MAX_HALF).astype(np.intp)
+
+
+def corner_subpix_by_square(
+    gray8: NDArray[np.uint8], start: NDArray, square_px: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """``cv2.cornerSubPix`` from `start` with a window from each square size.
+
+    Parameters
+    ----------
+    gray8 : (H, W) uint8 ndarray
+    start : (N, 2) ndarray
+        Starting points (x, y), pixels.
+    square_px : (N,) ndarray
+        Local square size at each point, pixels.
+
+    Returns
+    -------
+    corners : (N, 2) float64 ndarray
+        (x, y) pixels.
+    half_window : (N,) int ndarray
+        The half-window used at each point (OpenCV's winSize), pixels.
+
+    Notes
+    -----
+    OpenCV takes one window for all points of a call, so the points are
+    grouped by half-window (a handful of distinct sizes per board).
+    """
+    start = np.asarray(start, dtype=np.float64).reshape(-1, 2)
+    half = search_half_window(square_px)
+    out = start.copy()
+    for h in np.unique(half):
+        sel = half == h
+        pts = start[sel].astype(np.float32).reshape(-1, 1, 2)
+        out[sel] = cv2.cornerSubPix(gray8, pts, (int(h), int(h)), (-1, -1), _CRITERIA).reshape(-1, 2)
+    return out, half
