@@ -439,6 +439,11 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
     return RefineResult(refined, sigma, cov, status, edges.form, residual, radius, method, edges, junction)
 
 
+_RECENTRE_FRACTION = 0.25
+"""A fit that passed its checks but ended more than this fraction of its window
+radius from the window's centre is fitted again with the window centred on
+it (the neighbourhood should be the corner's own, symmetric about it)."""
+
 _RELOCATE_ROUNDS = 3
 """Rounds of self-check and re-location at most (each round refines the
 board again when some corner is doubtful; a round with none stops)."""
@@ -456,7 +461,9 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     brought near the true corner by ``cv2.cornerSubPix`` with a window of
     0.4 square (:func:`calib.refine.relocate.corner_subpix_by_square`), and
     the whole board is refined once more from there; the doubtful corners
-    take the new fit, the others keep theirs.  A re-located corner that
+    take the new fit, the others keep theirs.  A good fit that ended more
+    than `_RECENTRE_FRACTION` of its radius from its coarse corner is fitted
+    again with the window centred on it.  A re-located corner that
     still fails, or still disagrees, is NaN with a status saying why.
 
     Returns the merged result and the (N,) bool of the corners re-located.
@@ -468,14 +475,18 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     _, _, disagrees = grid_disagreement(positions, pattern_size, ok, square)
     trusted = ok & ~disagrees
     distance, predicted, disagrees = grid_disagreement(positions, pattern_size, trusted, square)
-    redo = (~ok | disagrees) & ~outside
+    search = (~ok | disagrees) & ~outside
+    # a good fit far from the window's centre: the window saw the corner off-centre; centre it there
+    recentre = ok & ~search & (np.linalg.norm(result.corners - corners, axis=1) > _RECENTRE_FRACTION * result.radius)
+    redo = search | recentre
     if not redo.any():
         result.grid_distance = distance
         return result, redo
     start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
-    searched, _ = corner_subpix_by_square(gray.astype(np.float32), start[redo], square[redo])
+    searched, _ = corner_subpix_by_square(gray.astype(np.float32), start[search], square[search])
     coarse = corners.copy()
-    coarse[redo] = searched
+    coarse[search] = searched
+    coarse[recentre] = result.corners[recentre]
     second = _refine_once(gray, coarse, result.method, half_window, pattern_size)
     merged = RefineResult(
         result.corners.copy(), result.sigma_px.copy(), result.covariance.copy(), result.status.copy(),

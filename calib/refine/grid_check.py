@@ -21,20 +21,24 @@ _HALF_SPAN = 5
 """Neighbours used on each side of a corner along its line (grid steps)."""
 
 _DEGREE = 4
-"""Degree of the local polynomial in the grid index (fewer with fewer neighbours);
-a quartic over 5 steps each side leaves 1/4 of the quadratic's error over 3."""
+"""Largest degree of the local polynomial in the grid index (a quartic over 5
+steps each side leaves 1/4 of a quadratic's error over 3); with few
+neighbours it is at most their number minus 2, so that one spare corner
+keeps the prediction from amplifying the corners' noise (an exact quartic
+through 5 corners extrapolates their noise 16x)."""
 
 GRID_TOL_PX = 0.25
 """Floor of the disagreement tolerance, pixels."""
 
-GRID_TOL_SQUARE = 0.02
+GRID_TOL_SQUARE = 0.05
 """Disagreement tolerance as a fraction of the local square size.  On exact
 corners of 119 random wide-angle views (k1 = -0.40, 11x8 board filling
-60-95% of a 1280x960 image, tilts to 50 degrees) the leave-one-out quartic's
-distance across a line reaches 1.1% of a square (99th percentile 1.06%,
-largest at the ends of lines, where it extrapolates), so this keeps a
-margin of ~1.8x.  It catches gross errors (a fit on the wrong spot, a coarse
-corner pixels away), not hundredths of a pixel."""
+60-95% of a 1280x960 image, tilts to 50 degrees) the leave-one-out
+polynomial's distance across a line reaches 3.6% of a square (99th
+percentile 3.5%, largest at the ends of lines, where it extrapolates with
+one degree less), so this keeps a margin of ~1.4x.  It catches gross errors
+(a coarse corner pixels away, a fit on the wrong spot, a corner slipped to
+its neighbour), not hundredths of a pixel."""
 
 
 GRID_ALONG_TOL_SQUARE = 0.2
@@ -57,7 +61,7 @@ def _line_predictions(points: NDArray, valid: NDArray) -> NDArray[np.float64]:
     prediction : (L, M, 2) float64 ndarray
         The local polynomial (in the index) through the valid corners within
         `_HALF_SPAN` steps, the corner itself excluded, evaluated at the
-        corner; NaN where fewer than 2 such corners exist.
+        corner; NaN where fewer than 3 such corners exist.
     tangent : (L, M, 2) float64 ndarray
         Unit tangent of that polynomial at the corner.
     """
@@ -67,17 +71,17 @@ def _line_predictions(points: NDArray, valid: NDArray) -> NDArray[np.float64]:
     near = (np.abs(offset) <= _HALF_SPAN) & (offset != 0)
     weight = near[None] & valid[:, None, :]  # (L, M, M)
     count = weight.sum(axis=2)
-    degree = np.clip(count - 1, 0, _DEGREE)  # (L, M)
+    degree = np.clip(count - 2, 1, _DEGREE)  # (L, M): one spare corner at least, against noise
     powers = np.arange(_DEGREE + 1)
     vander = offset[..., None] ** powers  # (M, M, D+1)
     used = powers[None, None, :] <= degree[..., None]  # (L, M, D+1)
     a = vander[None] * weight[..., None] * used[:, :, None, :]  # (L, M, M, D+1)
     b = np.where(weight[..., None], points[:, None, :, :], 0.0)  # (L, M, M, 2)
     coef = np.matmul(np.linalg.pinv(a), b)  # (L, M, D+1, 2); row 0 is the value at offset 0
-    pred = np.where((count >= 2)[..., None], coef[:, :, 0, :], np.nan)
+    pred = np.where((count >= 3)[..., None], coef[:, :, 0, :], np.nan)
     tangent = coef[:, :, 1, :]
     tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-12)
-    return pred, np.where((count >= 2)[..., None], tangent, np.nan)
+    return pred, np.where((count >= 3)[..., None], tangent, np.nan)
 
 
 def grid_predictions(
