@@ -1,24 +1,60 @@
-"""Image normalisation shared by the detector and the refiner."""
+"""Image normalisation shared by the detector and the refiner.
+
+Bad images raise :class:`ImageValueError` or :class:`ImageTypeError`, which
+name the argument, what came in and what is expected.  They are also
+``cv2.error``, so that code written for OpenCV's drop-ins, which catches
+``cv2.error``, still catches them.
+"""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["as_gray_float", "as_gray_uint8"]
+__all__ = ["ImageTypeError", "ImageValueError", "as_gray_float", "as_gray_uint8", "check_image"]
 
 
-def _check_image(image: NDArray) -> NDArray:
+class ImageValueError(ValueError, cv2.error):
+    """An image of the wrong shape or with unusable values (empty, NaN, too small)."""
+
+
+class ImageTypeError(TypeError, cv2.error):
+    """An image that is not an array of a supported pixel type."""
+
+
+def check_image(image: NDArray, *, name: str = "image") -> NDArray:
+    """Validate a photo and return it as an ndarray.
+
+    Raises
+    ------
+    ImageTypeError
+        Not an array, or a pixel type other than uint8, uint16, float32,
+        float64.
+    ImageValueError
+        Empty, not (H, W) / (H, W, 1|3|4), smaller than 8x8, or a float
+        image with NaN or infinite values.
+    """
+    if image is None or not hasattr(image, "__array__") and not isinstance(image, (list, tuple)):
+        raise ImageTypeError(f"{name} must be a numpy array (H, W) or (H, W, C); got {type(image).__name__}")
     image = np.asarray(image)
+    if image.size == 0:
+        raise ImageValueError(f"{name} is empty (shape {image.shape}); expected an (H, W) or (H, W, C) photo")
     if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
-        raise ValueError(
-            f"image must have shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4); got {image.shape}"
+        raise ImageValueError(
+            f"{name} must have shape (H, W), (H, W, 1), (H, W, 3) or (H, W, 4); got {image.shape}"
         )
     if image.dtype not in (np.uint8, np.uint16, np.float32, np.float64):
-        raise TypeError(f"image must be uint8, uint16, float32 or float64; got {image.dtype}")
+        raise ImageTypeError(f"{name} must be uint8, uint16, float32 or float64; got {image.dtype}")
     if image.shape[0] < 8 or image.shape[1] < 8:
-        raise ValueError(f"image must be at least 8x8 pixels; got {image.shape[1]}x{image.shape[0]}")
+        raise ImageValueError(f"{name} must be at least 8x8 pixels; got {image.shape[1]}x{image.shape[0]}")
+    if image.dtype.kind == "f":
+        bad = ~np.isfinite(image)
+        if bad.any():
+            raise ImageValueError(f"{name} has {int(bad.sum())} NaN or infinite values of {image.size}; "
+                                  "expected finite grey levels")
     return image
+
 
 
 def as_gray_float(image: NDArray) -> NDArray[np.float64]:
@@ -28,7 +64,7 @@ def as_gray_float(image: NDArray) -> NDArray[np.float64]:
     BT.601 luma weights that ``cv2.cvtColor(..., COLOR_BGR2GRAY)`` uses, but
     without its rounding, so 16-bit and float images keep their precision.
     """
-    image = _check_image(image)
+    image = check_image(image)
     if image.ndim == 3:
         if image.shape[2] == 1:
             image = image[..., 0]
@@ -44,7 +80,7 @@ def as_gray_uint8(image: NDArray) -> NDArray[np.uint8]:
     uint8 images are converted to grey only; uint16 images are scaled by
     1/257 (full range to full range); float images are min-max stretched.
     """
-    image = _check_image(image)
+    image = check_image(image)
     if image.dtype == np.uint8:
         if image.ndim == 2:
             return image

@@ -4,8 +4,14 @@ These keep OpenCV's camelCase names, positional signatures, return types and
 shapes, and raise the same ``cv2.error`` for bad arguments (OpenCV itself
 checks them), so that existing calibration scripts switch to calib by
 changing ``cv2.`` to ``calib.``.  The refined corners come from
-:func:`calib.refine.refine_corners`; any corner that is not a clean
-checkerboard X-junction keeps OpenCV's own ``cornerSubPix`` result.
+:func:`calib.refine.refine_corners` (which re-locates corners that fail or
+disagree with their grid neighbours).  Where it still cannot refine a
+corner, ``findChessboardCorners`` tries a checked second route
+(:mod:`calib.refine.fallback`) and, if that is not trustworthy either,
+reports the board as not found rather than return an unrefined corner;
+``cornerSubPix`` returns OpenCV's own result for that corner.  Bad images
+raise :class:`calib._image.ImageValueError` / ``ImageTypeError`` (which are
+also ``cv2.error``) with a message naming the problem.
 """
 
 from __future__ import annotations
@@ -14,16 +20,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib._image import as_gray_uint8
-from calib.detect import _CLASSIC_DEFAULT_FLAGS
+from calib._image import ImageTypeError, ImageValueError, as_gray_uint8, check_image
+from calib.detect import find_board
 from calib.refine import RefineMethod, RefineResult, infer_grid, refine_corners
+from calib.refine.fallback import fallback_by_corner_subpix
 
 __all__ = ["findChessboardCorners", "cornerSubPix", "last_diagnostics"]
 
 _OPENCV_MAJOR = int(cv2.__version__.split(".")[0])
-_FALLBACK_WINDOW = (5, 5)
-_FALLBACK_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
-
 _last: dict[str, RefineResult | None] = {"result": None}
 
 
@@ -43,14 +47,35 @@ def _opencv_shape(n: int) -> tuple[int, ...]:
     return (n, 2) if _OPENCV_MAJOR >= 5 else (n, 1, 2)
 
 
-def _merge_fallback(result: RefineResult, fallback: NDArray) -> NDArray[np.float64]:
-    """Corners of `result`, with OpenCV's refinement where it has none."""
+def _merge_opencv(result: RefineResult, opencv: NDArray) -> NDArray[np.float64]:
+    """Corners of `result`, with OpenCV's own ``cornerSubPix`` result where it has none."""
     corners = result.corners.copy()
     bad = ~np.isfinite(corners).all(axis=1)
-    corners[bad] = fallback[bad]
+    corners[bad] = opencv[bad]
     for i in np.flatnonzero(bad):
-        result.status[i] = f"fallback to cv2.cornerSubPix: {result.status[i]}"
+        result.status[i] = ("fallback to cv2.cornerSubPix (OpenCV's result for these arguments, unchecked): "
+                            f"{result.status[i]}")
     return corners
+
+
+def _check_subpix_image(image, win_size) -> NDArray:
+    """The image of :func:`cornerSubPix`, validated before OpenCV sees it."""
+    if not isinstance(image, np.ndarray):
+        raise ImageTypeError(f"image must be a numpy array; got {type(image).__name__}")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[..., 0]
+    if image.ndim != 2:
+        raise ImageValueError(f"image must be single-channel (H, W) for cornerSubPix; got shape {image.shape}")
+    check_image(image)
+    try:
+        wx, wy = (int(v) for v in win_size)
+    except (TypeError, ValueError):
+        return image  # OpenCV reports a bad winSize itself
+    need_w, need_h = 2 * wx + 5, 2 * wy + 5
+    if image.shape[1] < need_w or image.shape[0] < need_h:
+        raise ImageValueError(f"image of {image.shape[1]}x{image.shape[0]} pixels is too small for winSize "
+                              f"{tuple(win_size)}: cornerSubPix needs at least {need_w}x{need_h}")
+    return image
 
 
 def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
@@ -88,10 +113,33 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     Returns
     -------
     retval : bool
-        Whether the board was found.
+        Whether the board was found and every corner refined.
     corners : float32 ndarray
         (N, 2) with OpenCV 5 ((N, 1, 2) with OpenCV 4), (x, y) pixels in
-        OpenCV's corner order; on failure, what OpenCV returns.
+        OpenCV's corner order; on failure, what OpenCV's search returned.
+
+    Raises
+    ------
+    calib._image.ImageValueError, calib._image.ImageTypeError
+        For an empty, too small (< 8x8), NaN-holding or unsupported image
+        (both are ``cv2.error`` too, and ValueError / TypeError).
+    cv2.error
+        For a bad `patternSize`, from OpenCV.
+
+    Notes
+    -----
+    Every returned corner was refined: by calib's refiner (after
+    re-location where the first fit failed or disagreed with the grid), or,
+    where that fails, by ``cv2.cornerSubPix`` with a window of 0.4 square
+    that passed its checks (stable, agreeing with the grid; the status in
+    :func:`last_diagnostics` says ``"fallback to cv2.cornerSubPix ..."``).
+    If some corner has no trustworthy refinement, the call returns
+    ``(False, corners of OpenCV's search)``, as when no board is found, and
+    :func:`last_diagnostics` marks that corner ``"unrefined: ..."``: a
+    calibration loses one view rather than take a corner that may be pixels
+    off.  Images larger than ``calib.detect.COARSE_MAX_SIDE`` are searched
+    on a downscaled copy (:func:`calib.detect.find_board`), which bounds
+    OpenCV's search time.
 
     Examples
     --------
@@ -99,28 +147,24 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     >>> found, corners = calib.findChessboardCorners(gray, (9, 6))  # doctest: +SKIP
     """
     gray8 = as_gray_uint8(image)  # the image itself when it is already 8-bit grey
-    if coarse == "classic":
-        found, coarse_corners = cv2.findChessboardCorners(
-            gray8, patternSize, None, _CLASSIC_DEFAULT_FLAGS if flags is None else flags
-        )
-    elif coarse == "sb":
-        found, coarse_corners = cv2.findChessboardCornersSB(gray8, patternSize, None, 0 if flags is None else flags)
-    else:
+    if coarse not in ("classic", "sb"):
         raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+    found, coarse_corners = find_board(gray8, patternSize, coarse=coarse, flags=flags)
     if not found:
         _last["result"] = None
         return found, coarse_corners
     c0 = coarse_corners.reshape(-1, 2).astype(np.float64)
     cols, rows = patternSize
     result = refine_corners(image, c0, method=method, pattern_size=(int(cols), int(rows)))
-    if not np.isfinite(result.corners).all():
-        fallback = cv2.cornerSubPix(
-            gray8, coarse_corners.reshape(-1, 1, 2).copy(), _FALLBACK_WINDOW, (-1, -1), _FALLBACK_CRITERIA
-        ).reshape(-1, 2)
-        refined = _merge_fallback(result, fallback)
-    else:
-        refined = result.corners
+    refined = result.corners
     _last["result"] = result
+    if not np.isfinite(refined).all():
+        fb = fallback_by_corner_subpix(gray8, c0, refined, result.status, (int(cols), int(rows)))
+        result.status = fb.status
+        if fb.unrefined.any():
+            return False, coarse_corners
+        refined = fb.corners
+        result.corners = refined
     return True, refined.astype(np.float32).reshape(_opencv_shape(len(refined)))
 
 
@@ -168,10 +212,21 @@ def cornerSubPix(  # noqa: N802 - OpenCV's name is the contract
     curvature, as in :func:`findChessboardCorners`; otherwise the radius is
     half the distance to the nearest other corner, with no curvature.
     `winSize` caps the radius either way.
-    Points that are not checkerboard X-junctions keep OpenCV's result and
-    their status in :func:`last_diagnostics` says so.
+    Points that calib cannot refine (not checkerboard X-junctions) keep
+    OpenCV's result for the same arguments, and their status in
+    :func:`last_diagnostics` says so: the call is never worse than the
+    ``cv2.cornerSubPix`` call it replaces.
+
+    Raises
+    ------
+    calib._image.ImageValueError, calib._image.ImageTypeError
+        For an empty, NaN-holding, multi-channel or unsupported image, or one
+        too small for `winSize` (both are ``cv2.error`` too).
+    cv2.error
+        For other bad arguments, from OpenCV.
     """
-    cv_image = image.astype(np.float32) if isinstance(image, np.ndarray) and image.dtype == np.uint16 else image
+    image = _check_subpix_image(image, winSize)
+    cv_image = image.astype(np.float32) if image.dtype in (np.uint16, np.float64) else image
     # OpenCV validates every argument and raises cv2.error exactly as it would.
     fallback = cv2.cornerSubPix(cv_image, corners.copy() if isinstance(corners, np.ndarray) else corners,
                                 winSize, zeroZone, criteria)
@@ -180,7 +235,7 @@ def cornerSubPix(  # noqa: N802 - OpenCV's name is the contract
     # Corners from findChessboardCorners are a whole board in grid order:
     # then the grid gives each corner's square size and lines' curvature.
     result = refine_corners(image, c0, method=method, half_window=half, pattern_size=infer_grid(c0))
-    refined = _merge_fallback(result, fallback.reshape(-1, 2).astype(np.float64))
+    refined = _merge_opencv(result, fallback.reshape(-1, 2).astype(np.float64))
     _last["result"] = result
     out = refined.astype(np.float32).reshape(fallback.shape)
     if isinstance(corners, np.ndarray) and corners.dtype == np.float32 and corners.size == out.size:

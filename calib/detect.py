@@ -18,13 +18,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib._image import as_gray_uint8
+from calib._image import as_gray_uint8, check_image
 
 __all__ = [
     "DETECTOR_METHODS",
     "Detection",
     "check_pattern_size",
     "detect_corners",
+    "find_board",
     "find_coarse_corners",
 ]
 
@@ -60,6 +61,70 @@ def check_pattern_size(pattern_size) -> tuple[int, int]:
     return cols, rows
 
 
+COARSE_MAX_SIDE = 1600
+"""Longest image side, pixels, on which OpenCV's board search runs directly.
+
+A larger image is searched on a copy downscaled by the smallest integer
+factor that brings it within this size, with ``CALIB_CB_FAST_CHECK`` added,
+and the corners found there are brought back to full resolution by
+``cv2.cornerSubPix`` (window 0.4 square) before the fine refinement.  This
+bounds the time OpenCV's classic search takes on large images whatever
+their content (opencv#23558: more than 120 s on a 24-MP noise image; see
+``benchmarks/dropin.py``).  A board too small to be found at the reduced
+size is not found."""
+
+
+def _search(gray8: NDArray[np.uint8], pattern_size, coarse: str, flags: int | None, *, fast: bool):
+    """One OpenCV board search on an 8-bit grey image; (found, corners as OpenCV returns them)."""
+    if coarse == "classic":
+        f = _CLASSIC_DEFAULT_FLAGS if flags is None else flags
+        return cv2.findChessboardCorners(gray8, pattern_size, None, f | (cv2.CALIB_CB_FAST_CHECK if fast else 0))
+    if coarse == "sb":
+        return cv2.findChessboardCornersSB(gray8, pattern_size, None, 0 if flags is None else flags)
+    raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+
+
+def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic", flags: int | None = None):
+    """OpenCV's board search, on a downscaled copy when the image is large.
+
+    Parameters
+    ----------
+    gray8 : (H, W) uint8 ndarray
+    pattern_size : (cols, rows)
+        Passed to OpenCV as given (OpenCV raises ``cv2.error`` for a bad one).
+    coarse : {"classic", "sb"}
+        ``cv2.findChessboardCorners`` or ``cv2.findChessboardCornersSB``.
+    flags : int, optional
+        OpenCV's ``CALIB_CB_*`` flags; OpenCV's defaults if None.
+
+    Returns
+    -------
+    found : bool
+    corners : float32 ndarray or None
+        What OpenCV returns, (x, y) pixels of the full image.
+
+    Notes
+    -----
+    Images of at most `COARSE_MAX_SIDE` pixels on the longer side are
+    searched exactly as OpenCV does; see `COARSE_MAX_SIDE` for larger ones.
+    """
+    h, w = gray8.shape[:2]
+    factor = -(-max(h, w) // COARSE_MAX_SIDE)
+    if factor <= 1:
+        return _search(gray8, pattern_size, coarse, flags, fast=False)
+    small = cv2.resize(gray8, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+    found, corners = _search(small, pattern_size, coarse, flags, fast=True)
+    if not found or corners is None:
+        return found, corners
+    from calib.refine.relocate import corner_subpix_by_square, local_square_size
+
+    shape = corners.shape
+    full = factor * (corners.reshape(-1, 2).astype(np.float64) + 0.5) - 0.5  # pixel centres map to centres
+    cols, rows = (int(v) for v in pattern_size)
+    full, _ = corner_subpix_by_square(gray8, full, local_square_size(full, (cols, rows)))
+    return True, full.astype(np.float32).reshape(shape)
+
+
 def find_coarse_corners(
     image: NDArray,
     pattern_size: tuple[int, int],
@@ -85,17 +150,14 @@ def find_coarse_corners(
     corners : (N, 2) float64 ndarray or None
         (x, y) pixel coordinates in OpenCV's corner order, N = cols * rows;
         None when the board is not found.
+
+    Notes
+    -----
+    Large images are searched on a downscaled copy (:func:`find_board`).
     """
     pattern_size = check_pattern_size(pattern_size)
     gray = as_gray_uint8(image)
-    if coarse == "classic":
-        found, corners = cv2.findChessboardCorners(
-            gray, pattern_size, flags=_CLASSIC_DEFAULT_FLAGS if flags is None else flags
-        )
-    elif coarse == "sb":
-        found, corners = cv2.findChessboardCornersSB(gray, pattern_size, flags=0 if flags is None else flags)
-    else:
-        raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+    found, corners = find_board(gray, pattern_size, coarse=coarse, flags=flags)
     if not found or corners is None:
         return None
     return corners.reshape(-1, 2).astype(np.float64)

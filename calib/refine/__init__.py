@@ -22,7 +22,7 @@ from calib._image import as_gray_float
 from calib.refine.arctan import ArctanFit, fit_arctan_edge, fit_arctan_profiles
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeOptions, EdgeResult, refine_by_edges
-from calib.refine.grid_check import grid_disagreement
+from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
 from calib.refine.junction import JunctionFit, fit_junctions
 from calib.refine.relocate import corner_subpix_by_square, local_square_size
 
@@ -461,10 +461,13 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     brought near the true corner by ``cv2.cornerSubPix`` with a window of
     0.4 square (:func:`calib.refine.relocate.corner_subpix_by_square`), and
     the whole board is refined once more from there; the doubtful corners
-    take the new fit, the others keep theirs.  A good fit that ended more
+    take the new fit, the others keep theirs.  A re-located corner whose
+    fit still fails is NaN; one that still disagrees by more than
+    `GRID_REJECT_SQUARE` (a looser tolerance: real boards are not ideal
+    grids) is NaN too.  A good fit that ended more
     than `_RECENTRE_FRACTION` of its radius from its coarse corner is fitted
-    again with the window centred on it.  A re-located corner that
-    still fails, or still disagrees, is NaN with a status saying why.
+    again with the window centred on it.
+    The status of a NaN corner says why.
 
     Returns the merged result and the (N,) bool of the corners re-located.
     """
@@ -497,7 +500,7 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
         getattr(merged, name)[redo] = getattr(second, name)[redo]
     ok = merged.status == "ok"
     distance, _, disagrees = grid_disagreement(np.where(ok[:, None], merged.corners, corners), pattern_size,
-                                               ok & ~(redo & disagrees), square)
+                                               ok & ~(redo & disagrees), square, tol_square=GRID_REJECT_SQUARE)
     still = ok & disagrees & redo
     merged.status[still] = [f"disagrees with its grid neighbours after re-location ({d:.2f} px across a line,"
                             " or slipped along one)" for d in distance[still]]

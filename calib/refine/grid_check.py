@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GRID_ALONG_TOL_SQUARE", "GRID_TOL_PX", "GRID_TOL_SQUARE", "grid_predictions", "grid_disagreement"]
+__all__ = ["GRID_ALONG_TOL_SQUARE", "GRID_REJECT_SQUARE", "GRID_TOL_PX", "GRID_TOL_SQUARE", "grid_predictions", "grid_disagreement"]
 
 _HALF_SPAN = 5
 """Neighbours used on each side of a corner along its line (grid steps)."""
@@ -40,6 +40,13 @@ one degree less), so this keeps a margin of ~1.4x.  It catches gross errors
 (a coarse corner pixels away, a fit on the wrong spot, a corner slipped to
 its neighbour), not hundredths of a pixel."""
 
+
+GRID_REJECT_SQUARE = 0.15
+"""Tolerance across a line, as a fraction of the square size, beyond which a
+corner is rejected rather than re-located.  Real boards are not the ideal
+grid: on udacity calibration11.jpg (a tilted board with visibly uneven
+printed squares, ~21 px) well-fitted corners sit up to 13% of a square off
+the leave-one-out curve."""
 
 GRID_ALONG_TOL_SQUARE = 0.2
 """Tolerance along a line, as a fraction of the local square size: the
@@ -118,7 +125,8 @@ def grid_predictions(
 
 
 def grid_disagreement(
-    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray, square_px: NDArray
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray, square_px: NDArray,
+    *, tol_square: float = GRID_TOL_SQUARE,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """How far each corner is off its grid row and column.
 
@@ -131,6 +139,10 @@ def grid_disagreement(
         Corners trusted as neighbours (e.g. the fits that passed their checks).
     square_px : (N,) ndarray
         Local square size, pixels (sets the tolerance).
+    tol_square : float, keyword-only
+        Tolerance across a line as a fraction of the square size:
+        `GRID_TOL_SQUARE` (default) to decide what to re-locate,
+        `GRID_REJECT_SQUARE` to decide what to reject.
 
     Returns
     -------
@@ -144,7 +156,7 @@ def grid_disagreement(
         only one exists or they are near parallel), (x, y) pixels: where
         the corner should be.
     disagrees : (N,) bool ndarray
-        ``distance`` above ``max(GRID_TOL_PX, GRID_TOL_SQUARE * square_px)``,
+        ``distance`` above ``max(GRID_TOL_PX, tol_square * square_px)``,
         or the corner more than ``GRID_ALONG_TOL_SQUARE * square_px`` along
         a line from its prediction (a corner that slipped towards a
         neighbour); False where there is no prediction.
@@ -169,7 +181,7 @@ def grid_disagreement(
     mean = np.nansum(prediction, axis=1) / np.maximum(n_pred, 1)[:, None]
     predicted = np.where(good[:, None], cross, np.where((n_pred > 0)[:, None], mean, np.nan))
     square_px = np.asarray(square_px, dtype=np.float64)
-    tol = np.maximum(GRID_TOL_PX, GRID_TOL_SQUARE * square_px)
+    tol = np.maximum(GRID_TOL_PX, tol_square * square_px)
     slipped = (np.where(have, along, 0.0) > GRID_ALONG_TOL_SQUARE * square_px[:, None]).any(axis=1)
     disagrees = (np.isfinite(distance) & (distance > tol)) | slipped
     return distance, predicted, disagrees
