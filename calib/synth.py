@@ -1480,10 +1480,14 @@ SCENARIO_NAMES: tuple[str, ...] = (
     "lowcontrast",
     "small",
     "5mp",
+    "wide",
 )
 """Names accepted by :func:`make_scenario`."""
 
 _SQUARE_MM = 25.0
+
+WIDE_ANGLE_DIST = (-0.40, 0.15, 3e-4, -2e-4, -0.02)
+"""OpenCV distortion of the wide-angle scenes (k1, k2, p1, p2, k3): strong barrel."""
 
 
 def _scenario_camera(image_size, hfov_deg, dist=(), offset=(3.7, -2.6)) -> Camera:
@@ -1514,6 +1518,8 @@ _SCENARIOS: dict[str, dict] = {
                   tilt=20.0, axis=10.0, roll=7.0, shift=(-60.0, 40.0), render={}),
     "5mp": dict(size=(2592, 1944), hfov=60.0, dist=(-0.12, 0.05, 2e-4, -1e-4), square_px=160.0,
                 tilt=25.0, axis=135.0, roll=-4.0, shift=(30.0, -20.0), render={}),
+    "wide": dict(size=(1280, 960), hfov=85.0, dist=WIDE_ANGLE_DIST, square_px=None, fill=0.90,
+                 tilt=20.0, axis=60.0, roll=3.0, shift=(0.0, 0.0), render={}, pattern=(11, 8)),
 }
 
 
@@ -1546,8 +1552,13 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
             squares ~12 px, off-centre.
         ``"5mp"``
             2592x1944, squares ~160 px, tilt 25 deg, k1 = -0.12, k2 = 0.05.
+        ``"wide"``
+            1280x960, hfov 85 deg, :data:`WIDE_ANGLE_DIST` (k1 = -0.40,
+            k2 = 0.15, k3 = -0.02), an (11, 8) board spanning ~90% of the
+            width, tilt 20 deg: the outer columns are close to the border,
+            where the lines bend most.
 
-        All use a (9, 6) board of 25 mm squares with a one-square margin,
+        All but ``"wide"`` use a (9, 6) board of 25 mm squares with a one-square margin,
         ``fx / fy = 1.01`` and a principal point (+3.7, -2.6) px from the
         image centre; the whole board and margin are in the image and
         ``cv2.findChessboardCorners`` finds every one of them.
@@ -1563,7 +1574,7 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
         raise ValueError(f"name must be one of {', '.join(SCENARIO_NAMES)}; got {name!r}")
     spec = _SCENARIOS[name]
     camera = _scenario_camera(spec["size"], spec["hfov"], spec["dist"])
-    board = Board((9, 6), _SQUARE_MM, margin=1.0)
+    board = Board(spec.get("pattern", (9, 6)), _SQUARE_MM, margin=1.0)
     if spec["square_px"] is not None:
         distance = _distance_for_square(camera, board, spec["square_px"])
     else:  # board (squares + margin) spanning a fraction of the image width, pinhole estimate
