@@ -1609,6 +1609,7 @@ def render_calibration_set(
     blur_sigma: float = 1.0,
     noise_sigma: float = 2.0,
     max_tilt_deg: float = 50.0,
+    fill_range: tuple[float, float] = (0.35, 0.65),
     **render_kwargs,
 ) -> list[SyntheticImage]:
     """Render views of a board with a realistic spread of poses, for calibration.
@@ -1629,6 +1630,9 @@ def render_calibration_set(
         As :func:`render_board`.
     max_tilt_deg : float
         Largest tilt; tilts are drawn uniformly in ``[0, max_tilt_deg]``.
+    fill_range : (float, float)
+        Range of the board's width (squares and margin) as a fraction of
+        the image width; ``(0.6, 0.95)`` puts the board near the border.
     **render_kwargs
         Passed on to :func:`render_board` (``black``, ``white``,
         ``illumination``, ``bit_depth``, ...).
@@ -1642,7 +1646,7 @@ def render_calibration_set(
     -----
     View i aims the board centre at one of nine anchors (centre, the four
     corners, the four mid-sides of the image, in a shuffled cycle), at a
-    distance where the board spans 35-65% of the image width, with a random
+    distance where the board spans `fill_range` (35-65%) of the image width, with a random
     tilt axis and roll (+-20 deg); tilts are relative to the line of sight
     (see :func:`pose_looking_at`).  A pose is accepted when the whole board
     and margin are inside the image with a clearance of ``4 blur + 3``
@@ -1668,7 +1672,7 @@ def render_calibration_set(
     for i_view in range(int(n_views)):
         anchor = anchors[order[i_view]]
         for attempt in range(_MAX_ATTEMPTS):
-            fill = rng.uniform(0.35, 0.65)
+            fill = rng.uniform(*fill_range)
             distance = camera.K[0, 0] * width_board / (fill * w)
             tilt = rng.uniform(0.0, max_tilt_deg)
             axis = rng.uniform(0.0, 180.0)

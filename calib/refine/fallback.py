@@ -4,8 +4,8 @@ Where the junction fit fails even after re-location, the drop-ins need a
 corner by another route: ``cv2.cornerSubPix`` with a window from the local
 square size, started where the grid predicts the corner
 (:func:`calib.refine.relocate.corner_subpix_by_square`).  Its result is only
-used when it checks out: it is stable (a second run from it moves it by
-less than `STABLE_PX`) and agrees with the refined grid neighbours
+used when it checks out: its window holds a corner (`MIN_STRUCTURE`), it is
+stable (a second run from it moves it by less than `STABLE_PX`) and agrees with the refined grid neighbours
 (:func:`calib.refine.grid_check.grid_disagreement` with the rejection
 tolerance `GRID_REJECT_SQUARE`).  Otherwise the corner is
 reported as unrefined and the caller decides (see
@@ -24,10 +24,29 @@ from numpy.typing import NDArray
 from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
 from calib.refine.relocate import corner_subpix_by_square, local_square_size
 
-__all__ = ["STABLE_PX", "Fallback", "fallback_by_corner_subpix"]
+__all__ = ["MIN_STRUCTURE", "STABLE_PX", "Fallback", "fallback_by_corner_subpix"]
 
 STABLE_PX = 0.05
 """Largest move of a second ``cornerSubPix`` run from the fallback corner, pixels."""
+
+MIN_STRUCTURE = 0.1
+"""Smallest corner strength of a fallback corner's window (smaller eigenvalue of
+the gradient structure tensor) as a fraction of the median over the board's
+refined corners: ``cornerSubPix`` leaves a point on a flat or occluded patch
+where it started, which is no refinement."""
+
+
+def _corner_strength(gray: NDArray, points: NDArray, half: NDArray) -> NDArray[np.float64]:
+    """Smaller eigenvalue of the mean gradient structure tensor in each window."""
+    g = np.asarray(gray, dtype=np.float64)
+    gy, gx = np.gradient(g)
+    h, w = g.shape
+    out = np.zeros(len(points))
+    for k, ((x, y), r) in enumerate(zip(np.rint(points).astype(int), np.asarray(half, dtype=int))):
+        ys, xs = slice(max(y - r, 0), min(y + r + 1, h)), slice(max(x - r, 0), min(x + r + 1, w))
+        a, b, c = (gx[ys, xs] ** 2).mean(), (gx[ys, xs] * gy[ys, xs]).mean(), (gy[ys, xs] ** 2).mean()
+        out[k] = 0.5 * (a + c) - np.sqrt(0.25 * (a - c) ** 2 + b * b) if np.isfinite(a) else 0.0
+    return out
 
 
 @dataclass
@@ -88,18 +107,23 @@ def fallback_by_corner_subpix(
     first, half = corner_subpix_by_square(gray, start[failed], square[failed])
     again, _ = corner_subpix_by_square(gray, first, square[failed])
     stable = np.linalg.norm(again - first, axis=1) <= STABLE_PX
+    strength = _corner_strength(gray, np.vstack([first, positions[ok]]),
+                                np.concatenate([half, np.full(int(ok.sum()), int(np.median(half)))]))
+    reference = np.median(strength[len(first):]) if ok.any() else 0.0
+    structured = strength[: len(first)] >= MIN_STRUCTURE * reference
     trial = positions.copy()
     trial[failed] = first
     distance, _, disagrees = grid_disagreement(trial, pattern_size, ok, square, tol_square=GRID_REJECT_SQUARE)
     agrees = ~disagrees[failed] & np.isfinite(distance[failed])
-    usable = stable & agrees
+    usable = stable & agrees & structured
     idx = np.flatnonzero(failed)
     for k, i in enumerate(idx):
         if usable[k]:
             corners[i] = first[k]
             status[i] = f"fallback to cv2.cornerSubPix (half-window {int(half[k])} px): {status[i]}"
         else:
-            why = "cv2.cornerSubPix not stable" if not stable[k] else "cv2.cornerSubPix disagrees with the grid"
+            why = ("no corner structure in the window" if not structured[k] else
+                   "cv2.cornerSubPix not stable" if not stable[k] else "cv2.cornerSubPix disagrees with the grid")
             status[i] = f"unrefined: {why}; {status[i]}"
     unrefined = np.zeros(len(corners), dtype=bool)
     unrefined[idx[~usable]] = True
