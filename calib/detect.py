@@ -74,7 +74,7 @@ their content (opencv#23558: more than 120 s on a 24-MP noise image; see
 size is not found."""
 
 
-def _search(gray8: NDArray[np.uint8], pattern_size, coarse: str, flags: int | None, *, fast: bool):
+def _search(gray8: NDArray, pattern_size, coarse: str, flags: int | None, *, fast: bool):
     """One OpenCV board search on an 8-bit grey image; (found, corners as OpenCV returns them)."""
     if coarse == "classic":
         f = _CLASSIC_DEFAULT_FLAGS if flags is None else flags

@@ -121,28 +121,38 @@ def test_corner_subpix_falls_back_for_non_junctions(frontal):
 
 
 def test_real_photos_found_with_opencv_order(data_dir):
-    """Every board OpenCV finds in the shared photo sets, calib finds, in the same order."""
+    """Every board OpenCV finds in the shared photo sets, calib finds, in the same order.
+
+    Except a board with a corner that no refinement places trustworthily:
+    calib then reports it as not found (udacity calibration2.jpg, whose
+    bottom corners' cornerSubPix results lie 3-10 px off the grid).
+    """
     sets = {"opencv-bouguet-stereo-640x480": (9, 6), "udacity-carnd-camera_cal-1280x720": (9, 6),
             "southeastleo-stereo-752x480": (11, 8)}
-    n_checked = 0
+    n_checked = n_rejected = 0
     for name, pattern in sets.items():
         for path in sorted((data_dir / name).rglob("*.jpg")):
             gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             ok_cv, ref = cv2.findChessboardCorners(gray, pattern)
             found, corners = calib.findChessboardCorners(gray, pattern)
+            diag = calib.last_diagnostics()
+            if ok_cv and not found:
+                assert any(s.startswith("unrefined: ") for s in diag.status), path.name
+                n_rejected += 1
+                continue
             assert found == ok_cv, path.name
             if ok_cv:
                 n_checked += 1
                 # Same order: each corner within a third of a square of OpenCV's
-                # coarse corner of that index.  Coarse corners can be several
-                # pixels off (calibration15.jpg: 7 px, where calib and the eye
-                # agree and cornerSubPix stays put); another order moves
-                # corners by at least a whole square.
-                diag = calib.last_diagnostics()
+                # coarse corner of that index; another order moves corners by
+                # at least a whole square.  Re-located corners are exempt: a
+                # coarse corner can be far off (calibration15.jpg: 19 px, where
+                # calib and the eye agree and cornerSubPix stays put).
                 square = 2.0 * np.median(diag.radius)
-                assert np.abs(corners - ref).max() < square / 3, path.name
+                kept = ~diag.relocated
+                assert np.abs(corners - ref)[kept].max() < square / 3, path.name
                 assert list(diag.status).count("ok") >= len(ref) - 3, path.name
-    assert n_checked >= 80
+    assert n_checked >= 80 and n_rejected <= 1
 
 
 def test_diagnostics_expose_edge_points_and_lines(frontal):

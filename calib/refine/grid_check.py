@@ -54,7 +54,7 @@ spacing changes with perspective, so the along-line prediction is looser
 (on the same exact wide-angle corners it reaches 3.8% of a square)."""
 
 
-def _line_predictions(points: NDArray, valid: NDArray) -> NDArray[np.float64]:
+def _line_predictions(points: NDArray, valid: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Leave-one-out prediction of every corner of L lines of M corners.
 
     Parameters
