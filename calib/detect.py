@@ -131,6 +131,7 @@ def find_coarse_corners(
     *,
     coarse: CoarseName = "classic",
     flags: int | None = None,
+    time_limit: float | None = None,
 ) -> NDArray[np.float64] | None:
     """Find the board with OpenCV and return its inner corners in grid order.
 
@@ -144,6 +145,10 @@ def find_coarse_corners(
         ``cv2.findChessboardCorners`` or ``cv2.findChessboardCornersSB``.
     flags : int, optional
         ``cv2.CALIB_CB_*`` flags passed through; OpenCV's defaults if None.
+    time_limit : float, optional
+        Wall-clock limit of OpenCV's board search, seconds; it then runs in
+        a forked child process (:func:`calib.timelimit.call_with_time_limit`)
+        and raises :class:`calib.timelimit.TimeLimitExceeded` when it passes.
 
     Returns
     -------
@@ -157,7 +162,13 @@ def find_coarse_corners(
     """
     pattern_size = check_pattern_size(pattern_size)
     gray = as_gray_uint8(image)
-    found, corners = find_board(gray, pattern_size, coarse=coarse, flags=flags)
+    if time_limit is None:
+        found, corners = find_board(gray, pattern_size, coarse=coarse, flags=flags)
+    else:
+        from calib.timelimit import call_with_time_limit
+
+        found, corners = call_with_time_limit(find_board, gray, pattern_size, seconds=time_limit, coarse=coarse,
+                                              flags=flags)
     if not found or corners is None:
         return None
     return corners.reshape(-1, 2).astype(np.float64)
@@ -205,6 +216,7 @@ def detect_corners(
     coarse: CoarseName = "classic",
     flags: int | None = None,
     half_window: int | None = None,
+    time_limit: float | None = None,
 ) -> Detection:
     """Detect the board and refine its corners with one of calib's methods.
 
@@ -227,12 +239,21 @@ def detect_corners(
     half_window : int, optional
         Half side of the refinement window in pixels; by default chosen per
         corner from the grid spacing.
+    time_limit : float, optional
+        Wall-clock limit of OpenCV's board search (see
+        :func:`find_coarse_corners`), seconds; the refinement's own time is
+        bounded by the number of corners.
 
     Returns
     -------
     Detection
         Never raises for an image without a board: ``found`` is False and
         ``reason`` says why.
+
+    Raises
+    ------
+    calib.timelimit.TimeLimitExceeded
+        When `time_limit` is set and the board search takes longer.
     """
     if method not in DETECTOR_METHODS:
         raise ValueError(f"method must be one of {', '.join(DETECTOR_METHODS)}; got {method!r}")
@@ -249,7 +270,7 @@ def detect_corners(
         corners = sb.reshape(-1, 2).astype(np.float64)
         return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
 
-    coarse_corners = find_coarse_corners(image, pattern_size, coarse=coarse, flags=flags)
+    coarse_corners = find_coarse_corners(image, pattern_size, coarse=coarse, flags=flags, time_limit=time_limit)
     if coarse_corners is None:
         name = "findChessboardCorners" if coarse == "classic" else "findChessboardCornersSB"
         return Detection(False, None, None, None, method, reason=f"board not found ({name})")

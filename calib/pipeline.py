@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from calib.config import Config, DetectorConfig, parse_config
 from calib.errors import CalibrationError, ConfigError, InputError
-from calib.timelimit import IMAGE_TIME_LIMIT_S, TimeLimitExceeded, call_with_time_limit
+from calib.timelimit import IMAGE_TIME_LIMIT_S, TimeLimitExceeded
 
 __all__ = [
     "DemoResult",
@@ -150,9 +150,8 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
                            method=detector.method, seconds=time.perf_counter() - t0)
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
-        det = call_with_time_limit(detect_corners, image, pattern_size, seconds=IMAGE_TIME_LIMIT_S,
-                                   method=detector.method, coarse=detector.coarse, flags=detector.flags,
-                                   half_window=detector.half_window)
+        det = detect_corners(image, pattern_size, method=detector.method, coarse=detector.coarse,
+                             flags=detector.flags, half_window=detector.half_window, time_limit=IMAGE_TIME_LIMIT_S)
     except TimeLimitExceeded as exc:
         return ImageRecord(path, STATUS_ERROR, reason=f"detection stopped: {exc} (the time limit per image)",
                            image_size=size, method=detector.method, seconds=time.perf_counter() - t0)

@@ -3,7 +3,8 @@
 OpenCV's board search cannot be interrupted from Python, and on some images
 it runs for minutes (opencv#23558).  :func:`call_with_time_limit` runs the
 call in a child process (``fork``, so the image is shared, not copied) and
-stops the child when the limit passes.  Used by the pipeline per image.
+stops the child when the limit passes.  The pipeline uses it for the board
+search of each image (:func:`calib.detect.find_coarse_corners`).
 """
 
 from __future__ import annotations
@@ -16,10 +17,11 @@ from typing import Any
 __all__ = ["IMAGE_TIME_LIMIT_S", "TimeLimitExceeded", "call_with_time_limit"]
 
 IMAGE_TIME_LIMIT_S = 30.0
-"""Wall-clock limit of the detection of one image in the pipeline, seconds.
-Three times the target for a 24-MP image (10 s), which the board search on a
-downscaled copy meets (:data:`calib.detect.COARSE_MAX_SIDE`); an image that
-still takes longer is recorded as an error and the run goes on."""
+"""Wall-clock limit of OpenCV's board search on one image in the pipeline,
+seconds (the only unbounded step: the refinement's time grows with the number
+of corners only).  Three times the target for a 24-MP image (10 s), which
+the search on a downscaled copy meets (:data:`calib.detect.COARSE_MAX_SIDE`);
+an image that still takes longer is recorded as an error and the run goes on."""
 
 
 class TimeLimitExceeded(Exception):

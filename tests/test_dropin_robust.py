@@ -182,3 +182,17 @@ def test_float_image_of_the_board_is_found():
     found, corners = calib.findChessboardCorners(s.image.astype(np.float32) / 255.0, s.pattern_size)
     assert found
     assert np.abs(corners.reshape(-1, 2) - s.corners).max() < 0.05
+
+
+def test_pipeline_stops_a_board_search_at_its_time_limit(tmp_path, monkeypatch):
+    import calib.pipeline
+    from calib.config import DetectorConfig
+
+    path = tmp_path / "noise.png"
+    cv2.imwrite(str(path), np.random.default_rng(0).integers(0, 256, (1000, 1500), dtype=np.uint8))
+    monkeypatch.setattr(calib.pipeline, "IMAGE_TIME_LIMIT_S", 0.5)
+    t0 = time.perf_counter()
+    record = calib.pipeline.detect_image(path, (9, 6), DetectorConfig())
+    assert record.status == calib.pipeline.STATUS_ERROR
+    assert "time limit" in record.reason
+    assert time.perf_counter() - t0 < 15.0  # OpenCV alone takes ~20 s on this image
