@@ -383,8 +383,9 @@ def refine_corners(
     result = _refine_once(gray, corners, method, half_window, pattern_size)
     if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:
         relocated = np.zeros(len(corners), dtype=bool)
+        centres = corners
         for _ in range(_RELOCATE_ROUNDS):
-            result, redo = _relocate_and_refit(gray, corners, result, pattern_size, half_window)
+            result, redo, centres = _relocate_and_refit(gray, centres, result, pattern_size, half_window)
             relocated |= redo
             if not redo.any():
                 break
@@ -469,7 +470,18 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     again with the window centred on it.
     The status of a NaN corner says why.
 
-    Returns the merged result and the (N,) bool of the corners re-located.
+    Parameters
+    ----------
+    gray : (H, W) float64 ndarray
+    corners : (N, 2) ndarray
+        The window centres of the fits in `result` (the coarse corners, or
+        the previous round's re-located ones), (x, y) pixels.
+    result : RefineResult
+    pattern_size, half_window
+        As :func:`refine_corners`.
+
+    Returns the merged result, the (N,) bool of the corners re-located and
+    the (N, 2) window centres of the merged result's fits.
     """
     outside = result.status == "corner outside the image"
     ok = result.status == "ok"
@@ -484,7 +496,7 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     redo = search | recentre
     if not redo.any():
         result.grid_distance = distance
-        return result, redo
+        return result, redo, corners
     start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
     searched, _ = corner_subpix_by_square(gray.astype(np.float32), start[search], square[search])
     coarse = corners.copy()
@@ -508,4 +520,4 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     merged.covariance[still] = np.nan
     merged.sigma_px[still] = np.nan
     merged.grid_distance = distance
-    return merged, redo
+    return merged, redo, coarse
