@@ -110,7 +110,8 @@ def test_grid_check_flags_a_corner_off_its_lines():
     corners[22] += (0.0, 6.0)  # squares ~85 px: the tolerance is 5% of a square, 4.3 px
     square = local_square_size(corners, s.pattern_size)
     distance, predicted, disagrees = grid_disagreement(corners, s.pattern_size, np.ones(len(corners), bool), square)
-    assert disagrees[22] and disagrees.sum() <= 3  # the corner, perhaps a neighbour
+    # the corner, and perhaps its 4 grid neighbours (their predictions lean on it)
+    assert disagrees[22] and disagrees.sum() <= 5
     assert np.linalg.norm(predicted[22] - s.corners[22]) < 0.5
     clean = grid_disagreement(s.corners, s.pattern_size, np.ones(len(corners), bool), square)[2]
     assert not clean.any()
@@ -163,7 +164,7 @@ def test_detect_corners_rejects_bad_images(case):
 def test_corner_subpix_rejects_bad_images(case):
     image, error, _ = BAD_IMAGES[case]
     pts = np.array([[[20.0, 20.0]]], np.float32)
-    match = {"1x1": "too small for winSize", "empty": "too small for winSize|empty",
+    match = {"1x1": "at least 8x8 pixels; got 1x1", "empty": "too small for winSize|empty",
              "nan": "NaN or infinite", "none": "numpy array"}[case]
     with pytest.raises(error, match=match):
         calib.cornerSubPix(image, pts, (5, 5), (-1, -1), CRITERIA)
@@ -196,3 +197,9 @@ def test_pipeline_stops_a_board_search_at_its_time_limit(tmp_path, monkeypatch):
     assert record.status == calib.pipeline.STATUS_ERROR
     assert "time limit" in record.reason
     assert time.perf_counter() - t0 < 15.0  # OpenCV alone takes ~20 s on this image
+
+
+def test_corner_subpix_names_a_window_too_large_for_the_image():
+    with pytest.raises(ValueError, match=r"image of 10x10 pixels is too small for winSize \(5, 5\).*15x15"):
+        calib.cornerSubPix(np.zeros((10, 10), np.uint8), np.array([[[5.0, 5.0]]], np.float32), (5, 5), (-1, -1),
+                           CRITERIA)
