@@ -43,7 +43,7 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from calib.demo import run_demo
     from calib.observations import Board, Observation, Observations, board_object_points
     from calib.pipeline import run_calibration, run_detection
-    from calib.refine import REFINE_METHODS, ArctanFit, RefineResult, fit_arctan_edge, refine_corners
+    from calib.refine import REFINE_METHODS, ArctanFit, CornerStatus, RefineResult, fit_arctan_edge, refine_corners
     from calib.report import build_report, compare_detectors
 
     __version__: str
@@ -53,8 +53,8 @@ _LAZY = {
     **dict.fromkeys(("cornerSubPix", "findChessboardCorners", "last_diagnostics"), "calib.compat"),
     **dict.fromkeys(("DETECTOR_METHODS", "Detection", "detect_corners", "find_coarse_corners"), "calib.detect"),
     **dict.fromkeys(("CalibError", "CalibrationError", "ConfigError", "InputError"), "calib.errors"),
-    **dict.fromkeys(("REFINE_METHODS", "ArctanFit", "RefineResult", "fit_arctan_edge", "refine_corners"),
-                    "calib.refine"),
+    **dict.fromkeys(("REFINE_METHODS", "ArctanFit", "CornerStatus", "RefineResult", "fit_arctan_edge",
+                     "refine_corners"), "calib.refine"),
     **dict.fromkeys(("run_calibration", "run_detection"), "calib.pipeline"),
     "run_demo": "calib.demo",
     **dict.fromkeys(("Config", "load_config", "parse_config"), "calib.config"),
@@ -111,6 +111,7 @@ __all__ = [
     "compare_detectors",
     "Config",
     "ConfigError",
+    "CornerStatus",
     "cornerSubPix",
     "detect_corners",
     "Detection",

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from calib._image import ImageTypeError, ImageValueError, as_gray_uint8, check_image
 from calib.detect import find_board
-from calib.refine import RefineMethod, RefineResult, infer_grid, refine_corners
+from calib.refine import CornerStatus, RefineMethod, RefineResult, infer_grid, refine_corners
 from calib.refine.fallback import fallback_by_corner_subpix
 
 __all__ = ["findChessboardCorners", "cornerSubPix", "last_diagnostics"]
@@ -53,8 +53,9 @@ def _merge_opencv(result: RefineResult, opencv: NDArray) -> NDArray[np.float64]:
     bad = ~np.isfinite(corners).all(axis=1)
     corners[bad] = opencv[bad]
     for i in np.flatnonzero(bad):
-        result.status[i] = ("fallback to cv2.cornerSubPix (OpenCV's result for these arguments, unchecked): "
-                            f"{result.status[i]}")
+        before = f"{result.status[i]}: {result.reason[i]}" if result.reason[i] else str(result.status[i])
+        result.status[i] = CornerStatus.OPENCV
+        result.reason[i] = f"cv2.cornerSubPix for these arguments (unchecked), after {before}"
     return corners
 
 
@@ -132,10 +133,10 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     re-location where the first fit failed or disagreed with the grid), or,
     where that fails, by ``cv2.cornerSubPix`` with a window of 0.4 square
     that passed its checks (stable, agreeing with the grid; the status in
-    :func:`last_diagnostics` says ``"fallback to cv2.cornerSubPix ..."``).
+    :func:`last_diagnostics` says ``fallback``, its reason the window).
     If some corner has no trustworthy refinement, the call returns
     ``(False, corners of OpenCV's search)``, as when no board is found, and
-    :func:`last_diagnostics` marks that corner ``"unrefined: ..."``: a
+    :func:`last_diagnostics` marks that corner ``unrefined``, with the reason: a
     calibration loses one view rather than take a corner that may be pixels
     off.  Images larger than ``calib.detect.COARSE_MAX_SIDE`` are searched
     on a downscaled copy (:func:`calib.detect.find_board`), which bounds
@@ -159,8 +160,8 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     refined = result.corners
     _last["result"] = result
     if not np.isfinite(refined).all():
-        fb = fallback_by_corner_subpix(gray8, c0, refined, result.status, (int(cols), int(rows)))
-        result.status = fb.status
+        fb = fallback_by_corner_subpix(gray8, c0, refined, result.status, result.reason, (int(cols), int(rows)))
+        result.status, result.reason = fb.status, fb.reason
         if fb.unrefined.any():
             return False, coarse_corners
         refined = fb.corners

@@ -226,8 +226,9 @@ class Detection:
     sigma_px : (N,) float64 ndarray or None
         Estimated 1-sigma position uncertainty of each corner, in pixels
         (isotropic); NaN where the method gives none.
-    status : (N,) str ndarray or None
-        Per-corner refinement status ("ok", or why it fell back / failed).
+    status : (N,) object ndarray or None
+        Per-corner status code (:class:`calib.refine.CornerStatus`: ``ok``,
+        or why the corner is NaN or was placed by another route).
     method : str
         The detector method (one of :data:`DETECTOR_METHODS`).
     reason : str
@@ -235,6 +236,9 @@ class Detection:
     details : object
         The refiner's full diagnostics (:class:`calib.refine.RefineResult`)
         when the method has them, else None.
+    corner_reason : (N,) object ndarray of str or None
+        Why each corner has its status, in words ("" for ``ok``); None when
+        the method gives no reasons.
     """
 
     found: bool
@@ -244,6 +248,7 @@ class Detection:
     method: str
     reason: str = ""
     details: object = field(default=None, repr=False)
+    corner_reason: NDArray | None = None
 
 
 def detect_corners(
@@ -333,4 +338,5 @@ def detect_corners(
     result = refine_corners(
         image, coarse_corners, method=cast(RefineMethod, method), half_window=half_window, pattern_size=pattern_size
     )
-    return Detection(True, result.corners, result.sigma_px, result.status, method, details=result)
+    return Detection(True, result.corners, result.sigma_px, result.status, method, details=result,
+                     corner_reason=result.reason)

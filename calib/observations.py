@@ -165,13 +165,16 @@ class Observation:
     sigma_px : (M,) float64 ndarray
         1-sigma position uncertainty of each point, pixels (NaN if none).
     status : (M,) object ndarray of str
-        The detector's status of each point ("ok", or why not).
+        The detector's status code of each point (``ok``, or why not; see
+        :class:`calib.refine.CornerStatus`).
     path : Path or None
         The image file.
     image_size : (int, int) or None
         (width, height) of the image, pixels.
     method : str
         The detector method.
+    reason : (M,) object ndarray of str
+        Why each point has its status, in words ("" where there is nothing to say).
     """
 
     camera: str
@@ -183,6 +186,7 @@ class Observation:
     path: Path | None = None
     image_size: tuple[int, int] | None = None
     method: str = ""
+    reason: NDArray = field(default_factory=lambda: np.zeros(0, dtype=object))
 
     def __post_init__(self) -> None:
         self.ids = np.asarray(self.ids, dtype=np.intp).reshape(-1)
@@ -190,6 +194,8 @@ class Observation:
         self.points = np.asarray(self.points, dtype=np.float64).reshape(m, 2)
         self.sigma_px = np.asarray(self.sigma_px, dtype=np.float64).reshape(m)
         self.status = np.asarray(self.status, dtype=object).reshape(m)
+        reason = np.asarray([] if self.reason is None else self.reason, dtype=object)
+        self.reason = np.full(m, "", dtype=object) if reason.size == 0 else reason.reshape(m)
 
     @classmethod
     def full_view(cls, camera: str, frame: str, points: NDArray, *, sigma_px: NDArray | None = None,

@@ -133,7 +133,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     sigma = det.sigma_px if det.sigma_px is not None else np.full(n, np.nan)
     status = det.status if det.status is not None else np.full(n, "ok", dtype=object)
     observation = Observation.full_view(camera, path.name, det.corners, sigma_px=sigma, status=status, path=path,
-                                        image_size=size, method=detector.method)
+                                        image_size=size, method=detector.method, reason=det.corner_reason)
     return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=detector.method,
                        seconds=seconds)
 

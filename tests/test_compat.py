@@ -113,10 +113,11 @@ def test_corner_subpix_falls_back_for_non_junctions(frontal):
     pts = np.array([c[10], flat, mid_edge], np.float32)
     ref = cv2.cornerSubPix(frontal.image, pts.copy(), (5, 5), (-1, -1), CRITERIA)
     out = calib.cornerSubPix(frontal.image, pts.copy(), (5, 5), (-1, -1), CRITERIA)
-    status = calib.last_diagnostics().status
+    status, reason = calib.last_diagnostics().status, calib.last_diagnostics().reason
     assert status[0] == "ok"
     for i in (1, 2):
-        assert status[i].startswith("fallback to cv2.cornerSubPix"), status[i]
+        assert status[i] == calib.CornerStatus.OPENCV, status[i]
+        assert reason[i].startswith("cv2.cornerSubPix for these arguments (unchecked), after not-junction: ")
         np.testing.assert_array_equal(out[i], ref[i])
 
 
@@ -137,7 +138,7 @@ def test_real_photos_found_with_opencv_order(data_dir):
             found, corners = calib.findChessboardCorners(gray, pattern)
             diag = calib.last_diagnostics()
             if ok_cv and not found:
-                assert any(s.startswith("unrefined: ") for s in diag.status), path.name
+                assert any(s == calib.CornerStatus.UNREFINED for s in diag.status), path.name
                 n_rejected += 1
                 continue
             assert found == ok_cv, path.name

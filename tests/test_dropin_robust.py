@@ -89,7 +89,8 @@ def test_failed_fit_is_not_returned_as_refined(monkeypatch):
     found, corners = calib.findChessboardCorners(image, s.pattern_size)
     diag = calib.last_diagnostics()
     assert found is False  # documented: a board with an unrefinable corner is not found
-    assert diag.status[index].startswith("unrefined: no corner structure")
+    assert diag.status[index] == calib.CornerStatus.UNREFINED
+    assert diag.reason[index].startswith("no corner structure in the window; not-junction: ")
     np.testing.assert_array_equal(corners.reshape(-1, 2), coarse.astype(np.float32))
 
 
@@ -100,7 +101,9 @@ def test_no_returned_corner_is_an_untouched_coarse_corner():
     ok, corners = calib.findChessboardCorners(s.image, s.pattern_size)
     assert found and ok
     status = calib.last_diagnostics().status
-    assert all(st == "ok" or st.startswith("fallback to cv2.cornerSubPix (half-window") for st in status)
+    reason = calib.last_diagnostics().reason
+    assert all(st == "ok" or (st == "fallback" and r.startswith("cv2.cornerSubPix, half-window"))
+               for st, r in zip(status, reason))
     assert not np.any(np.all(corners.reshape(-1, 2) == coarse.reshape(-1, 2), axis=1))
 
 

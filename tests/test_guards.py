@@ -32,9 +32,9 @@ def test_refine_handles_empty_and_outside_corners_without_raising():
     empty = calib.refine_corners(IMG, np.zeros((0, 2)))
     assert empty.corners.shape == (0, 2) and empty.sigma_px.shape == (0,)
     out = calib.refine_corners(IMG, np.array([[-5.0, 10.0], [25.0, 20.0]]))
-    assert out.status[0] == "corner outside the image"
+    assert out.status[0] == calib.CornerStatus.OUTSIDE and out.reason[0] == "the coarse corner lies outside the image"
     assert np.isnan(out.corners[0]).all()
-    assert out.status[1].startswith("not an X-junction")  # a flat image has no junction
+    assert out.status[1] == calib.CornerStatus.NOT_JUNCTION and out.reason[1]  # a flat image has no junction
 
 
 @pytest.mark.parametrize(

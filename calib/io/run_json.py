@@ -92,6 +92,7 @@ def image_record(rec: ImageRecord, calibration_rows: Mapping[str, Any] | None = 
         "corners": corners,
         "sigma_px": rec.sigma_px,
         "detector_status": None if rec.corner_status is None else [str(s) for s in rec.corner_status],
+        "detector_reason": None if rec.observation is None else [str(s) for s in rec.observation.reason],
     }
     if calibration_rows is not None:
         d.update(calibration_rows)

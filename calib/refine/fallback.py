@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
 from calib.refine.relocate import corner_subpix_by_square, local_square_size
+from calib.refine.status import CornerStatus
 
 __all__ = ["MIN_STRUCTURE", "STABLE_PX", "Fallback", "fallback_by_corner_subpix"]
 
@@ -58,22 +59,24 @@ class Fallback:
     corners : (N, 2) float64 ndarray
         (x, y) pixels: the refiner's corners, the checked fallback where it
         had none, NaN where neither is trustworthy.
-    status : (N,) object ndarray of str
-        The refiner's status, prefixed ``"fallback to cv2.cornerSubPix
-        (half-window H px): "`` where the fallback was used and
-        ``"unrefined: "`` (with the failed check) where nothing is
-        trustworthy.
+    status : (N,) object ndarray of CornerStatus
+        The refiner's status; ``fallback`` where the fallback was used and
+        ``unrefined`` where nothing is trustworthy.
+    reason : (N,) object ndarray of str
+        The refiner's reason, after the route taken (``"cv2.cornerSubPix,
+        half-window H px, after: ..."``) or the failed check.
     unrefined : (N,) bool ndarray
         Corners left NaN.
     """
 
     corners: NDArray[np.float64]
     status: NDArray
+    reason: NDArray
     unrefined: NDArray[np.bool_]
 
 
 def fallback_by_corner_subpix(
-    gray: NDArray, coarse: NDArray, refined: NDArray, status: NDArray, pattern_size: tuple[int, int]
+    gray: NDArray, coarse: NDArray, refined: NDArray, status: NDArray, reason: NDArray, pattern_size: tuple[int, int]
 ) -> Fallback:
     """Refine the NaN corners of a board by ``cv2.cornerSubPix``, and check them.
 
@@ -85,8 +88,8 @@ def fallback_by_corner_subpix(
         OpenCV's coarse corners (x, y), pixels, in grid order.
     refined : (N, 2) ndarray
         The refiner's corners, NaN where it failed.
-    status : (N,) ndarray of str
-        The refiner's status per corner.
+    status, reason : (N,) ndarrays
+        The refiner's status code and reason per corner.
     pattern_size : (cols, rows)
 
     Returns
@@ -96,9 +99,10 @@ def fallback_by_corner_subpix(
     coarse = np.asarray(coarse, dtype=np.float64).reshape(-1, 2)
     corners = np.asarray(refined, dtype=np.float64).copy()
     status = np.asarray(status, dtype=object).copy()
+    reason = np.asarray(reason, dtype=object).copy()
     failed = ~np.isfinite(corners).all(axis=1)
     if not failed.any():
-        return Fallback(corners, status, failed)
+        return Fallback(corners, status, reason, failed)
     ok = ~failed
     positions = np.where(ok[:, None], corners, coarse)
     square = local_square_size(positions, pattern_size)
@@ -118,13 +122,16 @@ def fallback_by_corner_subpix(
     usable = stable & agrees & structured
     idx = np.flatnonzero(failed)
     for k, i in enumerate(idx):
+        before = f"{status[i]}: {reason[i]}" if reason[i] else str(status[i])
         if usable[k]:
             corners[i] = first[k]
-            status[i] = f"fallback to cv2.cornerSubPix (half-window {int(half[k])} px): {status[i]}"
+            status[i] = CornerStatus.FALLBACK
+            reason[i] = f"cv2.cornerSubPix, half-window {int(half[k])} px, after {before}"
         else:
             why = ("no corner structure in the window" if not structured[k] else
                    "cv2.cornerSubPix not stable" if not stable[k] else "cv2.cornerSubPix disagrees with the grid")
-            status[i] = f"unrefined: {why}; {status[i]}"
+            status[i] = CornerStatus.UNREFINED
+            reason[i] = f"{why}; {before}"
     unrefined = np.zeros(len(corners), dtype=bool)
     unrefined[idx[~usable]] = True
-    return Fallback(corners, status, unrefined)
+    return Fallback(corners, status, reason, unrefined)

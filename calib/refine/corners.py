@@ -1,0 +1,333 @@
+"""Stage 2 of the pipeline: sub-pixel refinement of checkerboard corners.
+
+:func:`refine_corners` runs, for all corners of an image at once, either the
+paper's sub-pixel-edge method as published (``method="paper"``) or calib's
+default (``method="subpixel-edge"``): the paper's steps with the
+improvements of :data:`calib.refine.edge_method.IMPROVED`, followed by the
+blurred X-junction model fit of :mod:`calib.refine.junction` seeded by the
+edge result, and, for a whole board, a self-check of every corner against
+its grid neighbours with re-location of the doubtful ones
+(:mod:`calib.refine.grid_check`, :mod:`calib.refine.relocate`).
+
+Coordinates are (x, y) pixels; integer values are pixel centres.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib._image import as_gray_float
+from calib.refine.curvature import curvature_per_edge, grid_line_curvature
+from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
+from calib.refine.grid import check_corners, window_radius
+from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
+from calib.refine.junction import JunctionFit, fit_junctions
+from calib.refine.relocate import corner_subpix_by_square, local_square_size
+from calib.refine.result import RefineResult
+from calib.refine.status import CornerStatus
+
+__all__ = ["REFINE_METHODS", "RefineMethod", "refine_corners"]
+
+REFINE_METHODS = ("subpixel-edge", "paper")
+
+RefineMethod = Literal["subpixel-edge", "paper"]
+
+
+def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
+    """Corner covariance of the edge stage from its two line fits.
+
+    The corner solves ``N c = rho`` with N the 2x2 matrix of the two edge
+    normals; each offset rho_k has variance ``rms_k^2 / n_k`` (line-fit
+    residual over the number of points), so ``cov = N^-1 diag(var) N^-T``.
+    """
+    n = len(edges.corners)
+    rms = np.nan_to_num(edges.line_rms, nan=np.inf)
+    counts = np.stack([np.bincount(edges.point_corner[edges.point_edge == k], minlength=n) for k in (0, 1)], 1)
+    var = np.where(counts > 0, rms[:, None] ** 2 / np.maximum(counts, 1), np.inf)
+    mat = edges.edge_normal  # (N, 2 edges, 2)
+    det = mat[:, 0, 0] * mat[:, 1, 1] - mat[:, 0, 1] * mat[:, 1, 0]
+    ok = np.isfinite(det) & (np.abs(det) > 1e-6) & np.isfinite(var).all(axis=1)
+    inv = np.zeros((n, 2, 2))
+    safe = np.where(ok, det, 1.0)
+    inv[:, 0, 0], inv[:, 0, 1] = mat[:, 1, 1] / safe, -mat[:, 1, 0] / safe
+    inv[:, 1, 0], inv[:, 1, 1] = -mat[:, 0, 1] / safe, mat[:, 0, 0] / safe
+    cov = np.einsum("nij,nj,nkj->nik", inv, np.where(ok[:, None], var, 0.0), inv)
+    cov[~ok] = np.nan
+    return cov
+
+
+_SEED_RADIUS = 10.0
+"""Largest radius of the edge stage when it seeds the junction fit, pixels."""
+
+_MAX_SAGITTA = 2.0
+"""Largest plausible sag of an edge over the window radius, pixels
+(``|kappa| R^2``); a larger curvature comes from a bad neighbour and is
+clipped."""
+
+_CURVATURE_PASSES = 2
+"""Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
+
+_KAPPA_TOL = 0.005
+"""Change of curvature, as sag over the window radius in pixels, below which
+the curvature passes stop."""
+
+_FIT_SAGITTA = 0.25
+"""Largest sag over the window that the junction model's parabola is trusted
+with, pixels.  Where a grid line bends more, the window radius shrinks to
+``sqrt(_FIT_SAGITTA / |kappa|)``: the higher-order bending that the
+parabola leaves out grows like R^4, the noise only falls like 1/sqrt(R).
+On the barrel-distortion scenario this takes the error from 1.5x to 1.0x
+the fit's own uncertainty."""
+
+
+def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
+    """Which junction fits describe a checkerboard X-junction, and why not.
+
+    Returns the boolean of good fits and the list of (failed, reason) pairs.
+    """
+    refined = junction.corners
+    angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+    shift = np.linalg.norm(refined - coarse, axis=1)
+    level = np.abs(junction.params[:, 5]) + junction.contrast  # grey level, for a floor on the contrast
+    checks = [
+        (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
+        (~(shift <= radius), "junction fit moved out of the window"),
+        (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
+        (~(junction.contrast >= np.maximum(4.0 * junction.residual_rms, 1e-3 * level)),
+         "contrast below 4x the residual"),
+        (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
+    ]
+    good = ~np.any([bad for bad, _ in checks], axis=0)
+    return good, checks
+
+
+def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
+    """The junction fit in two passes, seeded by the edge stage.
+
+    Pass 1 starts from the edge-stage corners and angles (the coarse corner
+    and histogram angles where the edge stage failed).  Pass 2 re-centres
+    the window on the fitted corner and, for a whole board, fixes each
+    edge's curvature from the grid lines through the pass-1 corners (those
+    that passed the checks; the others are left out of the line fits),
+    shrinking the window
+    where a line bends more than the parabola model is trusted with.  The
+    pass-1 corners are themselves biased where lines bend (they had no
+    curvature), and a polynomial's second derivative at the end of a grid
+    line leans on them heavily, so while the curvature still changes by more
+    than `_KAPPA_TOL` px of sag over the window, one more pass follows (at
+    most `_CURVATURE_PASSES` in all; on a strongly distorted demo view the
+    third pass took the last column from 0.15 to 0.01 px).
+
+    Returns the final fit and the radii it used.
+    """
+    n = len(corners)
+    seed = np.where(edge_ok[:, None], edges.corners, corners)
+    seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
+    grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
+    kappa = None
+    for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
+        if grid:
+            good = _junction_checks(junction, corners, radius)[0]
+            positions = np.where(good[:, None], junction.corners, corners)
+            new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size, good), junction.theta)
+            limit = _MAX_SAGITTA / radius[:, None] ** 2
+            new_kappa = np.clip(new_kappa, -limit, limit)
+            if kappa is not None and np.max(np.abs(new_kappa - kappa) * radius[:, None] ** 2) < _KAPPA_TOL:
+                break
+            kappa = new_kappa
+            bend = np.abs(kappa).max(axis=1)
+            radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
+        junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
+                                 kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
+    return junction, radius
+
+
+def refine_corners(
+    image: NDArray,
+    corners: NDArray,
+    *,
+    method: RefineMethod = "subpixel-edge",
+    half_window: float | None = None,
+    pattern_size: tuple[int, int] | None = None,
+) -> RefineResult:
+    """Refine checkerboard corners to sub-pixel accuracy.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
+        The photo (BGR order for colour).  Refinement works on the grey
+        values in the image's own units, so 16-bit images keep their
+        precision.
+    corners : (N, 2) or (N, 1, 2) array_like
+        Coarse corners (x, y), pixels; integer values are pixel centres.
+    method : {"subpixel-edge", "paper"}
+        ``"paper"``: the paper's method as published (steps 1-6).
+        ``"subpixel-edge"`` (default): the improved edge stage, then the
+        blurred X-junction model fit seeded by it.
+    half_window : float, optional
+        Upper bound of the neighbourhood radius, pixels (OpenCV's winSize).
+    pattern_size : (cols, rows), optional
+        If the corners are a whole board in OpenCV's grid order, the
+        neighbourhood radius comes from the local square size and the
+        junction fit accounts for the curvature of the grid lines.
+
+    Returns
+    -------
+    RefineResult
+        Never raises for a corner that cannot be refined: its row is NaN
+        and its `status` says why.
+    """
+    if method not in REFINE_METHODS:
+        raise ValueError(f"method must be one of {', '.join(REFINE_METHODS)}; got {method!r}")
+    gray = as_gray_float(image)
+    corners = check_corners(corners)
+    result = _refine_once(gray, corners, method, half_window, pattern_size)
+    if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:
+        relocated = np.zeros(len(corners), dtype=bool)
+        centres = corners
+        for _ in range(_RELOCATE_ROUNDS):
+            result, redo, centres = _relocate_and_refit(gray, centres, result, pattern_size, half_window)
+            relocated |= redo
+            if not redo.any():
+                break
+        result.relocated = relocated
+    return result
+
+
+def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResult:
+    """One refinement of all corners from their coarse positions (see :func:`refine_corners`)."""
+    n = len(corners)
+    radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
+    status = np.full(n, CornerStatus.OK, dtype=object)
+    reason = np.full(n, "", dtype=object)
+    if n == 0:
+        empty = np.zeros((0, 2))
+        edges = refine_by_edges(gray, empty, np.zeros(0))
+        return RefineResult(empty, np.zeros(0), np.zeros((0, 2, 2)), status, reason, np.zeros(0, np.intp),
+                            np.zeros(0), radius, method, edges)
+
+    h, w = gray.shape
+    outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
+
+    if method == "paper":
+        edges = refine_by_edges(gray, corners, radius, PAPER)
+    else:
+        # The edge stage only seeds the junction fit: a radius of 10 px gives
+        # seeds to a few hundredths of a pixel at a fraction of the cost.
+        edges = refine_by_edges(gray, corners, np.minimum(radius, _SEED_RADIUS), IMPROVED)
+    edge_ok = np.isfinite(edges.corners).all(axis=1)
+    moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
+    edge_ok &= moved <= radius
+
+    if method == "paper":
+        refined = np.where(edge_ok[:, None], edges.corners, np.nan)
+        cov = _edge_covariance(edges)
+        residual = edges.line_rms
+        status[~edge_ok] = CornerStatus.EDGE_FAILED
+        reason[~edge_ok] = "too few edge points, or the corner outside the window"
+        junction = None
+    else:
+        junction, radius = _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size)
+        refined = junction.corners.copy()
+        residual = junction.residual_rms
+        _, checks = _junction_checks(junction, corners, radius)
+        for bad, why in reversed(checks):
+            status[bad] = CornerStatus.NOT_JUNCTION
+            reason[bad] = why
+        failed = status != CornerStatus.OK
+        refined[failed] = np.nan
+        cov = np.where(failed[:, None, None], np.nan, junction.covariance)
+
+    status[outside] = CornerStatus.OUTSIDE
+    reason[outside] = "the coarse corner lies outside the image"
+    refined[outside] = np.nan
+    sigma = np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1]))
+    return RefineResult(refined, sigma, cov, status, reason, edges.form, residual, radius, method, edges, junction)
+
+
+_RECENTRE_FRACTION = 0.25
+"""A fit that passed its checks but ended more than this fraction of its window
+radius from the window's centre is fitted again with the window centred on
+it (the neighbourhood should be the corner's own, symmetric about it)."""
+
+_RELOCATE_ROUNDS = 3
+"""Rounds of self-check and re-location at most (each round refines the
+board again when some corner is doubtful; a round with none stops)."""
+
+
+def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_window):
+    """Self-check every corner against its grid neighbours and re-locate the doubtful ones.
+
+    A corner is doubtful when its fit failed its checks or it disagrees with
+    the row and column curves through the trusted neighbours
+    (:func:`calib.refine.grid_check.grid_disagreement`; the check runs twice,
+    the second time without the first round's disagreeing corners as
+    neighbours).  Each doubtful corner starts again from where its grid
+    predicts it (its coarse position where there is no prediction), is
+    brought near the true corner by ``cv2.cornerSubPix`` with a window of
+    0.4 square (:func:`calib.refine.relocate.corner_subpix_by_square`), and
+    the whole board is refined once more from there; the doubtful corners
+    take the new fit, the others keep theirs.  A re-located corner whose
+    fit still fails is NaN; one that still disagrees by more than
+    `GRID_REJECT_SQUARE` (a looser tolerance: real boards are not ideal
+    grids) is NaN too.  A good fit that ended more
+    than `_RECENTRE_FRACTION` of its radius from its coarse corner is fitted
+    again with the window centred on it.
+    The status of a NaN corner says why.
+
+    Parameters
+    ----------
+    gray : (H, W) float64 ndarray
+    corners : (N, 2) ndarray
+        The window centres of the fits in `result` (the coarse corners, or
+        the previous round's re-located ones), (x, y) pixels.
+    result : RefineResult
+    pattern_size, half_window
+        As :func:`refine_corners`.
+
+    Returns the merged result, the (N,) bool of the corners re-located and
+    the (N, 2) window centres of the merged result's fits.
+    """
+    outside = result.status == CornerStatus.OUTSIDE
+    ok = result.status == CornerStatus.OK
+    positions = np.where(ok[:, None], result.corners, corners)
+    square = local_square_size(positions, pattern_size)
+    _, _, disagrees = grid_disagreement(positions, pattern_size, ok, square)
+    trusted = ok & ~disagrees
+    distance, predicted, disagrees = grid_disagreement(positions, pattern_size, trusted, square)
+    search = (~ok | disagrees) & ~outside
+    # a good fit far from the window's centre: the window saw the corner off-centre; centre it there
+    recentre = ok & ~search & (np.linalg.norm(result.corners - corners, axis=1) > _RECENTRE_FRACTION * result.radius)
+    redo = search | recentre
+    if not redo.any():
+        result.grid_distance = distance
+        return result, redo, corners
+    start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
+    searched, _ = corner_subpix_by_square(gray.astype(np.float32), start[search], square[search])
+    coarse = corners.copy()
+    coarse[search] = searched
+    coarse[recentre] = result.corners[recentre]
+    second = _refine_once(gray, coarse, result.method, half_window, pattern_size)
+    merged = RefineResult(
+        result.corners.copy(), result.sigma_px.copy(), result.covariance.copy(), result.status.copy(),
+        result.reason.copy(), result.form.copy(), result.residual_rms.copy(), result.radius.copy(), result.method, result.edges,
+        result.junction,
+    )
+    for name in ("corners", "sigma_px", "covariance", "status", "reason", "form", "residual_rms", "radius"):
+        getattr(merged, name)[redo] = getattr(second, name)[redo]
+    ok = merged.status == CornerStatus.OK
+    distance, _, disagrees = grid_disagreement(np.where(ok[:, None], merged.corners, corners), pattern_size,
+                                               ok & ~(redo & disagrees), square, tol_square=GRID_REJECT_SQUARE)
+    still = ok & disagrees & redo
+    merged.status[still] = CornerStatus.OFF_GRID
+    merged.reason[still] = [f"disagrees with its grid neighbours after re-location ({d:.2f} px across a line,"
+                            " or slipped along one)" for d in distance[still]]
+    merged.corners[still] = np.nan
+    merged.covariance[still] = np.nan
+    merged.sigma_px[still] = np.nan
+    merged.grid_distance = distance
+    return merged, redo, coarse
