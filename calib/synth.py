@@ -1480,6 +1480,8 @@ SCENARIO_NAMES: tuple[str, ...] = (
     "lowcontrast",
     "small",
     "5mp",
+    "sharp",
+    "sharp05",
 )
 """Names accepted by :func:`make_scenario`."""
 
@@ -1514,6 +1516,13 @@ _SCENARIOS: dict[str, dict] = {
                   tilt=20.0, axis=10.0, roll=7.0, shift=(-60.0, 40.0), render={}),
     "5mp": dict(size=(2592, 1944), hfov=60.0, dist=(-0.12, 0.05, 2e-4, -1e-4), square_px=160.0,
                 tilt=25.0, axis=135.0, roll=-4.0, shift=(30.0, -20.0), render={}),
+    # Sharp focus, edges within a degree of the pixel rows and columns: where
+    # the pixel area (not a Gaussian) shapes the edge profile.  The
+    # non-integer square size puts the corners at many sub-pixel phases.
+    "sharp": dict(size=(640, 480), hfov=60.0, dist=(-0.01, 0.0, 0.0, 0.0), square_px=43.37,
+                  tilt=1.0, axis=30.0, roll=0.4, shift=(0.3, 0.7), render=dict(blur_sigma=0.8, noise_sigma=1.5)),
+    "sharp05": dict(size=(640, 480), hfov=60.0, dist=(-0.01, 0.0, 0.0, 0.0), square_px=41.71,
+                    tilt=0.5, axis=-60.0, roll=-0.3, shift=(-0.4, 0.2), render=dict(blur_sigma=0.55, noise_sigma=1.5)),
 }
 
 
@@ -1546,6 +1555,13 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
             squares ~12 px, off-centre.
         ``"5mp"``
             2592x1944, squares ~160 px, tilt 25 deg, k1 = -0.12, k2 = 0.05.
+        ``"sharp"``
+            sharp focus: 640x480, blur 0.8 px, noise 1.5 levels, edges within
+            a degree of the pixel rows and columns (tilt 1 deg, roll 0.4 deg,
+            k1 = -0.01), squares 43.37 px so that the corners fall at many
+            sub-pixel phases.
+        ``"sharp05"``
+            as sharp with blur 0.55 px, squares 41.71 px, tilt 0.5 deg.
 
         All use a (9, 6) board of 25 mm squares with a one-square margin,
         ``fx / fy = 1.01`` and a principal point (+3.7, -2.6) px from the
