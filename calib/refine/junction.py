@@ -33,11 +33,18 @@ solved by Levenberg-Marquardt batched over all corners of an image.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["JunctionFit", "fit_junctions", "select_junction_pixels"]
+__all__ = ["BACKEND", "Backend", "JunctionFit", "fit_junctions", "select_junction_pixels"]
+
+Backend = Literal["numba", "numpy"]
+
+BACKEND: Backend = "numba"
+"""Default implementation of the fit: the compiled kernel
+(:mod:`calib.refine.junction_kernel`) or the numpy reference of this module."""
 
 _SQRT2 = np.sqrt(2.0)
 _SQRT_2_OVER_PI = np.sqrt(2.0 / np.pi)
@@ -419,6 +426,7 @@ def fit_junctions(
     max_iter: int = 20,
     start: NDArray | None = None,
     noise: NDArray | None = None,
+    backend: Backend | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -447,7 +455,15 @@ def fit_junctions(
         parameters then need no linear start).
     noise : (N,) ndarray, optional
         Residual RMS of that previous fit, grey levels.
+    backend : {"numba", "numpy"}, optional
+        ``"numba"``: the compiled kernel of :mod:`calib.refine.junction_kernel`;
+        ``"numpy"``: the reference implementation in this module (same
+        estimator, same results to 1e-9 px, 10-50x slower).  Default
+        :data:`BACKEND`.
     """
+    backend = BACKEND if backend is None else backend
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend must be 'numba' or 'numpy'; got {backend!r}")
     n = len(seed_corners)
     kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
     params = np.zeros((n, N_PARAMS))
@@ -461,9 +477,13 @@ def fit_junctions(
         linear = None if (i_pass == 0 and start is None) else params[:, 5:]
         s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius,
                                    linear=linear, noise=noise)
-        if i_pass == 0 and start is None:
-            params = _linear_start(params, kappa, s)
-        params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
+        linear_start = i_pass == 0 and start is None
+        if backend == "numba":
+            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start)
+        else:
+            if linear_start:
+                params = _linear_start(params, kappa, s)
+            params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
         noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
     n_used = s.w.sum(axis=1) + s.n_plateau
     dof = np.maximum(n_used - N_PARAMS, 1.0)
@@ -487,6 +507,20 @@ def fit_junctions(
     )
 
 
+def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start):
+    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
+    from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
+
+    f64 = np.float64
+    arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
+    npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
+    lo, hi = LOG_SIGMA_BOUNDS
+    return lm_fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
+                  np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
+                  np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
+                  np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi)
+
+
 def _subset(s: _Samples, idx) -> _Samples:
     return _Samples(*(getattr(s, f)[idx] for f in s.__dataclass_fields__))
 
@@ -501,7 +535,15 @@ def _plateau_terms(params, s: _Samples):
     return np.maximum(cost, 0.0), grad
 
 
-def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=1e-3, log_sigma_bounds=(-1.4, 2.5)):
+STEP_TOL = 1e-3
+"""Corner step below which the fit has converged, pixels."""
+
+LOG_SIGMA_BOUNDS = (-1.4, 2.5)
+"""Bounds of the fitted log blur (0.25 to 12 px)."""
+
+
+def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=STEP_TOL,
+                         log_sigma_bounds=LOG_SIGMA_BOUNDS):
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than

@@ -1,0 +1,63 @@
+"""The compiled junction kernel against the numpy reference (same estimator, 1e-9 px)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import calib
+from calib.refine import junction
+from calib.synth import make_scenario
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    out = {}
+    for name in ("frontal", "barrel", "small", "lowcontrast", "sharp05"):
+        scene = make_scenario(name)
+        found, coarse = cv2.findChessboardCorners(scene.image, (9, 6))
+        assert found
+        out[name] = (scene, coarse.reshape(-1, 2).astype(np.float64))
+    return out
+
+
+@pytest.mark.parametrize("name", ["frontal", "barrel", "small", "lowcontrast", "sharp05"])
+def test_refine_corners_same_with_both_backends(scenes, name, monkeypatch):
+    scene, coarse = scenes[name]
+    results = {}
+    for backend in ("numpy", "numba"):
+        monkeypatch.setattr(junction, "BACKEND", backend)
+        results[backend] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    ref, fast = results["numpy"], results["numba"]
+    assert list(ref.status) == list(fast.status)
+    ok = ref.status == "ok"
+    assert ok.sum() == 54
+    np.testing.assert_allclose(fast.corners[ok], ref.corners[ok], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.sigma_px[ok], ref.sigma_px[ok], rtol=1e-6)
+    np.testing.assert_allclose(fast.junction.params, ref.junction.params, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(fast.junction.residual_rms, ref.junction.residual_rms, rtol=1e-9)
+    assert (fast.junction.converged == ref.junction.converged).all()
+
+
+def test_fit_junctions_backends_agree_from_offset_seeds(scenes):
+    """A start 0.4 px off, with curvature: several iterations, both backends land on the same corner."""
+    scene, coarse = scenes["barrel"]
+    rng = np.random.default_rng(3)
+    seed = scene.corners + rng.uniform(-0.4, 0.4, scene.corners.shape)
+    ref = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    gray = scene.image.astype(np.float64)
+    kappa = rng.uniform(-2e-4, 2e-4, (54, 2))
+    fits = [junction.fit_junctions(gray, seed, ref.junction.theta + 0.02, np.full(54, 1.2), ref.radius,
+                                   kappa=kappa, backend=b) for b in ("numpy", "numba")]
+    assert fits[0].converged.all()
+    np.testing.assert_allclose(fits[1].corners, fits[0].corners, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fits[1].covariance, fits[0].covariance, rtol=1e-6)
+    # several iterations were needed: the corners moved by up to ~0.4 px from the seeds
+    assert np.abs(fits[1].corners - seed).max() > 0.2
+
+
+def test_backend_is_checked():
+    with pytest.raises(ValueError, match="backend"):
+        junction.fit_junctions(np.zeros((10, 10)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
+                               backend="cuda")  # type: ignore[arg-type]
