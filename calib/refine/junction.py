@@ -33,7 +33,7 @@ solved by Levenberg-Marquardt batched over all corners of an image.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -515,7 +515,8 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start):
     arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
     npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
     lo, hi = LOG_SIGMA_BOUNDS
-    return lm_fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
+    fit: Any = lm_fit  # a numba dispatcher
+    return fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
                   np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
                   np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
                   np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi)

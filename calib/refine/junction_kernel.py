@@ -38,7 +38,7 @@ __all__ = ["lm_fit"]
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # OpenMP's spinning workers collapse on a loaded machine (4x slower than
     # one thread on 2 busy cores); the work queue degrades gracefully.
-    config.THREADING_LAYER = "workqueue"
+    setattr(config, "THREADING_LAYER", "workqueue")
 
 _SQRT2 = math.sqrt(2.0)
 _SQRT_2_OVER_PI = math.sqrt(2.0 / math.pi)
