@@ -61,3 +61,25 @@ def test_backend_is_checked():
     with pytest.raises(ValueError, match="backend"):
         junction.fit_junctions(np.zeros((10, 10)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
                                backend="cuda")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", ["frontal", "barrel", "small"])
+@pytest.mark.parametrize("with_linear", [False, True])
+def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear):
+    scene, coarse = scenes[name]
+    fit = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    j = fit.junction
+    gray = scene.image.astype(np.float64)
+    kw = dict(linear=j.params[:, 5:], noise=j.residual_rms) if with_linear else {}
+    a, b = (junction.select_junction_pixels(gray, j.corners, j.theta, j.sigma_blur, fit.radius, backend=be, **kw)
+            for be in ("numpy", "numba"))
+    assert a.x.shape == b.x.shape
+    for i in range(len(coarse)):
+        used_a, used_b = a.w[i] > 0, b.w[i] > 0
+        pix_a = sorted(zip(a.x[i][used_a], a.y[i][used_a], a.v[i][used_a]))
+        pix_b = sorted(zip(b.x[i][used_b], b.y[i][used_b], b.v[i][used_b]))
+        assert pix_a == pix_b
+    np.testing.assert_array_equal(b.n_plateau, a.n_plateau)
+    np.testing.assert_allclose(b.hp, a.hp, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(b.bp, a.bp, rtol=1e-12)
+    np.testing.assert_allclose(b.vvp, a.vvp, rtol=1e-12)

@@ -179,6 +179,7 @@ def select_junction_pixels(
     linear: NDArray | None = None,
     noise: NDArray | None = None,
     outlier_sigmas: float = 4.0,
+    backend: Backend | None = None,
 ) -> _Samples:
     """Pixels of each corner's disc that lie near one of its two edges.
 
@@ -215,11 +216,17 @@ def select_junction_pixels(
         something covers a square, its pixels do not follow the pattern.
     noise : (N,) ndarray, optional
         Residual RMS of that previous fit, grey levels (the noise level).
+    backend : {"numba", "numpy"}, optional
+        The compiled selection (:mod:`calib.refine.junction_select_kernel`)
+        or this numpy reference; the same pixels.  Default :data:`BACKEND`.
     """
     h, w = gray.shape
     n = len(centre)
     r = radius[:, None]
     band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    if (BACKEND if backend is None else backend) == "numba" and n:
+        return _select_compiled(gray, centre, theta, band[:, 0], radius, plateau_extent, linear, noise,
+                                outlier_sigmas)
     n1 = np.stack([-np.sin(theta[:, 0]), np.cos(theta[:, 0])], axis=1)
     n2 = np.stack([-np.sin(theta[:, 1]), np.cos(theta[:, 1])], axis=1)
 
@@ -317,6 +324,36 @@ def select_junction_pixels(
         bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r,
         hp, bp, vvp, n_plateau,
     )
+
+
+def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas) -> _Samples:
+    """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums)."""
+    from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
+
+    f64 = np.float64
+    n = len(centre)
+    extent = 1.0 if linear is None else plateau_extent
+    half_p = int(np.ceil(extent * radius.max())) + 1
+    stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR))
+    half = np.ceil(radius) + 1
+    reach = np.ceil(np.sqrt(2.0) * band) + 1
+    max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
+    lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
+    scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
+    select: Any = select_pixels  # a numba dispatcher
+    bx, by, bv, count, hp, bp, vvp, n_plateau = select(
+        np.ascontiguousarray(gray, dtype=f64), np.ascontiguousarray(centre, dtype=f64),
+        np.ascontiguousarray(theta, dtype=f64), np.ascontiguousarray(band, dtype=f64),
+        np.ascontiguousarray(radius, dtype=f64), max_band, half_p, stride, float(extent), linear is not None, lin,
+        scale, float(outlier_sigmas))
+    p = int(count.max())
+    slots = np.arange(p)[None, :] < count[:, None]
+    bw = slots.astype(f64)
+    bx = np.where(slots, bx[:, :p], centre[:, 0:1])
+    by = np.where(slots, by[:, :p], centre[:, 1:2])
+    v = np.where(slots, bv[:, :p], 0.0)
+    r = radius[:, None]
+    return _Samples(bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r, hp, bp, vvp, n_plateau)
 
 
 PLATEAU_STRIDE_DIVISOR = 12
@@ -476,7 +513,7 @@ def fit_junctions(
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, 5:]
         s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius,
-                                   linear=linear, noise=noise)
+                                   linear=linear, noise=noise, backend=backend)
         linear_start = i_pass == 0 and start is None
         if backend == "numba":
             params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start)
