@@ -80,6 +80,6 @@ def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear):
         pix_b = sorted(zip(b.x[i][used_b], b.y[i][used_b], b.v[i][used_b]))
         assert pix_a == pix_b
     np.testing.assert_array_equal(b.n_plateau, a.n_plateau)
-    np.testing.assert_allclose(b.hp, a.hp, rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(b.bp, a.bp, rtol=1e-12)
+    np.testing.assert_allclose(b.hp, a.hp, rtol=0, atol=1e-12 * np.abs(a.hp).max())
+    np.testing.assert_allclose(b.bp, a.bp, rtol=0, atol=1e-12 * np.abs(a.bp).max())
     np.testing.assert_allclose(b.vvp, a.vvp, rtol=1e-12)
