@@ -78,11 +78,15 @@ def _solve(a, b, out):
         out[r] = acc / a[r, r]
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
 def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row):
     """Sum of squared band residuals; fills ``h = J^T J`` (full) and ``g = J^T r``.
 
     ``p`` (11,) parameters; band pixels ``0..npix-1`` with weight ``w``.
+    The 66 sums of ``h`` and 11 of ``g`` are scalar accumulators (written
+    out below, generated), which keeps them in registers: a loop over a
+    (11, 11) array costs three times the model itself.  ``jac_row`` is
+    unused scratch, kept for the call signature.
     """
     cx, cy, th1, th2 = p[0], p[1], p[2], p[3]
     sig = math.exp(p[4])
@@ -91,11 +95,17 @@ def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row):
     c1, s1 = math.cos(th1), math.sin(th1)
     c2, s2 = math.cos(th2), math.sin(th2)
     scale0 = _SQRT_2_OVER_PI / sig
-    for i in range(_NP):
-        g[i] = 0.0
-        for j in range(_NP):
-            h[i, j] = 0.0
     cost = 0.0
+    h0_0 = h0_1 = h0_2 = h0_3 = h0_4 = h0_5 = h0_6 = h0_7 = 0.0
+    h0_8 = h0_9 = h0_10 = h1_1 = h1_2 = h1_3 = h1_4 = h1_5 = 0.0
+    h1_6 = h1_7 = h1_8 = h1_9 = h1_10 = h2_2 = h2_3 = h2_4 = 0.0
+    h2_5 = h2_6 = h2_7 = h2_8 = h2_9 = h2_10 = h3_3 = h3_4 = 0.0
+    h3_5 = h3_6 = h3_7 = h3_8 = h3_9 = h3_10 = h4_4 = h4_5 = 0.0
+    h4_6 = h4_7 = h4_8 = h4_9 = h4_10 = h5_5 = h5_6 = h5_7 = 0.0
+    h5_8 = h5_9 = h5_10 = h6_6 = h6_7 = h6_8 = h6_9 = h6_10 = 0.0
+    h7_7 = h7_8 = h7_9 = h7_10 = h8_8 = h8_9 = h8_10 = h9_9 = 0.0
+    h9_10 = h10_10 = g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+    g6 = g7 = g8 = g9 = g10 = 0.0
     for k in range(npix):
         wk = w[k]
         if wk == 0.0:
@@ -123,26 +133,172 @@ def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row):
         d2 = scale * e1 * math.exp(-z2 * z2)
         k1 = 2.0 * kap0 * al1
         k2 = 2.0 * kap1 * al2
-        jac_row[0] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
-        jac_row[1] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
-        jac_row[2] = -d1 * (al1 + k1 * ac1)
-        jac_row[3] = -d2 * (al2 + k2 * ac2)
-        jac_row[4] = -(d1 * sk1 + d2 * sk2)
-        jac_row[5] = wk
-        jac_row[6] = uxk * wk
-        jac_row[7] = uyk * wk
+        j0 = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
+        j1 = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
+        j2 = -d1 * (al1 + k1 * ac1)
+        j3 = -d2 * (al2 + k2 * ac2)
+        j4 = -(d1 * sk1 + d2 * sk2)
+        j5 = wk
+        j6 = uxk * wk
+        j7 = uyk * wk
         pw = prod * wk
-        jac_row[8] = pw
-        jac_row[9] = uxk * pw
-        jac_row[10] = uyk * pw
-        for i in range(_NP):
-            ji = jac_row[i]
-            g[i] += ji * r
-            for j in range(i, _NP):
-                h[i, j] += ji * jac_row[j]
-    for i in range(_NP):
-        for j in range(i):
-            h[i, j] = h[j, i]
+        j8 = pw
+        j9 = uxk * pw
+        j10 = uyk * pw
+        g0 += j0 * r
+        g1 += j1 * r
+        g2 += j2 * r
+        g3 += j3 * r
+        g4 += j4 * r
+        g5 += j5 * r
+        g6 += j6 * r
+        g7 += j7 * r
+        g8 += j8 * r
+        g9 += j9 * r
+        g10 += j10 * r
+        h0_0 += j0 * j0
+        h0_1 += j0 * j1
+        h0_2 += j0 * j2
+        h0_3 += j0 * j3
+        h0_4 += j0 * j4
+        h0_5 += j0 * j5
+        h0_6 += j0 * j6
+        h0_7 += j0 * j7
+        h0_8 += j0 * j8
+        h0_9 += j0 * j9
+        h0_10 += j0 * j10
+        h1_1 += j1 * j1
+        h1_2 += j1 * j2
+        h1_3 += j1 * j3
+        h1_4 += j1 * j4
+        h1_5 += j1 * j5
+        h1_6 += j1 * j6
+        h1_7 += j1 * j7
+        h1_8 += j1 * j8
+        h1_9 += j1 * j9
+        h1_10 += j1 * j10
+        h2_2 += j2 * j2
+        h2_3 += j2 * j3
+        h2_4 += j2 * j4
+        h2_5 += j2 * j5
+        h2_6 += j2 * j6
+        h2_7 += j2 * j7
+        h2_8 += j2 * j8
+        h2_9 += j2 * j9
+        h2_10 += j2 * j10
+        h3_3 += j3 * j3
+        h3_4 += j3 * j4
+        h3_5 += j3 * j5
+        h3_6 += j3 * j6
+        h3_7 += j3 * j7
+        h3_8 += j3 * j8
+        h3_9 += j3 * j9
+        h3_10 += j3 * j10
+        h4_4 += j4 * j4
+        h4_5 += j4 * j5
+        h4_6 += j4 * j6
+        h4_7 += j4 * j7
+        h4_8 += j4 * j8
+        h4_9 += j4 * j9
+        h4_10 += j4 * j10
+        h5_5 += j5 * j5
+        h5_6 += j5 * j6
+        h5_7 += j5 * j7
+        h5_8 += j5 * j8
+        h5_9 += j5 * j9
+        h5_10 += j5 * j10
+        h6_6 += j6 * j6
+        h6_7 += j6 * j7
+        h6_8 += j6 * j8
+        h6_9 += j6 * j9
+        h6_10 += j6 * j10
+        h7_7 += j7 * j7
+        h7_8 += j7 * j8
+        h7_9 += j7 * j9
+        h7_10 += j7 * j10
+        h8_8 += j8 * j8
+        h8_9 += j8 * j9
+        h8_10 += j8 * j10
+        h9_9 += j9 * j9
+        h9_10 += j9 * j10
+        h10_10 += j10 * j10
+    g[0] = g0
+    g[1] = g1
+    g[2] = g2
+    g[3] = g3
+    g[4] = g4
+    g[5] = g5
+    g[6] = g6
+    g[7] = g7
+    g[8] = g8
+    g[9] = g9
+    g[10] = g10
+    h[0, 0] = h0_0
+    h[0, 1] = h[1, 0] = h0_1
+    h[0, 2] = h[2, 0] = h0_2
+    h[0, 3] = h[3, 0] = h0_3
+    h[0, 4] = h[4, 0] = h0_4
+    h[0, 5] = h[5, 0] = h0_5
+    h[0, 6] = h[6, 0] = h0_6
+    h[0, 7] = h[7, 0] = h0_7
+    h[0, 8] = h[8, 0] = h0_8
+    h[0, 9] = h[9, 0] = h0_9
+    h[0, 10] = h[10, 0] = h0_10
+    h[1, 1] = h1_1
+    h[1, 2] = h[2, 1] = h1_2
+    h[1, 3] = h[3, 1] = h1_3
+    h[1, 4] = h[4, 1] = h1_4
+    h[1, 5] = h[5, 1] = h1_5
+    h[1, 6] = h[6, 1] = h1_6
+    h[1, 7] = h[7, 1] = h1_7
+    h[1, 8] = h[8, 1] = h1_8
+    h[1, 9] = h[9, 1] = h1_9
+    h[1, 10] = h[10, 1] = h1_10
+    h[2, 2] = h2_2
+    h[2, 3] = h[3, 2] = h2_3
+    h[2, 4] = h[4, 2] = h2_4
+    h[2, 5] = h[5, 2] = h2_5
+    h[2, 6] = h[6, 2] = h2_6
+    h[2, 7] = h[7, 2] = h2_7
+    h[2, 8] = h[8, 2] = h2_8
+    h[2, 9] = h[9, 2] = h2_9
+    h[2, 10] = h[10, 2] = h2_10
+    h[3, 3] = h3_3
+    h[3, 4] = h[4, 3] = h3_4
+    h[3, 5] = h[5, 3] = h3_5
+    h[3, 6] = h[6, 3] = h3_6
+    h[3, 7] = h[7, 3] = h3_7
+    h[3, 8] = h[8, 3] = h3_8
+    h[3, 9] = h[9, 3] = h3_9
+    h[3, 10] = h[10, 3] = h3_10
+    h[4, 4] = h4_4
+    h[4, 5] = h[5, 4] = h4_5
+    h[4, 6] = h[6, 4] = h4_6
+    h[4, 7] = h[7, 4] = h4_7
+    h[4, 8] = h[8, 4] = h4_8
+    h[4, 9] = h[9, 4] = h4_9
+    h[4, 10] = h[10, 4] = h4_10
+    h[5, 5] = h5_5
+    h[5, 6] = h[6, 5] = h5_6
+    h[5, 7] = h[7, 5] = h5_7
+    h[5, 8] = h[8, 5] = h5_8
+    h[5, 9] = h[9, 5] = h5_9
+    h[5, 10] = h[10, 5] = h5_10
+    h[6, 6] = h6_6
+    h[6, 7] = h[7, 6] = h6_7
+    h[6, 8] = h[8, 6] = h6_8
+    h[6, 9] = h[9, 6] = h6_9
+    h[6, 10] = h[10, 6] = h6_10
+    h[7, 7] = h7_7
+    h[7, 8] = h[8, 7] = h7_8
+    h[7, 9] = h[9, 7] = h7_9
+    h[7, 10] = h[10, 7] = h7_10
+    h[8, 8] = h8_8
+    h[8, 9] = h[9, 8] = h8_9
+    h[8, 10] = h[10, 8] = h8_10
+    h[9, 9] = h9_9
+    h[9, 10] = h[10, 9] = h9_10
+    h[10, 10] = h10_10
     return cost
 
 
