@@ -83,3 +83,17 @@ def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear):
     np.testing.assert_allclose(b.hp, a.hp, rtol=0, atol=1e-12 * np.abs(a.hp).max())
     np.testing.assert_allclose(b.bp, a.bp, rtol=0, atol=1e-12 * np.abs(a.bp).max())
     np.testing.assert_allclose(b.vvp, a.vvp, rtol=1e-12)
+
+
+def test_arctan_profiles_same_with_both_backends():
+    from calib.refine.arctan import fit_arctan_profiles
+
+    rng = np.random.default_rng(0)
+    x = np.arange(1.0, 6.0)
+    edge, width = rng.uniform(2.0, 4.0, 2000), rng.uniform(0.5, 2.0, 2000)
+    y = 100.0 * np.arctan((x - edge[:, None]) / width[:, None]) + 120.0 + rng.normal(0.0, 2.0, (2000, 5))
+    (pa, ra, oka), (pb, rb, okb) = (fit_arctan_profiles(y, backend=b) for b in ("numpy", "numba"))
+    np.testing.assert_array_equal(okb, oka)
+    assert oka.mean() > 0.95
+    np.testing.assert_allclose(-pb[oka, 2] / pb[oka, 1], -pa[oka, 2] / pa[oka, 1], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(rb[oka], ra[oka], rtol=1e-9)

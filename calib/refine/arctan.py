@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +66,7 @@ def fit_arctan_profiles(
     *,
     max_iter: int = 30,
     edge_tol: float = 1e-4,
+    backend: str | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Least-squares fit of eq. (7) to many profiles at once (Levenberg-Marquardt).
 
@@ -79,6 +81,10 @@ def fit_arctan_profiles(
     edge_tol : float
         A profile has converged when an accepted step moves its edge
         position ``-a3/a2`` by less than this, in units of x (pixels).
+    backend : {"numba", "numpy"}, optional
+        The compiled iteration (:mod:`calib.refine.arctan_kernel`) or this
+        numpy reference (the same iteration); default
+        :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -102,6 +108,17 @@ def fit_arctan_profiles(
     n = y.shape[1]
     x = np.arange(1.0, n + 1.0) if x is None else np.asarray(x, dtype=np.float64)
     params = _initial_guess(y, x)
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    if backend == "numba" and len(y):
+        from calib.refine.arctan_kernel import arctan_lm  # here: numba loads on the first fit only
+
+        fit: Any = arctan_lm  # a numba dispatcher
+        params, cost, converged = fit(np.ascontiguousarray(params), np.ascontiguousarray(x), np.ascontiguousarray(y),
+                                      int(max_iter), float(edge_tol))
+        rms = np.sqrt(cost / n)
+        ok = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
+        return params, rms, ok
     model, jac = _model_and_jacobian(params, x)
     res = model - y
     cost = np.einsum("mn,mn->m", res, res)
