@@ -169,6 +169,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
 def _worker_init() -> None:
     # Ctrl-C goes to the whole process group; the parent handles it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba loads: the pool is the parallelism
     import cv2
 
     cv2.setNumThreads(1)
