@@ -1,13 +1,18 @@
-"""Speed of calib.findChessboardCorners against cv2.findChessboardCorners + cv2.cornerSubPix.
+"""Speed of calib.findChessboardCorners against OpenCV's two detectors.
 
-Both pipelines run in the same process on the same synthetic images of about
-0.7, 5 and 13 megapixels (a 9x6 board rendered by :mod:`calib.synth`, blur
-1 px, noise 2 levels), alternating call by call so that both see the same
-machine state.  Reported: the median wall time per image over ``--repeats``
-runs after one warm-up run, and the refinement alone per corner
-(``calib.refine_corners`` against ``cv2.cornerSubPix`` with an 11x11 window,
-both from the same coarse corners), with PASS/FAIL against the targets
-(calib at most 2x OpenCV's time at 0.7 MP, 1.2x at 5 and 13 MP).
+The three pipelines run in the same process on the same synthetic images of
+about 0.7, 5 and 13 megapixels (a 9x6 board rendered by :mod:`calib.synth`,
+blur 1 px, noise 2 levels), alternating call by call so that all see the
+same machine state: calib, OpenCV classic (``cv2.findChessboardCorners`` +
+``cv2.cornerSubPix`` 11x11) and ``cv2.findChessboardCornersSB`` with
+``CALIB_CB_ACCURACY``.  Reported: the median wall time per image over
+``--repeats`` runs after one warm-up run, the refinement alone per corner
+(``calib.refine_corners`` against ``cv2.cornerSubPix`` 11x11, both from the
+same coarse corners), and PASS/FAIL against issue 9's targets: calib at most
+3x classic at 0.7 MP and 1.5x at 5 and 13 MP, faster than SB at every size,
+``refine_corners`` at most 100 us per corner at 0.7 MP.  Last, the first call
+in a fresh process (``import calib`` + loading the compiled kernels + one
+0.7 MP image), target 2 s.
 
 Rendered images are cached as PNG in ``benchmarks/.cache/`` (not in git).
 
@@ -36,6 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 import calib
+import calib.refine.junction
 
 HERE = Path(__file__).resolve().parent
 CACHE = HERE / ".cache"
@@ -45,12 +51,14 @@ SUBPIX_WINDOW = (5, 5)  # half size, i.e. an 11x11 window
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
 RENDER_VERSION = 1  # bump when the render parameters below change (invalidates the cache)
 
-# label -> (width, height, target ratio calib / OpenCV)
+# label -> (width, height, target ratio calib / OpenCV classic)
 SIZES: dict[str, tuple[int, int, float]] = {
-    "0.7MP": (1024, 680, 2.0),
-    "5MP": (2592, 1944, 1.2),
-    "13MP": (4208, 3120, 1.2),
+    "0.7MP": (1024, 680, 3.0),
+    "5MP": (2592, 1944, 1.5),
+    "13MP": (4208, 3120, 1.5),
 }
+REFINE_TARGET_US = 100.0  # refine_corners per corner at 0.7 MP
+FIRST_CALL_TARGET_S = 2.0
 
 
 def render(width: int, height: int):
@@ -86,6 +94,39 @@ def opencv_pipeline(image: np.ndarray):
     if found:
         corners = cv2.cornerSubPix(image, corners, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
     return found, corners
+
+
+def sb_pipeline(image: np.ndarray):
+    return cv2.findChessboardCornersSB(image, PATTERN, flags=cv2.CALIB_CB_ACCURACY)
+
+
+def first_call_seconds(label: str) -> tuple[float, float]:
+    """Wall and CPU seconds of a fresh interpreter's import of calib and first detection on the cached image.
+
+    The CPU time (all threads of the process) is what the call costs on an idle machine; the wall time
+    also holds the waits for the other processes of a busy one.
+    """
+    path = CACHE / f"speed_{SIZES[label][0]}x{SIZES[label][1]}_v{RENDER_VERSION}.png"
+    code = ("import time; t0, c0 = time.perf_counter(), time.process_time(); import cv2, calib; "
+            f"image = cv2.imread({str(path)!r}, cv2.IMREAD_UNCHANGED); "
+            f"calib.findChessboardCorners(image, {PATTERN}); "
+            "print(time.perf_counter() - t0, time.process_time() - c0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    wall, cpu = out.stdout.strip().splitlines()[-1].split()
+    return float(wall), float(cpu)
+
+
+def time_many(fns: list[Callable], repeats: int) -> list[float]:
+    """Median seconds of each function, called in turn, after one warm-up call of each."""
+    for f in fns:
+        f()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for f, t in zip(fns, times):
+            t0 = time.perf_counter()
+            f()
+            t.append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
 
 
 def calib_pipeline() -> tuple[Callable, str]:
@@ -151,41 +192,53 @@ def main(argv: list[str] | None = None) -> int:
         image = load_image(label)
         found_cv, coarse = cv2.findChessboardCorners(image, PATTERN)
         found_calib, _ = run_calib(image)
-        t_calib, t_cv = time_pair(lambda: run_calib(image), lambda: opencv_pipeline(image), args.repeats)
+        found_sb, _ = sb_pipeline(image)
+        t_calib, t_cv, t_sb = time_many([lambda: run_calib(image), lambda: opencv_pipeline(image),
+                                         lambda: sb_pipeline(image)], args.repeats)
         if found_cv:
             coarse64 = coarse.reshape(-1, 2).astype(np.float64)
             coarse32 = coarse.reshape(-1, 1, 2)
-            r_calib, r_cv = time_pair(
+            r_calib, r_cv = time_many([
                 lambda: calib.refine_corners(image, coarse64, pattern_size=PATTERN),
                 lambda: cv2.cornerSubPix(image, coarse32.copy(), SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA),
-                args.repeats,
-            )
+            ], args.repeats)
             n = len(coarse64)
             refine = (1e6 * r_calib / n, 1e6 * r_cv / n)
         else:
             refine = (np.nan, np.nan)
         ratio = t_calib / t_cv
-        ok = bool(ratio <= target) and bool(found_calib) == bool(found_cv)
+        refine_ok = label != "0.7MP" or bool(refine[0] <= REFINE_TARGET_US)
+        ok = bool(ratio <= target) and t_calib < t_sb and refine_ok and bool(found_calib) == bool(found_cv)
         all_ok &= ok
         rows.append(
-            f"| {label} ({width}x{height}) | {1e3 * t_calib:.1f} | {1e3 * t_cv:.1f} | {ratio:.2f} | <= {target:g} | "
-            f"{'PASS' if ok else 'FAIL'} | {refine[0]:.1f} | {refine[1]:.1f} | {refine[0] / refine[1]:.1f} | "
-            f"{'yes' if found_calib else 'NO'} / {'yes' if found_cv else 'NO'} |"
+            f"| {label} ({width}x{height}) | {1e3 * t_calib:.1f} | {1e3 * t_cv:.1f} | {1e3 * t_sb:.1f} | "
+            f"{ratio:.2f} (<= {target:g}) | {t_calib / t_sb:.2f} (< 1) | {refine[0]:.0f}"
+            f"{' (<= 100)' if label == '0.7MP' else ''} | {refine[1]:.1f} | {'PASS' if ok else 'FAIL'} | "
+            f"{'yes' if found_calib else 'NO'} / {'yes' if found_cv else 'NO'} / {'yes' if found_sb else 'NO'} |"
         )
+    first = [first_call_seconds(args.sizes[0]) for _ in range(5)]
+    first_s = statistics.median(w for w, _ in first)
+    first_cpu = statistics.median(c for _, c in first)
+    all_ok &= first_s <= FIRST_CALL_TARGET_S
 
     text = "\n".join([
         "# Detection speed",
         "",
         f"Generated {datetime.datetime.now().isoformat(timespec='seconds')} by `benchmarks/speed.py` "
         f"(commit {_git_describe()}; OpenCV {cv2.__version__} with {cv2.getNumThreads()} threads, "
-        f"{os.cpu_count()} CPUs, Python {platform.python_version()}).  calib: {calib_name}; OpenCV: "
-        "cv2.findChessboardCorners + cv2.cornerSubPix(winSize=(5,5), i.e. 11x11).  Median of "
-        f"{args.repeats} runs after a warm-up, the two alternating.",
+        f"{os.cpu_count()} CPUs, Python {platform.python_version()}).  calib: {calib_name} "
+        f"(junction backend {calib.refine.junction.BACKEND}); classic: cv2.findChessboardCorners + "
+        "cv2.cornerSubPix(winSize=(5,5), i.e. 11x11); SB: cv2.findChessboardCornersSB(CALIB_CB_ACCURACY).  "
+        f"Median of {args.repeats} runs after a warm-up, the three alternating.",
         "",
-        "| image | calib (ms) | OpenCV (ms) | calib / OpenCV | target | verdict | refine_corners (us/corner) | "
-        "cornerSubPix (us/corner) | refine ratio | board found calib / OpenCV |",
+        "| image | calib (ms) | classic (ms) | SB (ms) | calib / classic | calib / SB | "
+        "refine_corners (us/corner) | cornerSubPix (us/corner) | verdict | board found calib / classic / SB |",
         "|---|---|---|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        f"First call in a fresh process (import calib + compiled kernels from the cache + one {args.sizes[0]} "
+        f"image), median of 5: {first_s:.2f} s wall (target <= {FIRST_CALL_TARGET_S:g} s), {first_cpu:.2f} s CPU "
+        f"(runs, wall/CPU: {', '.join(f'{w:.2f}/{c:.2f}' for w, c in first)}).",
         "",
         f"Overall: **{'PASS' if all_ok else 'FAIL'}**",
         "",
