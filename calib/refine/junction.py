@@ -38,7 +38,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BACKEND", "Backend", "JunctionFit", "fit_junctions", "select_junction_pixels"]
+__all__ = ["BACKEND", "PIXEL_MODEL", "Backend", "JunctionFit", "PixelModel", "fit_junctions",
+           "select_junction_pixels"]
 
 Backend = Literal["numba", "numpy"]
 
@@ -48,6 +49,13 @@ BACKEND: Backend = "numba"
 
 _SQRT2 = np.sqrt(2.0)
 _SQRT_2_OVER_PI = np.sqrt(2.0 / np.pi)
+_SQRT_PI = np.sqrt(np.pi)
+PixelModel = Literal["area", "gaussian"]
+
+PIXEL_MODEL: PixelModel = "area"
+"""Default edge profile of the model (module docstring): ``"area"``, the
+pixel-area average of the blurred edge, or ``"gaussian"``, the erf at the
+pixel centre with the pixel area folded into sigma."""
 N_PARAMS = 11  # cx, cy, th1, th2, log_sigma, A, Bx, By, C, Dx, Dy
 
 
@@ -386,7 +394,7 @@ def _gradient_prior(params, radius, noise_var):
     return prec
 
 
-def _model(params, kappa, s: _Samples, with_jacobian: bool):
+def _model(params, kappa, s: _Samples, with_jacobian: bool, pixel_model: PixelModel = "area"):
     """Model grey values (N, P) and, optionally, the weighted Jacobian (N, 11, P).
 
     The Jacobian rows of unused pixels (weight 0) are zero.
@@ -398,17 +406,29 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     dx = s.x - cx
     dy = s.y - cy
     inv = 1.0 / (_SQRT2 * sig)
-    E, e, S, along_k, across_k, cs = [], [], [], [], [], []
+    E, D, L, along_k, across_k, cs = [], [], [], [], [], []
     for k, th in enumerate((th1, th2)):
         ct, st = np.cos(th), np.sin(th)
         along = ct * dx + st * dy
         across = -st * dx + ct * dy
         sk = across - kappa[:, k : k + 1] * along * along
-        z = sk * inv
-        E.append(erf(z))
+        if pixel_model == "area":
+            # The erf averaged over a unit box along the normal (module docstring, eq. B1-B3).
+            za, zb = (sk + 0.5) * inv, (sk - 0.5) * inv
+            ea, eb = erf(za), erf(zb)
+            xa, xb = np.exp(-za * za), np.exp(-zb * zb)
+            E.append((_SQRT2 * sig) * (za * ea - zb * eb + (xa - xb) / _SQRT_PI))
+            if with_jacobian:
+                D.append(ea - eb)
+                L.append((_SQRT_2_OVER_PI * sig) * (xa - xb))
+        else:
+            z = sk * inv
+            E.append(erf(z))
+            if with_jacobian:
+                dk = (_SQRT_2_OVER_PI / sig) * np.exp(-z * z)
+                D.append(dk)
+                L.append(-sk * dk)
         if with_jacobian:
-            e.append(np.exp(-z * z))
-            S.append(sk)
             along_k.append(along)
             across_k.append(across)
             cs.append((ct, st))
@@ -418,16 +438,16 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     if not with_jacobian:
         return model, None
     jac = np.empty((model.shape[0], N_PARAMS, model.shape[1]))  # (N, 11, P): rows contiguous
-    scale = gain * (_SQRT_2_OVER_PI / sig) * s.w
-    d1 = scale * E[1] * e[0]  # dI/ds1, weighted
-    d2 = scale * E[0] * e[1]
+    scale = gain * s.w
+    d1 = scale * E[1] * D[0]  # dI/ds1, weighted
+    d2 = scale * E[0] * D[1]
     k1, k2 = 2.0 * kappa[:, 0:1] * along_k[0], 2.0 * kappa[:, 1:2] * along_k[1]
     (c1, s1), (c2, s2) = cs
     jac[:, 0] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
     jac[:, 1] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
     jac[:, 2] = -d1 * (along_k[0] + k1 * across_k[0])
     jac[:, 3] = -d2 * (along_k[1] + k2 * across_k[1])
-    jac[:, 4] = -(d1 * S[0] + d2 * S[1])
+    jac[:, 4] = scale * (E[1] * L[0] + E[0] * L[1])
     jac[:, 5] = s.w
     jac[:, 6] = s.ux * s.w
     jac[:, 7] = s.uy * s.w
@@ -438,12 +458,12 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     return model, jac
 
 
-def _linear_start(params, kappa, s: _Samples):
+def _linear_start(params, kappa, s: _Samples, pixel_model: PixelModel = "area"):
     """Solve the six linear parameters for fixed geometry (one LS solve).
 
     The model is linear in them; its Jacobian rows 5..10 are the basis.
     """
-    _, jac = _model(params, kappa, s, True)
+    _, jac = _model(params, kappa, s, True, pixel_model)
     basis = jac[:, 5:, :]  # (N, 6, P), weighted
     h = np.matmul(basis, basis.transpose(0, 2, 1)) + s.hp + 1e-9 * np.eye(6)
     g = np.matmul(basis, (s.v * s.w)[..., None])[..., 0] + s.bp
@@ -464,6 +484,7 @@ def fit_junctions(
     start: NDArray | None = None,
     noise: NDArray | None = None,
     backend: Backend | None = None,
+    pixel_model: PixelModel | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -497,8 +518,16 @@ def fit_junctions(
         ``"numpy"``: the reference implementation in this module (same
         estimator, same results to 1e-9 px, 10-50x slower).  Default
         :data:`BACKEND`.
+    pixel_model : {"area", "gaussian"}, optional
+        The model's edge profile (module docstring); default
+        :data:`PIXEL_MODEL`.  With ``"area"`` the fitted blur is the optical
+        blur alone, and `seed_sigma` (a blur of the pixel values, e.g. the
+        edge stage's) loses the pixel box's variance 1/12 px^2 first.
     """
     backend = BACKEND if backend is None else backend
+    pixel_model = PIXEL_MODEL if pixel_model is None else pixel_model
+    if pixel_model not in ("area", "gaussian"):
+        raise ValueError(f"pixel_model must be 'area' or 'gaussian'; got {pixel_model!r}")
     if backend not in ("numba", "numpy"):
         raise ValueError(f"backend must be 'numba' or 'numpy'; got {backend!r}")
     n = len(seed_corners)
@@ -506,6 +535,9 @@ def fit_junctions(
     params = np.zeros((n, N_PARAMS))
     params[:, 0:2] = seed_corners
     params[:, 2:4] = seed_theta
+    seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
+    if pixel_model == "area":
+        seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
     params[:, 4] = np.log(np.maximum(seed_sigma, 0.3))
     if start is not None:
         params[:] = start
@@ -516,11 +548,12 @@ def fit_junctions(
                                    linear=linear, noise=noise, backend=backend)
         linear_start = i_pass == 0 and start is None
         if backend == "numba":
-            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start)
+            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model)
         else:
             if linear_start:
-                params = _linear_start(params, kappa, s)
-            params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
+                params = _linear_start(params, kappa, s, pixel_model)
+            params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius,
+                                                              pixel_model=pixel_model)
         noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
     n_used = s.w.sum(axis=1) + s.n_plateau
     dof = np.maximum(n_used - N_PARAMS, 1.0)
@@ -544,19 +577,20 @@ def fit_junctions(
     )
 
 
-def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start):
+def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area"):
     """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
     from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
 
     f64 = np.float64
     arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
     npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
-    lo, hi = LOG_SIGMA_BOUNDS
+    lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
     fit: Any = lm_fit  # a numba dispatcher
     return fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
-                  np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
-                  np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
-                  np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi)
+               np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
+               np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
+               np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi,
+               pixel_model == "area")
 
 
 def _subset(s: _Samples, idx) -> _Samples:
@@ -576,12 +610,14 @@ def _plateau_terms(params, s: _Samples):
 STEP_TOL = 1e-3
 """Corner step below which the fit has converged, pixels."""
 
-LOG_SIGMA_BOUNDS = (-1.4, 2.5)
-"""Bounds of the fitted log blur (0.25 to 12 px)."""
+LOG_SIGMA_BOUNDS = {"area": (-1.9, 2.5), "gaussian": (-1.4, 2.5)}
+"""Bounds of the fitted log blur per pixel model: 0.15 (optical blur alone,
+the pixel box is modelled) or 0.25 px (optical and pixel blur together, at
+least the box's 0.29 px) to 12 px."""
 
 
 def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=STEP_TOL,
-                         log_sigma_bounds=LOG_SIGMA_BOUNDS):
+                         log_sigma_bounds=None, pixel_model: PixelModel = "area"):
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than
@@ -594,11 +630,12 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     """
     n = len(params)
     params = params.copy()
+    log_sigma_bounds = LOG_SIGMA_BOUNDS[pixel_model] if log_sigma_bounds is None else log_sigma_bounds
     lam = np.full(n, 1e-3)
     converged = np.zeros(n, dtype=bool)
     last_move = np.full(n, np.inf)
     eye = np.eye(N_PARAMS)
-    model, jac = _model(params, kappa, s, True)
+    model, jac = _model(params, kappa, s, True, pixel_model)
     res = (model - s.v) * s.w
     data_cost = np.einsum("np,np->n", res, res) + _plateau_terms(params, s)[0]
     n_data = s.w.sum(axis=1) + s.n_plateau
@@ -627,7 +664,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         step *= shrink[:, None]
         trial = params[active] + step
         trial[:, 4] = np.clip(trial[:, 4], *log_sigma_bounds)
-        m_trial, j_trial = _model(trial, ka, sa, True)
+        m_trial, j_trial = _model(trial, ka, sa, True, pixel_model)
         r_trial = (m_trial - sa.v) * sa.w
         c_trial = (np.einsum("np,np->n", r_trial, r_trial) + _plateau_terms(trial, sa)[0]
                    + np.einsum("ni,ni,ni->n", prior[active], trial, trial))

@@ -42,6 +42,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 
 _SQRT2 = math.sqrt(2.0)
 _SQRT_2_OVER_PI = math.sqrt(2.0 / math.pi)
+_INV_SQRT_PI = 1.0 / math.sqrt(math.pi)
 _NP = 11
 
 
@@ -78,12 +79,34 @@ def _solve(a, b, out):
         out[r] = acc / a[r, r]
 
 
+@njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _point_erf(sk, inv, scale0):
+    """Point-sampled edge: E = erf(s / (sqrt 2 sigma)), dE/ds, dE/dlog(sigma)."""
+    z = sk * inv
+    d = scale0 * math.exp(-z * z)
+    return math.erf(z), d, -sk * d
+
+
+@njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _box_erf(sk, inv, sig):
+    """Pixel-area edge (unit box along the normal): E, dE/ds, dE/dlog(sigma); eqs. (B1)-(B3)."""
+    za = (sk + 0.5) * inv
+    zb = (sk - 0.5) * inv
+    ea = math.erf(za)
+    eb = math.erf(zb)
+    xa = math.exp(-za * za)
+    xb = math.exp(-zb * zb)
+    e = (_SQRT2 * sig) * (za * ea - zb * eb + (xa - xb) * _INV_SQRT_PI)
+    return e, ea - eb, (_SQRT_2_OVER_PI * sig) * (xa - xb)
+
+
 @njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
-def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row):
+def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row, area):
     """Sum of squared band residuals; fills ``h = J^T J`` (full) and ``g = J^T r``.
 
-    ``p`` (11,) parameters; band pixels ``0..npix-1`` with weight ``w``.
-    The 66 sums of ``h`` and 11 of ``g`` are scalar accumulators (written
+    ``p`` (11,) parameters; band pixels ``0..npix-1`` with weight ``w``;
+    `area`: the pixel-area edge profile (else the point-sampled erf, see
+    :mod:`calib.refine.junction`).  The 66 sums of ``h`` and 11 of ``g`` are scalar accumulators (written
     out below, generated), which keeps them in registers: a loop over a
     (11, 11) array costs three times the model itself.  ``jac_row`` is
     unused scratch, kept for the call signature.
@@ -115,29 +138,31 @@ def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row):
         al1 = c1 * dx + s1 * dy
         ac1 = -s1 * dx + c1 * dy
         sk1 = ac1 - kap0 * al1 * al1
-        z1 = sk1 * inv
-        e1 = math.erf(z1)
         al2 = c2 * dx + s2 * dy
         ac2 = -s2 * dx + c2 * dy
         sk2 = ac2 - kap1 * al2 * al2
-        z2 = sk2 * inv
-        e2 = math.erf(z2)
+        if area:
+            e1, q1, l1 = _box_erf(sk1, inv, sig)
+            e2, q2, l2 = _box_erf(sk2, inv, sig)
+        else:
+            e1, q1, l1 = _point_erf(sk1, inv, scale0)
+            e2, q2, l2 = _point_erf(sk2, inv, scale0)
         prod = e1 * e2
         uxk, uyk = ux[k], uy[k]
         gain = c + ex * uxk + ey * uyk
         model = a + bx * uxk + by * uyk + gain * prod
         r = (model - v[k]) * wk
         cost += r * r
-        scale = gain * scale0 * wk
-        d1 = scale * e2 * math.exp(-z1 * z1)
-        d2 = scale * e1 * math.exp(-z2 * z2)
+        scale = gain * wk
+        d1 = scale * e2 * q1
+        d2 = scale * e1 * q2
         k1 = 2.0 * kap0 * al1
         k2 = 2.0 * kap1 * al2
         j0 = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
         j1 = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
         j2 = -d1 * (al1 + k1 * ac1)
         j3 = -d2 * (al2 + k2 * ac2)
-        j4 = -(d1 * sk1 + d2 * sk2)
+        j4 = scale * (e2 * l1 + e1 * l2)
         j5 = wk
         j6 = uxk * wk
         j7 = uyk * wk
@@ -317,7 +342,7 @@ def _plateau(p, hp, bp, vvp, grad):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
-             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out):
+             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area):
     """Linear start (optional) and Levenberg-Marquardt of one corner, in place on ``p``.
 
     Returns (data cost, converged); ``h_out`` receives the final normal matrix
@@ -329,7 +354,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     grad_p = np.empty(6)
     if linear_start:
         # Basis (1, ux, uy, prod, ux prod, uy prod): the Jacobian rows 5..10.
-        _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jr)
+        _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jr, area)
         # g holds J^T r = J^T (model - v); we need B^T v = B^T model - g, and
         # B^T model = (B^T B) lin for the model's own linear part.
         a6 = np.empty((6, 6))
@@ -348,7 +373,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     for k in range(npix):
         npix_used += w[k]
     n_data = npix_used + n_plateau
-    data_cost = _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jr) + _plateau(p, hp, bp, vvp, grad_p)
+    data_cost = _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jr, area) + _plateau(p, hp, bp, vvp, grad_p)
     noise_var = data_cost / max(n_data - _NP, 1.0)
     prior = np.zeros(_NP)
     level = abs(p[5]) + abs(p[8])
@@ -396,7 +421,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             step[i] *= shrink
             trial[i] = p[i] + step[i]
         trial[4] = min(max(trial[4], ls_lo), ls_hi)
-        c_trial = (_pass(trial, kap0, kap1, x, y, v, w, ux, uy, npix, h_t, g_t, jr)
+        c_trial = (_pass(trial, kap0, kap1, x, y, v, w, ux, uy, npix, h_t, g_t, jr, area)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
             c_trial += prior[i] * trial[i] * trial[i]
@@ -436,7 +461,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
 
 @njit(cache=True, fastmath=False, parallel=True)
 def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
-           linear_start, max_iter, step_tol, ls_lo, ls_hi):
+           linear_start, max_iter, step_tol, ls_lo, ls_hi, area):
     """Fit every corner (in parallel); see :func:`calib.refine.junction._levenberg_marquardt`.
 
     Parameters
@@ -459,6 +484,8 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
         Pixels.
     ls_lo, ls_hi : float
         Bounds of log sigma.
+    area : bool
+        Pixel-area edge profile (else the point-sampled erf).
 
     Returns
     -------
@@ -477,7 +504,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     for i in prange(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
                          hp[i], bp[i], vvp[i], n_plateau[i], radius[i], linear_start, max_iter, step_tol,
-                         ls_lo, ls_hi, h[i])
+                         ls_lo, ls_hi, h[i], area)
         cost[i] = c
         conv[i] = ok
     return out, cost, h, conv
