@@ -43,6 +43,11 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 _SQRT2 = math.sqrt(2.0)
 _SQRT_2_OVER_PI = math.sqrt(2.0 / math.pi)
 _INV_SQRT_PI = 1.0 / math.sqrt(math.pi)
+_FAR = 6.0
+"""Beyond |z| = 6 (6 sqrt 2 sigma from the edge) erf is +-1 to the last bit and
+exp(-z^2) < 3e-16: the edge term is a constant and its derivatives are
+dropped (a change of 1e-16 relative, against the reference's full sums), which
+skips the transcendental functions for most band pixels of the other edge."""
 _NP = 11
 
 
@@ -83,6 +88,8 @@ def _solve(a, b, out):
 def _point_erf(sk, inv, scale0):
     """Point-sampled edge: E = erf(s / (sqrt 2 sigma)), dE/ds, dE/dlog(sigma)."""
     z = sk * inv
+    if abs(z) > _FAR:
+        return (1.0 if z > 0 else -1.0), 0.0, 0.0
     d = scale0 * math.exp(-z * z)
     return math.erf(z), d, -sk * d
 
@@ -92,6 +99,10 @@ def _box_erf(sk, inv, sig):
     """Pixel-area edge (unit box along the normal): E, dE/ds, dE/dlog(sigma); eqs. (B1)-(B3)."""
     za = (sk + 0.5) * inv
     zb = (sk - 0.5) * inv
+    if zb > _FAR:
+        return 1.0, 0.0, 0.0
+    if za < -_FAR:
+        return -1.0, 0.0, 0.0
     ea = math.erf(za)
     eb = math.erf(zb)
     xa = math.exp(-za * za)

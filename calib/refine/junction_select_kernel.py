@@ -87,8 +87,14 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
     for iy in range(n_off):
         yy = y0 - half + iy * stride
         dy = yy - cy
+        if dy * dy > ext2:
+            continue
         uy = dy / radius
-        for ix in range(n_off):
+        # columns that can be in the disc (the exact test is below)
+        reach_x = math.sqrt(ext2 - dy * dy) + 1.0
+        ix_lo = max(0, int(math.floor((cx - reach_x - (x0 - half)) / stride)))
+        ix_hi = min(n_off - 1, int(math.ceil((cx + reach_x - (x0 - half)) / stride)))
+        for ix in range(ix_lo, ix_hi + 1):
             xx = x0 - half + ix * stride
             dx = xx - cx
             if not (xx >= 0 and xx < w and yy >= 0 and yy < h):
