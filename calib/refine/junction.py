@@ -8,23 +8,52 @@ grey values directly, seeded by the edge result, which for Gaussian noise is
 the maximum-likelihood estimate and attains the Cramér-Rao bound of the
 model (:mod:`calib.crlb`) up to model error.
 
-Model (grey value at pixel centre q, d = q - c)::
+Model (grey value of the pixel centred at q, d = q - c)::
 
     I(q) = A + B . u + (C + D . u) * E1(q) * E2(q)
-    E_k  = erf(s_k / (sqrt(2) sigma))
+    E_k  = P(s_k)
     s_k  = n_k . d - kappa_k (t_k . d)^2
 
 with ``t_k = (cos theta_k, sin theta_k)`` the tangent and ``n_k =
 (-sin theta_k, cos theta_k)`` the normal of edge k, ``u = (q - q0) / R`` the
 position in the window (q0 its centre, R its radius), so that A, B, C, D
 describe an affine illumination field on both the mean level and the
-contrast, ``sigma`` the combined optical and pixel blur, and ``kappa_k`` the
-curvature of edge k (zero for a pinhole camera; from the board's grid
-neighbours under lens distortion; held fixed in the fit).  The product
-``E1 E2`` is the blurred ``sign(s1) sign(s2)`` exactly for perpendicular
-edges and a point-symmetric approximation otherwise; a point-symmetric
-model error leaves the least-squares corner unbiased on a window centred at
-the corner.
+contrast, ``sigma`` the optical blur, and ``kappa_k`` the curvature of edge k
+(zero for a pinhole camera; from the board's grid neighbours under lens
+distortion; held fixed in the fit).  The product ``E1 E2`` is the blurred
+``sign(s1) sign(s2)`` exactly for perpendicular edges and a point-symmetric
+approximation otherwise; a point-symmetric model error leaves the
+least-squares corner unbiased on a window centred at the corner.
+
+Edge profile P (``pixel_model``).  A pixel records the blurred edge averaged
+over its area, i.e. the step convolved with the optical Gaussian *and* the
+unit pixel box.  Across an edge of normal n the box projects to the sum of
+two uniform variables of widths |n_x| and |n_y| (a trapezoid of variance
+1/12 for every direction); ``"area"`` (the default) replaces it by a unit
+box along the normal, which is exact for edges along the rows or columns,
+where the pixel area matters most (sharp focus), and has the right variance
+for every other direction.  With ``F(x) = x erf(x) + exp(-x^2) / sqrt(pi)``
+(an antiderivative of erf), ``z_pm = (s +- 1/2) / (sqrt(2) sigma)``::
+
+    P(s)            = sqrt(2) sigma [F(z_+) - F(z_-)]                 (B1)
+    dP/ds           = erf(z_+) - erf(z_-)                             (B2)
+    dP/d(log sigma) = sqrt(2/pi) sigma [exp(-z_+^2) - exp(-z_-^2)]    (B3)
+
+(B1 is the mean of erf(t / (sqrt 2 sigma)) over t in [s - 1/2, s + 1/2].)
+``"gaussian"``, the earlier model, uses ``P(s) = erf(s / (sqrt(2) sigma))``
+at the pixel centre, the box folded into sigma (``sigma^2 = sigma_optical^2
++ 1/12``): at sharp focus the profile then has the wrong shape, and on an
+axis-aligned board with 0.5 px of optical blur and no noise it leaves a
+corner error of 1.4e-3 px (half the noise bound at 1.5 grey levels) that
+the area profile takes to 2e-6 px (``tests/test_sharp_focus.py``).  With
+``"area"`` the fitted sigma is the optical blur alone (0.500 px there).
+
+Implementations (``backend``).  :mod:`calib.refine.junction_kernel` and
+:mod:`calib.refine.junction_select_kernel` are the default, compiled with
+numba: per corner, one pass over its band pixels evaluates the model and the
+Jacobian and sums the normal equations, and the corners run in parallel.
+The numpy code of this module is the reference (``backend="numpy"``); the
+two agree to 1e-9 px (``tests/test_junction_kernel.py``).
 
 Unknowns: c (2), theta (2), log sigma, A, B (2), C, D (2): 11 per corner,
 solved by Levenberg-Marquardt batched over all corners of an image.
@@ -70,7 +99,9 @@ class JunctionFit:
     theta : (N, 2) float64 ndarray
         Edge tangent angles, radians.
     sigma_blur : (N,) float64 ndarray
-        Fitted Gaussian blur, pixels (optical blur and pixel area together).
+        Fitted Gaussian blur, pixels: the optical blur alone with the default
+        pixel model ``"area"``; optical blur and pixel area together with
+        ``"gaussian"`` (module docstring).
     contrast : (N,) float64 ndarray
         ``|C|``: half the grey-level step across the edges at the window centre.
     covariance : (N, 2, 2) float64 ndarray
