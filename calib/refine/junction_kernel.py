@@ -353,7 +353,7 @@ def _plateau(p, hp, bp, vvp, grad):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
-             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area):
+             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_stop):
     """Linear start (optional) and Levenberg-Marquardt of one corner, in place on ``p``.
 
     Returns (data cost, converged); ``h_out`` receives the final normal matrix
@@ -406,6 +406,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     g_t = np.empty(_NP)
     grad_t = np.empty(6)
     full = np.empty((_NP, _NP))
+    grad_full = np.empty(_NP)
     for _ in range(max_iter):
         # Normal equations at the accepted point: band (h, g) + plateau + prior.
         for i in range(_NP):
@@ -419,6 +420,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
         for i in range(_NP):
             full[i, i] += prior[i]
         for i in range(_NP):
+            grad_full[i] = rhs[i]
             for j in range(_NP):
                 damped[i, j] = full[i, j]
             damped[i, i] += lam * full[i, i] + 1e-12
@@ -432,6 +434,24 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             step[i] *= shrink
             trial[i] = p[i] + step[i]
         trial[4] = min(max(trial[4], ls_lo), ls_hi)
+        move = math.hypot(step[0], step[1])
+        if fast_stop and move < step_tol:
+            # The last Gauss-Newton step, taken without evaluating the model
+            # there: the corner is where the confirmed step would put it, the
+            # cost is the quadratic model's prediction, h stays that of the
+            # previous point (see the reference).
+            pred = 0.0
+            for i in range(_NP):
+                hs = 0.0
+                for j in range(_NP):
+                    hs += full[i, j] * step[j]
+                pred += step[i] * (grad_full[i] + 0.5 * hs)
+            cost += min(pred, 0.0)
+            for i in range(_NP):
+                p[i] = trial[i]
+            last_move = move
+            converged = True
+            break
         c_trial = (_pass(trial, kap0, kap1, x, y, v, w, ux, uy, npix, h_t, g_t, jr, area)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
@@ -472,7 +492,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
 
 @njit(cache=True, fastmath=False, parallel=True)
 def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
-           linear_start, max_iter, step_tol, ls_lo, ls_hi, area):
+           linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_stop):
     """Fit every corner (in parallel); see :func:`calib.refine.junction._levenberg_marquardt`.
 
     Parameters
@@ -497,6 +517,8 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
         Bounds of log sigma.
     area : bool
         Pixel-area edge profile (else the point-sampled erf).
+    fast_stop : bool
+        Take a step below `step_tol` without evaluating the model there.
 
     Returns
     -------
@@ -515,7 +537,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     for i in prange(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
                          hp[i], bp[i], vvp[i], n_plateau[i], radius[i], linear_start, max_iter, step_tol,
-                         ls_lo, ls_hi, h[i], area)
+                         ls_lo, ls_hi, h[i], area, fast_stop)
         cost[i] = c
         conv[i] = ok
     return out, cost, h, conv
