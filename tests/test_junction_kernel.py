@@ -97,3 +97,16 @@ def test_arctan_profiles_same_with_both_backends():
     assert oka.mean() > 0.95
     np.testing.assert_allclose(-pb[oka, 2] / pb[oka, 1], -pa[oka, 2] / pa[oka, 1], rtol=0, atol=1e-11)
     np.testing.assert_allclose(rb[oka], ra[oka], rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["frontal", "small"])
+def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
+    """The last step taken unevaluated: the same corners, sigma_px within 2 %."""
+    scene, coarse = scenes[name]
+    results = {}
+    for fast in (False, True):
+        monkeypatch.setattr(junction, "FAST_STOP", fast)
+        results[fast] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    np.testing.assert_allclose(results[True].corners, results[False].corners, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(results[True].sigma_px, results[False].sigma_px, rtol=0.02)
+    assert list(results[True].status) == list(results[False].status)

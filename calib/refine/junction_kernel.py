@@ -112,15 +112,14 @@ def _box_erf(sk, inv, sig):
 
 
 @njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
-def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jac_row, area):
+def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area):
     """Sum of squared band residuals; fills ``h = J^T J`` (full) and ``g = J^T r``.
 
     ``p`` (11,) parameters; band pixels ``0..npix-1`` with weight ``w``;
     `area`: the pixel-area edge profile (else the point-sampled erf, see
     :mod:`calib.refine.junction`).  The 66 sums of ``h`` and 11 of ``g`` are scalar accumulators (written
     out below, generated), which keeps them in registers: a loop over a
-    (11, 11) array costs three times the model itself.  ``jac_row`` is
-    unused scratch, kept for the call signature.
+    (11, 11) array costs three times the model itself.
     """
     cx, cy, th1, th2 = p[0], p[1], p[2], p[3]
     sig = math.exp(p[4])
@@ -361,11 +360,10 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     """
     h = np.empty((_NP, _NP))
     g = np.empty(_NP)
-    jr = np.empty(_NP)
     grad_p = np.empty(6)
     if linear_start:
         # Basis (1, ux, uy, prod, ux prod, uy prod): the Jacobian rows 5..10.
-        _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jr, area)
+        _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area)
         # g holds J^T r = J^T (model - v); we need B^T v = B^T model - g, and
         # B^T model = (B^T B) lin for the model's own linear part.
         a6 = np.empty((6, 6))
@@ -384,7 +382,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     for k in range(npix):
         npix_used += w[k]
     n_data = npix_used + n_plateau
-    data_cost = _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, jr, area) + _plateau(p, hp, bp, vvp, grad_p)
+    data_cost = _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area) + _plateau(p, hp, bp, vvp, grad_p)
     noise_var = data_cost / max(n_data - _NP, 1.0)
     prior = np.zeros(_NP)
     level = abs(p[5]) + abs(p[8])
@@ -452,7 +450,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             last_move = move
             converged = True
             break
-        c_trial = (_pass(trial, kap0, kap1, x, y, v, w, ux, uy, npix, h_t, g_t, jr, area)
+        c_trial = (_pass(trial, kap0, kap1, x, y, v, w, ux, uy, npix, h_t, g_t, area)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
             c_trial += prior[i] * trial[i] * trial[i]
