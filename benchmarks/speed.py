@@ -116,6 +116,9 @@ def first_call_seconds(label: str) -> tuple[float, float]:
     return float(wall), float(cpu)
 
 
+CLOCK: Callable[[], float] = time.perf_counter  # time.process_time with --cpu
+
+
 def time_many(fns: list[Callable], repeats: int) -> list[float]:
     """Median seconds of each function, called in turn, after one warm-up call of each."""
     for f in fns:
@@ -123,9 +126,9 @@ def time_many(fns: list[Callable], repeats: int) -> list[float]:
     times: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
         for f, t in zip(fns, times):
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             f()
-            t.append(time.perf_counter() - t0)
+            t.append(CLOCK() - t0)
     return [statistics.median(t) for t in times]
 
 
@@ -177,11 +180,22 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"image sizes (default: {' '.join(SIZES)})")
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per measurement (default 7)")
     parser.add_argument("--threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's)")
+    parser.add_argument("--cpu", action="store_true",
+                        help="time the process's CPU seconds instead of wall time, every library on one thread "
+                             "(cv2, numba, BLAS): robust to the other jobs of a shared machine")
     parser.add_argument("--out", nargs="?", const=DEFAULT_OUT, type=Path, default=None,
                         help=f"also write the markdown here (default when given without a value: {DEFAULT_OUT})")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1; got {args.repeats}")
+    global CLOCK
+    if args.cpu:
+        from threadpoolctl import threadpool_limits
+
+        CLOCK = time.process_time
+        args.threads = 1
+        os.environ["NUMBA_NUM_THREADS"] = "1"  # before calib loads numba
+        threadpool_limits(1)
     if args.threads is not None:
         cv2.setNumThreads(args.threads)
 
@@ -227,9 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         f"Generated {datetime.datetime.now().isoformat(timespec='seconds')} by `benchmarks/speed.py` "
         f"(commit {_git_describe()}; OpenCV {cv2.__version__} with {cv2.getNumThreads()} threads, "
         f"{os.cpu_count()} CPUs, Python {platform.python_version()}).  calib: {calib_name} "
-        f"(junction backend {calib.refine.junction.BACKEND}); classic: cv2.findChessboardCorners + "
+        f"(junction backend {getattr(calib.refine.junction, 'BACKEND', 'numpy')}); classic: cv2.findChessboardCorners + "
         "cv2.cornerSubPix(winSize=(5,5), i.e. 11x11); SB: cv2.findChessboardCornersSB(CALIB_CB_ACCURACY).  "
-        f"Median of {args.repeats} runs after a warm-up, the three alternating.",
+        f"Median of {args.repeats} runs after a warm-up, the three alternating; "
+        + ("**CPU time** of the process, every library on one thread (`--cpu`)." if args.cpu else "wall time.")
+        + f"  Load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}.",
         "",
         "| image | calib (ms) | classic (ms) | SB (ms) | calib / classic | calib / SB | "
         "refine_corners (us/corner) | cornerSubPix (us/corner) | verdict | board found calib / classic / SB |",
