@@ -8,23 +8,52 @@ grey values directly, seeded by the edge result, which for Gaussian noise is
 the maximum-likelihood estimate and attains the Cramér-Rao bound of the
 model (:mod:`calib.crlb`) up to model error.
 
-Model (grey value at pixel centre q, d = q - c)::
+Model (grey value of the pixel centred at q, d = q - c)::
 
     I(q) = A + B . u + (C + D . u) * E1(q) * E2(q)
-    E_k  = erf(s_k / (sqrt(2) sigma))
+    E_k  = P(s_k)
     s_k  = n_k . d - kappa_k (t_k . d)^2
 
 with ``t_k = (cos theta_k, sin theta_k)`` the tangent and ``n_k =
 (-sin theta_k, cos theta_k)`` the normal of edge k, ``u = (q - q0) / R`` the
 position in the window (q0 its centre, R its radius), so that A, B, C, D
 describe an affine illumination field on both the mean level and the
-contrast, ``sigma`` the combined optical and pixel blur, and ``kappa_k`` the
-curvature of edge k (zero for a pinhole camera; from the board's grid
-neighbours under lens distortion; held fixed in the fit).  The product
-``E1 E2`` is the blurred ``sign(s1) sign(s2)`` exactly for perpendicular
-edges and a point-symmetric approximation otherwise; a point-symmetric
-model error leaves the least-squares corner unbiased on a window centred at
-the corner.
+contrast, ``sigma`` the optical blur, and ``kappa_k`` the curvature of edge k
+(zero for a pinhole camera; from the board's grid neighbours under lens
+distortion; held fixed in the fit).  The product ``E1 E2`` is the blurred
+``sign(s1) sign(s2)`` exactly for perpendicular edges and a point-symmetric
+approximation otherwise; a point-symmetric model error leaves the
+least-squares corner unbiased on a window centred at the corner.
+
+Edge profile P (``pixel_model``).  A pixel records the blurred edge averaged
+over its area, i.e. the step convolved with the optical Gaussian *and* the
+unit pixel box.  Across an edge of normal n the box projects to the sum of
+two uniform variables of widths |n_x| and |n_y| (a trapezoid of variance
+1/12 for every direction); ``"area"`` (the default) replaces it by a unit
+box along the normal, which is exact for edges along the rows or columns,
+where the pixel area matters most (sharp focus), and has the right variance
+for every other direction.  With ``F(x) = x erf(x) + exp(-x^2) / sqrt(pi)``
+(an antiderivative of erf), ``z_pm = (s +- 1/2) / (sqrt(2) sigma)``::
+
+    P(s)            = sqrt(2) sigma [F(z_+) - F(z_-)]                 (B1)
+    dP/ds           = erf(z_+) - erf(z_-)                             (B2)
+    dP/d(log sigma) = sqrt(2/pi) sigma [exp(-z_+^2) - exp(-z_-^2)]    (B3)
+
+(B1 is the mean of erf(t / (sqrt 2 sigma)) over t in [s - 1/2, s + 1/2].)
+``"gaussian"``, the earlier model, uses ``P(s) = erf(s / (sqrt(2) sigma))``
+at the pixel centre, the box folded into sigma (``sigma^2 = sigma_optical^2
++ 1/12``): at sharp focus the profile then has the wrong shape, and on an
+axis-aligned board with 0.5 px of optical blur and no noise it leaves a
+corner error of 1.4e-3 px (half the noise bound at 1.5 grey levels) that
+the area profile takes to 2e-6 px (``tests/test_sharp_focus.py``).  With
+``"area"`` the fitted sigma is the optical blur alone (0.500 px there).
+
+Implementations (``backend``).  :mod:`calib.refine.junction_kernel` and
+:mod:`calib.refine.junction_select_kernel` are the default, compiled with
+numba: per corner, one pass over its band pixels evaluates the model and the
+Jacobian and sums the normal equations, and the corners run in parallel.
+The numpy code of this module is the reference (``backend="numpy"``); the
+two agree to 1e-9 px (``tests/test_junction_kernel.py``).
 
 Unknowns: c (2), theta (2), log sigma, A, B (2), C, D (2): 11 per corner,
 solved by Levenberg-Marquardt batched over all corners of an image.
@@ -33,14 +62,29 @@ solved by Levenberg-Marquardt batched over all corners of an image.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["JunctionFit", "fit_junctions", "select_junction_pixels"]
+__all__ = ["BACKEND", "PIXEL_MODEL", "Backend", "JunctionFit", "PixelModel", "fit_junctions",
+           "select_junction_pixels"]
+
+Backend = Literal["numba", "numpy"]
+
+BACKEND: Backend = "numba"
+"""Default implementation of the fit: the compiled kernel
+(:mod:`calib.refine.junction_kernel`) or the numpy reference of this module."""
 
 _SQRT2 = np.sqrt(2.0)
 _SQRT_2_OVER_PI = np.sqrt(2.0 / np.pi)
+_SQRT_PI = np.sqrt(np.pi)
+PixelModel = Literal["area", "gaussian"]
+
+PIXEL_MODEL: PixelModel = "area"
+"""Default edge profile of the model (module docstring): ``"area"``, the
+pixel-area average of the blurred edge, or ``"gaussian"``, the erf at the
+pixel centre with the pixel area folded into sigma."""
 N_PARAMS = 11  # cx, cy, th1, th2, log_sigma, A, Bx, By, C, Dx, Dy
 
 
@@ -55,7 +99,9 @@ class JunctionFit:
     theta : (N, 2) float64 ndarray
         Edge tangent angles, radians.
     sigma_blur : (N,) float64 ndarray
-        Fitted Gaussian blur, pixels (optical blur and pixel area together).
+        Fitted Gaussian blur, pixels: the optical blur alone with the default
+        pixel model ``"area"``; optical blur and pixel area together with
+        ``"gaussian"`` (module docstring).
     contrast : (N,) float64 ndarray
         ``|C|``: half the grey-level step across the edges at the window centre.
     covariance : (N, 2, 2) float64 ndarray
@@ -172,6 +218,7 @@ def select_junction_pixels(
     linear: NDArray | None = None,
     noise: NDArray | None = None,
     outlier_sigmas: float = 4.0,
+    backend: Backend | None = None,
 ) -> _Samples:
     """Pixels of each corner's disc that lie near one of its two edges.
 
@@ -208,11 +255,17 @@ def select_junction_pixels(
         something covers a square, its pixels do not follow the pattern.
     noise : (N,) ndarray, optional
         Residual RMS of that previous fit, grey levels (the noise level).
+    backend : {"numba", "numpy"}, optional
+        The compiled selection (:mod:`calib.refine.junction_select_kernel`)
+        or this numpy reference; the same pixels.  Default :data:`BACKEND`.
     """
     h, w = gray.shape
     n = len(centre)
     r = radius[:, None]
     band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    if (BACKEND if backend is None else backend) == "numba" and n:
+        return _select_compiled(gray, centre, theta, band[:, 0], radius, plateau_extent, linear, noise,
+                                outlier_sigmas)
     n1 = np.stack([-np.sin(theta[:, 0]), np.cos(theta[:, 0])], axis=1)
     n2 = np.stack([-np.sin(theta[:, 1]), np.cos(theta[:, 1])], axis=1)
 
@@ -312,6 +365,36 @@ def select_junction_pixels(
     )
 
 
+def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas) -> _Samples:
+    """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums)."""
+    from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
+
+    f64 = np.float64
+    n = len(centre)
+    extent = 1.0 if linear is None else plateau_extent
+    half_p = int(np.ceil(extent * radius.max())) + 1
+    stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR))
+    half = np.ceil(radius) + 1
+    reach = np.ceil(np.sqrt(2.0) * band) + 1
+    max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
+    lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
+    scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
+    select: Any = select_pixels  # a numba dispatcher
+    bx, by, bv, count, hp, bp, vvp, n_plateau = select(
+        np.ascontiguousarray(gray, dtype=f64), np.ascontiguousarray(centre, dtype=f64),
+        np.ascontiguousarray(theta, dtype=f64), np.ascontiguousarray(band, dtype=f64),
+        np.ascontiguousarray(radius, dtype=f64), max_band, half_p, stride, float(extent), linear is not None, lin,
+        scale, float(outlier_sigmas))
+    p = int(count.max())
+    slots = np.arange(p)[None, :] < count[:, None]
+    bw = slots.astype(f64)
+    bx = np.where(slots, bx[:, :p], centre[:, 0:1])
+    by = np.where(slots, by[:, :p], centre[:, 1:2])
+    v = np.where(slots, bv[:, :p], 0.0)
+    r = radius[:, None]
+    return _Samples(bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r, hp, bp, vvp, n_plateau)
+
+
 PLATEAU_STRIDE_DIVISOR = 12
 """Plateau pixels are taken on a grid of stride ``R // 12`` (1 below 24 px)."""
 
@@ -342,7 +425,7 @@ def _gradient_prior(params, radius, noise_var):
     return prec
 
 
-def _model(params, kappa, s: _Samples, with_jacobian: bool):
+def _model(params, kappa, s: _Samples, with_jacobian: bool, pixel_model: PixelModel = "area"):
     """Model grey values (N, P) and, optionally, the weighted Jacobian (N, 11, P).
 
     The Jacobian rows of unused pixels (weight 0) are zero.
@@ -354,17 +437,29 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     dx = s.x - cx
     dy = s.y - cy
     inv = 1.0 / (_SQRT2 * sig)
-    E, e, S, along_k, across_k, cs = [], [], [], [], [], []
+    E, D, L, along_k, across_k, cs = [], [], [], [], [], []
     for k, th in enumerate((th1, th2)):
         ct, st = np.cos(th), np.sin(th)
         along = ct * dx + st * dy
         across = -st * dx + ct * dy
         sk = across - kappa[:, k : k + 1] * along * along
-        z = sk * inv
-        E.append(erf(z))
+        if pixel_model == "area":
+            # The erf averaged over a unit box along the normal (module docstring, eq. B1-B3).
+            za, zb = (sk + 0.5) * inv, (sk - 0.5) * inv
+            ea, eb = erf(za), erf(zb)
+            xa, xb = np.exp(-za * za), np.exp(-zb * zb)
+            E.append((_SQRT2 * sig) * (za * ea - zb * eb + (xa - xb) / _SQRT_PI))
+            if with_jacobian:
+                D.append(ea - eb)
+                L.append((_SQRT_2_OVER_PI * sig) * (xa - xb))
+        else:
+            z = sk * inv
+            E.append(erf(z))
+            if with_jacobian:
+                dk = (_SQRT_2_OVER_PI / sig) * np.exp(-z * z)
+                D.append(dk)
+                L.append(-sk * dk)
         if with_jacobian:
-            e.append(np.exp(-z * z))
-            S.append(sk)
             along_k.append(along)
             across_k.append(across)
             cs.append((ct, st))
@@ -374,16 +469,16 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     if not with_jacobian:
         return model, None
     jac = np.empty((model.shape[0], N_PARAMS, model.shape[1]))  # (N, 11, P): rows contiguous
-    scale = gain * (_SQRT_2_OVER_PI / sig) * s.w
-    d1 = scale * E[1] * e[0]  # dI/ds1, weighted
-    d2 = scale * E[0] * e[1]
+    scale = gain * s.w
+    d1 = scale * E[1] * D[0]  # dI/ds1, weighted
+    d2 = scale * E[0] * D[1]
     k1, k2 = 2.0 * kappa[:, 0:1] * along_k[0], 2.0 * kappa[:, 1:2] * along_k[1]
     (c1, s1), (c2, s2) = cs
     jac[:, 0] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
     jac[:, 1] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
     jac[:, 2] = -d1 * (along_k[0] + k1 * across_k[0])
     jac[:, 3] = -d2 * (along_k[1] + k2 * across_k[1])
-    jac[:, 4] = -(d1 * S[0] + d2 * S[1])
+    jac[:, 4] = scale * (E[1] * L[0] + E[0] * L[1])
     jac[:, 5] = s.w
     jac[:, 6] = s.ux * s.w
     jac[:, 7] = s.uy * s.w
@@ -394,12 +489,12 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool):
     return model, jac
 
 
-def _linear_start(params, kappa, s: _Samples):
+def _linear_start(params, kappa, s: _Samples, pixel_model: PixelModel = "area"):
     """Solve the six linear parameters for fixed geometry (one LS solve).
 
     The model is linear in them; its Jacobian rows 5..10 are the basis.
     """
-    _, jac = _model(params, kappa, s, True)
+    _, jac = _model(params, kappa, s, True, pixel_model)
     basis = jac[:, 5:, :]  # (N, 6, P), weighted
     h = np.matmul(basis, basis.transpose(0, 2, 1)) + s.hp + 1e-9 * np.eye(6)
     g = np.matmul(basis, (s.v * s.w)[..., None])[..., 0] + s.bp
@@ -419,6 +514,8 @@ def fit_junctions(
     max_iter: int = 20,
     start: NDArray | None = None,
     noise: NDArray | None = None,
+    backend: Backend | None = None,
+    pixel_model: PixelModel | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -447,12 +544,31 @@ def fit_junctions(
         parameters then need no linear start).
     noise : (N,) ndarray, optional
         Residual RMS of that previous fit, grey levels.
+    backend : {"numba", "numpy"}, optional
+        ``"numba"``: the compiled kernel of :mod:`calib.refine.junction_kernel`;
+        ``"numpy"``: the reference implementation in this module (same
+        estimator, same results to 1e-9 px, 10-50x slower).  Default
+        :data:`BACKEND`.
+    pixel_model : {"area", "gaussian"}, optional
+        The model's edge profile (module docstring); default
+        :data:`PIXEL_MODEL`.  With ``"area"`` the fitted blur is the optical
+        blur alone, and `seed_sigma` (a blur of the pixel values, e.g. the
+        edge stage's) loses the pixel box's variance 1/12 px^2 first.
     """
+    backend = BACKEND if backend is None else backend
+    pixel_model = PIXEL_MODEL if pixel_model is None else pixel_model
+    if pixel_model not in ("area", "gaussian"):
+        raise ValueError(f"pixel_model must be 'area' or 'gaussian'; got {pixel_model!r}")
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend must be 'numba' or 'numpy'; got {backend!r}")
     n = len(seed_corners)
     kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
     params = np.zeros((n, N_PARAMS))
     params[:, 0:2] = seed_corners
     params[:, 2:4] = seed_theta
+    seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
+    if pixel_model == "area":
+        seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
     params[:, 4] = np.log(np.maximum(seed_sigma, 0.3))
     if start is not None:
         params[:] = start
@@ -460,10 +576,15 @@ def fit_junctions(
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, 5:]
         s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius,
-                                   linear=linear, noise=noise)
-        if i_pass == 0 and start is None:
-            params = _linear_start(params, kappa, s)
-        params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius)
+                                   linear=linear, noise=noise, backend=backend)
+        linear_start = i_pass == 0 and start is None
+        if backend == "numba":
+            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model)
+        else:
+            if linear_start:
+                params = _linear_start(params, kappa, s, pixel_model)
+            params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius,
+                                                              pixel_model=pixel_model, fast_stop=FAST_STOP)
         noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
     n_used = s.w.sum(axis=1) + s.n_plateau
     dof = np.maximum(n_used - N_PARAMS, 1.0)
@@ -487,6 +608,22 @@ def fit_junctions(
     )
 
 
+def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area"):
+    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
+    from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
+
+    f64 = np.float64
+    arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
+    npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
+    lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
+    fit: Any = lm_fit  # a numba dispatcher
+    return fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
+               np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
+               np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
+               np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi,
+               pixel_model == "area", FAST_STOP)
+
+
 def _subset(s: _Samples, idx) -> _Samples:
     return _Samples(*(getattr(s, f)[idx] for f in s.__dataclass_fields__))
 
@@ -501,24 +638,46 @@ def _plateau_terms(params, s: _Samples):
     return np.maximum(cost, 0.0), grad
 
 
-def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=1e-3, log_sigma_bounds=(-1.4, 2.5)):
+STEP_TOL = 1e-3
+"""Corner step below which the fit has converged, pixels."""
+
+FAST_STOP = True
+"""Take the last step (below `STEP_TOL`) without evaluating the model there
+(see `_levenberg_marquardt`); both backends."""
+
+LOG_SIGMA_BOUNDS = {"area": (-1.9, 2.5), "gaussian": (-1.4, 2.5)}
+"""Bounds of the fitted log blur per pixel model: 0.15 (optical blur alone,
+the pixel box is modelled) or 0.25 px (optical and pixel blur together, at
+least the box's 0.29 px) to 12 px."""
+
+
+def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=STEP_TOL,
+                         log_sigma_bounds=None, pixel_model: PixelModel = "area", fast_stop: bool = True):
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than
     `step_tol` pixels or lowers the cost by less than a relative 1e-9 (a fiftieth of the position uncertainty of a typical
     corner, see :mod:`calib.crlb`), or when damping has grown so large that
     no step lowers the cost (it sits at a minimum to numerical precision).
+    With `fast_stop`, a step below `step_tol` is the last one and is taken
+    without evaluating the model there (the Gauss-Newton step from within
+    0.001 px of the minimum): the corner is where the confirming evaluation
+    would have accepted it, one model pass per corner and fit sooner; the
+    normal matrix and cost for the covariance stay those of the previous
+    point, the cost is the quadratic model's prediction there (``sigma_px``
+    changes by at most 1.3 % on five test scenes, the corners not at all).
     The blur is kept within ``exp(log_sigma_bounds)`` pixels: below 0.25 px
     a Gaussian no longer describes an edge that the pixel area already
     spreads over sigma = 0.29 px.
     """
     n = len(params)
     params = params.copy()
+    log_sigma_bounds = LOG_SIGMA_BOUNDS[pixel_model] if log_sigma_bounds is None else log_sigma_bounds
     lam = np.full(n, 1e-3)
     converged = np.zeros(n, dtype=bool)
     last_move = np.full(n, np.inf)
     eye = np.eye(N_PARAMS)
-    model, jac = _model(params, kappa, s, True)
+    model, jac = _model(params, kappa, s, True, pixel_model)
     res = (model - s.v) * s.w
     data_cost = np.einsum("np,np->n", res, res) + _plateau_terms(params, s)[0]
     n_data = s.w.sum(axis=1) + s.n_plateau
@@ -547,11 +706,19 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         step *= shrink[:, None]
         trial = params[active] + step
         trial[:, 4] = np.clip(trial[:, 4], *log_sigma_bounds)
-        m_trial, j_trial = _model(trial, ka, sa, True)
+        small = (np.hypot(step[:, 0], step[:, 1]) < step_tol) if fast_stop else np.zeros(len(active), dtype=bool)
+        m_trial, j_trial = _model(trial, ka, sa, True, pixel_model)
         r_trial = (m_trial - sa.v) * sa.w
         c_trial = (np.einsum("np,np->n", r_trial, r_trial) + _plateau_terms(trial, sa)[0]
                    + np.einsum("ni,ni,ni->n", prior[active], trial, trial))
-        better = c_trial <= cost[active]
+        better = (c_trial <= cost[active]) & ~small
+        # taken unevaluated: the quadratic model's cost, the previous residuals and Jacobian
+        params[active[small]] = trial[small]
+        last_move[active[small]] = np.hypot(step[small, 0], step[small, 1])
+        if small.any():
+            st = step[small]
+            pred = np.einsum("ni,ni->n", st, g[small] + 0.5 * np.einsum("nij,nj->ni", h[small], st))
+            cost[active[small]] += np.minimum(pred, 0.0)
         tiny_gain = better & (cost[active] - c_trial <= 1e-9 * cost[active])
         acc = active[better]
         params[acc] = trial[better]
@@ -560,7 +727,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         res_a = np.where(better[:, None], r_trial, res_a)
         jac_a = np.where(better[:, None, None], j_trial, jac_a)
         lam[active] = np.where(better, np.maximum(lam[active] * 0.2, 1e-7), lam[active] * 10.0)
-        done = (better & (np.hypot(step[:, 0], step[:, 1]) < step_tol)) | tiny_gain | (lam[active] > 1e5)
+        done = small | (better & (np.hypot(step[:, 0], step[:, 1]) < step_tol)) | tiny_gain | (lam[active] > 1e5)
         converged[active[done]] = True
         keep = ~done
         if not keep.all():

@@ -1,0 +1,112 @@
+"""The compiled junction kernel against the numpy reference (same estimator, 1e-9 px)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import calib
+from calib.refine import junction
+from calib.synth import make_scenario
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    out = {}
+    for name in ("frontal", "barrel", "small", "lowcontrast", "sharp05"):
+        scene = make_scenario(name)
+        found, coarse = cv2.findChessboardCorners(scene.image, (9, 6))
+        assert found
+        out[name] = (scene, coarse.reshape(-1, 2).astype(np.float64))
+    return out
+
+
+@pytest.mark.parametrize("name", ["frontal", "barrel", "small", "lowcontrast", "sharp05"])
+def test_refine_corners_same_with_both_backends(scenes, name, monkeypatch):
+    scene, coarse = scenes[name]
+    results = {}
+    for backend in ("numpy", "numba"):
+        monkeypatch.setattr(junction, "BACKEND", backend)
+        results[backend] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    ref, fast = results["numpy"], results["numba"]
+    assert list(ref.status) == list(fast.status)
+    ok = ref.status == "ok"
+    assert ok.sum() == 54
+    np.testing.assert_allclose(fast.corners[ok], ref.corners[ok], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.sigma_px[ok], ref.sigma_px[ok], rtol=1e-6)
+    np.testing.assert_allclose(fast.junction.params, ref.junction.params, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(fast.junction.residual_rms, ref.junction.residual_rms, rtol=1e-9)
+    assert (fast.junction.converged == ref.junction.converged).all()
+
+
+def test_fit_junctions_backends_agree_from_offset_seeds(scenes):
+    """A start 0.4 px off, with curvature: several iterations, both backends land on the same corner."""
+    scene, coarse = scenes["barrel"]
+    rng = np.random.default_rng(3)
+    seed = scene.corners + rng.uniform(-0.4, 0.4, scene.corners.shape)
+    ref = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    gray = scene.image.astype(np.float64)
+    kappa = rng.uniform(-2e-4, 2e-4, (54, 2))
+    fits = [junction.fit_junctions(gray, seed, ref.junction.theta + 0.02, np.full(54, 1.2), ref.radius,
+                                   kappa=kappa, backend=b) for b in ("numpy", "numba")]
+    assert fits[0].converged.all()
+    np.testing.assert_allclose(fits[1].corners, fits[0].corners, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fits[1].covariance, fits[0].covariance, rtol=1e-6)
+    # several iterations were needed: the corners moved by up to ~0.4 px from the seeds
+    assert np.abs(fits[1].corners - seed).max() > 0.2
+
+
+def test_backend_is_checked():
+    with pytest.raises(ValueError, match="backend"):
+        junction.fit_junctions(np.zeros((10, 10)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
+                               backend="cuda")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", ["frontal", "barrel", "small"])
+@pytest.mark.parametrize("with_linear", [False, True])
+def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear):
+    scene, coarse = scenes[name]
+    fit = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    j = fit.junction
+    gray = scene.image.astype(np.float64)
+    kw = dict(linear=j.params[:, 5:], noise=j.residual_rms) if with_linear else {}
+    a, b = (junction.select_junction_pixels(gray, j.corners, j.theta, j.sigma_blur, fit.radius, backend=be, **kw)
+            for be in ("numpy", "numba"))
+    assert a.x.shape == b.x.shape
+    for i in range(len(coarse)):
+        used_a, used_b = a.w[i] > 0, b.w[i] > 0
+        pix_a = sorted(zip(a.x[i][used_a], a.y[i][used_a], a.v[i][used_a]))
+        pix_b = sorted(zip(b.x[i][used_b], b.y[i][used_b], b.v[i][used_b]))
+        assert pix_a == pix_b
+    np.testing.assert_array_equal(b.n_plateau, a.n_plateau)
+    np.testing.assert_allclose(b.hp, a.hp, rtol=0, atol=1e-12 * np.abs(a.hp).max())
+    np.testing.assert_allclose(b.bp, a.bp, rtol=0, atol=1e-12 * np.abs(a.bp).max())
+    np.testing.assert_allclose(b.vvp, a.vvp, rtol=1e-12)
+
+
+def test_arctan_profiles_same_with_both_backends():
+    from calib.refine.arctan import fit_arctan_profiles
+
+    rng = np.random.default_rng(0)
+    x = np.arange(1.0, 6.0)
+    edge, width = rng.uniform(2.0, 4.0, 2000), rng.uniform(0.5, 2.0, 2000)
+    y = 100.0 * np.arctan((x - edge[:, None]) / width[:, None]) + 120.0 + rng.normal(0.0, 2.0, (2000, 5))
+    (pa, ra, oka), (pb, rb, okb) = (fit_arctan_profiles(y, backend=b) for b in ("numpy", "numba"))
+    np.testing.assert_array_equal(okb, oka)
+    assert oka.mean() > 0.95
+    np.testing.assert_allclose(-pb[oka, 2] / pb[oka, 1], -pa[oka, 2] / pa[oka, 1], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(rb[oka], ra[oka], rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["frontal", "small"])
+def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
+    """The last step taken unevaluated: the same corners, sigma_px within 2 %."""
+    scene, coarse = scenes[name]
+    results = {}
+    for fast in (False, True):
+        monkeypatch.setattr(junction, "FAST_STOP", fast)
+        results[fast] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    np.testing.assert_allclose(results[True].corners, results[False].corners, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(results[True].sigma_px, results[False].sigma_px, rtol=0.02)
+    assert list(results[True].status) == list(results[False].status)
