@@ -91,7 +91,7 @@ def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     refined = junction.corners
     angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
     shift = np.linalg.norm(refined - coarse, axis=1)
-    level = np.abs(junction.params[:, 5]) + junction.contrast  # grey level, for a floor on the contrast
+    level = np.abs(junction.level) + junction.contrast  # grey level, for a floor on the contrast
     checks = [
         (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
         (~(shift <= radius), "junction fit moved out of the window"),

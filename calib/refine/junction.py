@@ -85,7 +85,23 @@ PIXEL_MODEL: PixelModel = "area"
 """Default edge profile of the model (module docstring): ``"area"``, the
 pixel-area average of the blurred edge, or ``"gaussian"``, the erf at the
 pixel centre with the pixel area folded into sigma."""
-N_PARAMS = 11  # cx, cy, th1, th2, log_sigma, A, Bx, By, C, Dx, Dy
+PARAM_NAMES = ("cx", "cy", "theta1", "theta2", "log_sigma", "A", "Bx", "By", "C", "Dx", "Dy")
+"""The fit's parameters, in the order of ``JunctionFit.params`` (see the module docstring)."""
+N_PARAMS = len(PARAM_NAMES)
+P_CORNER = slice(0, 2)
+"""cx, cy: the corner, (x, y) pixels."""
+P_THETA = slice(2, 4)
+"""theta1, theta2: the edges' tangent angles, radians."""
+P_LOG_SIGMA = 4
+"""log of the blur sigma, pixels."""
+P_LINEAR = slice(5, 11)
+"""A, Bx, By, C, Dx, Dy: the six grey-level parameters (the model is linear in them)."""
+P_LEVEL = 5
+"""A: the mean grey level at the window centre."""
+P_CONTRAST = 8
+"""C: half the grey-level step across the edges at the window centre."""
+P_GRADIENTS = [6, 7, 9, 10]
+"""Bx, By, Dx, Dy: the illumination gradients of level and contrast over the window."""
 
 
 @dataclass
@@ -113,7 +129,7 @@ class JunctionFit:
         Pixels used.
     converged : (N,) bool ndarray
     params : (N, 11) float64 ndarray
-        All parameters (see module docstring), for diagnostics.
+        All parameters, named by :data:`PARAM_NAMES` (see module docstring).
     """
 
     corners: NDArray[np.float64]
@@ -125,6 +141,11 @@ class JunctionFit:
     n_pixels: NDArray[np.intp]
     converged: NDArray[np.bool_]
     params: NDArray[np.float64]
+
+    @property
+    def level(self) -> NDArray[np.float64]:
+        """(N,) ``A``: the mean grey level at the window centre."""
+        return self.params[:, P_LEVEL]
 
 
 @dataclass(frozen=True)
@@ -398,7 +419,6 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
 PLATEAU_STRIDE_DIVISOR = 12
 """Plateau pixels are taken on a grid of stride ``R // 12`` (1 below 24 px)."""
 
-_GRADIENT_PARAMS = [6, 7, 9, 10]
 
 ILLUMINATION_SLOPE = 1e-3
 """Prior scale of illumination gradients: fraction of the grey level per pixel.
@@ -417,11 +437,12 @@ def _gradient_prior(params, radius, noise_var):
     least-squares cost's units: ``noise_var / sd^2`` with ``sd`` the prior
     standard deviation of a gradient over the window radius, grey levels."""
     prec = np.zeros(params.shape)
-    level = np.abs(params[:, 5]) + np.abs(params[:, 8])
+    level = np.abs(params[:, P_LEVEL]) + np.abs(params[:, P_CONTRAST])
     sd_level = np.maximum(ILLUMINATION_SLOPE * radius * level, 1e-3)
-    sd_contrast = np.maximum(ILLUMINATION_SLOPE * radius * np.abs(params[:, 8]), 1e-3)
-    prec[:, 6] = prec[:, 7] = noise_var / sd_level**2
-    prec[:, 9] = prec[:, 10] = noise_var / sd_contrast**2
+    sd_contrast = np.maximum(ILLUMINATION_SLOPE * radius * np.abs(params[:, P_CONTRAST]), 1e-3)
+    bx, by, dx, dy = P_GRADIENTS
+    prec[:, bx] = prec[:, by] = noise_var / sd_level**2
+    prec[:, dx] = prec[:, dy] = noise_var / sd_contrast**2
     return prec
 
 
@@ -498,7 +519,7 @@ def _linear_start(params, kappa, s: _Samples, pixel_model: PixelModel = "area"):
     basis = jac[:, 5:, :]  # (N, 6, P), weighted
     h = np.matmul(basis, basis.transpose(0, 2, 1)) + s.hp + 1e-9 * np.eye(6)
     g = np.matmul(basis, (s.v * s.w)[..., None])[..., 0] + s.bp
-    params[:, 5:] = np.linalg.solve(h, g[..., None])[..., 0]
+    params[:, P_LINEAR] = np.linalg.solve(h, g[..., None])[..., 0]
     return params
 
 
@@ -564,19 +585,19 @@ def fit_junctions(
     n = len(seed_corners)
     kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
     params = np.zeros((n, N_PARAMS))
-    params[:, 0:2] = seed_corners
-    params[:, 2:4] = seed_theta
+    params[:, P_CORNER] = seed_corners
+    params[:, P_THETA] = seed_theta
     seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
     if pixel_model == "area":
         seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
-    params[:, 4] = np.log(np.maximum(seed_sigma, 0.3))
+    params[:, P_LOG_SIGMA] = np.log(np.maximum(seed_sigma, 0.3))
     if start is not None:
         params[:] = start
     converged = np.zeros(n, dtype=bool)
     for i_pass in range(n_passes):
-        linear = None if (i_pass == 0 and start is None) else params[:, 5:]
-        s = select_junction_pixels(gray, params[:, 0:2], params[:, 2:4], np.exp(params[:, 4]), radius,
-                                   linear=linear, noise=noise, backend=backend)
+        linear = None if (i_pass == 0 and start is None) else params[:, P_LINEAR]
+        s = select_junction_pixels(gray, params[:, P_CORNER], params[:, P_THETA], np.exp(params[:, P_LOG_SIGMA]),
+                                   radius, linear=linear, noise=noise, backend=backend)
         linear_start = i_pass == 0 and start is None
         if backend == "numba":
             params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model)
@@ -596,10 +617,10 @@ def fit_junctions(
             cov_full = np.linalg.pinv(h)
     cov = cov_full[:, 0:2, 0:2] * resid_var[:, None, None]
     return JunctionFit(
-        corners=params[:, 0:2].copy(),
-        theta=params[:, 2:4].copy(),
-        sigma_blur=np.exp(params[:, 4]),
-        contrast=np.abs(params[:, 8]),
+        corners=params[:, P_CORNER].copy(),
+        theta=params[:, P_THETA].copy(),
+        sigma_blur=np.exp(params[:, P_LOG_SIGMA]),
+        contrast=np.abs(params[:, P_CONTRAST]),
         covariance=cov,
         residual_rms=np.sqrt(cost / np.maximum(n_used, 1.0)),
         n_pixels=n_used.astype(np.intp),
@@ -630,7 +651,7 @@ def _subset(s: _Samples, idx) -> _Samples:
 
 def _plateau_terms(params, s: _Samples):
     """Plateau contributions: cost (N,), gradient of the linear parameters (N, 6)."""
-    lin = params[:, 5:]
+    lin = params[:, P_LINEAR]
     h_lin = np.matmul(s.hp, lin[..., None])[..., 0]
     grad = h_lin - s.bp
     cost = np.einsum("ni,ni->n", lin, h_lin) - 2.0 * np.einsum("ni,ni->n", lin, s.bp) + s.vvp
