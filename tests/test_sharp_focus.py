@@ -14,7 +14,8 @@ import pytest
 import calib
 from calib.crlb import crlb_for_synthetic
 from calib.refine import junction
-from calib.synth import Board, _distance_for_square, _scenario_camera, match_to_truth, pose_looking_at, render_board
+from calib.synth import Board, match_to_truth, pose_looking_at, render_board
+from calib.synth.scenarios import _distance_for_square, _scenario_camera
 
 
 def _coarse(scene):
