@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from calib.calibrate.lens import Lens
 from calib.calibrate.outliers import reject_outliers
 from calib.calibrate.residuals import rms_px, view_rms_px
-from calib.calibrate.result import UNCERTAINTY_POINTS, BackendFit, CalibrationResult
+from calib.calibrate.result import UNCERTAINTY_POINTS, BackendFit, CalibrationResult, uncertainty_grid_axes
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 from calib.observations import Observations
@@ -193,7 +193,15 @@ def calibrate(
         residuals_px=residuals,
         corner_status=status,
         projection_uncertainty_px=dict(zip(UNCERTAINTY_POINTS, map(float, fit.projection_uncertainty))),
+        projection_uncertainty_grid=_grid_record(image_size, fit.projection_uncertainty_grid),
         iterations=iterations,
         board_warp=fit.board_warp,
         cameramodel=fit.cameramodel,
     )
+
+
+def _grid_record(image_size: tuple[int, int], sigma: NDArray | None) -> dict[str, NDArray[np.float64]] | None:
+    if sigma is None:
+        return None
+    xs, ys = uncertainty_grid_axes(image_size, (sigma.shape[1], sigma.shape[0]))
+    return {"x_px": xs, "y_px": ys, "sigma_px": np.asarray(sigma, dtype=np.float64)}

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from calib.calibrate.lens import Lens
 from calib.calibrate.outliers import Solution
-from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_pixels
+from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_grid_axes, uncertainty_pixels
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 from calib.observations import Board
@@ -279,13 +279,17 @@ def finish_mrcal(solution: Solution, image_points: NDArray, board: Board, image_
         std[4:] = diag
 
     model = mrcal.cameramodel(optimization_inputs=oi, icam_intrinsics=0)
-    q = uncertainty_pixels(image_size)
-    v = mrcal.unproject(q, *model.intrinsics(), normalize=True)
+    q_points = uncertainty_pixels(image_size)
+    grid_x, grid_y = uncertainty_grid_axes(image_size)
+    q = np.concatenate([q_points, np.stack(np.meshgrid(grid_x, grid_y), axis=-1).reshape(-1, 2)])
     try:
+        v = mrcal.unproject(q, *model.intrinsics(), normalize=True)
         unc = mrcal.projection_uncertainty(v, model=model, atinfinity=True, what="worstdirection-stdev")
         unc = np.asarray(unc, dtype=np.float64)
     except Exception:  # uncertainty is diagnostic; never fail the run for it
         unc = np.full(len(q), np.nan)
+    unc_grid = unc[len(q_points):].reshape(len(grid_y), len(grid_x))
+    unc = unc[: len(q_points)]
 
     lens = Lens("pinhole" if not splined else config.model, tuple(image_size), K=K, dist=dist,
                 lensmodel=config.lensmodel, intrinsics=intrinsics.copy())
@@ -314,6 +318,7 @@ def finish_mrcal(solution: Solution, image_points: NDArray, board: Board, image_
         pose_std=pose_std,
         residuals_px=residuals,
         projection_uncertainty=unc,
+        projection_uncertainty_grid=unc_grid,
         board_warp=warp,
         cameramodel=model,
     )

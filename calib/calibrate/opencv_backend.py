@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from calib.calibrate.outliers import Solution
 from calib.calibrate.lens import Lens
-from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_pixels
+from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_grid_axes, uncertainty_pixels
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 
@@ -195,6 +195,8 @@ def projection_uncertainty(
     rvecs: list[NDArray],
     covariance: dict,
     image_size: tuple[int, int],
+    *,
+    q: NDArray | None = None,
 ) -> NDArray[np.float64]:
     """Worst-direction 1-sigma of the projection of far-away points, in pixels.
 
@@ -209,39 +211,40 @@ def projection_uncertainty(
     the square root of its largest eigenvalue.  Like mrcal's, it is the
     sampling uncertainty of the calibration data, not the lens-model error.
 
+    Parameters
+    ----------
+    q : (M, 2) float64 ndarray, optional
+        The pixels to evaluate at, (x, y); default
+        :data:`calib.calibrate.result.UNCERTAINTY_POINTS`.
+
     Returns
     -------
-    (5,) ndarray
-        At :data:`calib.calibrate.result.UNCERTAINTY_POINTS`.
+    (M,) ndarray
+        Pixels; (5,) at :data:`calib.calibrate.result.UNCERTAINTY_POINTS` by default.
     """
-    q = uncertainty_pixels(image_size).reshape(-1, 1, 2)
+    q = (uncertainty_pixels(image_size) if q is None else np.asarray(q, dtype=np.float64)).reshape(-1, 1, 2)
     if model == "fisheye":
         xy = cv2.fisheye.undistortPoints(q, K, dist, criteria=_CRITERIA).reshape(-1, 2)
     else:
         xy = cv2.undistortPoints(q, K, dist, criteria=_CRITERIA).reshape(-1, 2)
     rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    n_rays = len(rays)
     # dq / d(intrinsics) and dq / dp_cam (= dq / dt at a zero pose)
     _, j_int, j_pose = _project_with_jacobian(model, rays, np.zeros(3), np.zeros(3), K, dist)
     M, cov = covariance["M"], covariance["cov_full"]
     n_free = M.shape[1]
     n_views = len(rvecs)
-    R_views, dR_views = [], []
-    for rvec in rvecs:
+    Jq = np.zeros((n_rays, 2, cov.shape[0]))
+    Jq[:, :, :n_free] = j_int.reshape(n_rays, 2, -1) @ M
+    dq_dp = j_pose.reshape(n_rays, 2, -1)[:, :, 3:6]
+    for k, rvec in enumerate(rvecs):
         R, jac = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
-        R_views.append(R)
-        dR_views.append(jac.reshape(3, 3, 3))  # [k, a, b] = d R[a, b] / d r_k
-    out = []
-    for i, v in enumerate(rays):
-        Jq = np.zeros((2, cov.shape[0]))
-        Jq[:, :n_free] = j_int[2 * i : 2 * i + 2] @ M
-        dq_dp = j_pose[2 * i : 2 * i + 2, 3:6]
-        for k in range(n_views):
-            p_board = R_views[k].T @ v
-            dp_dr = np.einsum("kab,b->ak", dR_views[k], p_board) / n_views
-            Jq[:, n_free + 6 * k : n_free + 6 * k + 3] = dq_dp @ dp_dr
-        var = Jq @ cov @ Jq.T
-        out.append(float(np.sqrt(max(np.linalg.eigvalsh(var)[-1], 0.0))))
-    return np.array(out)
+        dR = jac.reshape(3, 3, 3)  # [k, a, b] = d R[a, b] / d r_k
+        p_board = rays @ R  # row i = R^T v_i
+        dp_dr = np.einsum("kab,nb->nak", dR, p_board) / n_views
+        Jq[:, :, n_free + 6 * k : n_free + 6 * k + 3] = dq_dp @ dp_dr
+    var = np.einsum("nip,pq,njq->nij", Jq, cov, Jq)
+    return np.sqrt(np.clip(np.linalg.eigvalsh(var)[:, -1], 0.0, None))
 
 
 def solve_opencv(
@@ -354,6 +357,12 @@ def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDAr
     pose_std = np.full((len(image_points), 6), np.nan)
     pose_std[used] = pose_std_used
     std = np.sqrt(np.clip(np.diag(cov), 0, None))[: 4 + n_keep]
+    grid_x, grid_y = uncertainty_grid_axes(image_size)
+    q_points = uncertainty_pixels(image_size)
+    n_points = len(q_points)
+    q_grid = np.stack(np.meshgrid(grid_x, grid_y), axis=-1).reshape(-1, 2)
+    unc = projection_uncertainty(config.model, K, dist, rvecs_used, covariance, image_size,
+                                 q=np.concatenate([q_points, q_grid]))
     return BackendFit(
         lens=lens,
         intrinsics=np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], lens.dist]),
@@ -363,6 +372,7 @@ def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDAr
         tvecs=tvecs,
         pose_std=pose_std,
         residuals_px=residuals,
-        projection_uncertainty=projection_uncertainty(config.model, K, dist, rvecs_used, covariance, image_size),
+        projection_uncertainty=unc[:n_points],
+        projection_uncertainty_grid=unc[n_points:].reshape(len(grid_y), len(grid_x)),
         flags=int(st["flags"]),
     )

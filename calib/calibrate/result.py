@@ -20,11 +20,17 @@ __all__ = [
     "BackendFit",
     "CalibrationResult",
     "pinhole_param_names",
+    "uncertainty_grid_axes",
+    "UNCERTAINTY_GRID",
     "UNCERTAINTY_POINTS",
 ]
 
 UNCERTAINTY_POINTS = ("centre", "top-left", "top-right", "bottom-left", "bottom-right")
 """Where the projection uncertainty is reported (image centre and corners)."""
+
+UNCERTAINTY_GRID = (17, 13)
+"""(columns, rows) of the coarse grid of pixels, corners included, where the
+projection uncertainty is evaluated for the report's map and the valid region."""
 
 _PINHOLE_DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "taux", "tauy")
 
@@ -86,6 +92,11 @@ class CalibrationResult:
         Worst-direction 1-sigma of the projection of a fixed camera-frame
         ray, at the image centre and corners (keys :data:`UNCERTAINTY_POINTS`),
         in pixels.
+    projection_uncertainty_grid : dict or None
+        The same quantity over the image: ``x_px`` (gx,) and ``y_px`` (gy,)
+        pixel coordinates of a :data:`UNCERTAINTY_GRID` grid spanning the
+        image from pixel 0 to the last one, and ``sigma_px`` (gy, gx), pixels
+        (NaN where the backend gives none).
     iterations : int
         Solve-and-reject rounds run.
     board_warp : (2,) float64 ndarray or None
@@ -110,6 +121,7 @@ class CalibrationResult:
     residuals_px: NDArray[np.float64]
     corner_status: NDArray
     projection_uncertainty_px: dict[str, float] = field(default_factory=dict)
+    projection_uncertainty_grid: dict[str, NDArray[np.float64]] | None = None
     iterations: int = 1
     board_warp: NDArray[np.float64] | None = None
     cameramodel: object = field(default=None, repr=False)
@@ -179,6 +191,8 @@ class BackendFit:
         ``q_obs - q_proj``, NaN where a point is missing.
     projection_uncertainty : (5,) float64 ndarray
         At :data:`UNCERTAINTY_POINTS`, pixels.
+    projection_uncertainty_grid : (gy, gx) float64 ndarray or None
+        At the pixels of :func:`uncertainty_grid_axes`, pixels.
     flags : int
         OpenCV's ``CALIB_*`` flags (0 for mrcal).
     board_warp : (2,) float64 ndarray or None
@@ -194,6 +208,7 @@ class BackendFit:
     pose_std: NDArray[np.float64]
     residuals_px: NDArray[np.float64]
     projection_uncertainty: NDArray[np.float64]
+    projection_uncertainty_grid: NDArray[np.float64] | None = None
     flags: int = 0
     board_warp: NDArray[np.float64] | None = None
     cameramodel: object = field(default=None, repr=False)
@@ -203,3 +218,17 @@ def uncertainty_pixels(image_size: tuple[int, int]) -> NDArray[np.float64]:
     """The pixels of :data:`UNCERTAINTY_POINTS` for an image of (width, height)."""
     w, h = image_size
     return np.array([[(w - 1) / 2, (h - 1) / 2], [0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
+
+
+def uncertainty_grid_axes(image_size: tuple[int, int], shape: tuple[int, int] = UNCERTAINTY_GRID
+                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """x and y pixel coordinates of the uncertainty grid, from pixel 0 to the last pixel.
+
+    Examples
+    --------
+    >>> xs, ys = uncertainty_grid_axes((641, 481), (5, 3))
+    >>> xs.tolist(), ys.tolist()
+    ([0.0, 160.0, 320.0, 480.0, 640.0], [0.0, 240.0, 480.0])
+    """
+    w, h = image_size
+    return np.linspace(0.0, w - 1.0, shape[0]), np.linspace(0.0, h - 1.0, shape[1])

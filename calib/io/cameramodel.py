@@ -5,6 +5,11 @@ tools (``mrcal-show-projection-uncertainty``, ``mrcal-show-residuals`` ...)
 work on it.  An OpenCV pinhole result with 4, 5, 8 or 12 coefficients can be
 written too, as ``LENSMODEL_OPENCVn`` without optimisation inputs (the two
 use the same parameters in the same order).
+
+Both carry a ``valid_intrinsics_region``: the contour of the projection
+uncertainty at :data:`calib.calibrate.valid_region.VALID_REGION_LEVEL_PX`
+(mrcal's default level), from the calibration's uncertainty grid; a (0, 2)
+region means "valid nowhere", as in mrcal.
 """
 
 from __future__ import annotations
@@ -12,24 +17,48 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.calibrate.result import CalibrationResult
 from calib.io.atomic import atomic_path
 
-__all__ = ["to_cameramodel", "write_cameramodel", "read_cameramodel"]
+__all__ = ["result_valid_region", "to_cameramodel", "write_cameramodel", "read_cameramodel"]
 
 
 def to_cameramodel(result: CalibrationResult):
     """The result as a ``mrcal.cameramodel`` (the camera at the reference frame).
+
+    Its ``valid_intrinsics_region`` is set from the result's uncertainty grid
+    (left unset when the result has none).
 
     Raises
     ------
     ValueError
         For models mrcal has no equivalent of (fisheye, 14 coefficients).
     """
-    if result.cameramodel is not None:
-        return result.cameramodel
+    model = _bare_cameramodel(result)
+    region = result_valid_region(result)
+    if region is not None:
+        model.valid_intrinsics_region(region)
+    return model
+
+
+def result_valid_region(result: CalibrationResult) -> NDArray[np.float64] | None:
+    """The valid-intrinsics contour of a result, (M, 2) pixels; (0, 2) if valid nowhere; None if unknown."""
+    from calib.calibrate.valid_region import valid_region
+
+    grid = result.projection_uncertainty_grid
+    if grid is None or not np.isfinite(grid["sigma_px"]).any():
+        return None
+    poly = valid_region(grid["x_px"], grid["y_px"], grid["sigma_px"])
+    return np.zeros((0, 2)) if poly is None else poly
+
+
+def _bare_cameramodel(result: CalibrationResult):
     import mrcal
+
+    if result.cameramodel is not None:
+        return mrcal.cameramodel(result.cameramodel)
 
     if result.model != "pinhole" or result.K is None or result.dist is None or len(result.dist) not in (4, 5, 8, 12):
         n = "?" if result.dist is None else len(result.dist)

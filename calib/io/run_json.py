@@ -116,9 +116,24 @@ def calibration_record(c: CalibrationResult) -> dict[str, Any]:
         "n_views_rejected": int(len(c.view_used) - c.n_views_used),
         "n_outlier_corners": int(np.count_nonzero(c.corner_status == "outlier")),
         "projection_uncertainty_px": c.projection_uncertainty_px,
+        "projection_uncertainty_grid": c.projection_uncertainty_grid,
+        "valid_region": _valid_region_record(c),
         "board_warp": c.board_warp,
         "iterations": c.iterations,
     }
+
+
+def _valid_region_record(c: CalibrationResult) -> dict[str, Any] | None:
+    """``level_px``, ``fraction`` of the image area within it, and ``polygon_px`` (M, 2), or None."""
+    from calib.calibrate.valid_region import VALID_REGION_LEVEL_PX, region_fraction, valid_region
+
+    grid = c.projection_uncertainty_grid
+    if grid is None or not np.isfinite(grid["sigma_px"]).any():
+        return None
+    poly = valid_region(grid["x_px"], grid["y_px"], grid["sigma_px"], level_px=VALID_REGION_LEVEL_PX)
+    return {"level_px": VALID_REGION_LEVEL_PX,
+            "fraction": region_fraction(grid["x_px"], grid["y_px"], grid["sigma_px"], level_px=VALID_REGION_LEVEL_PX),
+            "polygon_px": np.zeros((0, 2)) if poly is None else poly}
 
 
 def run_record(
