@@ -412,6 +412,7 @@ def compute_report(
         outliers[m.method] = outlier_rows
     verdict = _verdict(summary, names, common, unit)
     cal = p.get("calibration") or {}
+    usability = _usability(primary, cal, image_size)
     report = {
         "kind": "calib report",
         "report_version": REPORT_VERSION,
@@ -430,6 +431,7 @@ def compute_report(
             "model": cal.get("model"),
             "lensmodel": cal.get("lensmodel"),
             "n_images": len(primary.files),
+            "image_counts": dict(collections.Counter(str(st) for st in primary.status)),
             "synthetic": truth is not None,
         },
         "units": {
@@ -442,6 +444,7 @@ def compute_report(
         "frontal_tilt_deg": FRONTAL_TILT_DEG,
         "common_views": common,
         "frontal_views": frontal,
+        "usability": usability,
         "verdict": verdict,
         "summary": summary,
         "intrinsics": {m.method: _intrinsics(m) for m in methods},
@@ -457,6 +460,16 @@ def compute_report(
         "figures": [],
     }
     return report, arrays
+
+
+def _usability(m: MethodData, cal: dict[str, Any], image_size: tuple[int, int]) -> dict[str, Any] | None:
+    """The report's first section (:func:`calib.report.usability.usability_block`); None without a calibration."""
+    from calib.report.usability import usability_block
+
+    if m.lens is None or not cal:
+        return None
+    return usability_block(corners=m.corners, residuals_px=m.residuals_px, corner_status=m.corner_status,
+                           used=m.used, rvecs=m.rvecs, calibration=cal, image_size=image_size)
 
 
 def _version() -> str:
@@ -677,7 +690,19 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
             "RMS radial corner error against the true corners, and the bound for the same corners (pixels).",
             plots.plot_truth, report["truth"]["methods"])
     cal = primary.calibration or {}
-    if cal.get("backend") == "mrcal" and (run_dir / "camera.cameramodel").exists():
+    usability = report.get("usability") or {}
+    if cal.get("projection_uncertainty_grid"):
+        region = (cal.get("valid_region") or {}).get("polygon_px")
+        add("uncertainty_map", "Projection uncertainty over the image",
+            f"Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
+            f"uncertainty (mrcal's mean-pcam method), on a {len(cal['projection_uncertainty_grid']['x_px'])}x"
+            f"{len(cal['projection_uncertainty_grid']['y_px'])} grid, pixels, log colour scale; the blue line is "
+            f"the {usability.get('level_px', 1.0):g} px contour, the dashed white line the valid region written "
+            f"to the .cameramodel. It does not include lens-model error.",
+            plots.plot_uncertainty_map, cal["projection_uncertainty_grid"], image_size,
+            level_px=float(usability.get("level_px", 1.0)),
+            region_px=None if region is None else np.asarray(region, dtype=np.float64))
+    elif cal.get("backend") == "mrcal" and (run_dir / "camera.cameramodel").exists():
         add("projection_uncertainty", "Projection uncertainty (mrcal)",
             "Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
             "uncertainty (mrcal's projection_uncertainty, at infinity), pixels. It does not include lens-model "

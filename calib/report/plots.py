@@ -291,3 +291,46 @@ def plot_projection_uncertainty(cameramodel_path: str | Path, *, grid: tuple[int
     fig.colorbar(cs, ax=ax, shrink=0.8, label="1-sigma projection uncertainty (px)")
     _frame(ax, (int(w), int(h)))
     return _png(fig)
+
+
+def plot_uncertainty_map(grid: dict, image_size, *, level_px: float, region_px: NDArray | None = None) -> bytes | None:
+    """The projection uncertainty over the image, with its contour at `level_px` (pixels).
+
+    Parameters
+    ----------
+    grid : dict
+        ``x_px`` (gx,), ``y_px`` (gy,), ``sigma_px`` (gy, gx): worst-direction
+        1-sigma projection uncertainty, pixels.
+    image_size : (int, int)
+    level_px : float
+        The level whose contour is drawn (the valid region's).
+    region_px : (M, 2) ndarray, optional
+        The valid region's polygon, drawn dashed.
+    """
+    from matplotlib.colors import LogNorm
+
+    xs = np.asarray(grid["x_px"], dtype=np.float64)
+    ys = np.asarray(grid["y_px"], dtype=np.float64)
+    sigma = np.asarray(grid["sigma_px"], dtype=np.float64)
+    finite = sigma[np.isfinite(sigma) & (sigma > 0)]
+    if finite.size == 0:
+        return None
+    w, h = image_size
+    fig = _figure(7, 7 * h / w + 0.6)
+    ax = fig.subplots()
+    lo, hi = float(finite.min()), float(finite.max())
+    if hi <= lo * 1.01:
+        hi = lo * 1.5
+    levels = np.geomspace(lo, hi, 14)
+    cs = ax.contourf(xs, ys, np.clip(sigma, lo, hi), levels=levels, cmap="magma_r", norm=LogNorm(lo, hi))
+    fig.colorbar(cs, ax=ax, shrink=0.8, label="1-sigma projection uncertainty (px)", format="%.3g")
+    if lo < level_px < hi:
+        c = ax.contour(xs, ys, sigma, levels=[level_px], colors="#00a0ff", linewidths=2.0)
+        ax.clabel(c, fmt=f"{level_px:g} px", fontsize=8)
+    if region_px is not None and len(region_px):
+        r = np.asarray(region_px, dtype=np.float64)
+        ax.plot(r[:, 0], r[:, 1], "--", color="white", lw=1.0)
+    _frame(ax, image_size)
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px)")
+    return _png(fig)

@@ -21,8 +21,14 @@ from typing import Any
 
 __all__ = ["Table", "fmt", "render_html", "render_markdown", "report_tables", "write_report"]
 
+USABILITY_TABLES = ("usability-checks", "parameters")
+"""Tables of the first section, the verdict on the calibration."""
+
+USABILITY_FIGURES = ("uncertainty_map", "coverage")
+"""Figures of the first section."""
+
 LEAD_TABLES = ("summary", "truth", "truth-intrinsics")
-"""Tables shown before the figures; the rest follow them."""
+"""Tables of the detector comparison shown before its figures; the rest follow them."""
 
 MISSING = "–"
 """Shown for a number that does not exist (no board, no calibration, no sigma)."""
@@ -86,13 +92,42 @@ SUMMARY_ROWS = (
 """Summary table rows (one column per method): report.json ``summary`` key, label."""
 
 
+def usability_tables(report: dict[str, Any]) -> list[Table]:
+    """The first section's tables: the checks behind the verdict, and every fitted parameter with its 1-sigma."""
+    u = report.get("usability")
+    if not u:
+        return []
+    t = Table("usability-checks", "The checks behind the verdict", ["check", "value", "threshold", "passed", "what"],
+              note=("Each check's value and threshold; a failed check decides the verdict, in the order listed "
+                    "(views, uncertainty at the centre, residual structure, uncertainty over the image)."))
+    for c in u["checks"]:
+        unit = f" {c['unit']}" if c.get("unit") and c["unit"] != "views" else ""
+        t.rows.append([c["name"], fmt(c["value"]) + (unit if c["value"] is not None else ""),
+                       fmt(c["threshold"]) + unit, fmt(c["passed"]), c["text"]])
+    t2 = Table("parameters", "Fitted parameters", ["parameter", "value", "1-sigma", "unit"],
+               note=("Every intrinsic parameter of the fit (OpenCV's order and names), with its 1-sigma from the "
+                     "solve's covariance scaled by the residual variance; 0 for a parameter held fixed. Sampling "
+                     "uncertainty under the model: it does not include lens-model error."))
+    splines = [p for p in u["parameters"] if p["name"].startswith("spline")]
+    for p in u["parameters"]:
+        if p["name"].startswith("spline"):
+            continue
+        unit = "px" if p["name"] in ("fx", "fy", "cx", "cy") else "-"
+        t2.rows.append([p["name"], fmt(p["value"]), fmt(p["std"]), unit])
+    if splines:
+        stds = [p["std"] for p in splines if p["std"] is not None]
+        t2.rows.append([f"{len(splines)} spline values", "see camera.cameramodel",
+                        f"median {fmt(float(sorted(stds)[len(stds) // 2]))}" if stds else MISSING, "-"])
+    return [t, t2]
+
+
 def report_tables(report: dict[str, Any]) -> list[Table]:
     """Every table of the report, formatted (the HTML and the Markdown show these)."""
     unit = report["run"]["unit"]
     methods = report["methods"]
     summary = report["summary"]
     n_common = len(report["common_views"])
-    tables = []
+    tables = usability_tables(report)
 
     t = Table("summary", "Summary per method",
               ["quantity"] + list(methods),
@@ -213,7 +248,11 @@ def report_tables(report: dict[str, Any]) -> list[Table]:
 def _run_line(report: dict[str, Any]) -> str:
     r = report["run"]
     model = r.get("lensmodel") or r.get("model") or "no calibration"
-    return (f"{r['n_images']} images of {r['image_size'][0]}x{r['image_size'][1]} px from {r['image_folder']}; "
+    counts = r.get("image_counts") or {}
+    parts = [f"{n} {status}" for status, n in sorted(counts.items())]
+    used = f" ({', '.join(parts)})" if parts else ""
+    return (f"{r['n_images']} images{used} from {r['image_folder']}, calibrated at {r['image_size'][0]}x"
+            f"{r['image_size'][1]} px; "
             f"board {r['pattern_size'][0]}x{r['pattern_size'][1]} inner corners, {fmt(r['square_size'])} "
             f"{r['unit']} squares; {r.get('backend') or '-'} backend, {model}; methods: "
             f"{', '.join(report['methods'])} (the run's own: {report['primary']}).")
@@ -223,9 +262,16 @@ _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1100px;
 color:#222;background:#fff;padding:0 1em}
 h1{font-size:1.6em;margin-bottom:.2em}h2{font-size:1.2em;margin-top:1.8em;border-bottom:1px solid #ddd}
-.verdict{font-size:1.1em;background:#eef6ee;border-left:5px solid #2a7a2a;padding:.7em 1em}
-table{border-collapse:collapse;font-size:.85em;margin:.5em 0;display:block;overflow-x:auto}
-th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right;white-space:nowrap}
+h3{font-size:1.05em;margin-top:1.4em}
+.usable{font-size:1.15em;padding:.7em 1em;border-left:6px solid}
+.usable.good{background:#eef6ee;border-color:#2a7a2a}.usable.partial{background:#fff6e0;border-color:#c88a00}
+.usable.bad{background:#fdecec;border-color:#b02020}
+.verdict{background:#f4f4f8;border-left:5px solid #667;padding:.6em 1em}
+table{border-collapse:collapse;font-size:.85em;margin:.5em 0;max-width:100%}
+th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}
+td{white-space:nowrap}th{white-space:normal;vertical-align:bottom}
+table.wide{font-size:.75em}table.wide td{padding:.2em .3em}
+#usability-checks td:last-child{white-space:normal;text-align:left}
 th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
 .note{color:#555;font-size:.85em;max-width:60em}figure{margin:1em 0}img{max-width:100%;height:auto}
 figcaption{color:#555;font-size:.85em}.meta{color:#555}
@@ -233,51 +279,83 @@ figcaption{color:#555;font-size:.85em}.meta{color:#555}
 """
 
 
+def _level_class(level: str) -> str:
+    return {"whole image": "good", "central region": "partial", "not usable": "bad"}.get(level, "partial")
+
+
 def render_html(report: dict[str, Any], figures: list[dict[str, Any]]) -> str:
-    """The self-contained HTML page."""
+    """The self-contained HTML page: the verdict on the calibration first, then the detector comparison."""
     e = html.escape
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
            '<meta name="viewport" content="width=device-width, initial-scale=1">',
            f"<title>calib report: {e(report['run'].get('image_folder') or '')}</title>",
            f"<style>{_CSS}</style></head><body>",
            "<h1>calib report</h1>",
-           f'<p class="verdict" id="verdict"><strong>Verdict.</strong> {e(report["verdict"]["text"])}</p>',
            f'<p class="meta">{e(_run_line(report))}</p>']
+    tables = report_tables(report)
+    by_name = {f["name"]: f for f in figures}
+    u = report.get("usability")
+    out.append('<section id="usability"><h2>Is the calibration usable?</h2>')
+    if u:
+        out.append(f'<p class="usable {_level_class(u["level"])}" id="usable"><strong>{e(u["level"].capitalize())}.'
+                   f'</strong> {e(u["text"])}</p>')
+        for c in u["cautions"]:
+            out.append(f'<p class="note">Caution: {e(c)}</p>')
+    else:
+        out.append('<p class="usable bad" id="usable">No calibration: nothing to judge.</p>')
+    for t in (t for t in tables if t.id in USABILITY_TABLES):
+        out.append(_html_table(t, level=3))
+    for name in USABILITY_FIGURES:
+        if name in by_name:
+            out.append(_html_figure(by_name[name]))
+            if name == "coverage" and u:
+                out.append('<p><strong>Next views.</strong></p><ul id="advice">'
+                           + "".join(f"<li>{e(a)}</li>" for a in u["coverage"]["advice"]) + "</ul>")
+    out.append("</section>")
+    out.append('<section id="comparison"><h2>Detector comparison</h2>')
+    out.append(f'<p class="verdict" id="verdict">{e(report["verdict"]["text"])}</p>')
     for note in report.get("notes", []):
         out.append(f'<p class="note">Note: {e(note)}</p>')
-    tables = report_tables(report)
     for t in (t for t in tables if t.id in LEAD_TABLES):
-        out.append(_html_table(t))
-    if figures:
-        out.append("<h2>Figures</h2>")
-        for f in figures:
-            data = base64.b64encode(f["png"]).decode("ascii")
-            out.append(f'<figure id="fig-{e(f["name"])}"><img alt="{e(f["title"])}" '
-                       f'src="data:image/png;base64,{data}"><figcaption><strong>{e(f["title"])}.</strong> '
-                       f'{e(f["caption"])}</figcaption></figure>')
-    for t in (t for t in tables if t.id not in LEAD_TABLES):
-        out.append(_html_table(t))
+        out.append(_html_table(t, level=3))
+    rest = [f for f in figures if f["name"] not in USABILITY_FIGURES]
+    if rest:
+        out.append("<h3>Figures</h3>")
+        for f in rest:
+            out.append(_html_figure(f))
+    for t in (t for t in tables if t.id not in LEAD_TABLES and t.id not in USABILITY_TABLES):
+        out.append(_html_table(t, level=3))
+    out.append("</section>")
     out.append(f'<p class="meta">calib {e(report["calib_version"])}, report made {e(report["created"])}; '
                f'numbers in report.json, explained in docs/report.md.</p>')
     out.append("</body></html>")
     return "\n".join(out) + "\n"
 
 
-def _html_table(t: Table) -> str:
+def _html_figure(f: dict[str, Any]) -> str:
+    e = html.escape
+    data = base64.b64encode(f["png"]).decode("ascii")
+    return (f'<figure id="fig-{e(f["name"])}"><img alt="{e(f["title"])}" '
+            f'src="data:image/png;base64,{data}"><figcaption><strong>{e(f["title"])}.</strong> '
+            f'{e(f["caption"])}</figcaption></figure>')
+
+
+def _html_table(t: Table, level: int = 2) -> str:
     e = html.escape
     head = "".join(f"<th>{e(h)}</th>" for h in t.headers)
     rows = t.rows or [["none"] + [""] * (len(t.headers) - 1)]
     body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows)
-    return (f'<h2>{e(t.title)}</h2><p class="note">{e(t.note)}</p>'
-            f'<table id="{e(t.id)}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>')
+    wide = " wide" if len(t.headers) > 7 else ""
+    return (f'<h{level}>{e(t.title)}</h{level}><p class="note">{e(t.note)}</p>'
+            f'<table id="{e(t.id)}" class="t{wide}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>')
 
 
 def _md_cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def _md_table(t: Table) -> str:
-    lines = [f"## {t.title}", "", f'<a id="{t.id}"></a>', "", t.note, "",
+def _md_table(t: Table, level: int = 2) -> str:
+    lines = ["#" * level + f" {t.title}", "", f'<a id="{t.id}"></a>', "", t.note, "",
              "| " + " | ".join(_md_cell(h) for h in t.headers) + " |",
              "|" + "|".join("---" for _ in t.headers) + "|"]
     for row in t.rows or [["none"] + [""] * (len(t.headers) - 1)]:
@@ -287,18 +365,35 @@ def _md_table(t: Table) -> str:
 
 def render_markdown(report: dict[str, Any], figures: list[dict[str, Any]], figure_dir: str = "report-figures") -> str:
     """The Markdown report; figures are linked from `figure_dir`."""
-    out = ["# calib report", "", f"**Verdict.** {report['verdict']['text']}", "", _run_line(report), ""]
+    out = ["# calib report", "", _run_line(report), "", "## Is the calibration usable?", ""]
+    u = report.get("usability")
+    if u:
+        out += [f"**{u['level'].capitalize()}.** {u['text']}", ""]
+        out += [f"Caution: {c}" for c in u["cautions"]] + ([""] if u["cautions"] else [])
+    else:
+        out += ["No calibration: nothing to judge.", ""]
+    tables = report_tables(report)
+    for t in (t for t in tables if t.id in USABILITY_TABLES):
+        out += [_md_table(t, level=3), ""]
+    by_name = {f["name"]: f for f in figures}
+    for name in USABILITY_FIGURES:
+        if name in by_name:
+            f = by_name[name]
+            out += [f"![{f['title']}]({figure_dir}/{f['name']}.png)", "", f"**{f['title']}.** {f['caption']}", ""]
+            if name == "coverage" and u:
+                out += ["**Next views.**", ""] + [f"- {a}" for a in u["coverage"]["advice"]] + [""]
+    out += ["## Detector comparison", "", report["verdict"]["text"], ""]
     for note in report.get("notes", []):
         out += [f"Note: {note}", ""]
-    tables = report_tables(report)
     for t in (t for t in tables if t.id in LEAD_TABLES):
-        out += [_md_table(t), ""]
-    if figures:
-        out += ["## Figures", ""]
-        for f in figures:
+        out += [_md_table(t, level=3), ""]
+    rest = [f for f in figures if f["name"] not in USABILITY_FIGURES]
+    if rest:
+        out += ["### Figures", ""]
+        for f in rest:
             out += [f"![{f['title']}]({figure_dir}/{f['name']}.png)", "", f"**{f['title']}.** {f['caption']}", ""]
-    for t in (t for t in tables if t.id not in LEAD_TABLES):
-        out += [_md_table(t), ""]
+    for t in (t for t in tables if t.id not in LEAD_TABLES and t.id not in USABILITY_TABLES):
+        out += [_md_table(t, level=3), ""]
     out.append(f"calib {report['calib_version']}, report made {report['created']}; numbers in report.json, "
                f"explained in docs/report.md.")
     return "\n".join(out) + "\n"
