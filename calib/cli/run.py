@@ -30,11 +30,14 @@ from calib.cli.options import (
 @square_option
 @click.option("--ros", "ros", is_flag=True, help="Also write camera_info.yaml (ROS camera_info layout).")
 @click.option("--no-report", "no_report", is_flag=True, help="Do not build the report.")
-@click.option("--no-baselines", "no_baselines", is_flag=True,
-              help="Report without the baselines' detection and calibration (faster).")
+@click.option("--baselines", "baselines", type=click.Choice(("cheap", "all", "none")), default="cheap",
+              show_default=True,
+              help="Detectors the report compares with: cheap = OpenCV's classic corners only; all = also "
+                   "findChessboardCornersSB and Harris (slower); none = no comparison.")
+@click.option("--no-baselines", "no_baselines", is_flag=True, help="Same as --baselines none.")
 @click.pass_context
 def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs: int, backend, method,
-        pattern, square_size, ros: bool, no_report: bool, no_baselines: bool) -> None:
+        pattern, square_size, ros: bool, no_report: bool, baselines: str, no_baselines: bool) -> None:
     """Calibrate a camera from a folder of board photos.
 
     Reads every image in DIR, finds and refines the board's corners in
@@ -63,8 +66,10 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
         from calib.report import build_report_or_reason
 
         t0 = time.perf_counter()
-        result.report_error = build_report_or_reason(result.out_dir, baselines=not no_baselines, jobs=jobs,
-                                                     progress=ctx.obj["progress"])
+        which = "none" if no_baselines else baselines
+        result.report_error = build_report_or_reason(result.out_dir, baselines=which != "none",
+                                                     baseline_set="cheap" if which == "none" else which,
+                                                     jobs=jobs, progress=ctx.obj["progress"])
         result.timings_s["report"] = time.perf_counter() - t0
     click.echo(result.summary())
     if ctx.obj["verbose"]:

@@ -29,6 +29,7 @@ from calib.report.compare import (
     COMPARE_DIR,
     RUN_JSON,
     MethodData,
+    baseline_methods,
     compared_methods,
     config_from_dict,
     load_methods,
@@ -87,6 +88,7 @@ def build_report(
     detect: bool = True,
     jobs: int | None = None,
     progress: bool = False,
+    baseline_set: str = "cheap",
 ) -> ReportResult:
     """Write report.html, report.md and report.json for a run folder.
 
@@ -108,6 +110,9 @@ def build_report(
         calibrations; default all CPUs.
     progress : bool
         Progress bars on stderr.
+    baseline_set : {"cheap", "all"}
+        Which baselines `detect` runs (:func:`calib.report.compare.baseline_methods`):
+        OpenCV's classic corners only, or also ``findChessboardCornersSB`` and Harris.
 
     Returns
     -------
@@ -140,7 +145,7 @@ def build_report(
                 raise InputError(f"{image_dir}: the run's image folder is gone; use calib report to rebuild "
                                  f"from the stored corners")
             t0 = time.perf_counter()
-            run_comparison(image_dir, config, run_dir, methods=compared_methods(config.detector.method)[1:],
+            run_comparison(image_dir, config, run_dir, methods=baseline_methods(config.detector.method, baseline_set),
                            for_run=payload.get("created", ""), jobs=jobs, progress=progress)
             timings["baselines"] = time.perf_counter() - t0
     methods, notes = load_methods(run_dir, baselines=baselines)
@@ -410,7 +415,7 @@ def compute_report(
                 outlier_rows.append({"file": v, "corner": int(k),
                                      "residual_px": _finite(np.linalg.norm(m.residuals_px[i, k]))})
         outliers[m.method] = outlier_rows
-    verdict = _verdict(summary, names, common, unit)
+    verdict = _verdict(summary, names, common, unit, per_view)
     cal = p.get("calibration") or {}
     usability = _usability(primary, cal, image_size)
     report = {
@@ -585,38 +590,57 @@ def _fmt(v) -> str:
     return fmt(v)
 
 
-def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit: str) -> dict[str, Any]:
-    """Which method gave the lowest hold-out error and board-plane eq. (11) variance, and by how much.
+def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit: str,
+             per_view: dict[str, dict[str, dict[str, Any]]] | None = None) -> dict[str, Any]:
+    """Which detector gave the lowest hold-out error and corner-distance variance, and whether that is real.
 
     The hold-out figure is the median over the common views of each view's hold-out RMS: a view that
     covers a part of the image no other view does is extrapolated when it is left out, for every
     detector alike, and its large error would otherwise decide the comparison (the pooled RMS is in
-    the summary table).
+    the summary table).  A winner is claimed only where the paired per-view sign test of the best
+    against the runner-up (:func:`calib.report.significance.paired_sign_test`) gives p < 0.05;
+    otherwise the text says the difference is within its uncertainty.
     """
-    out: dict[str, Any] = {"n_common_views": len(common)}
+    from calib.report.significance import ALPHA, paired_sign_test
+
+    out: dict[str, Any] = {"n_common_views": len(common), "alpha": ALPHA,
+                           "test": "two-sided sign test on the per-view values of the common views"}
     sentences = []
-    for key, label, u in (("holdout_median_px", "hold-out reprojection error (median over the views of each "
-                                               "view's hold-out RMS)", "px"),
-                          ("eq11_board_unit2", "board-plane eq. (11) corner-distance variance", f"{unit}\u00b2")):
+    for key, view_key, label, u in (
+            ("holdout_median_px", "holdout_rms_px", "hold-out reprojection error (median of the views)", "px"),
+            ("eq11_board_unit2", "eq11_board_unit2", "corner-distance variance on the board (eq. 11)",
+             f"{unit}\u00b2")):
         values = {n: summary[n].get(key) for n in names}
         ranked = sorted((v, n) for n, v in values.items() if v is not None)
         entry: dict[str, Any] = {"values": values, "best": None, "runner_up": None, "factor": None,
-                                 "ratio_to_best": {}}
+                                 "ratio_to_best": {}, "sign_test": None, "winner": None}
         if ranked:
             best_value, best = ranked[0]
             entry["best"] = best
             entry["ratio_to_best"] = {n: (v / best_value if best_value else None) for v, n in ranked}
-            text = f"{best} gave the lowest {label}, {_fmt(best_value)} {u}"
+            listing = ", ".join(f"{n} {_fmt(v)} {u}" for v, n in ranked)
             if len(ranked) > 1:
                 second_value, second = ranked[1]
                 entry["runner_up"] = second
                 entry["factor"] = second_value / best_value if best_value else None
-                text += (f", {_fmt(entry['factor'])}x lower than the next best, {second} ({_fmt(second_value)} {u})")
-                rest = [f"{n} {_fmt(v)} {u}" for v, n in ranked[2:]]
-                if rest:
-                    text += "; " + ", ".join(rest)
+                test = None
+                if per_view is not None:
+                    a = [_num(per_view[v].get(best, {}).get(view_key)) for v in common]
+                    b = [_num(per_view[v].get(second, {}).get(view_key)) for v in common]
+                    test = paired_sign_test(a, b)
+                entry["sign_test"] = test
+                if test is not None and test["significant"]:
+                    entry["winner"] = best
+                    text = (f"{label}: {listing}; {best} is lower than {second} in {test['a_lower']} of "
+                            f"{test['n']} views (sign test p = {test['p']:.2g}), so {best} is better")
+                elif test is not None:
+                    text = (f"{label}: {listing}; {best} is lower than {second} in only {test['a_lower']} of "
+                            f"{test['n']} views (sign test p = {test['p']:.2g}, {ALPHA:g} needed), so the "
+                            f"difference is within its uncertainty: no winner")
+                else:
+                    text = f"{label}: {listing}"
             else:
-                text += " (no other method to compare with)"
+                text = f"{label}: {listing} (no other method to compare with)"
             sentences.append(text)
         out[key] = entry
     if not common:
@@ -624,8 +648,13 @@ def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit
     elif not sentences:
         out["text"] = f"No method gave a hold-out error or an eq. (11) variance on the {len(common)} common views."
     else:
-        out["text"] = f"On the {len(common)} views every method found: " + ". ".join(sentences) + "."
+        out["text"] = (f"On the {len(common)} views every method found, per view, lower is better. "
+                       + ". ".join(s[0].upper() + s[1:] for s in sentences) + ".")
     return out
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
 
 
 # --------------------------------------------------------------------------- figures

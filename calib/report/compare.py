@@ -35,6 +35,9 @@ from calib.errors import CalibrationError, ConfigError, InputError
 
 __all__ = [
     "BASELINE_METHODS",
+    "BASELINE_SETS",
+    "CHEAP_BASELINES",
+    "baseline_methods",
     "CALIB_METHOD",
     "COMPARE_DIR",
     "MethodData",
@@ -53,6 +56,12 @@ BASELINE_METHODS = ("opencv", "sb", "harris")
 """What calib is compared against: ``findChessboardCorners`` + ``cornerSubPix``
 (11x11), ``findChessboardCornersSB`` (``CALIB_CB_ACCURACY``), and the Harris
 baseline of the paper's comparison (:func:`calib.baselines.harris_refine`)."""
+
+CHEAP_BASELINES = ("opencv",)
+"""What a default run compares against: OpenCV's classic corners, the cheap one
+(``findChessboardCornersSB`` and Harris take most of a run's time; ``--baselines all``)."""
+
+BASELINE_SETS = ("cheap", "all", "none")
 
 COMPARE_DIR = "compare"
 INDEX_NAME = "index.json"
@@ -76,6 +85,27 @@ def compared_methods(primary: str, *, baselines: bool = True) -> list[str]:
     if not baselines:
         return [primary]
     return [primary] + [m for m in (CALIB_METHOD, *BASELINE_METHODS) if m != primary]
+
+
+def baseline_methods(primary: str, which: str = "cheap") -> list[str]:
+    """The methods a run compares its own against, for ``--baselines cheap|all|none``.
+
+    Examples
+    --------
+    >>> baseline_methods("subpixel-edge"), baseline_methods("opencv")
+    (['opencv'], ['subpixel-edge'])
+    >>> baseline_methods("subpixel-edge", "all"), baseline_methods("sb", "none")
+    (['opencv', 'sb', 'harris'], [])
+    """
+    if which not in BASELINE_SETS:
+        raise ValueError(f"baselines must be one of {', '.join(BASELINE_SETS)}; got {which!r}")
+    if which == "none":
+        return []
+    if which == "all":
+        return compared_methods(primary)[1:]
+    if primary in CHEAP_BASELINES:  # a run of OpenCV's own corners is compared with calib's
+        return [CALIB_METHOD]
+    return list(CHEAP_BASELINES)
 
 
 def config_from_dict(d: dict[str, Any]):
