@@ -81,6 +81,7 @@ def calibrate(
     *,
     camera: str | None = None,
     config: CalibrationConfig | None = None,
+    uncertainty: bool = True,
 ) -> CalibrationResult:
     """Calibrate one camera from its observations of the board.
 
@@ -96,6 +97,10 @@ def calibrate(
     config : CalibrationConfig, optional
         Backend, model, fix list, outlier rejection; defaults to OpenCV's
         5-coefficient pinhole model.
+    uncertainty : bool
+        Compute the parameters' 1-sigma and the projection uncertainty
+        (False leaves them NaN, for fits whose intrinsics alone matter, such
+        as the report's hold-out fits).
 
     Returns
     -------
@@ -153,7 +158,8 @@ def calibrate(
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views
         )
-        fit = finish_opencv(solution, image_points, object_points, image_size, config=config)
+        fit = finish_opencv(solution, image_points, object_points, image_size, config=config,
+                            uncertainty=uncertainty)
     elif config.backend == "mrcal":
         from calib.calibrate.mrcal_backend import finish_mrcal, solve_mrcal
 
@@ -161,7 +167,7 @@ def calibrate(
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views, reject_corners=False
         )
-        fit = finish_mrcal(solution, image_points, board, image_size, config=config)
+        fit = finish_mrcal(solution, image_points, board, image_size, config=config, uncertainty=uncertainty)
     else:
         raise ValueError(f"config.backend must be 'opencv' or 'mrcal'; got {config.backend!r}")
 
@@ -201,7 +207,7 @@ def calibrate(
 
 
 def _grid_record(image_size: tuple[int, int], sigma: NDArray | None) -> dict[str, NDArray[np.float64]] | None:
-    if sigma is None:
+    if sigma is None or not np.isfinite(sigma).any():
         return None
     xs, ys = uncertainty_grid_axes(image_size, (sigma.shape[1], sigma.shape[0]))
     return {"x_px": xs, "y_px": ys, "sigma_px": np.asarray(sigma, dtype=np.float64)}

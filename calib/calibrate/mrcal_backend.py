@@ -251,8 +251,11 @@ def _state_covariance(oi: dict) -> tuple[NDArray, NDArray, bool]:
 
 
 def finish_mrcal(solution: Solution, image_points: NDArray, board: Board, image_size, *,
-                 config: CalibrationConfig) -> BackendFit:
-    """Model, uncertainties and rejected-view poses for the final mrcal solve."""
+                 config: CalibrationConfig, uncertainty: bool = True) -> BackendFit:
+    """Model, uncertainties and rejected-view poses for the final mrcal solve.
+
+    With `uncertainty` False the projection uncertainties are NaN (not computed).
+    """
     import mrcal
 
     st = solution.state
@@ -283,6 +286,8 @@ def finish_mrcal(solution: Solution, image_points: NDArray, board: Board, image_
     grid_x, grid_y = uncertainty_grid_axes(image_size)
     q = np.concatenate([q_points, np.stack(np.meshgrid(grid_x, grid_y), axis=-1).reshape(-1, 2)])
     try:
+        if not uncertainty:
+            raise RuntimeError("not asked for")
         v = mrcal.unproject(q, *model.intrinsics(), normalize=True)
         unc = mrcal.projection_uncertainty(v, model=model, atinfinity=True, what="worstdirection-stdev")
         unc = np.asarray(unc, dtype=np.float64)

@@ -243,7 +243,7 @@ def projection_uncertainty(
         p_board = rays @ R  # row i = R^T v_i
         dp_dr = np.einsum("kab,nb->nak", dR, p_board) / n_views
         Jq[:, :, n_free + 6 * k : n_free + 6 * k + 3] = dq_dp @ dp_dr
-    var = np.einsum("nip,pq,njq->nij", Jq, cov, Jq)
+    var = (Jq @ cov) @ Jq.transpose(0, 2, 1)
     return np.sqrt(np.clip(np.linalg.eigvalsh(var)[:, -1], 0.0, None))
 
 
@@ -324,8 +324,11 @@ def solve_opencv(
 
 
 def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDArray, image_size, *,
-                  config: CalibrationConfig) -> BackendFit:
+                  config: CalibrationConfig, uncertainty: bool = True) -> BackendFit:
     """Covariance, poses of the rejected views and their residuals, for the final solve.
+
+    With `uncertainty` False the covariance is not computed (the 1-sigmas and
+    projection uncertainties are NaN): what a hold-out fit needs, at half the cost.
 
     Returns
     -------
@@ -336,10 +339,6 @@ def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDAr
     K, dist = st["K"], st["dist"]
     used = st["used"]
     rvecs_used = [st["rvecs"][i] for i in used]
-    covariance = intrinsics_covariance(
-        config, K, dist, rvecs_used, [st["tvecs"][i] for i in used], st["obj"], st["img"]
-    )
-    cov, pose_std_used = covariance["cov_intrinsics"], covariance["pose_std"]
     n_keep = 4 if config.model == "fisheye" else config.n_coefficients
     lens = Lens(config.model, tuple(image_size), K=K, dist=dist[:n_keep].copy())
     rvecs, tvecs = st["rvecs"].copy(), st["tvecs"].copy()
@@ -355,14 +354,21 @@ def finish_opencv(solution: Solution, image_points: NDArray, object_points: NDAr
         q = lens.project_board(object_points, rvecs[i], tvecs[i])
         residuals[i] = np.where(valid[i][:, None], image_points[i] - q, np.nan)
     pose_std = np.full((len(image_points), 6), np.nan)
-    pose_std[used] = pose_std_used
-    std = np.sqrt(np.clip(np.diag(cov), 0, None))[: 4 + n_keep]
     grid_x, grid_y = uncertainty_grid_axes(image_size)
     q_points = uncertainty_pixels(image_size)
     n_points = len(q_points)
-    q_grid = np.stack(np.meshgrid(grid_x, grid_y), axis=-1).reshape(-1, 2)
-    unc = projection_uncertainty(config.model, K, dist, rvecs_used, covariance, image_size,
-                                 q=np.concatenate([q_points, q_grid]))
+    if uncertainty:
+        covariance = intrinsics_covariance(
+            config, K, dist, rvecs_used, [st["tvecs"][i] for i in used], st["obj"], st["img"]
+        )
+        pose_std[used] = covariance["pose_std"]
+        std = np.sqrt(np.clip(np.diag(covariance["cov_intrinsics"]), 0, None))[: 4 + n_keep]
+        q_grid = np.stack(np.meshgrid(grid_x, grid_y), axis=-1).reshape(-1, 2)
+        unc = projection_uncertainty(config.model, K, dist, rvecs_used, covariance, image_size,
+                                     q=np.concatenate([q_points, q_grid]))
+    else:
+        std = np.full(4 + n_keep, np.nan)
+        unc = np.full(n_points + len(grid_x) * len(grid_y), np.nan)
     return BackendFit(
         lens=lens,
         intrinsics=np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], lens.dist]),

@@ -411,7 +411,7 @@ def holdout_view(
     object_points = board.object_points
     try:
         observations = Observations.from_arrays(board, train, sigma_px=sigma, image_size=image_size)
-        lens = calibrate(observations, config=config).lens
+        lens = calibrate(observations, config=config, uncertainty=False).lens
     except (CalibrationError, cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
         # one view's hold-out must not stop the others: it becomes NaN with the reason
         return Holdout(float("nan"), nan, f"calibration without this view failed: {type(exc).__name__}: {exc}")
