@@ -60,6 +60,7 @@ __all__ = [
     "ImageRecord",
     "RunResult",
     "check_jobs",
+    "check_pattern_not_smaller",
     "detect_image",
     "detect_images",
     "run_calibration",
@@ -72,6 +73,25 @@ CAMERA = "camera"
 """The camera name of a single-camera run."""
 
 log = logging.getLogger("calib")
+
+PER_IMAGE = "calib_per_image"
+"""Set (True) on the log records of per-image problems, so that a caller that
+runs the same images again (the report's baselines) can keep them from being
+printed twice (:func:`quiet_per_image`)."""
+
+
+@contextlib.contextmanager
+def quiet_per_image():
+    """Within the block, per-image warnings (an unreadable file, an odd size) are not printed."""
+
+    def keep(record: logging.LogRecord) -> bool:
+        return not getattr(record, PER_IMAGE, False)
+
+    log.addFilter(keep)
+    try:
+        yield
+    finally:
+        log.removeFilter(keep)
 
 OUTPUT_NAMES = {
     "opencv-yaml": "camera.yaml",
@@ -162,53 +182,114 @@ def detect_images(
     records = parallel_map(detect_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
     for rec in records:
         if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
-            log.warning("%s: %s (skipped)", rec.path, rec.reason)
+            log.warning("%s: %s (skipped)", rec.path, rec.reason, extra={PER_IMAGE: True})
     return records
 
 
-def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_images: int = 3) -> list[tuple[str, tuple[int, int]]]:
-    """Look for a nearby pattern size that the board finder does accept.
+def _board_size_sb(gray: NDArray, seed: tuple[int, int]) -> tuple[int, int] | None:
+    """The full inner-corner size of the chessboard in `gray`, by ``findChessboardCornersSB``'s
+    ``CALIB_CB_LARGER`` (the board may be larger than `seed`), as (larger, smaller); None if none is found."""
+    import cv2
 
-    Tries (cols + dc, rows + dr) for dc, dr in -2..2 on up to `max_images`
-    readable images (downscaled to at most 1000 pixels, with
-    ``CALIB_CB_FAST_CHECK``).
+    flags = cv2.CALIB_CB_LARGER | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE
+    try:
+        ok, _, meta = cv2.findChessboardCornersSBWithMeta(gray, seed, flags)
+    except cv2.error:
+        return None
+    if not ok or meta is None or meta.ndim != 2:
+        return None
+    a, b = int(meta.shape[0]), int(meta.shape[1])
+    return (max(a, b), min(a, b))
 
-    Returns
-    -------
-    list of (image name, (cols, rows))
-        The largest accepted size per image (a board also shows its smaller
-        sub-boards), at most one per image.
-    """
+
+def _small_gray(path: Path) -> NDArray | None:
     import cv2
 
     from calib._image import as_gray_uint8
     from calib.io.images import read_image
 
-    cols, rows = pattern_size
-    candidates = sorted(
-        {(cols + dc, rows + dr) for dc in range(-2, 3) for dr in range(-2, 3)} - {(cols, rows)},
-        key=lambda s: (abs(s[0] - cols) + abs(s[1] - rows), -s[0] * s[1]),
-    )
-    candidates = [c for c in candidates if min(c) >= 3]
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    try:
+        gray = as_gray_uint8(read_image(path))
+    except (InputError, ValueError, TypeError):
+        return None
+    scale = min(1.0, 1000.0 / max(gray.shape))
+    return cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1.0 else gray
+
+
+def _oriented(size: tuple[int, int], like: tuple[int, int]) -> tuple[int, int]:
+    """`size` (larger, smaller) in the order of `like` (cols >= rows or not)."""
+    return size if like[0] >= like[1] else (size[1], size[0])
+
+
+def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_images: int = 3) -> list[tuple[str, tuple[int, int]]]:
+    """The chessboard sizes the images show, for a pattern that found no board.
+
+    One ``findChessboardCornersSBWithMeta`` call with ``CALIB_CB_LARGER`` per
+    seed (3x3 and 5x4 inner corners) on up to `max_images` readable images,
+    downscaled to at most 1000 pixels: the detector grows the seed to the
+    whole board and reports its size (about 0.2 s an image, where trying
+    every size within +-2 took 57 s on 3 images).
+
+    Returns
+    -------
+    list of (image name, (cols, rows))
+        The largest size found per image, in the order of `pattern_size`
+        (cols >= rows or not); at most one per image.
+    """
     found = []
     tried = 0
     for path in paths:
         if tried >= max_images:
             break
-        try:
-            gray = as_gray_uint8(read_image(path))
-        except (InputError, ValueError, TypeError):
+        gray = _small_gray(path)
+        if gray is None:
             continue
         tried += 1
-        scale = min(1.0, 1000.0 / max(gray.shape))
-        small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1.0 else gray
-        # A board also shows every smaller sub-board, so the largest accepted
-        # size is the likely one.
-        accepted = [size for size in candidates if cv2.findChessboardCorners(small, size, flags=flags)[0]]
-        if accepted:
-            found.append((path.name, max(accepted, key=lambda s: (s[0] * s[1], s))))
+        sizes = [s for s in (_board_size_sb(gray, seed) for seed in ((5, 4), (3, 3))) if s is not None]
+        if sizes:
+            found.append((path.name, _oriented(max(sizes, key=lambda s: (s[0] * s[1], s)), pattern_size)))
     return found
+
+
+def check_pattern_not_smaller(records: list[ImageRecord], config: Config, *, max_images: int = 3) -> None:
+    """Stop when the board in the images is larger than ``board.pattern``.
+
+    ``findChessboardCorners`` accepts any sub-board of a larger board, so an
+    8x6 pattern "finds" a 9x6 board -- a grid shifted by one column, which
+    ruins the calibration without any error.  The first `max_images` images
+    with a board are given to ``findChessboardCornersSBWithMeta`` with
+    ``CALIB_CB_LARGER`` seeded with the pattern; if most of them show a board
+    larger than it in some direction (and at least as large in the other),
+    the run stops.
+
+    Raises
+    ------
+    ConfigError
+        ``board.pattern: [8, 6] is smaller than the board in the images ...``
+    """
+    cols, rows = config.board.pattern
+    want = (max(cols, rows), min(cols, rows))
+    checked, larger = 0, []
+    for rec in records:
+        if checked >= max_images:
+            break
+        if not rec.has_board:
+            continue
+        gray = _small_gray(rec.path)
+        if gray is None:
+            continue
+        checked += 1
+        size = _board_size_sb(gray, (cols, rows))
+        if size is not None and size[0] >= want[0] and size[1] >= want[1] and size != want:
+            larger.append((rec.name, _oriented(size, (cols, rows))))
+    if larger and 2 * len(larger) > checked:
+        where = f"{config.source}: " if config.source else ""
+        shown = ", ".join(f"[{s[0]}, {s[1]}] in {name}" for name, s in larger)
+        best = max((s for _, s in larger), key=lambda s: s[0] * s[1])
+        raise ConfigError(
+            f"{where}board.pattern: [{cols}, {rows}] is smaller than the board in the images (the board finder "
+            f"sees {shown}); a pattern smaller than the board matches a shifted part of it and ruins the "
+            f"calibration; set board.pattern: [{best[0]}, {best[1]}] (inner corners per row and per column)")
 
 
 # --------------------------------------------------------------------------- a run
@@ -339,7 +420,7 @@ def _apply_size_policy(records: list[ImageRecord], config: Config) -> tuple[int,
         for r in odd:
             r.status = STATUS_SIZE
             r.reason = f"{_size_text(r.image_size)}, not {size[0]}x{size[1]} like the others"
-            log.warning("%s: %s (skipped)", r.path, r.reason)
+            log.warning("%s: %s (skipped)", r.path, r.reason, extra={PER_IMAGE: True})
     return size
 
 
@@ -366,7 +447,7 @@ def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config)
     if hits:
         message += "; the board finder accepts " + ", ".join(f"[{s[0]}, {s[1]}] in {name}" for name, s in hits)
     elif readable:
-        message += f"; no size within +-2 of it was found in the first {min(3, len(readable))} images either"
+        message += f"; no chessboard of any size was found in the first {min(3, len(readable))} images either"
     return ConfigError(message)
 
 
@@ -536,6 +617,7 @@ def run_calibration(
     found = [r for r in records if r.status == STATUS_FOUND]
     if not found:
         raise _no_board_error(folder, records, config)
+    check_pattern_not_smaller(found, config)
     if len(found) < config.calibration.min_views:
         raise CalibrationError(
             f"{folder}: too few usable views to calibrate: {len(found)} found, "

@@ -54,23 +54,32 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
     """
     import time
 
+    from calib.io.run_folder import publish_run, staged_run
     from calib.pipeline import run_calibration
 
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
                           backend=backend, extra_formats=("ros-yaml",) if ros else (),
                           drop_formats=("report",) if no_report else (),
                           formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
-    result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
-                             progress=ctx.obj["progress"])
-    if "report" in config.formats and result.out_dir is not None:
-        from calib.report import build_report_or_reason
+    out = out_dir or Path("calib-out")
+    # the whole run -- camera files, run.json, the report -- is built aside and published at once, so that
+    # an error or Ctrl-C leaves --out as it was, and no file of an earlier run stays beside this one's
+    with staged_run(out) as stage:
+        result = run_calibration(images, config, out_dir=stage, jobs=jobs, progress=ctx.obj["progress"])
+        if "report" in config.formats:
+            from calib.report import build_report_or_reason
 
-        t0 = time.perf_counter()
-        which = "none" if no_baselines else baselines
-        result.report_error = build_report_or_reason(result.out_dir, baselines=which != "none",
-                                                     baseline_set="cheap" if which == "none" else which,
-                                                     jobs=jobs, progress=ctx.obj["progress"])
-        result.timings_s["report"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            which = "none" if no_baselines else baselines
+            result.report_error = build_report_or_reason(stage, baselines=which != "none",
+                                                         baseline_set="cheap" if which == "none" else which,
+                                                         jobs=jobs, progress=ctx.obj["progress"], folder=out)
+            result.timings_s["report"] = time.perf_counter() - t0
+            if not result.report_error:
+                result.files["report"] = stage / "report.html"
+        publish_run(stage, out)
+    result.out_dir = out
+    result.files = {fmt: out / path.name for fmt, path in result.files.items()}
     click.echo(result.summary())
     if ctx.obj["verbose"]:
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))

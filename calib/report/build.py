@@ -89,6 +89,7 @@ def build_report(
     jobs: int | None = None,
     progress: bool = False,
     baseline_set: str = "cheap",
+    folder: str | Path | None = None,
 ) -> ReportResult:
     """Write report.html, report.md and report.json for a run folder.
 
@@ -113,6 +114,9 @@ def build_report(
     baseline_set : {"cheap", "all"}
         Which baselines `detect` runs (:func:`calib.report.compare.baseline_methods`):
         OpenCV's classic corners only, or also ``findChessboardCornersSB`` and Harris.
+    folder : str or Path, optional
+        The folder the report will be read in, for its header, when it is
+        built in a staging folder (default `run_dir`).
 
     Returns
     -------
@@ -161,7 +165,7 @@ def build_report(
         truth = read_truth(truth_path)
     report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
                                     progress=progress, notes=notes, timings=timings)
-    report["run"]["folder"] = str(run_dir.resolve())
+    report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
     t0 = time.perf_counter()
     figures = _figures(methods, report, arrays, run_dir)
     timings["figures"] = time.perf_counter() - t0
@@ -185,7 +189,7 @@ def build_report_or_reason(run_dir: str | Path, **options) -> str:
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # noqa: BLE001 - see the docstring
-        log.warning("%s: report failed: %s: %s", run_dir, type(exc).__name__, exc)
+        log.warning("%s: report failed: %s: %s", options.get("folder") or run_dir, type(exc).__name__, exc)
         return f"{type(exc).__name__}: {exc}"
     return ""
 

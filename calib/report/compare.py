@@ -20,6 +20,7 @@ Layout of a run folder::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import time
@@ -195,6 +196,7 @@ def run_comparison(
         few views to calibrate, is stored with its detections and the reason).
     """
     from calib.io.run_json import write_run_json
+    from calib.pipeline import quiet_per_image
 
     image_dir = Path(image_dir)
     out = Path(out_dir) / COMPARE_DIR
@@ -203,10 +205,12 @@ def run_comparison(
         methods = compared_methods(config.detector.method)[1:]
     out.mkdir(parents=True, exist_ok=True)
     seconds = {}
-    for method in methods:
+    for i, method in enumerate(methods):
         t0 = time.perf_counter()
-        payload = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs,
-                                                progress=progress)
+        # an image's problem is the same for every detector: printed once, by the run (or the first method)
+        quiet = quiet_per_image() if (for_run or i > 0) else contextlib.nullcontext()
+        with quiet:
+            payload = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs, progress=progress)
         seconds[method] = time.perf_counter() - t0
         write_run_json(out / f"{method}.json", payload)
     write_run_json(out / INDEX_NAME, {
