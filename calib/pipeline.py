@@ -369,6 +369,12 @@ class RunResult:
             for rec, reason in zip(self._calibrated_records(), c.view_reasons):
                 if reason:
                     lines.append(f"  rejected {rec.name}: {reason}")
+        for label, statuses in (("no board", (STATUS_NO_BOARD,)), ("unreadable", (STATUS_UNREADABLE, STATUS_ERROR)),
+                                ("size mismatch", (STATUS_SIZE,))):
+            names = [r.name for r in self.records if r.status in statuses]
+            if names:
+                more = f" and {len(names) - 10} more" if len(names) > 10 else ""
+                lines.append(f"  {label}: {', '.join(names[:10])}{more}")
             model = c.lensmodel or (f"{c.model}, {len(c.dist)} coefficients" if c.dist is not None else c.model)
             lines.append(f"model: {model} ({c.backend} backend), image {c.image_size[0]}x{c.image_size[1]}")
             n_out = int(np.count_nonzero(c.corner_status == "outlier"))
@@ -580,6 +586,7 @@ def run_calibration(
     out_dir: str | Path | None = None,
     jobs: int = 1,
     progress: bool = False,
+    check_pattern: bool = True,
 ) -> RunResult:
     """Detect, calibrate and write every output file of a run (the report is a step of its own).
 
@@ -595,6 +602,10 @@ def run_calibration(
         Worker processes for detection.
     progress : bool
         Progress bar on stderr.
+    check_pattern : bool
+        Stop when the board is larger than the pattern
+        (:func:`check_pattern_not_smaller`, about 0.2 s an image on 3 images);
+        False for a second detection of images already checked (the report's baselines).
 
     Returns
     -------
@@ -605,7 +616,8 @@ def run_calibration(
     InputError
         Missing or empty folder, no readable image, images of different sizes.
     ConfigError
-        No image shows a board of the configured pattern (with suggestions).
+        No image shows a board of the configured pattern (with suggestions), or
+        the board is larger than the pattern.
     CalibrationError
         Too few usable views, or the solver failed.
     """
@@ -617,7 +629,8 @@ def run_calibration(
     found = [r for r in records if r.status == STATUS_FOUND]
     if not found:
         raise _no_board_error(folder, records, config)
-    check_pattern_not_smaller(found, config)
+    if check_pattern:
+        check_pattern_not_smaller(found, config)
     if len(found) < config.calibration.min_views:
         raise CalibrationError(
             f"{folder}: too few usable views to calibrate: {len(found)} found, "

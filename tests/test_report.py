@@ -126,7 +126,7 @@ def synthetic_run(tmp_path_factory):
                            "calibration": {"coefficients": 5}})
     t0 = time.perf_counter()
     run = run_calibration(images, config, out_dir=root, jobs=2)
-    run.report_error = build_report_or_reason(root, jobs=2)
+    run.report_error = build_report_or_reason(root, jobs=2, baseline_set="all")
     run.wall_s = time.perf_counter() - t0
     assert run.report_error == ""
     return run
@@ -182,13 +182,14 @@ def md_tables(path: Path):
     """Tables of the Markdown report, found by their <a id=...> anchors."""
     tables, current = {}, None
     verdict = None
-    for line in path.read_text(encoding="utf-8").splitlines():
+    lines = path.read_text(encoding="utf-8").splitlines()
+    for i, line in enumerate(lines):
         m = re.fullmatch(r'<a id="([^"]+)"></a>', line)
         if m:
             current = tables.setdefault(m.group(1), [])
             continue
-        if line.startswith("**Verdict.** "):
-            verdict = line.removeprefix("**Verdict.** ")
+        if line == "## Detector comparison":
+            verdict = lines[i + 2]
         if current is not None and line.startswith("|"):
             if re.fullmatch(r"\|(---\|)+", line):
                 continue
@@ -241,7 +242,7 @@ def test_html_markdown_json_agree(synthetic_run):
     report = json.loads((out / "report.json").read_text())
     h_tables, h_verdict = html_tables(out / "report.html")
     m_tables, m_verdict = md_tables(out / "report.md")
-    assert h_verdict == "Verdict. " + report["verdict"]["text"]
+    assert h_verdict == report["verdict"]["text"]
     assert m_verdict == report["verdict"]["text"]
     assert set(h_tables) == set(m_tables) >= {"summary", "truth", "views-error", "views-eq11", "uncertainty"}
     for tid in h_tables:
@@ -477,7 +478,8 @@ def test_cli_report_rebuilds_without_detecting(synthetic_run, tmp_path, monkeypa
     (run_dir / "report.json").unlink()
     result = invoke("report", run_dir, "--jobs", 2)
     assert result.exit_code == 0, result.output
-    assert "gave the lowest hold-out reprojection error" in result.output
+    assert "detectors: On the 8 views every method found" in result.output
+    assert "Hold-out reprojection error (median of the views): " in result.output
     after = _load(run_dir / "report.json")
     assert after["verdict"]["text"] == before["verdict"]["text"]
     for m in before["methods"]:
@@ -549,7 +551,7 @@ def test_report_on_bouguet_left(data_dir, tmp_path):
         pytest.skip(f"{images} not present")
     config = parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}})
     run_calibration(images, config, out_dir=tmp_path, jobs=2)
-    assert build_report_or_reason(tmp_path, jobs=2) == ""
+    assert build_report_or_reason(tmp_path, jobs=2, baseline_set="all") == ""
     report = _load(tmp_path / "report.json")
     assert report["methods"] == ["subpixel-edge", "opencv", "sb", "harris"]
     assert report["run"]["n_images"] == 13
@@ -580,8 +582,14 @@ def test_mrcal_run_has_projection_uncertainty_map(synthetic_run, tmp_path):
     assert build_report_or_reason(tmp_path, baselines=False, jobs=2) == ""
     report = _load(tmp_path / "report.json")
     assert report["run"]["backend"] == "mrcal"
-    assert "projection_uncertainty" in {f["name"] for f in report["figures"]}
+    assert "uncertainty_map" in {f["name"] for f in report["figures"]}
+    grid = report["usability"] and _load(tmp_path / "run.json")["calibration"]["projection_uncertainty_grid"]
+    assert np.asarray(grid["sigma_px"]).shape == (13, 17)
     assert report["summary"]["subpixel-edge"]["holdout_rms_px"] < 0.05  # px; the views are clean
+    import mrcal
+
+    region = mrcal.cameramodel(str(tmp_path / "camera.cameramodel")).valid_intrinsics_region()
+    assert region is not None and region.shape[1] == 2
 
 
 def test_demo_writes_its_truth_for_the_report(tmp_path, monkeypatch):

@@ -61,7 +61,11 @@ out_option = click.option(
 )
 jobs_option = click.option(
     "--jobs", "-j", metavar="N", type=click.IntRange(min=1), default=default_jobs, show_default="all CPUs",
-    help="Worker processes for reading and detecting images.",
+    help="Worker processes for detecting the images, and for the report's hold-out calibrations.",
+)
+report_jobs_option = click.option(
+    "--jobs", "-j", metavar="N", type=click.IntRange(min=1), default=default_jobs, show_default="all CPUs",
+    help="Worker processes for the report's hold-out calibrations (nothing is detected again).",
 )
 method_option = click.option(
     "--method", type=click.Choice(DETECTOR_METHODS), default=None,
@@ -74,8 +78,11 @@ backend_option = click.option(
 
 
 def echo_report(ctx: click.Context, result) -> None:
-    """Print a built report's verdict, notes and files (and, with -v, its times)."""
-    click.echo(result.verdict)
+    """Print a built report's verdicts (the calibration's, then the detectors'), notes and files."""
+    usability = result.report.get("usability")
+    if usability:
+        click.echo(f"calibration: {usability['text']}")
+    click.echo(f"detectors: {result.verdict}")
     for note in result.report["notes"]:
         click.echo(f"note: {note}")
     for key in ("html", "md", "json"):

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import click
 
-from calib.cli.options import echo_report, jobs_option
+from calib.cli.options import echo_report, report_jobs_option
 
 
 @click.command()
 @click.argument("run_dir", metavar="RUN_DIR", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--no-baselines", "no_baselines", is_flag=True,
               help="Report the run's own detector alone, leaving out the stored baselines.")
-@jobs_option
+@report_jobs_option
 @click.pass_context
 def report(ctx, run_dir: Path, no_baselines: bool, jobs: int) -> None:
     """Rebuild report.html, report.md and report.json in RUN_DIR.

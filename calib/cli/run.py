@@ -81,5 +81,19 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
     result.out_dir = out
     result.files = {fmt: out / path.name for fmt, path in result.files.items()}
     click.echo(result.summary())
+    if "report" in result.files:
+        _echo_usability(out / "report.json")
     if ctx.obj["verbose"]:
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+
+
+def _echo_usability(report_json: Path) -> None:
+    """The report's one-line verdict on the calibration, for the terminal."""
+    import json
+
+    try:
+        usability = json.loads(report_json.read_text(encoding="utf-8")).get("usability")
+    except (OSError, ValueError):
+        return
+    if usability:
+        click.echo(f"calibration: {usability['text']}")

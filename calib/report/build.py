@@ -154,8 +154,9 @@ def build_report(
             timings["baselines"] = time.perf_counter() - t0
     methods, notes = load_methods(run_dir, baselines=baselines)
     if baselines and len(methods) == 1:
-        notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with baselines "
-                     f"off); run calib run again, or calib compare, to compare")
+        notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report or "
+                     f"--baselines none), so the detectors are not compared; calib run with the report on compares "
+                     f"with OpenCV's corners (--baselines all adds SB and Harris), and so does calib compare")
     config = config_from_dict(methods[0].payload["config"])
     truth = None
     truth_path = run_dir / "truth.json"
@@ -644,10 +645,13 @@ def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit
                 else:
                     text = f"{label}: {listing}"
             else:
-                text = f"{label}: {listing} (no other method to compare with)"
+                text = f"{label}: {listing}"
             sentences.append(text)
         out[key] = entry
-    if not common:
+    if len(names) == 1 and sentences:
+        out["text"] = (f"Only {names[0]}'s corners are in this run folder, so no detector is compared. "
+                       + ". ".join(s[0].upper() + s[1:] for s in sentences) + ".")
+    elif not common:
         out["text"] = "No view was found by every calibrated method, so the methods cannot be compared."
     elif not sentences:
         out["text"] = f"No method gave a hold-out error or an eq. (11) variance on the {len(common)} common views."

@@ -140,7 +140,7 @@ def _detect_and_calibrate(image_dir: Path, config, *, jobs: int, progress: bool)
     from calib.pipeline import run_calibration, run_detection
 
     try:
-        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress)
+        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress, check_pattern=False)
         return _method_payload(run, "compare")
     except (CalibrationError, ConfigError) as exc:
         # too few views or no board with this detector: keep its detections, say why it did not calibrate
