@@ -93,7 +93,7 @@ def valid_region(xs: NDArray, ys: NDArray, sigma_px: NDArray, *, level_px: float
     cy, cx = (len(fy) - 1) // 2, (len(fx) - 1) // 2
     label = labels[cy, cx]
     if label == 0:
-        counts = np.bincount(labels.ravel(), minlength=n_labels)
+        counts = np.bincount(labels.ravel().astype(np.int64), minlength=n_labels)
         counts[0] = 0
         label = int(np.argmax(counts))
     region = (labels == label).astype(np.uint8)

@@ -164,11 +164,14 @@ def build_report(
         from calib.report.truth import read_truth
 
         truth = read_truth(truth_path)
+    # the figures drawn from the arrays alone are drawn while the hold-out fits run in the workers
+    prerender = _Prerender(methods)
+    prerender.start()
     report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
                                     progress=progress, notes=notes, timings=timings)
     report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
     t0 = time.perf_counter()
-    figures = _figures(methods, report, arrays, run_dir)
+    figures = _figures(methods, report, arrays, run_dir, prerender.result())
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start  # all but writing the files (milliseconds)
     report["timings_s"]["report"] = dict(timings)
@@ -668,18 +671,95 @@ def _num(v) -> float:
 # --------------------------------------------------------------------------- figures
 
 
-def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path) -> list[dict[str, Any]]:
+def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple, dict]]:
+    """The figures drawn from the methods' arrays alone, as name -> (function, args, kwargs).
+
+    They need none of the report's numbers, so :func:`build_report` draws them in a thread while
+    the hold-out calibrations run in the worker processes.
+    """
+    from calib.calibrate.valid_region import VALID_REGION_LEVEL_PX
+    from calib.report import plots
+
+    primary = methods[0]
+    p = primary.payload
+    image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
+    pattern = (int(p["pattern_size"][0]), int(p["pattern_size"][1]))
+    calibrated = [m for m in methods if m.lens is not None]
+    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
+    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
+    calls: dict[str, tuple[Any, tuple, dict]] = {
+        "residual_vectors": (plots.plot_residual_vectors,
+                             ({m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated},
+                              image_size), {}),
+        "residual_histogram": (plots.plot_residual_histogram,
+                               ({m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1)
+                                 for m in calibrated},), {}),
+        "coverage": (plots.plot_coverage, (primary.corners, pattern, image_size), {}),
+        "board_error": (plots.plot_board_error,
+                        ({m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern), {}),
+    }
+    cal = primary.calibration or {}
+    if cal.get("projection_uncertainty_grid"):
+        region = cal.get("valid_region") or {}
+        polygon = region.get("polygon_px")
+        calls["uncertainty_map"] = (plots.plot_uncertainty_map, (cal["projection_uncertainty_grid"], image_size),
+                                    {"level_px": float(region.get("level_px") or VALID_REGION_LEVEL_PX),
+                                     "region_px": None if polygon is None else np.asarray(polygon, dtype=np.float64)})
+    return calls
+
+
+def _draw_all(calls: dict[str, tuple[Any, tuple, dict]]) -> dict[str, Any]:
+    """Draw each figure; name -> PNG bytes, None, or the exception it raised."""
+    out: dict[str, Any] = {}
+    for name, (fn, args, kwargs) in calls.items():
+        try:
+            out[name] = fn(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - reported by _figures as a note
+            out[name] = exc
+    return out
+
+
+class _Prerender(threading.Thread):
+    """Draws :func:`_data_figure_calls` in the background; :meth:`result` waits for them."""
+
+    def __init__(self, methods: list[MethodData]):
+        super().__init__(name="calib-report-figures", daemon=True)
+        self._methods = methods
+        self._out: dict[str, Any] = {}
+
+    def run(self) -> None:
+        try:
+            self._out = _draw_all(_data_figure_calls(self._methods))
+        except Exception:  # noqa: BLE001 - _figures draws them again in the foreground
+            self._out = {}
+
+    def result(self) -> dict[str, Any]:
+        self.join()
+        return self._out
+
+
+def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path,
+             prerendered: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     from calib.report import plots
 
     figs = []
     rep_run = report["run"]
     image_size = tuple(rep_run["image_size"])
-    pattern = tuple(rep_run["pattern_size"])
     views = [v["file"] for v in report["views"]]
+    data_calls = _data_figure_calls(methods)
+    prerendered = dict(prerendered or {})
 
-    def add(name, title, caption, fn, *args, **kwargs):
+    def add(name, title, caption, fn=None, *args, **kwargs):
         try:
-            png = fn(*args, **kwargs)
+            if name in prerendered:
+                png = prerendered[name]
+                if isinstance(png, Exception):
+                    raise png
+            elif fn is None:
+                fn, args, kwargs = data_calls[name]
+                png = fn(*args, **kwargs)
+            else:
+                png = fn(*args, **kwargs)
         except Exception as exc:  # a figure must not cost the report its numbers
             log.warning("report figure %s failed: %s: %s", name, type(exc).__name__, exc)
             report["notes"].append(f"figure {name} could not be drawn ({type(exc).__name__}: {exc})")
@@ -701,44 +781,31 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
         f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent corners "
         f"mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
         ylabel=f"eq. (11), {rep_run['unit']}$^2$", log=True)
-    calibrated = [m for m in methods if m.lens is not None]
-    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
-    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
     add("residual_vectors", "Residual vectors over the image",
         "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
-        "and scaled per panel as its key says; outlier corners in red; rejected views are left out.",
-        plots.plot_residual_vectors,
-        {m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated}, image_size)
+        "and scaled per panel as its key says; outlier corners in red; rejected views are left out.")
     add("residual_histogram", "Residual histogram",
-        "Length of the calibration residual of every inlier corner of the used views, pixels, per method.",
-        plots.plot_residual_histogram,
-        {m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1) for m in calibrated})
+        "Length of the calibration residual of every inlier corner of the used views, pixels, per method.")
     primary = methods[0]
     add("coverage", "Coverage of the sensor",
         f"Where the corners of {primary.method} fell on the {image_size[0]}x{image_size[1]} sensor: each view's "
-        f"board outline, its corners, and the count of corners per cell.",
-        plots.plot_coverage, primary.corners, pattern, image_size)
+        f"board outline, its corners, and the count of corners per cell.")
     add("board_error", "Per-corner error against position on the board",
         "RMS over the used views of each corner's calibration residual (inliers), at the corner's place on the "
-        "board (each method's own grid order), pixels.", plots.plot_board_error,
-        {m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern)
+        "board (each method's own grid order), pixels.")
     if report.get("truth"):
         add("truth", "Error against the ground truth and the Cramér–Rao bound",
             "RMS radial corner error against the true corners, and the bound for the same corners (pixels).",
             plots.plot_truth, report["truth"]["methods"])
     cal = primary.calibration or {}
     usability = report.get("usability") or {}
-    if cal.get("projection_uncertainty_grid"):
-        region = (cal.get("valid_region") or {}).get("polygon_px")
+    if "uncertainty_map" in data_calls:
+        grid = cal["projection_uncertainty_grid"]
         add("uncertainty_map", "Projection uncertainty over the image",
             f"Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
-            f"uncertainty (mrcal's mean-pcam method), on a {len(cal['projection_uncertainty_grid']['x_px'])}x"
-            f"{len(cal['projection_uncertainty_grid']['y_px'])} grid, pixels, log colour scale; the blue line is "
-            f"the {usability.get('level_px', 1.0):g} px contour, the dashed white line the valid region written "
-            f"to the .cameramodel. It does not include lens-model error.",
-            plots.plot_uncertainty_map, cal["projection_uncertainty_grid"], image_size,
-            level_px=float(usability.get("level_px", 1.0)),
-            region_px=None if region is None else np.asarray(region, dtype=np.float64))
+            f"uncertainty (mrcal's mean-pcam method), on a {len(grid['x_px'])}x{len(grid['y_px'])} grid, pixels, "
+            f"log colour scale; the blue line is the {usability.get('level_px', 1.0):g} px contour, the dashed "
+            f"white line the valid region written to the .cameramodel. It does not include lens-model error.")
     elif cal.get("backend") == "mrcal" and (run_dir / "camera.cameramodel").exists():
         add("projection_uncertainty", "Projection uncertainty (mrcal)",
             "Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "

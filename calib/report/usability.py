@@ -377,6 +377,7 @@ def assess(*, n_views_used: int, grid: dict[str, Any] | None, level_px: float,
                            "no uncertainty grid in run.json"})
     structured = False
     systematic = math.nan
+    ratio = math.nan
     if structure is not None and math.isfinite(structure.get("ratio", math.nan)):
         ratio = float(structure["ratio"])
         systematic = float(structure["systematic_px"])
@@ -404,7 +405,7 @@ def assess(*, n_views_used: int, grid: dict[str, Any] | None, level_px: float,
                                      f"centre ({rule}); the views do not constrain the lens.")
     elif structured and systematic > level_px:
         level, text = "not usable", (f"Not usable as fitted: the residuals have structure of {systematic:.3g} px "
-                                     f"({structure['ratio']:.3g} times what noise gives, threshold "
+                                     f"({ratio:.3g} times what noise gives, threshold "
                                      f"{STRUCTURE_RATIO:g}), so the lens model is too simple for this lens; "
                                      f"try more distortion coefficients, or mrcal's splined model.")
     elif worst <= level_px:
