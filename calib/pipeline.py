@@ -369,12 +369,7 @@ class RunResult:
             for rec, reason in zip(self._calibrated_records(), c.view_reasons):
                 if reason:
                     lines.append(f"  rejected {rec.name}: {reason}")
-        for label, statuses in (("no board", (STATUS_NO_BOARD,)), ("unreadable", (STATUS_UNREADABLE, STATUS_ERROR)),
-                                ("size mismatch", (STATUS_SIZE,))):
-            names = [r.name for r in self.records if r.status in statuses]
-            if names:
-                more = f" and {len(names) - 10} more" if len(names) > 10 else ""
-                lines.append(f"  {label}: {', '.join(names[:10])}{more}")
+            self._skipped_lines(lines)
             model = c.lensmodel or (f"{c.model}, {len(c.dist)} coefficients" if c.dist is not None else c.model)
             lines.append(f"model: {model} ({c.backend} backend), image {c.image_size[0]}x{c.image_size[1]}")
             n_out = int(np.count_nonzero(c.corner_status == "outlier"))
@@ -392,11 +387,22 @@ class RunResult:
                     f"projection uncertainty (1-sigma): centre {u.get('centre', math.nan):.3f} px, "
                     f"corners up to {max(v for k, v in u.items() if k != 'centre'):.3f} px"
                 )
+        if c is None:
+            self._skipped_lines(lines)
         for fmt, path in self.files.items():
             lines.append(f"wrote {path}")
         if self.report_error:
             lines.append(f"report not written: {self.report_error}")
         return "\n".join(lines)
+
+    def _skipped_lines(self, lines: list[str]) -> None:
+        """The images without a board, unreadable or of another size, named (the first 10 of each)."""
+        for label, statuses in (("no board", (STATUS_NO_BOARD,)), ("unreadable", (STATUS_UNREADABLE, STATUS_ERROR)),
+                                ("size mismatch", (STATUS_SIZE,))):
+            names = [r.name for r in self.records if r.status in statuses]
+            if names:
+                more = f" and {len(names) - 10} more" if len(names) > 10 else ""
+                lines.append(f"  {label}: {', '.join(names[:10])}{more}")
 
     def _calibrated_records(self) -> list[ImageRecord]:
         return [r for r in self.records if r.status in (STATUS_USED, STATUS_REJECTED)]
