@@ -77,6 +77,54 @@ backend_option = click.option(
 )
 
 
+_MODELS = ("pinhole", "fisheye")
+
+
+def camera_model_options(f):
+    """OpenCV's common calibration settings as options: --model, --coefficients, --fix-*, --camera-name,
+    --skip-odd-sizes (each overrides its config key)."""
+    for option in reversed((
+        click.option("--model", type=click.Choice(_MODELS), default=None,
+                     help="Lens model (overrides calibration.model; fisheye has 4 coefficients)."),
+        click.option("--coefficients", type=int, default=None, metavar="N",
+                     help="Distortion coefficients of the pinhole model: 4, 5, 8, 12 or 14 "
+                          "(overrides calibration.coefficients)."),
+        click.option("--fix-aspect-ratio", "fix_aspect_ratio", is_flag=True,
+                     help="Keep fx/fy fixed (adds aspect_ratio to calibration.fix; OpenCV's CALIB_FIX_ASPECT_RATIO)."),
+        click.option("--zero-tangent", "zero_tangent", is_flag=True,
+                     help="No tangential distortion, p1 = p2 = 0 (adds zero_tangent to calibration.fix)."),
+        click.option("--fix-principal-point", "fix_principal_point", is_flag=True,
+                     help="Keep cx, cy at the image centre (adds principal_point to calibration.fix)."),
+        click.option("--camera-name", "camera_name", default=None, metavar="NAME",
+                     help="camera_name in camera_info.yaml (overrides output.camera_name)."),
+        click.option("--skip-odd-sizes", "skip_odd_sizes", is_flag=True,
+                     help="Leave out images whose size differs from the majority (images.size_mismatch: skip)."),
+    )):
+        f = option(f)
+    return f
+
+
+def model_overrides(*, model=None, coefficients=None, fix_aspect_ratio=False, zero_tangent=False,
+                    fix_principal_point=False, camera_name=None, skip_odd_sizes=False) -> dict[str, tuple]:
+    """The config overrides of :func:`camera_model_options`: key -> (value, option); `fix_add` for calibration.fix."""
+    out: dict[str, tuple] = {}
+    if model is not None:
+        out["calibration.model"] = (model, "--model")
+    if coefficients is not None:
+        out["calibration.coefficients"] = (coefficients, "--coefficients")
+    if camera_name is not None:
+        out["output.camera_name"] = (camera_name, "--camera-name")
+    if skip_odd_sizes:
+        out["images.size_mismatch"] = ("skip", "--skip-odd-sizes")
+    fixes = [(name, opt) for name, opt, on in (("aspect_ratio", "--fix-aspect-ratio", fix_aspect_ratio),
+                                                ("zero_tangent", "--zero-tangent", zero_tangent),
+                                                ("principal_point", "--fix-principal-point", fix_principal_point))
+             if on]
+    if fixes:
+        out["fix_add"] = (tuple(n for n, _ in fixes), " ".join(o for _, o in fixes))
+    return out
+
+
 def echo_report(ctx: click.Context, result) -> None:
     """Print a built report's verdicts (the calibration's, then the detectors'), notes and files."""
     usability = result.report.get("usability")
@@ -102,11 +150,14 @@ def build_config(
     drop_formats: tuple[str, ...] = (),
     formats_option: str = "",
     need_square: bool = True,
+    more: dict[str, tuple] | None = None,
 ) -> Config:
     """Load the config file (if any) with the command-line values on top.
 
     `extra_formats` and `drop_formats` add and remove output formats;
     `formats_option` names the option(s) that asked for that, for messages.
+    `more` holds further overrides, key -> (value, option) (:func:`model_overrides`);
+    its ``fix_add`` names are added to the file's ``calibration.fix``.
 
     Raises
     ------
@@ -120,6 +171,11 @@ def build_config(
     origins = {"board.pattern": "--pattern", "board.square_size": "--square-size",
                "detector.method": "--method", "calibration.backend": "--backend"}
     origins = {k: v for k, v in origins.items() if overrides[k] is not None}
+    more = dict(more or {})
+    fix_add = more.pop("fix_add", None)
+    for key, (value, option) in more.items():
+        overrides[key] = value
+        origins[key] = option
     if config_path is None:
         if pattern is None:
             raise click.UsageError("give --config FILE, or --pattern COLSxROWS (and --square-size) for the board")
@@ -132,9 +188,19 @@ def build_config(
     configured = config.formats
     formats = [f for f in configured if f not in drop_formats]
     formats += [f for f in extra_formats if f not in formats]
+    again = False
     if tuple(formats) != configured:
         overrides["output.formats"] = formats
         origins["output.formats"] = formats_option or "command line"
+        again = True
+    if fix_add is not None:
+        names, option = fix_add
+        fix = list(config.calibration.fix) + [n for n in names if n not in config.calibration.fix]
+        if tuple(fix) != config.calibration.fix:
+            overrides["calibration.fix"] = fix
+            origins["calibration.fix"] = option
+            again = True
+    if again:
         if config_path is None:
             config = parse_config(raw, overrides=overrides, override_origins=origins)
         else:

@@ -9,6 +9,8 @@ import click
 from calib.cli.options import (
     backend_option,
     build_config,
+    camera_model_options,
+    model_overrides,
     config_option,
     images_option,
     jobs_option,
@@ -28,6 +30,7 @@ from calib.cli.options import (
 @method_option
 @pattern_option
 @square_option
+@camera_model_options
 @click.option("--ros", "ros", is_flag=True, help="Also write camera_info.yaml (ROS camera_info layout).")
 @click.option("--no-report", "no_report", is_flag=True, help="Do not build the report.")
 @click.option("--baselines", "baselines", type=click.Choice(("cheap", "all", "none")), default="cheap",
@@ -37,7 +40,8 @@ from calib.cli.options import (
 @click.option("--no-baselines", "no_baselines", is_flag=True, help="Same as --baselines none.")
 @click.pass_context
 def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs: int, backend, method,
-        pattern, square_size, ros: bool, no_report: bool, baselines: str, no_baselines: bool) -> None:
+        pattern, square_size, model, coefficients, fix_aspect_ratio, zero_tangent, fix_principal_point,
+        camera_name, skip_odd_sizes, ros: bool, no_report: bool, baselines: str, no_baselines: bool) -> None:
     """Calibrate a camera from a folder of board photos.
 
     Reads every image in DIR, finds and refines the board's corners in
@@ -60,7 +64,11 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
                           backend=backend, extra_formats=("ros-yaml",) if ros else (),
                           drop_formats=("report",) if no_report else (),
-                          formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
+                          formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on),
+                          more=model_overrides(model=model, coefficients=coefficients,
+                                               fix_aspect_ratio=fix_aspect_ratio, zero_tangent=zero_tangent,
+                                               fix_principal_point=fix_principal_point, camera_name=camera_name,
+                                               skip_odd_sizes=skip_odd_sizes))
     out = out_dir or Path("calib-out")
     # the whole run -- camera files, run.json, the report -- is built aside and published at once, so that
     # an error or Ctrl-C leaves --out as it was, and no file of an earlier run stays beside this one's
