@@ -69,7 +69,7 @@ def test_residual_structure_guards_and_few_corners():
 def test_whole_image():
     u = assess(n_views_used=20, grid=_grid(_radial(0.5)), level_px=1.0, region_fraction=1.0)
     assert u.level == "whole image"
-    assert "at most 0.598 px everywhere" in u.text and "threshold 1 px" in u.text
+    assert "at most 0.598 px everywhere (centre 0.100 px;" in u.text and "threshold 1 px" in u.text
     assert all(c["passed"] for c in u.checks)
 
 
@@ -79,13 +79,20 @@ def test_central_region_names_the_worst_corner():
     frac = region_fraction(g["x_px"], g["y_px"], g["sigma_px"], level_px=1.0)
     u = assess(n_views_used=20, grid=g, level_px=1.0, region_fraction=frac)
     assert u.level == "central region"
-    assert "9.5 px at the bottom-left corner" in u.text
+    assert "reaches 9.50 px towards the bottom-left corner (at x = 0, y = 479 px;" in u.text
     assert f"({100 * frac:.0f}% of the image)" in u.text
+
+
+def test_central_region_names_the_worst_place_even_off_the_corners():
+    g = _grid(lambda x, y: 0.1 + 0 * x)
+    g["sigma_px"][6, -1] = 3.0  # the middle of the right edge; the corners stay at 0.1 px
+    u = assess(n_views_used=20, grid=g, level_px=1.0, region_fraction=0.97)
+    assert u.level == "central region" and "reaches 3.00 px towards the right edge (at x = 639, y = 240 px;" in u.text
 
 
 def test_not_usable_at_the_centre():
     u = assess(n_views_used=20, grid=_grid(lambda x, y: 1.5 + 0 * x), level_px=1.0)
-    assert u.level == "not usable" and "1.5 px even at the image centre" in u.text
+    assert u.level == "not usable" and "1.50 px even at the image centre" in u.text
 
 
 def test_not_usable_with_too_few_views():

@@ -312,11 +312,21 @@ def coverage_advice(view_corners: list[NDArray], tilts_deg: NDArray, image_size:
             "n_tilted_vertical_axis": n_vert, "n_tilted_horizontal_axis": n_horz, "advice": advice}
 
 
-def _corner_name(grid: dict[str, Any]) -> tuple[str, float]:
+def _worst_place(grid: dict[str, Any], image_size: tuple[int, int] | None = None) -> tuple[str, float, float, float]:
+    """Where on the grid the uncertainty is largest: (zone name, sigma px, x px, y px)."""
     sig = np.asarray(grid["sigma_px"], dtype=np.float64)
-    corners = {"top-left": sig[0, 0], "top-right": sig[0, -1], "bottom-left": sig[-1, 0], "bottom-right": sig[-1, -1]}
-    name = max(corners, key=lambda k: corners[k] if np.isfinite(corners[k]) else np.inf)
-    return name, float(corners[name])
+    flat = np.where(np.isfinite(sig), sig, np.inf)
+    iy, ix = np.unravel_index(int(np.argmax(flat)), flat.shape)
+    x, y = float(np.asarray(grid["x_px"])[ix]), float(np.asarray(grid["y_px"])[iy])
+    w = image_size[0] if image_size else float(np.asarray(grid["x_px"])[-1]) + 1
+    h = image_size[1] if image_size else float(np.asarray(grid["y_px"])[-1]) + 1
+    zone = _ZONES[min(2, int(y / h * 3))][min(2, int(x / w * 3))]
+    return zone, float(sig[iy, ix]), x, y
+
+
+def _px(v: float) -> str:
+    """A pixel value for the verdict's text: 3 significant digits, trailing zeros kept (1.00, 0.0952, 26.6)."""
+    return f"{v:#.3g}".rstrip(".")
 
 
 def assess(*, n_views_used: int, grid: dict[str, Any] | None, level_px: float,
@@ -401,22 +411,25 @@ def assess(*, n_views_used: int, grid: dict[str, Any] | None, level_px: float,
         level, text = "unknown", ("Usability unknown: the calibration gives no projection uncertainty; "
                                   "check the residuals and the coverage below.")
     elif not centre <= level_px:
-        level, text = "not usable", (f"Not usable: the projection uncertainty is {centre:.3g} px even at the image "
+        level, text = "not usable", (f"Not usable: the projection uncertainty is {_px(centre)} px even at the image "
                                      f"centre ({rule}); the views do not constrain the lens.")
     elif structured and systematic > level_px:
-        level, text = "not usable", (f"Not usable as fitted: the residuals have structure of {systematic:.3g} px "
+        level, text = "not usable", (f"Not usable as fitted: the residuals have structure of {_px(systematic)} px "
                                      f"({ratio:.3g} times what noise gives, threshold "
                                      f"{STRUCTURE_RATIO:g}), so the lens model is too simple for this lens; "
                                      f"try more distortion coefficients, or mrcal's splined model.")
     elif worst <= level_px:
         level, text = "whole image", (f"Usable over the whole image: the projection uncertainty is at most "
-                                      f"{worst:.3g} px everywhere (centre {centre:.3g} px; {rule}).")
+                                      f"{_px(worst)} px everywhere (centre {_px(centre)} px; {rule}).")
     else:
-        corner, at_corner = _corner_name(grid) if grid is not None else ("", math.nan)
+        zone, at, x, y = _worst_place(grid) if grid is not None else ("", math.nan, math.nan, math.nan)
+        where = f"the {zone} corner" if zone in ("top-left", "top-right", "bottom-left", "bottom-right") else \
+            ("the centre" if zone == "centre" else f"the {zone} edge")
         share = f" ({100 * region_fraction:.0f}% of the image)" if region_fraction is not None else ""
         level, text = "central region", (f"Usable only in a central region{share}: there the projection "
-                                         f"uncertainty is at most {level_px:g} px (centre {centre:.3g} px), but "
-                                         f"it reaches {at_corner:.3g} px at the {corner} corner ({rule}).")
+                                         f"uncertainty is at most {level_px:g} px (centre {_px(centre)} px), but "
+                                         f"it reaches {_px(at)} px towards {where} (at x = {x:.0f}, y = {y:.0f} "
+                                         f"px; {rule}).")
     return Usability(level, text, checks, cautions)
 
 
