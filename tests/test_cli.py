@@ -366,8 +366,11 @@ def test_run_calls_the_report_hook(photo_dir, tmp_path, fake_report):
     r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", out, "--jobs", 1,
                report=True)
     assert r.exit_code == 0, r.output
-    assert [c[0] for c in fake_report.calls] == [out]
-    assert (out / "run.json").is_file()  # the report reads the run's files, so they exist first
+    # the report is built in the run's staging folder, beside the run's files, and published with them
+    [(run_dir, options)] = fake_report.calls
+    assert run_dir.parent == out and run_dir.name.startswith(".calib-run-") and options["folder"] == out
+    assert (out / "run.json").is_file()
+    assert not list(out.glob(".calib-*"))
     assert "report not written" not in r.output
 
 

@@ -427,7 +427,8 @@ def test_report_time_is_mostly_the_baselines(synthetic_run):
     report = _load(synthetic_run.out_dir / "report.json")
     t = report["timings_s"]["report"]
     extra = t["total"] - t["baselines"]
-    assert extra < 15.0, t  # 8 small views on 2 CPUs: ~3 s; generous for a loaded CI machine
+    # 8 small views on 2 CPUs: ~3 s unloaded; 19 s measured with the machine's load average at 16 on 2 CPUs
+    assert extra < 30.0, t
 
 
 # --------------------------------------------------------------------------- chromium

@@ -83,7 +83,7 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
                                                          baseline_set="cheap" if which == "none" else which,
                                                          jobs=jobs, progress=ctx.obj["progress"], folder=out)
             result.timings_s["report"] = time.perf_counter() - t0
-            if not result.report_error:
+            if not result.report_error and (stage / "report.html").is_file():
                 result.files["report"] = stage / "report.html"
         publish_run(stage, out)
     result.out_dir = out

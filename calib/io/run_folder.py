@@ -87,7 +87,8 @@ def staged_run(out_dir: str | Path) -> Iterator[Path]:
     """A staging folder inside `out_dir` for one run; the caller publishes it with :func:`publish_run`.
 
     On leaving the block -- normally, by an error or by Ctrl-C -- the staging
-    folder and whatever is left in it are removed.
+    folder and whatever is left in it are removed, and `out_dir` too if this
+    call created it and it is empty.
 
     Raises
     ------
@@ -96,6 +97,7 @@ def staged_run(out_dir: str | Path) -> Iterator[Path]:
         made or written.
     """
     out_dir = Path(out_dir)
+    created = not out_dir.exists()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         stage = Path(tempfile.mkdtemp(prefix=_STAGE_PREFIX, dir=out_dir))
@@ -105,3 +107,6 @@ def staged_run(out_dir: str | Path) -> Iterator[Path]:
         yield stage
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+        if created:  # a run that failed leaves no empty folder it made itself
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()  # only if empty

@@ -392,7 +392,7 @@ def assess(*, n_views_used: int, grid: dict[str, Any] | None, level_px: float,
         ratio = float(structure["ratio"])
         systematic = float(structure["systematic_px"])
         structured = ratio > STRUCTURE_RATIO and systematic >= STRUCTURE_MIN_PX
-        checks.append({"name": "residual structure", "value": ratio, "threshold": STRUCTURE_RATIO, "unit": "",
+        checks.insert(2, {"name": "residual structure", "value": ratio, "threshold": STRUCTURE_RATIO, "unit": "",
                        "passed": not (structured and systematic > level_px),
                        "text": f"mean residual per image cell over what noise gives (1 = noise only; above "
                                f"{STRUCTURE_RATIO:g} with a systematic part of {STRUCTURE_MIN_PX:g} px or more = "
