@@ -297,8 +297,9 @@ def render_html(report: dict[str, Any], figures: list[dict[str, Any]]) -> str:
     u = report.get("usability")
     out.append('<section id="usability"><h2>Is the calibration usable?</h2>')
     if u:
-        out.append(f'<p class="usable {_level_class(u["level"])}" id="usable"><strong>{e(u["level"].capitalize())}.'
-                   f'</strong> {e(u["text"])}</p>')
+        head, _, rest = u["text"].partition(": ")
+        out.append(f'<p class="usable {_level_class(u["level"])}" id="usable"><strong>{e(head)}:</strong> '
+                   f'{e(rest)}</p>')
         for c in u["cautions"]:
             out.append(f'<p class="note">Caution: {e(c)}</p>')
     else:
@@ -368,7 +369,8 @@ def render_markdown(report: dict[str, Any], figures: list[dict[str, Any]], figur
     out = ["# calib report", "", _run_line(report), "", "## Is the calibration usable?", ""]
     u = report.get("usability")
     if u:
-        out += [f"**{u['level'].capitalize()}.** {u['text']}", ""]
+        head, _, rest = u["text"].partition(": ")
+        out += [f"**{head}:** {rest}", ""]
         out += [f"Caution: {c}" for c in u["cautions"]] + ([""] if u["cautions"] else [])
     else:
         out += ["No calibration: nothing to judge.", ""]
