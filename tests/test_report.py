@@ -636,3 +636,33 @@ def test_cli_report_reads_a_run_folder_of_calib_0_1(synthetic_run, tmp_path):
     result = invoke("report", run_dir, "--no-baselines", "--jobs", 1)
     assert result.exit_code == 1
     assert "Error: run.json: calibration.backend: expected one of opencv, mrcal; got 'ceres'" in result.output
+
+
+def test_first_section_is_the_verdict_on_the_calibration(synthetic_run):
+    """The report opens with the calibration's usability, its checks, every parameter, the maps and the advice."""
+    from calib.report.usability import LEVELS
+
+    out = synthetic_run.out_dir
+    report = _load(out / "report.json")
+    u = report["usability"]
+    assert u["level"] in LEVELS
+    # 8 clean views, tilted up to 40 degrees: usable everywhere at the 1 px level
+    assert u["level"] == "whole image", u["text"]
+    run = _load(out / "run.json")
+    sigma = np.asarray(run["calibration"]["projection_uncertainty_grid"]["sigma_px"], dtype=float)
+    assert f"at most {np.nanmax(sigma):#.3g} px everywhere" in u["text"]
+    names = [p["name"] for p in u["parameters"]]
+    assert names == run["calibration"]["param_names"] and {"k1", "k2", "p1", "p2", "k3"} <= set(names)
+    text = (out / "report.html").read_text(encoding="utf-8")
+    head, _, rest = u["text"].partition(": ")
+    assert text.index('id="usable"') < text.index('id="fig-uncertainty_map"') < text.index('id="advice"') \
+        < text.index('id="comparison"') < text.index('id="verdict"')
+    assert f"<strong>{head}:</strong> {rest}" in text.replace("&#x27;", "'")
+    h_tables, _ = html_tables(out / "report.html")
+    assert [r[0] for r in h_tables["parameters"][1:]] == names
+    assert h_tables["usability-checks"][0] == ["check", "value", "threshold", "passed", "what"]
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert md.index("## Is the calibration usable?") < md.index("## Detector comparison")
+    assert f"**{head}:** {rest}" in md
+    for advice in u["coverage"]["advice"]:
+        assert f"- {advice}" in md
