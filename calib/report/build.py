@@ -29,6 +29,7 @@ from calib.report.compare import (
     COMPARE_DIR,
     RUN_JSON,
     MethodData,
+    baseline_methods,
     compared_methods,
     config_from_dict,
     load_methods,
@@ -87,6 +88,8 @@ def build_report(
     detect: bool = True,
     jobs: int | None = None,
     progress: bool = False,
+    baseline_set: str = "cheap",
+    folder: str | Path | None = None,
 ) -> ReportResult:
     """Write report.html, report.md and report.json for a run folder.
 
@@ -108,6 +111,12 @@ def build_report(
         calibrations; default all CPUs.
     progress : bool
         Progress bars on stderr.
+    baseline_set : {"cheap", "all"}
+        Which baselines `detect` runs (:func:`calib.report.compare.baseline_methods`):
+        OpenCV's classic corners only, or also ``findChessboardCornersSB`` and Harris.
+    folder : str or Path, optional
+        The folder the report will be read in, for its header, when it is
+        built in a staging folder (default `run_dir`).
 
     Returns
     -------
@@ -140,13 +149,14 @@ def build_report(
                 raise InputError(f"{image_dir}: the run's image folder is gone; use calib report to rebuild "
                                  f"from the stored corners")
             t0 = time.perf_counter()
-            run_comparison(image_dir, config, run_dir, methods=compared_methods(config.detector.method)[1:],
+            run_comparison(image_dir, config, run_dir, methods=baseline_methods(config.detector.method, baseline_set),
                            for_run=payload.get("created", ""), jobs=jobs, progress=progress)
             timings["baselines"] = time.perf_counter() - t0
     methods, notes = load_methods(run_dir, baselines=baselines)
     if baselines and len(methods) == 1:
-        notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with baselines "
-                     f"off); run calib run again, or calib compare, to compare")
+        notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report or "
+                     f"--baselines none), so the detectors are not compared; calib run with the report on compares "
+                     f"with OpenCV's corners (--baselines all adds SB and Harris), and so does calib compare")
     config = config_from_dict(methods[0].payload["config"])
     truth = None
     truth_path = run_dir / "truth.json"
@@ -154,11 +164,14 @@ def build_report(
         from calib.report.truth import read_truth
 
         truth = read_truth(truth_path)
+    # the figures drawn from the arrays alone are drawn while the hold-out fits run in the workers
+    prerender = _Prerender(methods)
+    prerender.start()
     report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
                                     progress=progress, notes=notes, timings=timings)
-    report["run"]["folder"] = str(run_dir.resolve())
+    report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
     t0 = time.perf_counter()
-    figures = _figures(methods, report, arrays, run_dir)
+    figures = _figures(methods, report, arrays, run_dir, prerender.result())
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start  # all but writing the files (milliseconds)
     report["timings_s"]["report"] = dict(timings)
@@ -180,7 +193,7 @@ def build_report_or_reason(run_dir: str | Path, **options) -> str:
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # noqa: BLE001 - see the docstring
-        log.warning("%s: report failed: %s: %s", run_dir, type(exc).__name__, exc)
+        log.warning("%s: report failed: %s: %s", options.get("folder") or run_dir, type(exc).__name__, exc)
         return f"{type(exc).__name__}: {exc}"
     return ""
 
@@ -410,8 +423,9 @@ def compute_report(
                 outlier_rows.append({"file": v, "corner": int(k),
                                      "residual_px": _finite(np.linalg.norm(m.residuals_px[i, k]))})
         outliers[m.method] = outlier_rows
-    verdict = _verdict(summary, names, common, unit)
+    verdict = _verdict(summary, names, common, unit, per_view)
     cal = p.get("calibration") or {}
+    usability = _usability(primary, cal, image_size)
     report = {
         "kind": "calib report",
         "report_version": REPORT_VERSION,
@@ -430,6 +444,7 @@ def compute_report(
             "model": cal.get("model"),
             "lensmodel": cal.get("lensmodel"),
             "n_images": len(primary.files),
+            "image_counts": dict(collections.Counter(str(st) for st in primary.status)),
             "synthetic": truth is not None,
         },
         "units": {
@@ -442,6 +457,7 @@ def compute_report(
         "frontal_tilt_deg": FRONTAL_TILT_DEG,
         "common_views": common,
         "frontal_views": frontal,
+        "usability": usability,
         "verdict": verdict,
         "summary": summary,
         "intrinsics": {m.method: _intrinsics(m) for m in methods},
@@ -457,6 +473,16 @@ def compute_report(
         "figures": [],
     }
     return report, arrays
+
+
+def _usability(m: MethodData, cal: dict[str, Any], image_size: tuple[int, int]) -> dict[str, Any] | None:
+    """The report's first section (:func:`calib.report.usability.usability_block`); None without a calibration."""
+    from calib.report.usability import usability_block
+
+    if m.lens is None or not cal:
+        return None
+    return usability_block(corners=m.corners, residuals_px=m.residuals_px, corner_status=m.corner_status,
+                           used=m.used, rvecs=m.rvecs, calibration=cal, image_size=image_size)
 
 
 def _version() -> str:
@@ -572,64 +598,168 @@ def _fmt(v) -> str:
     return fmt(v)
 
 
-def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit: str) -> dict[str, Any]:
-    """Which method gave the lowest hold-out error and board-plane eq. (11) variance, and by how much.
+def _verdict(summary: dict[str, dict], names: list[str], common: list[str], unit: str,
+             per_view: dict[str, dict[str, dict[str, Any]]] | None = None) -> dict[str, Any]:
+    """Which detector gave the lowest hold-out error and corner-distance variance, and whether that is real.
 
     The hold-out figure is the median over the common views of each view's hold-out RMS: a view that
     covers a part of the image no other view does is extrapolated when it is left out, for every
     detector alike, and its large error would otherwise decide the comparison (the pooled RMS is in
-    the summary table).
+    the summary table).  A winner is claimed only where the paired per-view sign test of the best
+    against the runner-up (:func:`calib.report.significance.paired_sign_test`) gives p < 0.05;
+    otherwise the text says the difference is within its uncertainty.
     """
-    out: dict[str, Any] = {"n_common_views": len(common)}
+    from calib.report.significance import ALPHA, paired_sign_test
+
+    out: dict[str, Any] = {"n_common_views": len(common), "alpha": ALPHA,
+                           "test": "two-sided sign test on the per-view values of the common views"}
     sentences = []
-    for key, label, u in (("holdout_median_px", "hold-out reprojection error (median over the views of each "
-                                               "view's hold-out RMS)", "px"),
-                          ("eq11_board_unit2", "board-plane eq. (11) corner-distance variance", f"{unit}\u00b2")):
+    for key, view_key, label, u in (
+            ("holdout_median_px", "holdout_rms_px", "hold-out reprojection error (median of the views)", "px"),
+            ("eq11_board_unit2", "eq11_board_unit2", "corner-distance variance on the board (eq. 11)",
+             f"{unit}\u00b2")):
         values = {n: summary[n].get(key) for n in names}
         ranked = sorted((v, n) for n, v in values.items() if v is not None)
         entry: dict[str, Any] = {"values": values, "best": None, "runner_up": None, "factor": None,
-                                 "ratio_to_best": {}}
+                                 "ratio_to_best": {}, "sign_test": None, "winner": None}
         if ranked:
             best_value, best = ranked[0]
             entry["best"] = best
             entry["ratio_to_best"] = {n: (v / best_value if best_value else None) for v, n in ranked}
-            text = f"{best} gave the lowest {label}, {_fmt(best_value)} {u}"
+            listing = ", ".join(f"{n} {_fmt(v)} {u}" for v, n in ranked)
             if len(ranked) > 1:
                 second_value, second = ranked[1]
                 entry["runner_up"] = second
                 entry["factor"] = second_value / best_value if best_value else None
-                text += (f", {_fmt(entry['factor'])}x lower than the next best, {second} ({_fmt(second_value)} {u})")
-                rest = [f"{n} {_fmt(v)} {u}" for v, n in ranked[2:]]
-                if rest:
-                    text += "; " + ", ".join(rest)
+                test = None
+                if per_view is not None:
+                    a = [_num(per_view[v].get(best, {}).get(view_key)) for v in common]
+                    b = [_num(per_view[v].get(second, {}).get(view_key)) for v in common]
+                    test = paired_sign_test(a, b)
+                entry["sign_test"] = test
+                if test is not None and test["significant"]:
+                    entry["winner"] = best
+                    text = (f"{label}: {listing}; {best} is lower than {second} in {test['a_lower']} of "
+                            f"{test['n']} views (sign test p = {test['p']:.2g}), so {best} is better")
+                elif test is not None:
+                    text = (f"{label}: {listing}; {best} is lower than {second} in only {test['a_lower']} of "
+                            f"{test['n']} views (sign test p = {test['p']:.2g}, {ALPHA:g} needed), so the "
+                            f"difference is within its uncertainty: no winner")
+                else:
+                    text = f"{label}: {listing}"
             else:
-                text += " (no other method to compare with)"
+                text = f"{label}: {listing}"
             sentences.append(text)
         out[key] = entry
-    if not common:
+    if len(names) == 1 and sentences:
+        out["text"] = (f"Only {names[0]}'s corners are in this run folder, so no detector is compared. "
+                       + ". ".join(s[0].upper() + s[1:] for s in sentences) + ".")
+    elif not common:
         out["text"] = "No view was found by every calibrated method, so the methods cannot be compared."
     elif not sentences:
         out["text"] = f"No method gave a hold-out error or an eq. (11) variance on the {len(common)} common views."
     else:
-        out["text"] = f"On the {len(common)} views every method found: " + ". ".join(sentences) + "."
+        out["text"] = (f"On the {len(common)} views every method found, per view, lower is better. "
+                       + ". ".join(s[0].upper() + s[1:] for s in sentences) + ".")
     return out
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
 
 
 # --------------------------------------------------------------------------- figures
 
 
-def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path) -> list[dict[str, Any]]:
+def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple, dict]]:
+    """The figures drawn from the methods' arrays alone, as name -> (function, args, kwargs).
+
+    They need none of the report's numbers, so :func:`build_report` draws them in a thread while
+    the hold-out calibrations run in the worker processes.
+    """
+    from calib.calibrate.valid_region import VALID_REGION_LEVEL_PX
+    from calib.report import plots
+
+    primary = methods[0]
+    p = primary.payload
+    image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
+    pattern = (int(p["pattern_size"][0]), int(p["pattern_size"][1]))
+    calibrated = [m for m in methods if m.lens is not None]
+    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
+    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
+    calls: dict[str, tuple[Any, tuple, dict]] = {
+        "residual_vectors": (plots.plot_residual_vectors,
+                             ({m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated},
+                              image_size), {}),
+        "residual_histogram": (plots.plot_residual_histogram,
+                               ({m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1)
+                                 for m in calibrated},), {}),
+        "coverage": (plots.plot_coverage, (primary.corners, pattern, image_size), {}),
+        "board_error": (plots.plot_board_error,
+                        ({m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern), {}),
+    }
+    cal = primary.calibration or {}
+    if cal.get("projection_uncertainty_grid"):
+        region = cal.get("valid_region") or {}
+        polygon = region.get("polygon_px")
+        calls["uncertainty_map"] = (plots.plot_uncertainty_map, (cal["projection_uncertainty_grid"], image_size),
+                                    {"level_px": float(region.get("level_px") or VALID_REGION_LEVEL_PX),
+                                     "region_px": None if polygon is None else np.asarray(polygon, dtype=np.float64)})
+    return calls
+
+
+def _draw_all(calls: dict[str, tuple[Any, tuple, dict]]) -> dict[str, Any]:
+    """Draw each figure; name -> PNG bytes, None, or the exception it raised."""
+    out: dict[str, Any] = {}
+    for name, (fn, args, kwargs) in calls.items():
+        try:
+            out[name] = fn(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - reported by _figures as a note
+            out[name] = exc
+    return out
+
+
+class _Prerender(threading.Thread):
+    """Draws :func:`_data_figure_calls` in the background; :meth:`result` waits for them."""
+
+    def __init__(self, methods: list[MethodData]):
+        super().__init__(name="calib-report-figures", daemon=True)
+        self._methods = methods
+        self._out: dict[str, Any] = {}
+
+    def run(self) -> None:
+        try:
+            self._out = _draw_all(_data_figure_calls(self._methods))
+        except Exception:  # noqa: BLE001 - _figures draws them again in the foreground
+            self._out = {}
+
+    def result(self) -> dict[str, Any]:
+        self.join()
+        return self._out
+
+
+def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path,
+             prerendered: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     from calib.report import plots
 
     figs = []
     rep_run = report["run"]
     image_size = tuple(rep_run["image_size"])
-    pattern = tuple(rep_run["pattern_size"])
     views = [v["file"] for v in report["views"]]
+    data_calls = _data_figure_calls(methods)
+    prerendered = dict(prerendered or {})
 
-    def add(name, title, caption, fn, *args, **kwargs):
+    def add(name, title, caption, fn=None, *args, **kwargs):
         try:
-            png = fn(*args, **kwargs)
+            if name in prerendered:
+                png = prerendered[name]
+                if isinstance(png, Exception):
+                    raise png
+            elif fn is None:
+                fn, args, kwargs = data_calls[name]
+                png = fn(*args, **kwargs)
+            else:
+                png = fn(*args, **kwargs)
         except Exception as exc:  # a figure must not cost the report its numbers
             log.warning("report figure %s failed: %s: %s", name, type(exc).__name__, exc)
             report["notes"].append(f"figure {name} could not be drawn ({type(exc).__name__}: {exc})")
@@ -651,33 +781,32 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
         f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent corners "
         f"mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
         ylabel=f"eq. (11), {rep_run['unit']}$^2$", log=True)
-    calibrated = [m for m in methods if m.lens is not None]
-    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
-    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
     add("residual_vectors", "Residual vectors over the image",
         "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
-        "and scaled per panel as its key says; outlier corners in red; rejected views are left out.",
-        plots.plot_residual_vectors,
-        {m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated}, image_size)
+        "and scaled per panel as its key says; outlier corners in red; rejected views are left out.")
     add("residual_histogram", "Residual histogram",
-        "Length of the calibration residual of every inlier corner of the used views, pixels, per method.",
-        plots.plot_residual_histogram,
-        {m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1) for m in calibrated})
+        "Length of the calibration residual of every inlier corner of the used views, pixels, per method.")
     primary = methods[0]
     add("coverage", "Coverage of the sensor",
         f"Where the corners of {primary.method} fell on the {image_size[0]}x{image_size[1]} sensor: each view's "
-        f"board outline, its corners, and the count of corners per cell.",
-        plots.plot_coverage, primary.corners, pattern, image_size)
+        f"board outline, its corners, and the count of corners per cell.")
     add("board_error", "Per-corner error against position on the board",
         "RMS over the used views of each corner's calibration residual (inliers), at the corner's place on the "
-        "board (each method's own grid order), pixels.", plots.plot_board_error,
-        {m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern)
+        "board (each method's own grid order), pixels.")
     if report.get("truth"):
         add("truth", "Error against the ground truth and the Cramér–Rao bound",
             "RMS radial corner error against the true corners, and the bound for the same corners (pixels).",
             plots.plot_truth, report["truth"]["methods"])
     cal = primary.calibration or {}
-    if cal.get("backend") == "mrcal" and (run_dir / "camera.cameramodel").exists():
+    usability = report.get("usability") or {}
+    if "uncertainty_map" in data_calls:
+        grid = cal["projection_uncertainty_grid"]
+        add("uncertainty_map", "Projection uncertainty over the image",
+            f"Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
+            f"uncertainty (mrcal's mean-pcam method), on a {len(grid['x_px'])}x{len(grid['y_px'])} grid, pixels, "
+            f"log colour scale; the blue line is the {usability.get('level_px', 1.0):g} px contour, the dashed "
+            f"white line the valid region written to the .cameramodel. It does not include lens-model error.")
+    elif cal.get("backend") == "mrcal" and (run_dir / "camera.cameramodel").exists():
         add("projection_uncertainty", "Projection uncertainty (mrcal)",
             "Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
             "uncertainty (mrcal's projection_uncertainty, at infinity), pixels. It does not include lens-model "

@@ -20,6 +20,7 @@ Layout of a run folder::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import time
@@ -35,6 +36,9 @@ from calib.errors import CalibrationError, ConfigError, InputError
 
 __all__ = [
     "BASELINE_METHODS",
+    "BASELINE_SETS",
+    "CHEAP_BASELINES",
+    "baseline_methods",
     "CALIB_METHOD",
     "COMPARE_DIR",
     "MethodData",
@@ -53,6 +57,12 @@ BASELINE_METHODS = ("opencv", "sb", "harris")
 """What calib is compared against: ``findChessboardCorners`` + ``cornerSubPix``
 (11x11), ``findChessboardCornersSB`` (``CALIB_CB_ACCURACY``), and the Harris
 baseline of the paper's comparison (:func:`calib.baselines.harris_refine`)."""
+
+CHEAP_BASELINES = ("opencv",)
+"""What a default run compares against: OpenCV's classic corners, the cheap one
+(``findChessboardCornersSB`` and Harris take most of a run's time; ``--baselines all``)."""
+
+BASELINE_SETS = ("cheap", "all", "none")
 
 COMPARE_DIR = "compare"
 INDEX_NAME = "index.json"
@@ -76,6 +86,27 @@ def compared_methods(primary: str, *, baselines: bool = True) -> list[str]:
     if not baselines:
         return [primary]
     return [primary] + [m for m in (CALIB_METHOD, *BASELINE_METHODS) if m != primary]
+
+
+def baseline_methods(primary: str, which: str = "cheap") -> list[str]:
+    """The methods a run compares its own against, for ``--baselines cheap|all|none``.
+
+    Examples
+    --------
+    >>> baseline_methods("subpixel-edge"), baseline_methods("opencv")
+    (['opencv'], ['subpixel-edge'])
+    >>> baseline_methods("subpixel-edge", "all"), baseline_methods("sb", "none")
+    (['opencv', 'sb', 'harris'], [])
+    """
+    if which not in BASELINE_SETS:
+        raise ValueError(f"baselines must be one of {', '.join(BASELINE_SETS)}; got {which!r}")
+    if which == "none":
+        return []
+    if which == "all":
+        return compared_methods(primary)[1:]
+    if primary in CHEAP_BASELINES:  # a run of OpenCV's own corners is compared with calib's
+        return [CALIB_METHOD]
+    return list(CHEAP_BASELINES)
 
 
 def config_from_dict(d: dict[str, Any]):
@@ -109,7 +140,7 @@ def _detect_and_calibrate(image_dir: Path, config, *, jobs: int, progress: bool)
     from calib.pipeline import run_calibration, run_detection
 
     try:
-        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress)
+        run = run_calibration(image_dir, config, out_dir=None, jobs=jobs, progress=progress, check_pattern=False)
         return _method_payload(run, "compare")
     except (CalibrationError, ConfigError) as exc:
         # too few views or no board with this detector: keep its detections, say why it did not calibrate
@@ -165,6 +196,7 @@ def run_comparison(
         few views to calibrate, is stored with its detections and the reason).
     """
     from calib.io.run_json import write_run_json
+    from calib.pipeline import quiet_per_image
 
     image_dir = Path(image_dir)
     out = Path(out_dir) / COMPARE_DIR
@@ -173,10 +205,12 @@ def run_comparison(
         methods = compared_methods(config.detector.method)[1:]
     out.mkdir(parents=True, exist_ok=True)
     seconds = {}
-    for method in methods:
+    for i, method in enumerate(methods):
         t0 = time.perf_counter()
-        payload = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs,
-                                                progress=progress)
+        # an image's problem is the same for every detector: printed once, by the run (or the first method)
+        quiet = quiet_per_image() if (for_run or i > 0) else contextlib.nullcontext()
+        with quiet:
+            payload = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs, progress=progress)
         seconds[method] = time.perf_counter() - t0
         write_run_json(out / f"{method}.json", payload)
     write_run_json(out / INDEX_NAME, {
