@@ -27,6 +27,9 @@ A configuration is a YAML mapping with five sections, all optional except
     output:
       formats: auto          # or a list of opencv-yaml, ros-yaml, cameramodel, corners-vnl, json, report
       camera_name: camera    # ROS camera_info's camera_name
+    cameras:      # a rig: one entry per camera (or one --images per camera)
+      - {name: left, images: photos/left}    # name defaults to the folder's name
+      - {name: right, images: photos/right}
 
 The defaults live in the dataclasses below and nowhere else; the two that
 depend on other keys are decided in one place each: the number of distortion
@@ -58,6 +61,7 @@ __all__ = [
     "BACKENDS",
     "BoardConfig",
     "CalibrationConfig",
+    "CameraConfig",
     "Config",
     "DetectorConfig",
     "FORMAT_SUPPORT",
@@ -391,6 +395,26 @@ class OutputConfig:
     camera_name: str = "camera"
 
 
+_CAMERA_NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """One camera of a rig.
+
+    Attributes
+    ----------
+    name : str
+        The camera's name (letters, digits, ``_ . -``): its output folder
+        ``out/<name>/`` and its name in ``rig.yaml`` and ``stereo.yaml``.
+    images : str
+        Its folder of images (relative to the current directory).
+    """
+
+    name: str
+    images: str
+
+
 @dataclass(frozen=True)
 class Config:
     """A validated run configuration (see the module docstring for the schema).
@@ -413,6 +437,7 @@ class Config:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    cameras: tuple[CameraConfig, ...] = ()
     source: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
@@ -442,6 +467,8 @@ class Config:
         """
         d = _plain(dataclasses.asdict(self))
         del d["source"]
+        if not self.cameras:
+            del d["cameras"]  # a single camera's config reads as it always did
         d["board"] = {"pattern": list(self.board.pattern),
                       "square_size": format_square_size(self.board.square_size, self.board.unit)}
         return d
@@ -827,6 +854,31 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
     )
 
 
+def _parse_cameras(where: _Where, raw) -> tuple[CameraConfig, ...]:
+    if raw is None:
+        return ()
+    expected = "a list of {name: ..., images: folder} entries, one per camera"
+    if not isinstance(raw, (list, tuple)):
+        raise where.error("cameras", f"expected {expected}; got {raw!r}")
+    cameras = []
+    for i, entry in enumerate(raw):
+        path = f"cameras.{i}"
+        if isinstance(entry, str):
+            entry = {"images": entry}
+        entry = _section(where, path, entry, _keys(CameraConfig))
+        images = entry.get("images")
+        if not isinstance(images, str) or not images.strip():
+            raise where.error(f"{path}.images", f"expected the camera's image folder; got {images!r}")
+        name = entry.get("name", Path(images.rstrip("/")).name)
+        if not isinstance(name, str) or not _CAMERA_NAME_RE.fullmatch(name) or name in (".", ".."):
+            raise where.error(f"{path}.name", f"expected a name of letters, digits and _ . -; got {name!r}")
+        if name in [c.name for c in cameras]:
+            raise where.error(f"{path}.name", f"camera names must differ; {name!r} is used twice "
+                                              "(give each camera a name)")
+        cameras.append(CameraConfig(name=name, images=images))
+    return tuple(cameras)
+
+
 def _parse_output(where: _Where, raw, calibration: CalibrationConfig) -> OutputConfig:
     p = "output"
     raw = _section(where, p, raw, _keys(OutputConfig))
@@ -921,8 +973,9 @@ def parse_config(
     if applied:
         where = _Where(source, dict(lines or {}), origins, "with " + ", ".join(applied))
     for key in raw:
-        if key not in ("board", "images", "detector", "calibration", "output"):
-            raise where.error(str(key), "unknown key; expected one of board, images, detector, calibration, output")
+        if key not in ("board", "images", "detector", "calibration", "output", "cameras"):
+            raise where.error(str(key), "unknown key; expected one of board, images, detector, calibration, "
+                                        "output, cameras")
     board = _parse_board(where, raw.get("board"))
     calibration = _parse_calibration(where, raw.get("calibration"))
     return Config(
@@ -931,6 +984,7 @@ def parse_config(
         detector=_parse_detector(where, raw.get("detector")),
         calibration=calibration,
         output=_parse_output(where, raw.get("output"), calibration),
+        cameras=_parse_cameras(where, raw.get("cameras")),
         source=source,
     )
 

@@ -59,13 +59,20 @@ __all__ = [
     "OUTPUT_NAMES",
     "ImageRecord",
     "RunResult",
+    "calibrate_records",
+    "check_found",
     "check_jobs",
+    "detect_folder",
     "detect_image",
     "detect_images",
+    "mark_records",
+    "publish",
     "run_calibration",
     "run_detection",
+    "staging",
     "suggest_pattern",
     "weights_by_image",
+    "write_camera_files",
 ]
 
 CAMERA = "camera"
@@ -133,6 +140,12 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
                        seconds=seconds)
 
 
+def _detect_image_of(path: Path, pattern_size: tuple[int, int], detector: DetectorConfig, camera: str
+                     ) -> ImageRecord:
+    """:func:`detect_image` with the camera positional (:func:`calib.parallel.parallel_map` passes ``*item``)."""
+    return detect_image(path, pattern_size, detector, camera=camera)
+
+
 def detect_images(
     paths: list[Path],
     pattern_size: tuple[int, int],
@@ -140,6 +153,7 @@ def detect_images(
     *,
     jobs: int = 1,
     progress: bool = False,
+    camera: str = CAMERA,
 ) -> list[ImageRecord]:
     """Detect corners in many images, in parallel; one record per path, in order.
 
@@ -152,14 +166,16 @@ def detect_images(
         Worker processes (1 = in this process).
     progress : bool
         Show a progress bar on stderr.
+    camera : str
+        The camera's name in the observations.
 
     Returns
     -------
     list of ImageRecord
         Unreadable files are logged as warnings on the ``calib`` logger.
     """
-    items = [(Path(p), tuple(pattern_size), detector) for p in paths]
-    records = parallel_map(detect_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
+    items = [(Path(p), tuple(pattern_size), detector, camera) for p in paths]
+    records = parallel_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
     for rec in records:
         if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
             log.warning("%s: %s (skipped)", rec.path, rec.reason)
@@ -370,14 +386,29 @@ def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config)
     return ConfigError(message)
 
 
-def _detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool
-                   ) -> tuple[Path, list[ImageRecord], tuple[int, int] | None, float]:
+def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool, camera: str = CAMERA
+                  ) -> tuple[Path, list[ImageRecord], tuple[int, int] | None, float]:
+    """Detect the board in every image of one camera's folder.
+
+    Returns
+    -------
+    folder, records, image_size, seconds
+        The folder, one record per image (in file-name order), the images'
+        (width, height) (odd sizes handled by ``images.size_mismatch``) and
+        the detection wall time.
+
+    Raises
+    ------
+    InputError
+        Missing or empty folder, no readable image, images of different sizes.
+    """
     from calib.io.images import list_images
 
     folder = Path(image_dir)
     paths = list_images(folder)
     t0 = time.perf_counter()
-    records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress)
+    records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress,
+                            camera=camera)
     t_detect = time.perf_counter() - t0
     if all(r.image_size is None for r in records):
         raise InputError(f"{folder}: none of the {len(records)} image files could be read")
@@ -386,8 +417,8 @@ def _detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress
 
 
 @contextlib.contextmanager
-def _staging(out_dir: Path):
-    """A temporary folder inside `out_dir`; its files are moved into `out_dir` on success.
+def staging(out_dir: Path):
+    """A temporary folder inside `out_dir`, removed on exit; :func:`publish` moves its files into `out_dir`.
 
     Raises
     ------
@@ -406,11 +437,13 @@ def _staging(out_dir: Path):
             shutil.rmtree(stage, ignore_errors=True)
 
 
-def _publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Path]:
+def publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Path]:
+    """Move the staged files `names` (format -> name relative to `stage`) into `out_dir`; format -> path."""
     written = {}
     for fmt, name in names.items():
         src = stage / name
         if src.exists():
+            (out_dir / name).parent.mkdir(parents=True, exist_ok=True)
             os.replace(src, out_dir / name)
             written[fmt] = out_dir / name
     return written
@@ -428,7 +461,8 @@ def weights_by_image(records: list[ImageRecord]) -> dict[str, NDArray]:
     return {o.frame: w[i] for i, o in enumerate(found)}
 
 
-def _write_corner_files(stage: Path, config: Config, records, weights, payload) -> dict[str, str]:
+def _write_corner_files(stage: Path, config: Config, records, weights, payload, *, prefix: str = ""
+                        ) -> dict[str, str]:
     from calib.io.corners_vnl import write_corners_vnl
     from calib.io.run_json import write_run_json
 
@@ -436,11 +470,11 @@ def _write_corner_files(stage: Path, config: Config, records, weights, payload) 
     if "corners-vnl" in config.formats:
         obs = [(r.name, r.corners if r.has_board else None, weights.get(r.name)) for r in records
                if r.image_size is not None]
-        write_corners_vnl(stage / OUTPUT_NAMES["corners-vnl"], obs)
-        names["corners-vnl"] = OUTPUT_NAMES["corners-vnl"]
+        names["corners-vnl"] = prefix + OUTPUT_NAMES["corners-vnl"]
+        write_corners_vnl(stage / names["corners-vnl"], obs)
     if "json" in config.formats:
-        write_run_json(stage / OUTPUT_NAMES["json"], payload)
-        names["json"] = OUTPUT_NAMES["json"]
+        names["json"] = prefix + OUTPUT_NAMES["json"]
+        write_run_json(stage / names["json"], payload)
     return names
 
 
@@ -478,18 +512,73 @@ def run_detection(
         Missing or empty folder, no readable image, images of different sizes.
     """
     jobs = check_jobs(jobs)
-    folder, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
     out = None if out_dir is None else Path(out_dir)
     run = RunResult(config, folder, out, records, image_size=size, timings_s={"detect": t_detect})
     if out is not None:
         t0 = time.perf_counter()
         weights = weights_by_image(records)
         payload = run.to_record("detect")
-        with _staging(out) as stage:
+        with staging(out) as stage:
             names = _write_corner_files(stage, config, records, weights, payload)
-            run.files = _publish(stage, out, names)
+            run.files = publish(stage, out, names)
         run.timings_s["write"] = time.perf_counter() - t0
     return run
+
+
+def check_found(folder: Path, records: list[ImageRecord], config: Config) -> None:
+    """Raise if no image of `folder` shows the board, or fewer than ``calibration.min_views`` do.
+
+    Raises
+    ------
+    ConfigError
+        No image shows a board of the configured pattern (with suggestions).
+    CalibrationError
+        Too few views.
+    """
+    found = [r for r in records if r.status == STATUS_FOUND]
+    if not found:
+        raise _no_board_error(folder, records, config)
+    if len(found) < config.calibration.min_views:
+        raise CalibrationError(
+            f"{folder}: too few usable views to calibrate: {len(found)} found, "
+            f"{config.calibration.min_views} needed ({_breakdown(records)})"
+        )
+
+
+def calibrate_records(folder: Path, records: list[ImageRecord], config: Config
+                      ) -> tuple[list[ImageRecord], Any]:
+    """Calibrate one camera from its records' observations and mark each record used or rejected.
+
+    Returns
+    -------
+    found : list of ImageRecord
+        The records that showed the board, in order: the result's views.
+    result : CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        ``folder: ...`` when the camera cannot be calibrated.
+    """
+    from calib.calibrate import calibrate
+
+    found = [r for r in records if r.status == STATUS_FOUND]
+    observations = Observations(Board.from_config(config.board),
+                                [r.observation for r in found if r.observation is not None])
+    try:
+        result = calibrate(observations, config=config.calibration)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{folder}: {exc}") from None
+    mark_records(found, result)
+    return found, result
+
+
+def mark_records(found: list[ImageRecord], result) -> None:
+    """Set each record's status to used or rejected (with the reason) from a result over their views."""
+    for i, rec in enumerate(found):
+        rec.status = STATUS_USED if result.view_used[i] else STATUS_REJECTED
+        rec.reason = result.view_reasons[i]
 
 
 def run_calibration(
@@ -528,30 +617,12 @@ def run_calibration(
     CalibrationError
         Too few usable views, or the solver failed.
     """
-    from calib.calibrate import calibrate
-
     jobs = check_jobs(jobs)
-    folder, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
     timings = {"detect": t_detect}
-    found = [r for r in records if r.status == STATUS_FOUND]
-    if not found:
-        raise _no_board_error(folder, records, config)
-    if len(found) < config.calibration.min_views:
-        raise CalibrationError(
-            f"{folder}: too few usable views to calibrate: {len(found)} found, "
-            f"{config.calibration.min_views} needed ({_breakdown(records)})"
-        )
-
+    check_found(folder, records, config)
     t0 = time.perf_counter()
-    observations = Observations(Board.from_config(config.board),
-                                [r.observation for r in found if r.observation is not None])
-    try:
-        result = calibrate(observations, config=config.calibration)
-    except CalibrationError as exc:
-        raise CalibrationError(f"{folder}: {exc}") from None
-    for i, rec in enumerate(found):
-        rec.status = STATUS_USED if result.view_used[i] else STATUS_REJECTED
-        rec.reason = result.view_reasons[i]
+    found, result = calibrate_records(folder, records, config)
     timings["calibrate"] = time.perf_counter() - t0
 
     out = None if out_dir is None else Path(out_dir)
@@ -565,6 +636,33 @@ def run_calibration(
 
 
 def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> None:
+    with staging(out_dir) as stage:
+        names = write_camera_files(stage, run, found)
+        run.files = publish(stage, out_dir, names)
+
+
+def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *, prefix: str = "",
+                       camera_name: str | None = None) -> dict[str, str]:
+    """Write one camera's files (camera.yaml, camera_info.yaml, .cameramodel, corners.vnl, run.json) into `stage`.
+
+    Parameters
+    ----------
+    stage : Path
+        The staging folder.
+    run : RunResult
+        The camera's run, with its calibration.
+    found : list of ImageRecord
+        The records of the calibration's views, in order.
+    prefix : str
+        Sub-folder of `stage` to write into (``"left/"`` for a rig's camera).
+    camera_name : str, optional
+        ROS camera_info's ``camera_name``; default ``output.camera_name``.
+
+    Returns
+    -------
+    dict
+        Format -> file name relative to `stage`, for :func:`publish`.
+    """
     from calib.io.cameramodel import write_cameramodel
     from calib.io.opencv_yaml import write_opencv_yaml
     from calib.io.ros_yaml import write_ros_yaml
@@ -573,19 +671,20 @@ def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> N
     formats = config.formats
     weights = weights_by_image(run.records)
     names: dict[str, str] = {}
-    with _staging(out_dir) as stage:
-        if "opencv-yaml" in formats and result.K is not None:
-            write_opencv_yaml(stage / OUTPUT_NAMES["opencv-yaml"], result, pattern_size=config.board.pattern,
-                              square_size=config.board.square_size, unit=config.board.unit,
-                              view_names=[r.name for r in found])
-            names["opencv-yaml"] = OUTPUT_NAMES["opencv-yaml"]
-        if "ros-yaml" in formats:
-            write_ros_yaml(stage / OUTPUT_NAMES["ros-yaml"], result, camera_name=config.output.camera_name)
-            names["ros-yaml"] = OUTPUT_NAMES["ros-yaml"]
-        if "cameramodel" in formats:
-            note = f"calib {result.backend} backend, RMS {result.rms_px:.3f} px (per point, OpenCV's definition)"
-            write_cameramodel(stage / OUTPUT_NAMES["cameramodel"], result, note=note)
-            names["cameramodel"] = OUTPUT_NAMES["cameramodel"]
-        payload = run.to_record("run")
-        names.update(_write_corner_files(stage, config, run.records, weights, payload))
-        run.files = _publish(stage, out_dir, names)
+    if prefix:
+        (stage / prefix).mkdir(parents=True, exist_ok=True)
+    if "opencv-yaml" in formats and result.K is not None:
+        names["opencv-yaml"] = prefix + OUTPUT_NAMES["opencv-yaml"]
+        write_opencv_yaml(stage / names["opencv-yaml"], result, pattern_size=config.board.pattern,
+                          square_size=config.board.square_size, unit=config.board.unit,
+                          view_names=[r.name for r in found])
+    if "ros-yaml" in formats:
+        names["ros-yaml"] = prefix + OUTPUT_NAMES["ros-yaml"]
+        write_ros_yaml(stage / names["ros-yaml"], result, camera_name=camera_name or config.output.camera_name)
+    if "cameramodel" in formats:
+        names["cameramodel"] = prefix + OUTPUT_NAMES["cameramodel"]
+        note = f"calib {result.backend} backend, RMS {result.rms_px:.3f} px (per point, OpenCV's definition)"
+        write_cameramodel(stage / names["cameramodel"], result, note=note)
+    payload = run.to_record("run")
+    names.update(_write_corner_files(stage, config, run.records, weights, payload, prefix=prefix))
+    return names

@@ -37,7 +37,7 @@ from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 from calib.observations import Board
 
-__all__ = ["solve_mrcal", "finish_mrcal"]
+__all__ = ["solve_mrcal", "finish_mrcal", "quiet_stderr"]
 
 
 def _focal_estimate(image_points, object_points, image_size, used, corner_ok) -> float:
@@ -54,7 +54,7 @@ def _focal_estimate(image_points, object_points, image_size, used, corner_ok) ->
 
 
 @contextlib.contextmanager
-def _quiet_stderr():
+def quiet_stderr():
     """Silence mrcal's C-level progress lines ("Threw out some outliers ...") on fd 2."""
     try:
         sys.stderr.flush()
@@ -166,7 +166,7 @@ def solve_mrcal(
     focal = config.focal_estimate or _focal_estimate(image_points, object_points, image_size, used, corner_ok)
     lensmodel = config.lensmodel
     splined = config.is_splined
-    with _quiet_stderr():
+    with quiet_stderr():
         try:
             core, _rt_cam_ref, rt_ref_frame = mrcal.seed_stereographic(
                 imagersizes=np.array([image_size], dtype=np.int32),
