@@ -61,7 +61,8 @@ def _matrix(rows: int, cols: int, data) -> dict:
     return {"rows": rows, "cols": cols, "data": [float(v) for v in np.asarray(data, dtype=np.float64).ravel()]}
 
 
-def write_ros_yaml(path: str | Path, result: CalibrationResult, *, camera_name: str = "camera") -> Path:
+def write_ros_yaml(path: str | Path, result: CalibrationResult, *, camera_name: str = "camera",
+                   rectification: np.ndarray | None = None, projection: np.ndarray | None = None) -> Path:
     """Write a calibration as a ROS camera_info YAML file (atomically).
 
     Parameters
@@ -72,6 +73,10 @@ def write_ros_yaml(path: str | Path, result: CalibrationResult, *, camera_name: 
         A pinhole (4, 5 or 8 coefficients) or fisheye result.
     camera_name : str
         The ``camera_name`` field.
+    rectification, projection : (3, 3) and (3, 4) ndarray, optional
+        A stereo pair's ``R1``/``P1`` or ``R2``/``P2`` from ``cv2.stereoRectify``
+        (the right camera's ``P[0, 3] = -fx' * B``), as ROS stereo_image_proc
+        expects; default the single camera's identity and ``[K' | 0]``.
 
     Returns
     -------
@@ -86,6 +91,9 @@ def write_ros_yaml(path: str | Path, result: CalibrationResult, *, camera_name: 
         newK, _ = cv2.getOptimalNewCameraMatrix(K, dist, size, 0.0)
     P = np.zeros((3, 4))
     P[:, :3] = newK
+    R_rect = np.eye(3) if rectification is None else np.asarray(rectification, dtype=np.float64).reshape(3, 3)
+    if projection is not None:
+        P = np.asarray(projection, dtype=np.float64).reshape(3, 4)
     doc = {
         "image_width": size[0],
         "image_height": size[1],
@@ -93,7 +101,7 @@ def write_ros_yaml(path: str | Path, result: CalibrationResult, *, camera_name: 
         "camera_matrix": _matrix(3, 3, K),
         "distortion_model": model,
         "distortion_coefficients": _matrix(1, len(dist), dist),
-        "rectification_matrix": _matrix(3, 3, np.eye(3)),
+        "rectification_matrix": _matrix(3, 3, R_rect),
         "projection_matrix": _matrix(3, 4, P),
     }
     path = Path(path)
