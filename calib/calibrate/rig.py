@@ -44,6 +44,7 @@ __all__ = [
     "RigResult",
     "calibrate_rig",
     "epipolar_errors_px",
+    "leave_one_frame_out",
     "pair_covariance",
     "stereo_rectify",
 ]
@@ -202,20 +203,25 @@ def _inlier_points(observations: Observations, mono: dict[str, CalibrationResult
     return q
 
 
-def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, rt_0b: list[NDArray], object_points: list[NDArray],
-                    q0: list[NDArray], q1: list[NDArray]) -> tuple[NDArray[np.float64], float]:
-    """Covariance of ``rt_cam1_cam0`` from the Jacobian of a two-camera solve with fixed intrinsics.
+def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, views: list[tuple[int, NDArray, NDArray, int]],
+                    poses: list[NDArray], free0: NDArray, free1: NDArray) -> tuple[NDArray[np.float64], float]:
+    """Covariance of ``rt_cam1_cam0`` from the Jacobian of the two cameras' joint problem.
 
     Parameters
     ----------
     lens0, lens1 : Lens
-        Pinhole lenses of camera 0 and camera 1 (held fixed).
+        Pinhole lenses of camera 0 and camera 1.
     rt_10 : (6,) array_like
         To camera 1 from camera 0.
-    rt_0b : list of (6,) array_like
-        Per frame, to camera 0 from the board.
-    object_points, q0, q1 : list of (n_k, 3), (n_k, 2), (n_k, 2) arrays
-        Per frame, the board points and their pixels in both cameras.
+    views : list of (camera, object_points, q, i_pose)
+        Every inlier view of either camera: 0 or 1, the (n, 3) board points,
+        their (n, 2) pixels, and the index of its board pose in `poses`.  A
+        camera-1 view whose pose is camera 0's of the same frame (a frame the
+        pair solve used) has ``camera = 2``: its pose is ``rt_10 o poses[i]``.
+    poses : list of (6,) array_like
+        Board poses, ``rt_cam_board`` of the camera that owns them.
+    free0, free1 : (4 + n_dist,) bool ndarray
+        Which intrinsics (fx, fy, cx, cy, dist...) of each camera were solved.
 
     Returns
     -------
@@ -227,35 +233,42 @@ def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, rt_0b: list[NDArra
 
     Notes
     -----
-    The parameters are rt_10 and every frame's rt_0b; camera 1's pose of the
-    board is ``rt_1b = rt_10 o rt_0b`` (``cv2.composeRT`` gives its
-    derivatives).  Intrinsics are held fixed, so this is the uncertainty
-    conditional on them.
+    The parameters are rt_10, both cameras' free intrinsics and every board
+    pose; camera 1's pose of a shared frame is ``rt_1b = rt_10 o rt_0b``
+    (``cv2.composeRT`` gives its derivatives).  This is the covariance of the
+    joint problem (mrcal's formulation): it includes the intrinsics'
+    uncertainty, which ``stereoCalibrate`` with fixed intrinsics ignores.  calib
+    solves the pair after the single cameras, so the true spread of its
+    estimate is at least this (the joint solve is the efficient one).
     """
-    n_frames = len(rt_0b)
-    n_rows = 2 * sum(len(o) for o in object_points) * 2
-    J = np.zeros((n_rows, 6 + 6 * n_frames))
+    n0, n1 = int(np.count_nonzero(free0)), int(np.count_nonzero(free1))
+    o_int0, o_int1, o_rt, o_pose = 0, n0, n0 + n1, n0 + n1 + 6
+    n_rows = 2 * sum(len(v[1]) for v in views)
+    J = np.zeros((n_rows, o_pose + 6 * len(poses)))
     r = np.zeros(n_rows)
     row = 0
     r10, t10 = np.asarray(rt_10[:3], float).reshape(3, 1), np.asarray(rt_10[3:], float).reshape(3, 1)
-    for k in range(n_frames):
-        obj = np.asarray(object_points[k], dtype=np.float64)
-        r0, t0 = np.asarray(rt_0b[k][:3], float).reshape(3, 1), np.asarray(rt_0b[k][3:], float).reshape(3, 1)
+    for cam, obj, q, k in views:
+        obj = np.asarray(obj, dtype=np.float64)
         m = 2 * len(obj)
-        qp, jac = cv2.projectPoints(obj, r0, t0, *_kd(lens0))
-        J[row:row + m, 6 + 6 * k:12 + 6 * k] = jac[:, :6]
-        r[row:row + m] = (q0[k] - qp.reshape(-1, 2)).ravel()
+        rv, tv = np.asarray(poses[k][:3], float).reshape(3, 1), np.asarray(poses[k][3:], float).reshape(3, 1)
+        lens, free, o_int = (lens0, free0, o_int0) if cam == 0 else (lens1, free1, o_int1)
+        if cam == 2:
+            (rv1, tv1, dr1dr0, dr1dt0, dr1dr10, dr1dt10,
+             dt1dr0, dt1dt0, dt1dr10, dt1dt10) = cv2.composeRT(rv, tv, r10, t10)
+            qp, jac = cv2.projectPoints(obj, rv1, tv1, *_kd(lens))
+            d_r, d_t = jac[:, :3], jac[:, 3:6]
+            J[row:row + m, o_rt:o_rt + 3] = d_r @ dr1dr10 + d_t @ dt1dr10
+            J[row:row + m, o_rt + 3:o_rt + 6] = d_r @ dr1dt10 + d_t @ dt1dt10
+            J[row:row + m, o_pose + 6 * k:o_pose + 6 * k + 3] = d_r @ dr1dr0 + d_t @ dt1dr0
+            J[row:row + m, o_pose + 6 * k + 3:o_pose + 6 * k + 6] = d_r @ dr1dt0 + d_t @ dt1dt0
+        else:
+            qp, jac = cv2.projectPoints(obj, rv, tv, *_kd(lens))
+            J[row:row + m, o_pose + 6 * k:o_pose + 6 * k + 6] = jac[:, :6]
+        n_int = len(free)
+        J[row:row + m, o_int:o_int + int(np.count_nonzero(free))] = jac[:, 6:6 + n_int][:, free]
+        r[row:row + m] = (np.asarray(q, dtype=np.float64) - qp.reshape(-1, 2)).ravel()
         row += m
-        r1, t1, dr1dr0, dr1dt0, dr1dr10, dr1dt10, dt1dr0, dt1dt0, dt1dr10, dt1dt10 = cv2.composeRT(r0, t0, r10, t10)
-        qp, jac = cv2.projectPoints(obj, r1, t1, *_kd(lens1))
-        d_r1, d_t1 = jac[:, :3], jac[:, 3:6]
-        J[row:row + m, 0:3] = d_r1 @ dr1dr10 + d_t1 @ dt1dr10
-        J[row:row + m, 3:6] = d_r1 @ dr1dt10 + d_t1 @ dt1dt10
-        J[row:row + m, 6 + 6 * k:9 + 6 * k] = d_r1 @ dr1dr0 + d_t1 @ dt1dr0
-        J[row:row + m, 9 + 6 * k:12 + 6 * k] = d_r1 @ dr1dt0 + d_t1 @ dt1dt0
-        r[row:row + m] = (q1[k] - qp.reshape(-1, 2)).ravel()
-        row += m
-    J, r = J[:row], r[:row]
     dof = max(row - J.shape[1], 1)
     s2 = float(r @ r) / dof
     JtJ = J.T @ J
@@ -263,7 +276,34 @@ def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, rt_0b: list[NDArra
         cov = s2 * np.linalg.inv(JtJ)
     except np.linalg.LinAlgError:
         cov = s2 * np.linalg.pinv(JtJ)
-    return cov[:6, :6], math.sqrt(s2)
+    return cov[o_rt:o_rt + 6, o_rt:o_rt + 6], math.sqrt(s2)
+
+
+def _joint_views(observations: Observations, mono: dict[str, CalibrationResult], ref: str, cam: str,
+                 pair_frames: list[str], rt_0b: dict[str, NDArray]):
+    """The inputs of :func:`pair_covariance`: every inlier view of both cameras and their poses."""
+    object_points = observations.board.object_points
+    views, poses = [], []
+    index0: dict[str, int] = {}
+    for c_i, c in enumerate((ref, cam)):
+        res = mono[c]
+        for k, f in enumerate(observations.frames(c)):
+            if not res.view_used[k]:
+                continue
+            q = _inlier_points(observations, mono, c, f)
+            ok = np.isfinite(q).all(axis=1)
+            if c_i == 0:
+                index0[f] = len(poses)
+                poses.append(rt_0b.get(f, np.concatenate([res.rvecs[k], res.tvecs[k]])))
+                views.append((0, object_points[ok], q[ok], index0[f]))
+            elif f in pair_frames and f in index0:
+                views.append((2, object_points[ok], q[ok], index0[f]))
+            else:
+                poses.append(np.concatenate([res.rvecs[k], res.tvecs[k]]))
+                views.append((1, object_points[ok], q[ok], len(poses) - 1))
+    free = [np.asarray(mono[c].param_std[:4 + len(mono[c].lens.dist if mono[c].lens.dist is not None else [])]) > 0
+            for c in (ref, cam)]
+    return views, poses, free[0], free[1]
 
 
 def _stereo_once(lens0: Lens, lens1: Lens, obj: list, q0: list, q1: list):
@@ -323,7 +363,8 @@ def _solve_pair(observations: Observations, mono: dict[str, CalibrationResult], 
             break
         w, f = max(bad)
         rejected[f] = f"pair RMS {w:.3f} px is more than {outl.view_threshold:g} x the median {median:.3f} px"
-    cov, _ = pair_covariance(lens0, lens1, rt, rt_0b, obj, q0s, q1s)
+    views, poses, free0, free1 = _joint_views(observations, mono, ref, cam, use, dict(zip(use, rt_0b)))
+    cov, _ = pair_covariance(lens0, lens1, rt, views, poses, free0, free1)
     fit = PairFit(frames=use, rejected=rejected, rms_px=rms,
                   frame_rms_px={f: (float(a), float(b)) for f, (a, b) in zip(use, per_view)})
     return rt, cov, fit
@@ -495,4 +536,44 @@ def epipolar_errors_px(rig: RigResult, observations: Observations, camera: str,
         y1 = cv2.undistortPoints(q1[ok].reshape(-1, 1, 2), *_kd(lens1), R=rect["R2"], P=rect["P2"],
                                  criteria=_CRITERIA).reshape(-1, 2)[:, 1]
         out[f] = float(np.sqrt(np.mean((y1 - y0) ** 2)))
+    return out
+
+
+def leave_one_frame_out(observations: Observations, camera: str, *, config: CalibrationConfig | None = None,
+                        frames: list[str] | None = None) -> dict[str, float]:
+    """Epipolar error of each frame under a rig solved without it, pixels.
+
+    For each frame both camera 0 and `camera` saw, every camera is
+    calibrated again and the rig solved on the other frames
+    (:func:`calibrate_rig`), and the frame's corners are measured against
+    that rig (:func:`epipolar_errors_px`).  Unlike the in-sample epipolar
+    error, this one does not shrink by fitting the frame's own noise: it is
+    the error a new frame can expect.
+
+    Parameters
+    ----------
+    observations : Observations
+        The rig's observations (frames keyed across cameras).
+    camera : str
+        The second camera (camera 0 is the reference).
+    config : CalibrationConfig, optional
+    frames : list of str, optional
+        Frames to hold out; default every frame both cameras saw.
+
+    Returns
+    -------
+    dict of str to float
+        Frame -> held-out RMS epipolar error, px; a frame whose solve failed
+        (too few frames left) is left out.
+    """
+    ref = observations.cameras[0]
+    both = [f for f in observations.frames(ref) if observations.get(camera, f) is not None]
+    out = {}
+    for f in both if frames is None else frames:
+        rest = Observations(observations.board, [v for v in observations.views if v.frame != f])
+        try:
+            rig = calibrate_rig(rest, config=config)
+        except CalibrationError:
+            continue
+        out.update(epipolar_errors_px(rig, observations, camera, frames=[f]))
     return out

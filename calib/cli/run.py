@@ -10,7 +10,6 @@ from calib.cli.options import (
     backend_option,
     build_config,
     config_option,
-    images_option,
     jobs_option,
     method_option,
     out_option,
@@ -20,7 +19,12 @@ from calib.cli.options import (
 
 
 @click.command()
-@images_option
+@click.option("--images", "images", multiple=True, metavar="DIR", type=click.Path(file_okay=True, path_type=Path),
+              help="Folder of photos of the board (jpg, png, tif, bmp, pgm; 8/16-bit; grey or colour). "
+                   "Give it once per camera to calibrate a rig (the first is the reference); "
+                   "or list the cameras under cameras: in the config.")
+@click.option("--pair-by", "pair_by", type=click.Choice(("number", "order")), default="number", show_default=True,
+              help="Rig: pair the cameras' frames by the last number in the file name, or by sorted position.")
 @config_option
 @out_option
 @jobs_option
@@ -33,9 +37,9 @@ from calib.cli.options import (
 @click.option("--no-baselines", "no_baselines", is_flag=True,
               help="Report without the baselines' detection and calibration (faster).")
 @click.pass_context
-def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs: int, backend, method,
-        pattern, square_size, ros: bool, no_report: bool, no_baselines: bool) -> None:
-    """Calibrate a camera from a folder of board photos.
+def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, out_dir: Path | None, jobs: int,
+        backend, method, pattern, square_size, ros: bool, no_report: bool, no_baselines: bool) -> None:
+    """Calibrate a camera, or a rig of cameras, from folders of board photos.
 
     Reads every image in DIR, finds and refines the board's corners in
     parallel, calibrates with the chosen backend while rejecting outlier
@@ -45,9 +49,18 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
     summary.  Images that cannot be read or show no board are skipped and
     recorded; the run goes on.
 
+    With one --images per camera (or cameras: in the config) the cameras are
+    calibrated together: each camera's files go to OUT/<camera>/, and the rig
+    to OUT/stereo.yaml (two cameras; the keys of OpenCV's stereo_calib
+    sample), OUT/rig.yaml, OUT/rig.json and OUT/corners.vnl (plus
+    OUT/left.yaml and OUT/right.yaml with --ros).  Frames pair by the last
+    number in the file name (left07.jpg with right07.jpg) or by position
+    (--pair-by order).
+
     \b
-    Example:
+    Examples:
       calib run --images photos/ --config configs/opencv-9x6-30mm.yaml --out out/ --jobs 4
+      calib run --images left/ --images right/ --pattern 9x6 --square-size 30mm --out out/
     """
     import time
 
@@ -57,7 +70,12 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
                           backend=backend, extra_formats=("ros-yaml",) if ros else (),
                           drop_formats=("report",) if no_report else (),
                           formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on))
-    result = run_calibration(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
+    cameras = camera_folders(images, config)
+    if len(cameras) > 1:
+        _run_rig(ctx, cameras, config, out_dir=out_dir or Path("calib-out"), jobs=jobs, pair_by=pair_by,
+                 baselines=not no_baselines)
+        return
+    result = run_calibration(cameras[0][1], config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
                              progress=ctx.obj["progress"])
     if "report" in config.formats and result.out_dir is not None:
         from calib.report import build_report_or_reason
@@ -65,6 +83,48 @@ def run(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs:
         t0 = time.perf_counter()
         result.report_error = build_report_or_reason(result.out_dir, baselines=not no_baselines, jobs=jobs,
                                                      progress=ctx.obj["progress"])
+        result.timings_s["report"] = time.perf_counter() - t0
+    click.echo(result.summary())
+    if ctx.obj["verbose"]:
+        click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+
+
+def camera_folders(images: tuple[Path, ...], config) -> list[tuple[str, Path]]:
+    """(name, folder) per camera: from the --images options (named by their folder), else the config's cameras.
+
+    Raises
+    ------
+    click.UsageError
+        No --images and no cameras in the config, or two folders of the same name.
+    """
+    if images:
+        cameras = [(Path(str(p).rstrip("/")).name or str(p), Path(p)) for p in images]
+    elif config.cameras:
+        cameras = [(c.name, Path(c.images)) for c in config.cameras]
+    else:
+        raise click.UsageError("give --images DIR (once per camera for a rig), or list the cameras under "
+                               "cameras: in the config")
+    names = [n for n, _ in cameras]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup is not None:
+        raise click.UsageError(f"two --images folders are both named {dup!r}; name the cameras under cameras: "
+                               "in the config (cameras: [{name: left, images: ...}, ...])")
+    return cameras
+
+
+def _run_rig(ctx, cameras, config, *, out_dir: Path, jobs: int, pair_by: str, baselines: bool) -> None:
+    import time
+
+    from calib.rig import run_rig_calibration
+
+    result = run_rig_calibration(cameras, config, out_dir=out_dir, jobs=jobs, progress=ctx.obj["progress"],
+                                 pair_by=pair_by)
+    if "report" in config.formats and result.out_dir is not None:
+        from calib.report import build_rig_report_or_reason
+
+        t0 = time.perf_counter()
+        result.report_error = build_rig_report_or_reason(result.out_dir, baselines=baselines, jobs=jobs,
+                                                         progress=ctx.obj["progress"])
         result.timings_s["report"] = time.perf_counter() - t0
     click.echo(result.summary())
     if ctx.obj["verbose"]:

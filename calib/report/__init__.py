@@ -16,12 +16,15 @@ Modules: :mod:`~calib.report.metrics` (pure numerics),
 :mod:`~calib.report.compare` (runs and stores the baselines),
 :mod:`~calib.report.build` (assembles the numbers),
 :mod:`~calib.report.plots` (matplotlib figures), :mod:`~calib.report.render`
-(HTML, Markdown, JSON), :mod:`~calib.report.truth` (synthetic ground truth).
+(HTML, Markdown, JSON), :mod:`~calib.report.truth` (synthetic ground truth),
+:mod:`~calib.report.rig` (a rig run's section: baseline, rotation, epipolar
+error, a rectified pair).
 """
 
 from __future__ import annotations
 
 from calib.report.build import ReportResult, build_report, build_report_or_reason, compare_detectors, compute_report
+from calib.report.rig import build_rig_report, build_rig_report_or_reason
 from calib.report.compare import BASELINE_METHODS, compared_methods, run_comparison
 from calib.report.truth import compare_to_truth
 from calib.report.metrics import (
@@ -43,6 +46,8 @@ __all__ = [
     "adjacent_distances",
     "build_report",
     "build_report_or_reason",
+    "build_rig_report",
+    "build_rig_report_or_reason",
     "compare_detectors",
     "compare_to_truth",
     "compared_methods",
