@@ -230,6 +230,8 @@ def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, views: list[tuple[
         variance per coordinate over the degrees of freedom.
     s : float
         Per-coordinate residual standard deviation, pixels.
+    std0, std1 : (4 + n_dist,) float64 ndarray
+        1-sigma of each camera's intrinsics (0 where fixed).
 
     Notes
     -----
@@ -237,9 +239,10 @@ def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, views: list[tuple[
     pose; camera 1's pose of a shared frame is ``rt_1b = rt_10 o rt_0b``
     (``cv2.composeRT`` gives its derivatives).  This is the covariance of the
     joint problem (mrcal's formulation): it includes the intrinsics'
-    uncertainty, which ``stereoCalibrate`` with fixed intrinsics ignores.  calib
-    solves the pair after the single cameras, so the true spread of its
-    estimate is at least this (the joint solve is the efficient one).
+    uncertainty.  It describes the joint solve (two cameras:
+    ``stereoCalibrate`` refining both cameras' intrinsics with R and T); a
+    solve with the intrinsics held at their single-camera values (three or
+    more cameras) scatters more than this (the tests measure it).
     """
     n0, n1 = int(np.count_nonzero(free0)), int(np.count_nonzero(free1))
     o_int0, o_int1, o_rt, o_pose = 0, n0, n0 + n1, n0 + n1 + 6
@@ -276,19 +279,26 @@ def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, views: list[tuple[
         cov = s2 * np.linalg.inv(JtJ)
     except np.linalg.LinAlgError:
         cov = s2 * np.linalg.pinv(JtJ)
-    return cov[o_rt:o_rt + 6, o_rt:o_rt + 6], math.sqrt(s2)
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    std0, std1 = np.zeros(len(free0)), np.zeros(len(free1))
+    std0[free0], std1[free1] = std[o_int0:o_int1], std[o_int1:o_rt]
+    return cov[o_rt:o_rt + 6, o_rt:o_rt + 6], math.sqrt(s2), std0, std1
 
 
 def _joint_views(observations: Observations, mono: dict[str, CalibrationResult], ref: str, cam: str,
-                 pair_frames: list[str], rt_0b: dict[str, NDArray]):
-    """The inputs of :func:`pair_covariance`: every inlier view of both cameras and their poses."""
+                 pair_frames: list[str], rt_0b: dict[str, NDArray], *, only_pair: bool = False):
+    """The inputs of :func:`pair_covariance`: the inlier views of both cameras and their poses.
+
+    Every view the single-camera solves used, or with `only_pair` only those
+    of `pair_frames` (the data a joint ``stereoCalibrate`` solved with).
+    """
     object_points = observations.board.object_points
     views, poses = [], []
     index0: dict[str, int] = {}
     for c_i, c in enumerate((ref, cam)):
         res = mono[c]
         for k, f in enumerate(observations.frames(c)):
-            if not res.view_used[k]:
+            if not res.view_used[k] or (only_pair and f not in pair_frames):
                 continue
             q = _inlier_points(observations, mono, c, f)
             ok = np.isfinite(q).all(axis=1)
@@ -306,25 +316,79 @@ def _joint_views(observations: Observations, mono: dict[str, CalibrationResult],
     return views, poses, free[0], free[1]
 
 
-def _stereo_once(lens0: Lens, lens1: Lens, obj: list, q0: list, q1: list):
+def _compose(rt_0b: NDArray, rt_10: NDArray) -> NDArray[np.float64]:
+    """``rt_1b = rt_10 o rt_0b``: camera 1's pose of the board from camera 0's."""
+    r, t = cv2.composeRT(rt_0b[:3].reshape(3, 1), rt_0b[3:].reshape(3, 1), rt_10[:3].reshape(3, 1),
+                         rt_10[3:].reshape(3, 1))[:2]
+    return np.concatenate([np.asarray(r).ravel(), np.asarray(t).ravel()])
+
+
+def _refit(observations: Observations, cam: str, res: CalibrationResult, lens: Lens, std: NDArray,
+           poses: dict[str, NDArray]) -> CalibrationResult:
+    """A camera's result with the pair solve's lens: its poses (given for the pair's frames, fitted for
+    the others), residuals, RMS and intrinsics 1-sigma."""
+    import dataclasses
+
+    from calib.calibrate.residuals import rms_px, view_rms_px
+
+    object_points = observations.board.object_points
+    image_points, _ = observations.dense(cam)
+    frames = observations.frames(cam)
+    rvecs, tvecs = res.rvecs.copy(), res.tvecs.copy()
+    residuals = np.full_like(res.residuals_px, np.nan)
+    valid = np.isfinite(image_points).all(axis=-1)
+    for k, f in enumerate(frames):
+        pose = (poses[f][:3], poses[f][3:]) if f in poses else lens.fit_pose(object_points, image_points[k])
+        if pose is None:
+            continue
+        rvecs[k], tvecs[k] = pose
+        q = lens.project_board(object_points, rvecs[k], tvecs[k])
+        residuals[k] = np.where(valid[k][:, None], image_points[k] - q, np.nan)
+    inlier = (res.corner_status == "inlier") & res.view_used[:, None]
+    K, dist = _kd(lens)
+    intrinsics = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
+    per_view = np.where(res.view_used, view_rms_px(residuals, inlier),
+                        view_rms_px(residuals, valid & ~res.view_used[:, None]))
+    return dataclasses.replace(res, lens=lens, intrinsics=intrinsics, param_std=np.asarray(std, dtype=np.float64),
+                               rvecs=rvecs, tvecs=tvecs, residuals_px=residuals, rms_px=rms_px(residuals, inlier),
+                               view_rms_px=per_view)
+
+
+def _stereo_once(lens0: Lens, lens1: Lens, obj: list, q0: list, q1: list, flags: int):
     K0, d0 = _kd(lens0)
     K1, d1 = _kd(lens1)
     try:
-        rms, *_, R, T, _E, _F, rvecs, tvecs, per_view = cv2.stereoCalibrateExtended(
+        rms, K0, d0, K1, d1, R, T, _E, _F, rvecs, tvecs, per_view = cv2.stereoCalibrateExtended(
             obj, q0, q1, K0.copy(), d0.copy(), K1.copy(), d1.copy(), lens0.image_size, None, None,
-            flags=cv2.CALIB_FIX_INTRINSIC, criteria=_CRITERIA)
+            flags=flags, criteria=_CRITERIA)
     except cv2.error as exc:
         message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
         raise CalibrationError(f"OpenCV stereo calibration failed: {message}") from None
     rvec, _ = cv2.Rodrigues(R)
     rt = np.concatenate([rvec.ravel(), np.asarray(T, dtype=np.float64).ravel()])
     rt_0b = [np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]) for a, b in zip(rvecs, tvecs)]
-    return float(rms), rt, rt_0b, np.asarray(per_view, dtype=np.float64).reshape(-1, 2)
+    lenses = tuple(Lens(lens.model, lens.image_size, K=np.asarray(K, dtype=np.float64),
+                        dist=np.asarray(d, dtype=np.float64).ravel()[:len(lens.dist if lens.dist is not None else [])])
+                   for lens, K, d in ((lens0, K0, d0), (lens1, K1, d1)))
+    return float(rms), rt, rt_0b, np.asarray(per_view, dtype=np.float64).reshape(-1, 2), lenses
 
 
 def _solve_pair(observations: Observations, mono: dict[str, CalibrationResult], ref: str, cam: str, *,
-                config: CalibrationConfig) -> tuple[NDArray, NDArray, PairFit]:
-    """``cv2.stereoCalibrate`` of `cam` against `ref` with frame rejection; (rt, cov, PairFit)."""
+                config: CalibrationConfig, joint: bool):
+    """``cv2.stereoCalibrate`` of `cam` against `ref` with frame rejection.
+
+    With `joint`, both cameras' intrinsics are refined with R and T
+    (``CALIB_USE_INTRINSIC_GUESS`` and the model's flags), otherwise held at
+    their single-camera values (``CALIB_FIX_INTRINSIC``).
+
+    Returns
+    -------
+    rt, cov, PairFit, (lens0, lens1), (std0, std1), rt_0b
+        rt_0b maps each used frame to camera 0's pose of the board.
+    """
+    from calib.calibrate.opencv_backend import opencv_flags
+
+    flags = (opencv_flags(config) | cv2.CALIB_USE_INTRINSIC_GUESS) if joint else cv2.CALIB_FIX_INTRINSIC
     frames = _shared_frames(observations, mono, ref, cam)
     if len(frames) < MIN_SHARED_FRAMES:
         raise CalibrationError(
@@ -352,7 +416,7 @@ def _solve_pair(observations: Observations, mono: dict[str, CalibrationResult], 
         obj = [data[f][0] for f in use]
         q0s = [data[f][1] for f in use]
         q1s = [data[f][2] for f in use]
-        rms, rt, rt_0b, per_view = _stereo_once(lens0, lens1, obj, q0s, q1s)
+        rms, rt, rt_0b, per_view, lenses = _stereo_once(lens0, lens1, obj, q0s, q1s, flags)
         if not outl.enabled:
             break
         worst = per_view.max(axis=1)
@@ -363,11 +427,12 @@ def _solve_pair(observations: Observations, mono: dict[str, CalibrationResult], 
             break
         w, f = max(bad)
         rejected[f] = f"pair RMS {w:.3f} px is more than {outl.view_threshold:g} x the median {median:.3f} px"
-    views, poses, free0, free1 = _joint_views(observations, mono, ref, cam, use, dict(zip(use, rt_0b)))
-    cov, _ = pair_covariance(lens0, lens1, rt, views, poses, free0, free1)
+    poses_0b = dict(zip(use, rt_0b))
+    views, poses, free0, free1 = _joint_views(observations, mono, ref, cam, use, poses_0b, only_pair=joint)
+    cov, _, std0, std1 = pair_covariance(*lenses, rt, views, poses, free0, free1)
     fit = PairFit(frames=use, rejected=rejected, rms_px=rms,
                   frame_rms_px={f: (float(a), float(b)) for f, (a, b) in zip(use, per_view)})
-    return rt, cov, fit
+    return rt, cov, fit, lenses, (std0, std1), poses_0b
 
 
 # --------------------------------------------------------------------------- public
@@ -448,11 +513,19 @@ def calibrate_rig(
     rt = np.zeros((len(cameras), 6))
     std = np.zeros((len(cameras), 6))
     pairs, covs = {}, {}
+    joint = len(cameras) == 2  # with more, camera 0 would get other intrinsics from every pair
+    solved = dict(mono)
     for i, cam in enumerate(cameras[1:], start=1):
-        rt[i], cov, pairs[cam] = _solve_pair(observations, mono, ref, cam, config=config)
+        rt[i], cov, pairs[cam], lenses, stds, poses_0b = _solve_pair(observations, mono, ref, cam, config=config,
+                                                                     joint=joint)
         covs[cam] = cov
         std[i] = np.sqrt(np.clip(np.diag(cov), 0, None))
-    return RigResult("opencv", list(cameras), dict(mono), rt, std, pairs, unit=unit, cov_rt=covs)
+        if joint:
+            poses_1b = {f: _compose(p, rt[i]) for f, p in poses_0b.items()}
+            solved[ref] = _refit(observations, ref, mono[ref], lenses[0], stds[0], poses_0b)
+            solved[cam] = _refit(observations, cam, mono[cam], lenses[1], stds[1], poses_1b)
+    return RigResult("opencv", list(cameras), solved, rt, std, pairs, unit=unit, cov_rt=covs,
+                     extra={"joint_intrinsics": joint})
 
 
 def stereo_rectify(rig: RigResult, camera: str, *, alpha: float = 0.0) -> dict[str, NDArray[np.float64]]:
