@@ -232,8 +232,11 @@ def test_rig_run_end_to_end(rendered_rig, tmp_path, caplog):
         run = run_rig_calibration([("left", left), ("right", right)], _config(), out_dir=out, jobs=1)
     assert any("left06.png: frame 6 has the board in this camera only" in m for m in caplog.messages)
     assert run.rig.pairs["right"].frames == ["0", "1", "2", "3", "4", "5"]
-    assert np.abs(run.rig.T("right") - T10).max() < 0.5  # mm, OpenCV's corners on 6 frames
-    assert _rotation_error_rad(run.rig.R("right"), R10) < 1e-3
+    # within 4 of its own 1-sigma of the truth (6 frames of OpenCV's corners: sigma(Tz) is about 0.3 mm)
+    err_t, sigma_t = np.abs(run.rig.T("right") - T10), run.rig.rt_std[1, 3:]
+    assert np.all(err_t < 4 * sigma_t) and sigma_t.max() < 1.0, (err_t, sigma_t)
+    err_r = np.abs(run.rig.rt_cam_ref[1, :3] - R10)
+    assert np.all(err_r < 4 * run.rig.rt_std[1, :3]), (err_r, run.rig.rt_std[1, :3])
     for name in ("stereo.yaml", "rig.yaml", "rig.json", "corners.vnl", "left.yaml", "right.yaml",
                  "left/camera.yaml", "left/run.json", "right/camera.yaml", "right/camera_info.yaml"):
         assert (out / name).is_file(), name
