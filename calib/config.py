@@ -860,7 +860,7 @@ def _parse_cameras(where: _Where, raw) -> tuple[CameraConfig, ...]:
     expected = "a list of {name: ..., images: folder} entries, one per camera"
     if not isinstance(raw, (list, tuple)):
         raise where.error("cameras", f"expected {expected}; got {raw!r}")
-    cameras = []
+    cameras: list[CameraConfig] = []
     for i, entry in enumerate(raw):
         path = f"cameras.{i}"
         if isinstance(entry, str):

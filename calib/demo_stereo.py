@@ -83,7 +83,7 @@ def rig_poses(truth: StereoTruth, board, n_frames: int, seed: int, *, clearance_
     w, h = cam0.image_size
     width_board = board.square_size * (board.pattern_size[0] + 1 + 2 * board.margin)
     r10, t10 = truth.rt_10[:3].reshape(3, 1), truth.rt_10[3:].reshape(3, 1)
-    poses = []
+    poses: list[tuple[NDArray, NDArray]] = []
     while len(poses) < n_frames:
         for _ in range(500):
             fill = rng.uniform(0.3, 0.5)

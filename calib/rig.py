@@ -345,9 +345,11 @@ def _write_rig_outputs(result: RigRun, out_dir: Path, founds: dict[str, list[Ima
         result.files = publish(stage, out_dir, names)
 
 
-def check_pair_by(value: str) -> str:
+def check_pair_by(value: str) -> Literal["number", "order"]:
     """`value` if it is one of :data:`PAIR_BY`; ValueError otherwise."""
-    if value not in PAIR_BY:
-        raise ValueError(f"pair_by must be one of {', '.join(PAIR_BY)}; got {value!r}")
-    return value
+    if value == "number":
+        return "number"
+    if value == "order":
+        return "order"
+    raise ValueError(f"pair_by must be one of {', '.join(PAIR_BY)}; got {value!r}")
 

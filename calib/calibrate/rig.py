@@ -143,7 +143,7 @@ class RigResult:
         if cov is None or b == 0:
             return b, float("nan")
         g = t / b
-        return b, float(math.sqrt(max(g @ cov[3:, 3:] @ g, 0.0)))
+        return b, math.sqrt(max(float(g @ cov[3:, 3:] @ g), 0.0))
 
     def rotation_deg(self, camera: str) -> tuple[float, float]:
         """(rotation angle to `camera` from camera 0, its 1-sigma), degrees."""
@@ -154,7 +154,7 @@ class RigResult:
         if cov is None or a == 0:
             return math.degrees(a), float("nan")
         g = r / a
-        return math.degrees(a), math.degrees(math.sqrt(max(g @ cov[:3, :3] @ g, 0.0)))
+        return math.degrees(a), math.degrees(math.sqrt(max(float(g @ cov[:3, :3] @ g), 0.0)))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data: cameras, rt_cam_ref, rt_std, baseline, pairs (rig.json's ``rig`` block)."""
@@ -204,7 +204,8 @@ def _inlier_points(observations: Observations, mono: dict[str, CalibrationResult
 
 
 def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, views: list[tuple[int, NDArray, NDArray, int]],
-                    poses: list[NDArray], free0: NDArray, free1: NDArray) -> tuple[NDArray[np.float64], float]:
+                    poses: list[NDArray], free0: NDArray, free1: NDArray
+                    ) -> tuple[NDArray[np.float64], float, NDArray[np.float64], NDArray[np.float64]]:
     """Covariance of ``rt_cam1_cam0`` from the Jacobian of the two cameras' joint problem.
 
     Parameters
@@ -293,7 +294,8 @@ def _joint_views(observations: Observations, mono: dict[str, CalibrationResult],
     of `pair_frames` (the data a joint ``stereoCalibrate`` solved with).
     """
     object_points = observations.board.object_points
-    views, poses = [], []
+    views: list[tuple[int, NDArray, NDArray, int]] = []
+    poses: list[NDArray] = []
     index0: dict[str, int] = {}
     for c_i, c in enumerate((ref, cam)):
         res = mono[c]
@@ -311,8 +313,7 @@ def _joint_views(observations: Observations, mono: dict[str, CalibrationResult],
             else:
                 poses.append(np.concatenate([res.rvecs[k], res.tvecs[k]]))
                 views.append((1, object_points[ok], q[ok], len(poses) - 1))
-    free = [np.asarray(mono[c].param_std[:4 + len(mono[c].lens.dist if mono[c].lens.dist is not None else [])]) > 0
-            for c in (ref, cam)]
+    free = [np.asarray(mono[c].param_std[:4 + len(_kd(mono[c].lens)[1])]) > 0 for c in (ref, cam)]
     return views, poses, free[0], free[1]
 
 
@@ -358,7 +359,7 @@ def _stereo_once(lens0: Lens, lens1: Lens, obj: list, q0: list, q1: list, flags:
     K0, d0 = _kd(lens0)
     K1, d1 = _kd(lens1)
     try:
-        rms, K0, d0, K1, d1, R, T, _E, _F, rvecs, tvecs, per_view = cv2.stereoCalibrateExtended(
+        rms, K0, d0, K1, d1, R, T, _E, _F, rvecs, tvecs, per_view = cv2.stereoCalibrateExtended(  # type: ignore[call-overload]
             obj, q0, q1, K0.copy(), d0.copy(), K1.copy(), d1.copy(), lens0.image_size, None, None,
             flags=flags, criteria=_CRITERIA)
     except cv2.error as exc:
@@ -368,7 +369,7 @@ def _stereo_once(lens0: Lens, lens1: Lens, obj: list, q0: list, q1: list, flags:
     rt = np.concatenate([rvec.ravel(), np.asarray(T, dtype=np.float64).ravel()])
     rt_0b = [np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]) for a, b in zip(rvecs, tvecs)]
     lenses = tuple(Lens(lens.model, lens.image_size, K=np.asarray(K, dtype=np.float64),
-                        dist=np.asarray(d, dtype=np.float64).ravel()[:len(lens.dist if lens.dist is not None else [])])
+                        dist=np.asarray(d, dtype=np.float64).ravel()[:len(_kd(lens)[1])])
                    for lens, K, d in ((lens0, K0, d0), (lens1, K1, d1)))
     return float(rms), rt, rt_0b, np.asarray(per_view, dtype=np.float64).reshape(-1, 2), lenses
 
@@ -429,7 +430,7 @@ def _solve_pair(observations: Observations, mono: dict[str, CalibrationResult], 
         rejected[f] = f"pair RMS {w:.3f} px is more than {outl.view_threshold:g} x the median {median:.3f} px"
     poses_0b = dict(zip(use, rt_0b))
     views, poses, free0, free1 = _joint_views(observations, mono, ref, cam, use, poses_0b, only_pair=joint)
-    cov, _, std0, std1 = pair_covariance(*lenses, rt, views, poses, free0, free1)
+    cov, _, std0, std1 = pair_covariance(lenses[0], lenses[1], rt, views, poses, free0, free1)
     fit = PairFit(frames=use, rejected=rejected, rms_px=rms,
                   frame_rms_px={f: (float(a), float(b)) for f, (a, b) in zip(use, per_view)})
     return rt, cov, fit, lenses, (std0, std1), poses_0b
@@ -560,7 +561,9 @@ def stereo_rectify(rig: RigResult, camera: str, *, alpha: float = 0.0) -> dict[s
     E = tx @ R
     F = np.linalg.inv(K1).T @ E @ np.linalg.inv(K0)
     F = F / F[2, 2] if abs(F[2, 2]) > 1e-300 else F
-    return dict(R=R, T=T, E=E, F=F, R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, image_size=np.array(size))
+    out = dict(R1=R1, R2=R2, P1=P1, P2=P2, Q=Q)
+    return {"R": R, "T": T, "E": E, "F": F, **{k: np.asarray(v, dtype=np.float64) for k, v in out.items()},
+            "image_size": np.array(size)}
 
 
 def epipolar_errors_px(rig: RigResult, observations: Observations, camera: str,

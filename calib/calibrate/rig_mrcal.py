@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -142,7 +143,7 @@ def calibrate_rig_mrcal(observations: Observations, *, config: CalibrationConfig
     intrinsics = np.array([mono[cam].lens.intrinsics for cam in cameras], dtype=np.float64)
     sizes = np.array([mono[cam].image_size for cam in cameras], dtype=np.int32)
     warp0 = mono[ref].board_warp
-    oi = dict(
+    oi: dict[str, Any] = dict(
         intrinsics=intrinsics, rt_cam_ref=rt_cam_ref, rt_ref_frame=rt_ref_frame, points=None,
         observations_board=obs, indices_frame_camintrinsics_camextrinsics=indices,
         observations_point=None, indices_point_camintrinsics_camextrinsics=None,

@@ -115,10 +115,10 @@ def camera_folders(images: tuple[Path, ...], config) -> list[tuple[str, Path]]:
 def _run_rig(ctx, cameras, config, *, out_dir: Path, jobs: int, pair_by: str, baselines: bool) -> None:
     import time
 
-    from calib.rig import run_rig_calibration
+    from calib.rig import check_pair_by, run_rig_calibration
 
     result = run_rig_calibration(cameras, config, out_dir=out_dir, jobs=jobs, progress=ctx.obj["progress"],
-                                 pair_by=pair_by)
+                                 pair_by=check_pair_by(pair_by))
     if "report" in config.formats and result.out_dir is not None:
         from calib.report import build_rig_report_or_reason
 

@@ -189,7 +189,7 @@ def build_rig_report(out_dir: str | Path, *, baselines: bool = True, detect: boo
                                "reference": cameras[0], "pairs": {}, "camera_reports": camera_reports}
     opencv_obs = _opencv_observations(observations, config, jobs) if baselines else None
     for cam in cameras[1:]:
-        entry = {"calib": _pair_numbers(observations, config.calibration, cam)}
+        entry: dict[str, Any] = {"calib": _pair_numbers(observations, config.calibration, cam)}
         if opencv_obs is not None:
             try:
                 entry["opencv"] = _pair_numbers(opencv_obs, config.calibration, cam)
