@@ -18,7 +18,9 @@ from calib.cli.options import echo_report, jobs_option
 def report(ctx, run_dir: Path, no_baselines: bool, jobs: int) -> None:
     """Rebuild report.html, report.md and report.json in RUN_DIR.
 
-    Reads the run's run.json and the baselines' corners stored in
+    For a rig run (RUN_DIR/rig.json), rebuilds each camera's report in
+    RUN_DIR/<camera>/ and RUN_DIR/rig_report.html.  Reads the run's
+    run.json and the baselines' corners stored in
     RUN_DIR/compare/ by calib run or calib compare; nothing is detected
     again (the hold-out calibrations are redone, in --jobs processes).
 
@@ -28,6 +30,14 @@ def report(ctx, run_dir: Path, no_baselines: bool, jobs: int) -> None:
     """
     from calib.report import build_report
 
+    if (run_dir / "rig.json").exists():  # a rig run: each camera's report and the rig section
+        from calib.report import build_rig_report
+
+        files = build_rig_report(run_dir, baselines=not no_baselines, detect=False, jobs=jobs,
+                                 progress=ctx.obj["progress"])
+        for path in files.values():
+            click.echo(f"wrote {path}")
+        return
     result = build_report(run_dir, baselines=not no_baselines, detect=False, jobs=jobs,
                           progress=ctx.obj["progress"])
     echo_report(ctx, result)
