@@ -103,3 +103,26 @@ def test_mrcal_backend_on_bouguet(data_dir, tmp_path):
         sigma = max(opencv.calibration.std_of(key), mrcal.calibration.std_of(key))
         assert abs(opencv.calibration.value_of(key) - mrcal.calibration.value_of(key)) < 4 * sigma, key
     assert (tmp_path / "camera.cameramodel").is_file()
+
+
+def test_bouguet_stereo_pair_baseline(data_dir, tmp_path):
+    """OpenCV's stereo sample pairs: a baseline of about 99.8 mm, and stereo.yaml usable by initUndistortRectifyMap."""
+    import cv2
+    import numpy as np
+
+    from calib.io.opencv_yaml import read_opencv_yaml
+    from calib.rig import run_rig_calibration
+
+    root = data_dir / "opencv-bouguet-stereo-640x480"
+    if not (root / "left").is_dir():
+        pytest.skip(f"{root} not present")
+    run = run_rig_calibration([("left", root / "left"), ("right", root / "right")],
+                              config_for((9, 6), "30 mm"), out_dir=tmp_path, jobs=2)
+    b, sigma = run.rig.baseline("right")
+    assert abs(b - 99.8) < 0.3 and sigma < 0.1, (b, sigma)  # mm
+    assert run.rig.pairs["right"].frames == [str(i) for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
+    epi = np.array(list(run.epipolar_px["right"].values()))
+    assert np.sqrt(np.mean(epi ** 2)) < 0.15  # px; OpenCV's corners give 0.27 (benchmarks/rig.py)
+    s = read_opencv_yaml(tmp_path / "stereo.yaml")
+    mx, my = cv2.initUndistortRectifyMap(s["M1"], s["D1"], s["R1"], s["P1"], (640, 480), cv2.CV_32FC1)
+    assert mx.shape == (480, 640) and np.isfinite(mx).all()
