@@ -25,7 +25,8 @@ from calib.parallel import parallel_map
 from calib.pipeline import check_jobs
 from calib.rig import RigRun, run_rig_calibration
 
-__all__ = ["StereoDemoResult", "StereoTruth", "demo_rig", "rig_errors", "render_rig", "rig_poses", "run_stereo_demo"]
+__all__ = ["StereoDemoResult", "StereoTruth", "demo_rig", "rig_errors", "render_rig", "rig_poses", "rotation_angle_rad",
+           "run_stereo_demo"]
 
 
 @dataclass(frozen=True)
@@ -142,6 +143,24 @@ def render_rig(out_dir: str | Path, truth: StereoTruth, board, poses, *, seed: i
     return folders
 
 
+def rotation_angle_rad(R_a: NDArray, R_b: NDArray) -> float:
+    """Angle of the rotation ``R_a R_b^T``, radians, accurate for tiny angles.
+
+    ``|R_a - R_b|_F = 2 sqrt(2) sin(theta / 2)``; unlike ``cv2.Rodrigues``,
+    which returns a zero vector below about 1e-5 rad (2 arc-seconds), this
+    keeps full precision near zero.
+
+    Examples
+    --------
+    >>> import cv2
+    >>> R = cv2.Rodrigues(np.array([1e-7, 0.0, 0.0]))[0]
+    >>> f"{rotation_angle_rad(R, np.eye(3)):.3e}"
+    '1.000e-07'
+    """
+    d = float(np.linalg.norm(np.asarray(R_a) - np.asarray(R_b)))
+    return 2.0 * math.asin(min(d / (2.0 * math.sqrt(2.0)), 1.0))
+
+
 def rig_errors(run: RigRun, truth: StereoTruth) -> dict[str, float]:
     """Errors of the recovered rig against the truth.
 
@@ -151,13 +170,10 @@ def rig_errors(run: RigRun, truth: StereoTruth) -> dict[str, float]:
         ``T_mm``: |T - T_true| (mm); ``R_arcsec``: angle of ``R R_true^T``
         (arc-seconds); ``baseline_mm``: |T| - |T_true| (mm).
     """
-    import cv2
-
     cam = run.rig.cameras[1]
     T, R = run.rig.T(cam), run.rig.R(cam)
-    dR, _ = cv2.Rodrigues(R @ truth.R.T)
     return {"T_mm": float(np.linalg.norm(T - truth.T)),
-            "R_arcsec": float(np.linalg.norm(dR)) * 180.0 / math.pi * 3600.0,
+            "R_arcsec": rotation_angle_rad(R, truth.R) * 180.0 / math.pi * 3600.0,
             "baseline_mm": float(np.linalg.norm(T) - np.linalg.norm(truth.T))}
 
 

@@ -62,8 +62,10 @@ def _exact_rig(n: int = 10, *, drop_right=(), drop_left=(), noise: float = 0.0, 
 
 
 def _rotation_error_rad(R, r_true):
-    R_true, _ = cv2.Rodrigues(r_true.reshape(3, 1))
-    return float(np.linalg.norm(cv2.Rodrigues(R @ R_true.T)[0]))
+    """Angle of R R_true^T (cv2.Rodrigues would round angles below 1e-5 rad to 0)."""
+    from calib.demo_stereo import rotation_angle_rad
+
+    return rotation_angle_rad(R, cv2.Rodrigues(r_true.reshape(3, 1))[0])
 
 
 # --------------------------------------------------------------------------- pairing
@@ -92,7 +94,7 @@ def test_opencv_rig_recovers_R_T_exactly_with_opencvs_convention():
     rig = calibrate_rig(obs, config=CalibrationConfig())
     # x_right = R x_left + T, T in the board's unit (mm): stereoCalibrate's convention
     assert np.abs(rig.T("right") - T10).max() < 1e-6
-    assert _rotation_error_rad(rig.R("right"), R10) < 1e-9
+    assert _rotation_error_rad(rig.R("right"), R10) < 1e-8  # rad, 0.002 arcsec
     assert rig.rt_cam_ref[0].tolist() == [0.0] * 6
     assert rig.mono["right"].image_size == (720, 540)  # each camera its own size
     b, sb = rig.baseline("right")

@@ -30,7 +30,7 @@ def demo(ctx, out_dir: Path, n_views: int | None, seed: int, stereo: bool, jobs:
     and prints the recovered intrinsics next to the true ones.
 
     \b
-    Examples:
+    Example:
       calib demo --out demo/ --jobs 2
       calib demo --stereo --views 16 --out demo-stereo/
     """

@@ -58,7 +58,7 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
     (--pair-by order).
 
     \b
-    Examples:
+    Example:
       calib run --images photos/ --config configs/opencv-9x6-30mm.yaml --out out/ --jobs 4
       calib run --images left/ --images right/ --pattern 9x6 --square-size 30mm --out out/
     """
