@@ -8,6 +8,7 @@ The public API is flat::
     result = calib.refine_corners(gray, coarse, method="subpixel-edge")
     detection = calib.detect_corners(gray, (9, 6), method="paper")
     run = calib.run_calibration("photos/", calib.load_config("board.yaml"))
+    rig = calib.run_rig_calibration([("left", "left/"), ("right", "right/")], config)
 
 Coordinates are (x, y) pixels; integer values are pixel centres (OpenCV's
 convention; see docs/conventions.md).
@@ -43,6 +44,8 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from calib.demo import run_demo
     from calib.observations import Board, Observation, Observations, board_object_points
     from calib.pipeline import run_calibration, run_detection
+    from calib.rig import RigRun, run_rig_calibration
+    from calib.calibrate.rig import RigResult, calibrate_rig
     from calib.refine import REFINE_METHODS, ArctanFit, RefineResult, fit_arctan_edge, refine_corners
     from calib.report import build_report, compare_detectors
 
@@ -56,6 +59,8 @@ _LAZY = {
     **dict.fromkeys(("REFINE_METHODS", "ArctanFit", "RefineResult", "fit_arctan_edge", "refine_corners"),
                     "calib.refine"),
     **dict.fromkeys(("run_calibration", "run_detection"), "calib.pipeline"),
+    **dict.fromkeys(("RigRun", "run_rig_calibration"), "calib.rig"),
+    **dict.fromkeys(("RigResult", "calibrate_rig"), "calib.calibrate.rig"),
     "run_demo": "calib.demo",
     **dict.fromkeys(("Config", "load_config", "parse_config"), "calib.config"),
     **dict.fromkeys(("CalibrationResult", "Lens", "calibrate"), "calib.calibrate"),
@@ -106,6 +111,7 @@ __all__ = [
     "build_report",
     "CalibError",
     "calibrate",
+    "calibrate_rig",
     "CalibrationError",
     "CalibrationResult",
     "compare_detectors",
@@ -132,9 +138,12 @@ __all__ = [
     "read_ros_yaml",
     "refine_corners",
     "RefineResult",
+    "RigResult",
+    "RigRun",
     "run_calibration",
     "run_demo",
     "run_detection",
+    "run_rig_calibration",
     "write_cameramodel",
     "write_corners_vnl",
     "write_opencv_yaml",

@@ -323,3 +323,22 @@ def test_config_cameras_list_round_trips_and_is_checked(tmp_path):
         parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}, "cameras": [{"name": "x"}]})
     with pytest.raises(ConfigError, match=r"cameras: expected a list"):
         parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}, "cameras": "left"})
+
+
+@pytest.mark.parametrize("backend", ["opencv", "mrcal"])
+def test_three_cameras_each_against_the_first(backend):
+    r20, t20 = np.array([-0.02, 0.09, -0.01]), np.array([-240.0, -3.0, 5.0])
+    obs = _exact_rig(10)
+    extra = []
+    for i, (r0, t0) in enumerate(_poses(10)):
+        r2, t2 = cv2.composeRT(r0, t0, r20, t20)[:2]
+        q = cv2.projectPoints(BOARD.object_points, r2, t2, K0, D1)[0].reshape(-1, 2)
+        extra.append(Observation.full_view("third", str(i), q, sigma_px=np.full(len(q), 0.01), image_size=(640, 480)))
+    obs = Observations(BOARD, obs.views + extra)
+    config = CalibrationConfig(backend=backend, coefficients=5, regularization=False)
+    rig = calibrate_rig(obs, config=config)
+    assert rig.cameras == ["left", "right", "third"]
+    assert np.abs(rig.T("right") - T10).max() < 1e-5 and np.abs(rig.T("third") - t20).max() < 1e-5  # mm
+    assert _rotation_error_rad(rig.R("third"), r20) < 1e-8
+    if backend == "opencv":
+        assert rig.extra["joint_intrinsics"] is False  # camera 0 keeps one set of intrinsics
