@@ -3,7 +3,8 @@
 Two parts (run both, or name one)::
 
     uv run python benchmarks/rig.py synthetic [--trials 3] [--frames 16] [--jobs 2]
-    uv run python benchmarks/rig.py real      [--data ../shared/data] [--jobs 2]
+    uv run python benchmarks/rig.py real      [--data ../shared/data] [--jobs 2] [--sets bouguet southeastleo]
+    ... [--pipelines opencv mrcal]    # calib's backends to run; OpenCV-only always runs
 
 synthetic
     Renders ``--frames`` frames of the demo rig (:func:`calib.demo_stereo.demo_rig`:
@@ -12,7 +13,8 @@ synthetic
     levels) per trial, and solves it with
 
     * calib: subpixel-edge corners, default outlier rejection, the OpenCV
-      backend (and the mrcal backend);
+      backend (5 coefficients) and the mrcal backend (LENSMODEL_OPENCV8),
+      each its default model;
     * OpenCV-only: ``findChessboardCorners`` + ``cornerSubPix`` ->
       ``calibrateCamera`` -> ``stereoCalibrate``, no outlier rejection;
 
@@ -54,27 +56,30 @@ PIPELINES = {
 
 
 def _config(method: str, backend: str, outliers: bool, pattern=(9, 6), square="25 mm"):
+    """Each pipeline's default model: 5 coefficients with OpenCV, LENSMODEL_OPENCV8 with mrcal."""
     from calib.config import parse_config
 
     return parse_config({"board": {"pattern": list(pattern), "square_size": square},
                          "detector": {"method": method},
-                         "calibration": {"backend": backend, "coefficients": 5, "outliers": {"enabled": outliers}},
+                         "calibration": {"backend": backend, "outliers": {"enabled": outliers}},
                          "output": {"formats": []}})
 
 
-def synthetic(trials: int, frames: int, jobs: int) -> None:
+def synthetic(trials: int, frames: int, jobs: int, pipelines: list[str]) -> None:
     from calib.demo_stereo import demo_rig, render_rig, rig_errors, rig_poses
     from calib.rig import run_rig_calibration
     from calib.synth import Board
 
     truth = demo_rig()
     board = Board((9, 6), 25.0, margin=1.0)
-    errors: dict[str, list[dict[str, float]]] = {name: [] for name in PIPELINES}
+    errors: dict[str, list[dict[str, float]]] = {name: [] for name in PIPELINES
+                                                 if name in pipelines or name == "OpenCV-only"}
     for trial in range(trials):
         with tempfile.TemporaryDirectory(prefix="calib-rig-bench-") as tmp:
             poses = rig_poses(truth, board, frames, seed=100 + trial)
             left, right = render_rig(tmp, truth, board, poses, seed=100 + trial, jobs=jobs)
-            for name, (method, backend, outliers) in PIPELINES.items():
+            for name in errors:
+                method, backend, outliers = PIPELINES[name]
                 run = run_rig_calibration([("left", left), ("right", right)],
                                           _config(method, backend, outliers), jobs=jobs)
                 e = rig_errors(run, truth)
@@ -91,17 +96,21 @@ def synthetic(trials: int, frames: int, jobs: int) -> None:
         print(f"  {name:24s} T {t:.4f} mm ({t / ref_t:.2f} x OpenCV-only), R {r:.2f} arcsec ({r / ref_r:.2f} x)")
 
 
-def real(data: Path, jobs: int) -> None:
+def real(data: Path, jobs: int, sets: list[str], pipelines: list[str]) -> None:
     from calib.calibrate.rig import leave_one_frame_out
     from calib.rig import run_rig_calibration
 
     for set_name, (folder, pattern, square) in STEREO_SETS.items():
+        if set_name not in sets:
+            continue
         root = data / folder
         if not (root / "left").is_dir():
             print(f"{set_name}: {root} not found, skipped")
             continue
         results = {}
         for name, (method, backend, outliers) in PIPELINES.items():
+            if name not in pipelines and name != "OpenCV-only":
+                continue
             t0 = time.perf_counter()
             cfg = _config(method, backend, outliers, pattern, square)
             run = run_rig_calibration([("left", root / "left"), ("right", root / "right")], cfg, jobs=jobs)
@@ -124,11 +133,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=16)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--sets", nargs="+", choices=tuple(STEREO_SETS), default=list(STEREO_SETS))
+    parser.add_argument("--pipelines", nargs="+", choices=("opencv", "mrcal"), default=["opencv", "mrcal"],
+                        help="calib's backends to run (OpenCV-only always runs)")
     args = parser.parse_args(argv)
+    pipelines = [f"calib ({p} backend)" for p in args.pipelines]
     if args.part in (None, "synthetic"):
-        synthetic(args.trials, args.frames, args.jobs)
+        synthetic(args.trials, args.frames, args.jobs, pipelines)
     if args.part in (None, "real"):
-        real(args.data, args.jobs)
+        real(args.data, args.jobs, args.sets, pipelines)
     return 0
 
 

@@ -102,8 +102,8 @@ def camera_folders(images: tuple[Path, ...], config) -> list[tuple[str, Path]]:
     elif config.cameras:
         cameras = [(c.name, Path(c.images)) for c in config.cameras]
     else:
-        raise click.UsageError("give --images DIR (once per camera for a rig), or list the cameras under "
-                               "cameras: in the config")
+        raise click.UsageError("Missing option '--images': give --images DIR (once per camera for a rig), or "
+                               "list the cameras under cameras: in the config")
     names = [n for n, _ in cameras]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup is not None:
