@@ -342,3 +342,20 @@ def test_three_cameras_each_against_the_first(backend):
     assert _rotation_error_rad(rig.R("third"), r20) < 1e-8
     if backend == "opencv":
         assert rig.extra["joint_intrinsics"] is False  # camera 0 keeps one set of intrinsics
+
+
+def test_cli_rig_from_the_configs_cameras_list(rendered_rig, tmp_path):
+    import yaml
+
+    root, left, right = rendered_rig
+    cfg = tmp_path / "rig.yaml"
+    cfg.write_text(yaml.safe_dump({"board": {"pattern": [9, 6], "square_size": "30 mm"},
+                                   "detector": {"method": "opencv"},
+                                   "cameras": [{"name": "cam0", "images": str(left)},
+                                               {"name": "cam1", "images": str(right)}]}))
+    res = CliRunner().invoke(main, ["run", "--config", str(cfg), "--no-report", "--out", str(tmp_path / "out"),
+                                    "-j", "1"])
+    assert res.exit_code == 0, res.output
+    assert "cam0 -> cam1 (opencv): baseline 119.0" in res.output
+    assert (tmp_path / "out" / "cam1" / "camera.yaml").is_file()
+    assert read_opencv_yaml(tmp_path / "out" / "stereo.yaml")["camera_2"] == "cam1"

@@ -66,6 +66,8 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
 
     from calib.pipeline import run_calibration
 
+    if not images and (config_path is None or not config_path.is_file()):
+        raise click.UsageError(_NO_IMAGES)  # only a config file can list the cameras instead
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
                           backend=backend, extra_formats=("ros-yaml",) if ros else (),
                           drop_formats=("report",) if no_report else (),
@@ -89,6 +91,10 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
 
 
+_NO_IMAGES = ("Missing option '--images': give --images DIR (once per camera for a rig), or list the cameras "
+              "under cameras: in the config")
+
+
 def camera_folders(images: tuple[Path, ...], config) -> list[tuple[str, Path]]:
     """(name, folder) per camera: from the --images options (named by their folder), else the config's cameras.
 
@@ -102,8 +108,7 @@ def camera_folders(images: tuple[Path, ...], config) -> list[tuple[str, Path]]:
     elif config.cameras:
         cameras = [(c.name, Path(c.images)) for c in config.cameras]
     else:
-        raise click.UsageError("Missing option '--images': give --images DIR (once per camera for a rig), or "
-                               "list the cameras under cameras: in the config")
+        raise click.UsageError(_NO_IMAGES)
     names = [n for n, _ in cameras]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup is not None:
