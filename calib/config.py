@@ -61,6 +61,7 @@ __all__ = [
     "BACKENDS",
     "BoardConfig",
     "CalibrationConfig",
+    "CAMERA_NAME_RE",
     "CameraConfig",
     "Config",
     "DetectorConfig",
@@ -395,7 +396,8 @@ class OutputConfig:
     camera_name: str = "camera"
 
 
-_CAMERA_NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
+CAMERA_NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*")
+"""A camera name: a letter or _ first, then letters, digits, _ and - (a FileStorage key and a folder name)."""
 
 
 @dataclass(frozen=True)
@@ -405,7 +407,7 @@ class CameraConfig:
     Attributes
     ----------
     name : str
-        The camera's name (letters, digits, ``_ . -``): its output folder
+        The camera's name (:data:`CAMERA_NAME_RE`): its output folder
         ``out/<name>/`` and its name in ``rig.yaml`` and ``stereo.yaml``.
     images : str
         Its folder of images (relative to the current directory).
@@ -870,8 +872,9 @@ def _parse_cameras(where: _Where, raw) -> tuple[CameraConfig, ...]:
         if not isinstance(images, str) or not images.strip():
             raise where.error(f"{path}.images", f"expected the camera's image folder; got {images!r}")
         name = entry.get("name", Path(images.rstrip("/")).name)
-        if not isinstance(name, str) or not _CAMERA_NAME_RE.fullmatch(name) or name in (".", ".."):
-            raise where.error(f"{path}.name", f"expected a name of letters, digits and _ . -; got {name!r}")
+        if not isinstance(name, str) or not CAMERA_NAME_RE.fullmatch(name):
+            raise where.error(f"{path}.name", f"expected a name of letters, digits, _ and -, starting with a "
+                                              f"letter or _; got {name!r}")
         if name in [c.name for c in cameras]:
             raise where.error(f"{path}.name", f"camera names must differ; {name!r} is used twice "
                                               "(give each camera a name)")

@@ -30,7 +30,7 @@ import numpy as np
 
 from calib.calibrate.result import CalibrationResult
 from calib.calibrate.rig import RigResult, calibrate_rig, epipolar_errors_px, stereo_rectify
-from calib.config import UNITS_TO_MM, Config
+from calib.config import CAMERA_NAME_RE, UNITS_TO_MM, Config
 from calib.errors import InputError
 from calib.observations import Board, ImageRecord, Observations
 from calib.pipeline import (
@@ -258,6 +258,9 @@ def run_rig_calibration(
         raise ValueError(f"a rig needs at least two cameras; got {len(names)}")
     if len(set(names)) != len(names):
         raise ValueError(f"camera names must differ; got {', '.join(names)}")
+    bad = [n for n in names if not CAMERA_NAME_RE.fullmatch(n)]
+    if bad:
+        raise ValueError(f"camera names must be letters, digits, _ and -, starting with a letter or _; got {bad[0]!r}")
     t0 = time.perf_counter()
     detected = {}
     for name, folder in cameras:
@@ -312,9 +315,8 @@ def _write_rig_outputs(result: RigRun, out_dir: Path, founds: dict[str, list[Ima
         for name, run in result.runs.items():
             per_camera[name] = write_camera_files(stage, run, founds[name], prefix=f"{name}/", camera_name=name)
         names: dict[str, str] = {}
-        if pinhole:
-            write_rig_yaml(stage / RIG_NAMES["rig"], rig)
-            names["rig"] = RIG_NAMES["rig"]
+        write_rig_yaml(stage / RIG_NAMES["rig"], rig)  # a splined lens goes in with mrcal's intrinsics
+        names["rig"] = RIG_NAMES["rig"]
         if pinhole and len(rig.cameras) == 2:
             second = rig.cameras[1]
             rect = stereo_rectify(rig, second)

@@ -321,6 +321,8 @@ def test_config_cameras_list_round_trips_and_is_checked(tmp_path):
                       "cameras": [{"images": "a/left"}, {"images": "b/left"}]})
     with pytest.raises(ConfigError, match=r"cameras\.0\.images: expected the camera's image folder; got None"):
         parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}, "cameras": [{"name": "x"}]})
+    with pytest.raises(ConfigError, match=r"cameras\.0\.name: expected a name .*; got '0cam'"):
+        parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}, "cameras": [{"name": "0cam", "images": "x"}]})
     with pytest.raises(ConfigError, match=r"cameras: expected a list"):
         parse_config({"board": {"pattern": [9, 6], "square_size": "30 mm"}, "cameras": "left"})
 

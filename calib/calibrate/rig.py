@@ -104,6 +104,11 @@ class RigResult:
         Unit of the translations.
     cov_rt : dict of str to (6, 6) ndarray
         Covariance of each camera's ``rt_cam_ref`` row.
+    extra : dict
+        Backend details: ``joint_intrinsics`` (OpenCV: whether the pair solve
+        refined the intrinsics), ``optimization_inputs`` and
+        ``frames_one_camera`` (mrcal: the frames only one camera saw, which
+        the joint solve used).
     """
 
     backend: str

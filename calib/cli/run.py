@@ -110,6 +110,12 @@ def camera_folders(images: tuple[Path, ...], config) -> list[tuple[str, Path]]:
     else:
         raise click.UsageError(_NO_IMAGES)
     names = [n for n, _ in cameras]
+    from calib.config import CAMERA_NAME_RE
+
+    odd = next((n for n in names if not CAMERA_NAME_RE.fullmatch(n)), None)
+    if odd is not None and len(cameras) > 1:
+        raise click.UsageError(f"the folder name {odd!r} cannot name a camera (letters, digits, _ and -, starting "
+                               "with a letter or _); name the cameras under cameras: in the config")
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup is not None:
         raise click.UsageError(f"two --images folders are both named {dup!r}; name the cameras under cameras: "
