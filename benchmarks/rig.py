@@ -5,6 +5,7 @@ Two parts (run both, or name one)::
     uv run python benchmarks/rig.py synthetic [--trials 3] [--frames 16] [--jobs 2]
     uv run python benchmarks/rig.py real      [--data ../shared/data] [--jobs 2] [--sets bouguet southeastleo]
     ... [--pipelines opencv mrcal]    # calib's backends to run; OpenCV-only always runs
+    ... [--coefficients 5|8]          # one model for every pipeline (default: each backend's own)
 
 synthetic
     Renders ``--frames`` frames of the demo rig (:func:`calib.demo_stereo.demo_rig`:
@@ -55,14 +56,19 @@ PIPELINES = {
 }
 
 
+COEFFICIENTS: int | None = None
+"""--coefficients: every pipeline's model; None = each backend's default."""
+
+
 def _config(method: str, backend: str, outliers: bool, pattern=(9, 6), square="25 mm"):
-    """Each pipeline's default model: 5 coefficients with OpenCV, LENSMODEL_OPENCV8 with mrcal."""
+    """Each pipeline's default model (5 coefficients with OpenCV, LENSMODEL_OPENCV8 with mrcal), or --coefficients."""
     from calib.config import parse_config
 
+    calibration: dict = {"backend": backend, "outliers": {"enabled": outliers}}
+    if COEFFICIENTS is not None:
+        calibration["coefficients"] = COEFFICIENTS
     return parse_config({"board": {"pattern": list(pattern), "square_size": square},
-                         "detector": {"method": method},
-                         "calibration": {"backend": backend, "outliers": {"enabled": outliers}},
-                         "output": {"formats": []}})
+                         "detector": {"method": method}, "calibration": calibration, "output": {"formats": []}})
 
 
 def synthetic(trials: int, frames: int, jobs: int, pipelines: list[str]) -> None:
@@ -136,7 +142,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sets", nargs="+", choices=tuple(STEREO_SETS), default=list(STEREO_SETS))
     parser.add_argument("--pipelines", nargs="+", choices=("opencv", "mrcal"), default=["opencv", "mrcal"],
                         help="calib's backends to run (OpenCV-only always runs)")
+    parser.add_argument("--coefficients", type=int, choices=(5, 8), default=None,
+                        help="every pipeline's number of distortion coefficients (default: each backend's own)")
     args = parser.parse_args(argv)
+    global COEFFICIENTS
+    COEFFICIENTS = args.coefficients
     pipelines = [f"calib ({p} backend)" for p in args.pipelines]
     if args.part in (None, "synthetic"):
         synthetic(args.trials, args.frames, args.jobs, pipelines)
