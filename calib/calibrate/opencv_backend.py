@@ -127,6 +127,21 @@ def _project_with_jacobian(model: str, obj: NDArray, rvec, tvec, K, dist) -> tup
     return q.reshape(-1, 2), jac[:, 6:], jac[:, 0:6]
 
 
+def least_squares_covariance(J: NDArray, r: NDArray, *, dof: int) -> tuple[NDArray[np.float64], float]:
+    """Covariance of a least-squares solution: ``s^2 (J^T J)^-1`` with ``s^2 = |r|^2 / dof``.
+
+    Returns the covariance and ``s^2`` (the residual variance per coordinate,
+    pixels^2); a singular ``J^T J`` takes the pseudo-inverse.
+    """
+    s2 = float(r @ r) / max(int(dof), 1)
+    JtJ = J.T @ J
+    try:
+        cov = s2 * np.linalg.inv(JtJ)
+    except np.linalg.LinAlgError:
+        cov = s2 * np.linalg.pinv(JtJ)
+    return cov, s2
+
+
 def intrinsics_covariance(
     config: CalibrationConfig,
     K: NDArray,
@@ -176,13 +191,7 @@ def intrinsics_covariance(
         J[row : row + m, n_free + 6 * v : n_free + 6 * v + 6] = j_pose
         r[row : row + m] = (image_points[v] - q).ravel()
         row += m
-    dof = max(n_rows - n_cols, 1)
-    s2 = float(r @ r) / dof
-    JtJ = J.T @ J
-    try:
-        cov = s2 * np.linalg.inv(JtJ)
-    except np.linalg.LinAlgError:
-        cov = s2 * np.linalg.pinv(JtJ)
+    cov, s2 = least_squares_covariance(J, r, dof=max(n_rows - n_cols, 1))
     cov_intrinsics = M @ cov[:n_free, :n_free] @ M.T
     pose_std = np.sqrt(np.clip(np.diag(cov)[n_free:], 0, None)).reshape(n_views, 6)
     return dict(cov_intrinsics=cov_intrinsics, pose_std=pose_std, s=float(np.sqrt(s2)), cov_full=cov, M=M)

@@ -181,6 +181,26 @@ class RigResult:
 # --------------------------------------------------------------------------- helpers
 
 
+
+def calibrate_each_camera(observations: Observations, *, config: CalibrationConfig) -> dict[str, CalibrationResult]:
+    """Each camera of `observations` calibrated alone (:func:`calib.calibrate.calibrate`), by name.
+
+    Raises
+    ------
+    CalibrationError
+        Naming the camera that could not be calibrated.
+    """
+    from calib.calibrate import calibrate
+
+    mono = {}
+    for cam in observations.cameras:
+        try:
+            mono[cam] = calibrate(observations, camera=cam, config=config)
+        except CalibrationError as exc:
+            raise CalibrationError(f"camera {cam!r}: {exc}") from None
+    return mono
+
+
 def _kd(lens: Lens) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(K, dist) of a pinhole lens, for OpenCV's functions."""
     if lens.K is None:
@@ -278,13 +298,9 @@ def pair_covariance(lens0: Lens, lens1: Lens, rt_10: NDArray, views: list[tuple[
         J[row:row + m, o_int:o_int + int(np.count_nonzero(free))] = jac[:, 6:6 + n_int][:, free]
         r[row:row + m] = (np.asarray(q, dtype=np.float64) - qp.reshape(-1, 2)).ravel()
         row += m
-    dof = max(row - J.shape[1], 1)
-    s2 = float(r @ r) / dof
-    JtJ = J.T @ J
-    try:
-        cov = s2 * np.linalg.inv(JtJ)
-    except np.linalg.LinAlgError:
-        cov = s2 * np.linalg.pinv(JtJ)
+    from calib.calibrate.opencv_backend import least_squares_covariance
+
+    cov, s2 = least_squares_covariance(J, r, dof=max(row - J.shape[1], 1))
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     std0, std1 = np.zeros(len(free0)), np.zeros(len(free1))
     std0[free0], std1[free1] = std[o_int0:o_int1], std[o_int1:o_rt]
@@ -507,14 +523,7 @@ def calibrate_rig(
     if config.backend != "opencv":
         raise ValueError(f"config.backend must be 'opencv' or 'mrcal'; got {config.backend!r}")
     if mono is None:
-        from calib.calibrate import calibrate
-
-        mono = {}
-        for cam in cameras:
-            try:
-                mono[cam] = calibrate(observations, camera=cam, config=config)
-            except CalibrationError as exc:
-                raise CalibrationError(f"camera {cam!r}: {exc}") from None
+        mono = calibrate_each_camera(observations, config=config)
     ref = cameras[0]
     rt = np.zeros((len(cameras), 6))
     std = np.zeros((len(cameras), 6))

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from calib.calibrate.lens import Lens
 from calib.calibrate.residuals import rms_px, view_rms_px
 from calib.calibrate.result import CalibrationResult
-from calib.calibrate.rig import MIN_SHARED_FRAMES, PairFit, RigResult
+from calib.calibrate.rig import MIN_SHARED_FRAMES, PairFit, RigResult, calibrate_each_camera
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 from calib.observations import Observations
@@ -75,17 +75,12 @@ def calibrate_rig_mrcal(observations: Observations, *, config: CalibrationConfig
     """Joint mrcal calibration of every camera (see the module docstring); arguments as :func:`calibrate_rig`."""
     import mrcal
 
-    from calib.calibrate import calibrate, corner_weights
+    from calib.calibrate import corner_weights
     from calib.calibrate.mrcal_backend import quiet_stderr
 
     cameras = observations.cameras
     if mono is None:
-        mono = {}
-        for cam in cameras:
-            try:
-                mono[cam] = calibrate(observations, camera=cam, config=config)
-            except CalibrationError as exc:
-                raise CalibrationError(f"camera {cam!r}: {exc}") from None
+        mono = calibrate_each_camera(observations, config=config)
     board = observations.board
     cols, rows, spacing = board.grid
     n = board.n_points
