@@ -4,8 +4,15 @@ A configuration is a YAML mapping with five sections, all optional except
 ``board``::
 
     board:        # what the camera looked at
-      pattern: [9, 6]        # inner corners per row, per column (OpenCV patternSize)
+      type: chessboard       # chessboard | charuco
+      pattern: [9, 6]        # chessboard: inner corners per row, per column (OpenCV patternSize)
       square_size: 30 mm     # side of one square, with its unit (mm, cm, m, in)
+      # charuco only, instead of pattern (see cv2.aruco.CharucoBoard):
+      # squares: [8, 8]            # squares in x and y
+      # marker_size: 0.75 in       # side of one marker, with its unit
+      # dictionary: DICT_4X4_1000  # OpenCV's predefined dictionary name
+      # legacy_pattern: false      # the pre-4.6 layout (even number of rows: calib.io, older prints)
+      # first_marker_id: 0         # id of the board's first marker
     images:       # how the photos are read
       size_mismatch: error   # error | skip: images whose size differs from the majority
     detector:     # how corners are found
@@ -55,7 +62,9 @@ from calib.errors import ConfigError
 from calib.methods import CB_FLAGS, COARSE_FINDERS, DETECTOR_METHODS
 
 __all__ = [
+    "ARUCO_DICTIONARIES",
     "BACKENDS",
+    "BOARD_TYPES",
     "BoardConfig",
     "CalibrationConfig",
     "Config",
@@ -137,21 +146,43 @@ def default_coefficients(backend: str, model: str) -> int:
 
 @dataclass(frozen=True)
 class BoardConfig:
-    """The checkerboard.
+    """The calibration board: a chessboard or a ChArUco board.
 
     Attributes
     ----------
     pattern : (int, int)
-        Inner corners per row and per column, as OpenCV's ``patternSize``.
+        Inner corners per row and per column, as OpenCV's ``patternSize``;
+        for ChArUco its chessboard corners, ``(squares_x - 1, squares_y - 1)``
+        (the file gives ``squares`` instead).
     square_size : float
         Side of one square, in `unit`.
     unit : str
         Unit of `square_size` (and of the translations written out).
+    type : {"chessboard", "charuco"}
+        The board's kind.
+    marker_size : float or None
+        ChArUco: side of one marker, in `unit`.
+    dictionary : str or None
+        ChArUco: one of :data:`ARUCO_DICTIONARIES`.
+    legacy_pattern : bool
+        ChArUco: the pre-4.6 marker layout.
+    first_marker_id : int
+        ChArUco: id of the board's first marker.
     """
 
     pattern: tuple[int, int]
     square_size: float
     unit: str = "mm"
+    type: str = "chessboard"
+    marker_size: float | None = None
+    dictionary: str | None = None
+    legacy_pattern: bool = False
+    first_marker_id: int = 0
+
+    @property
+    def squares(self) -> tuple[int, int]:
+        """(squares_x, squares_y), ``pattern + 1``."""
+        return self.pattern[0] + 1, self.pattern[1] + 1
 
 
 @dataclass(frozen=True)
@@ -442,8 +473,15 @@ class Config:
         """
         d = _plain(dataclasses.asdict(self))
         del d["source"]
-        d["board"] = {"pattern": list(self.board.pattern),
-                      "square_size": format_square_size(self.board.square_size, self.board.unit)}
+        b = self.board
+        if b.type == "charuco":
+            d["board"] = {"type": "charuco", "squares": list(b.squares),
+                          "square_size": format_square_size(b.square_size, b.unit),
+                          "marker_size": format_square_size(b.marker_size or 0.0, b.unit),
+                          "dictionary": b.dictionary, "legacy_pattern": b.legacy_pattern,
+                          "first_marker_id": b.first_marker_id}
+        else:
+            d["board"] = {"pattern": list(b.pattern), "square_size": format_square_size(b.square_size, b.unit)}
         return d
 
     @classmethod
@@ -697,10 +735,31 @@ def _keys(cls) -> tuple[str, ...]:
 # no default is written twice.
 
 
+BOARD_TYPES = ("chessboard", "charuco")
+"""The values of ``board.type``."""
+
+ARUCO_DICTIONARIES = {
+    **{f"DICT_{n}X{n}_{k}": k for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)},
+    "DICT_ARUCO_ORIGINAL": 1024,
+    "DICT_APRILTAG_16h5": 30,
+    "DICT_APRILTAG_25h9": 35,
+    "DICT_APRILTAG_36h10": 2320,
+    "DICT_APRILTAG_36h11": 587,
+    "DICT_ARUCO_MIP_36h12": 250,
+}
+"""OpenCV's predefined ArUco dictionaries (``cv2.aruco.DICT_*`` names) and their number of markers."""
+
+_CHARUCO_KEYS = ("type", "squares", "square_size", "marker_size", "dictionary", "legacy_pattern", "first_marker_id")
+
+
 def _parse_board(where: _Where, raw) -> BoardConfig:
     if raw is None:
         raise where.error("board", "missing; expected a mapping with pattern and square_size")
-    raw = _section(where, "board", raw, ("pattern", "square_size"))
+    if isinstance(raw, dict) and "type" in raw:
+        kind = _choice(where, "board.type", raw["type"], BOARD_TYPES)
+        if kind == "charuco":
+            return _parse_charuco(where, _section(where, "board", raw, _CHARUCO_KEYS))
+    raw = _section(where, "board", raw, ("type", "pattern", "square_size"))
     if "pattern" not in raw:
         raise where.error("board.pattern", "missing; expected [cols, rows], the inner corners per row and per column")
     pattern = parse_pattern(raw["pattern"], where=where)
@@ -708,6 +767,35 @@ def _parse_board(where: _Where, raw) -> BoardConfig:
         raise where.error("board.square_size", "missing; expected a length with its unit, like '30 mm'")
     size, unit = parse_square_size(raw["square_size"], where=where)
     return BoardConfig(pattern=pattern, square_size=size, unit=unit)
+
+
+def _parse_charuco(where: _Where, raw: dict) -> BoardConfig:
+    """The ``board:`` section of a ChArUco board (``type: charuco``)."""
+    d = BoardConfig((2, 2), 1.0)
+    if "squares" not in raw:
+        raise where.error("board.squares", "missing; expected [squares_x, squares_y], the squares per row and column")
+    squares = parse_pattern(raw["squares"], where=where, path="board.squares")
+    if "square_size" not in raw:
+        raise where.error("board.square_size", "missing; expected a length with its unit, like '25.4 mm'")
+    size, unit = parse_square_size(raw["square_size"], where=where)
+    if "marker_size" not in raw:
+        raise where.error("board.marker_size", "missing; expected a length with its unit, like '19.05 mm'")
+    msize, munit = parse_square_size(raw["marker_size"], where=where, path="board.marker_size")
+    marker = float(f"{msize * UNITS_TO_MM[munit] / UNITS_TO_MM[unit]:.12g}")
+    if not marker < size:
+        raise where.error("board.marker_size", f"must be smaller than board.square_size "
+                                               f"({format_square_size(size, unit)}); got {raw['marker_size']!r}")
+    if "dictionary" not in raw:
+        raise where.error("board.dictionary", "missing; expected an OpenCV dictionary name, like DICT_4X4_1000")
+    dictionary = _choice(where, "board.dictionary", raw["dictionary"], tuple(ARUCO_DICTIONARIES))
+    legacy = _bool(where, "board.legacy_pattern", raw.get("legacy_pattern", d.legacy_pattern))
+    first = _int(where, "board.first_marker_id", raw.get("first_marker_id", d.first_marker_id), minimum=0)
+    n_markers = (squares[0] * squares[1]) // 2
+    if first + n_markers > ARUCO_DICTIONARIES[dictionary]:
+        raise where.error("board.dictionary", f"{dictionary} has {ARUCO_DICTIONARIES[dictionary]} markers; the board "
+                                              f"needs ids {first}..{first + n_markers - 1}")
+    return BoardConfig(pattern=(squares[0] - 1, squares[1] - 1), square_size=size, unit=unit, type="charuco",
+                       marker_size=marker, dictionary=dictionary, legacy_pattern=legacy, first_marker_id=first)
 
 
 def _parse_images(where: _Where, raw) -> ImagesConfig:

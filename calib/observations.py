@@ -47,7 +47,7 @@ __all__ = [
     "board_object_points",
 ]
 
-BOARD_KINDS = ("chessboard",)
+BOARD_KINDS = ("chessboard", "charuco")
 """The kinds of board calib knows."""
 
 
@@ -86,14 +86,33 @@ class Board:
 
     Attributes
     ----------
-    kind : {"chessboard"}
-        The board's kind (ChArUco will be another).
+    kind : {"chessboard", "charuco"}
+        The board's kind.
     pattern : (int, int)
-        Inner corners per row and per column (OpenCV's ``patternSize``).
+        Inner corners per row and per column (OpenCV's ``patternSize``); for
+        a ChArUco board its chessboard corners, ``(squares_x - 1, squares_y - 1)``.
     square_size : float
         Side of one square, in `unit`.
     unit : str
         Unit of `square_size`, of the object points and of the translations.
+    marker_size : float or None
+        ChArUco only: side of one marker, in `unit` (less than `square_size`).
+    dictionary : str or None
+        ChArUco only: OpenCV's predefined dictionary name, e.g. ``"DICT_4X4_1000"``.
+    legacy_pattern : bool
+        ChArUco only: the pre-4.6 layout (``CharucoBoard.setLegacyPattern``).
+    first_marker_id : int
+        ChArUco only: id of the board's first marker (the others follow).
+
+    Notes
+    -----
+    A ChArUco board's point ids are OpenCV's ``charucoIds``: id
+    ``j * (squares_x - 1) + i`` is the chessboard corner of row j, column i,
+    the same order as a chessboard's.  Its object points are placed like a
+    chessboard's, with id 0 at the origin: OpenCV's ``getChessboardCorners``
+    are these plus ``(square_size, square_size, 0)`` (the origin of OpenCV's
+    ChArUco frame is the board's outer corner).  Intrinsics do not depend on
+    the origin; both backends use this one.
 
     Examples
     --------
@@ -106,6 +125,10 @@ class Board:
     pattern: tuple[int, int]
     square_size: float
     unit: str = "mm"
+    marker_size: float | None = None
+    dictionary: str | None = None
+    legacy_pattern: bool = False
+    first_marker_id: int = 0
 
     def __post_init__(self) -> None:
         if self.kind not in BOARD_KINDS:
@@ -115,6 +138,14 @@ class Board:
             raise ValueError(f"pattern must be at least (2, 2) inner corners; got {self.pattern!r}")
         if not self.square_size > 0:
             raise ValueError(f"square_size must be positive; got {self.square_size!r}")
+        if self.kind == "charuco":
+            if self.marker_size is None or not 0 < self.marker_size < self.square_size:
+                raise ValueError(f"marker_size must be positive and less than square_size {self.square_size!r}; "
+                                 f"got {self.marker_size!r}")
+            if not self.dictionary:
+                raise ValueError("a ChArUco board needs its dictionary, e.g. 'DICT_4X4_1000'")
+            if self.first_marker_id < 0:
+                raise ValueError(f"first_marker_id must be >= 0; got {self.first_marker_id!r}")
 
     @classmethod
     def chessboard(cls, pattern: tuple[int, int], square_size: float, unit: str = "mm") -> Board:
@@ -122,9 +153,42 @@ class Board:
         return cls("chessboard", (int(pattern[0]), int(pattern[1])), float(square_size), unit)
 
     @classmethod
+    def charuco(cls, squares: tuple[int, int], square_size: float, marker_size: float, dictionary: str, *,
+                legacy_pattern: bool = False, first_marker_id: int = 0, unit: str = "mm") -> Board:
+        """A ChArUco board of `squares` (x, y) squares, as ``cv2.aruco.CharucoBoard`` describes it.
+
+        Examples
+        --------
+        >>> board = Board.charuco((8, 8), 25.4, 19.05, "DICT_4X4_1000")
+        >>> board.pattern, board.n_points, board.squares, board.n_markers
+        ((7, 7), 49, (8, 8), 32)
+        """
+        sx, sy = int(squares[0]), int(squares[1])
+        return cls("charuco", (sx - 1, sy - 1), float(square_size), unit, float(marker_size), str(dictionary),
+                   bool(legacy_pattern), int(first_marker_id))
+
+    @classmethod
     def from_config(cls, board_config) -> Board:
         """The board of a :class:`calib.config.BoardConfig`."""
+        if getattr(board_config, "type", "chessboard") == "charuco":
+            cols, rows = board_config.pattern
+            return cls.charuco((cols + 1, rows + 1), board_config.square_size, board_config.marker_size,
+                               board_config.dictionary, legacy_pattern=board_config.legacy_pattern,
+                               first_marker_id=board_config.first_marker_id, unit=board_config.unit)
         return cls.chessboard(board_config.pattern, board_config.square_size, board_config.unit)
+
+    @property
+    def squares(self) -> tuple[int, int]:
+        """(squares_x, squares_y): squares per row and per column, ``pattern + 1``."""
+        return self.pattern[0] + 1, self.pattern[1] + 1
+
+    @property
+    def n_markers(self) -> int:
+        """ChArUco markers on the board (one per white square), 0 for a chessboard."""
+        if self.kind != "charuco":
+            return 0
+        sx, sy = self.squares
+        return (sx * sy) // 2
 
     @property
     def n_points(self) -> int:

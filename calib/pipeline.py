@@ -138,6 +138,61 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
                        seconds=seconds)
 
 
+def detect_charuco_image(path: str | Path, board: Board, detector: DetectorConfig, *,
+                         camera: str = CAMERA) -> ImageRecord:
+    """Read one image and detect a ChArUco board's corners (:func:`calib.charuco.detect_charuco`).
+
+    Never raises for a bad image.  The observation holds the ids found, any
+    subset of the board; a view with fewer than 6 corners, or all on one
+    line, is ``no board`` with the reason.
+
+    Parameters
+    ----------
+    path : str or Path
+    board : Board
+        A ChArUco board.
+    detector : DetectorConfig
+        ``method`` and ``half_window`` (``coarse`` and ``flags`` are the chessboard finder's).
+    camera : str
+
+    Returns
+    -------
+    ImageRecord
+    """
+    from calib.charuco import detect_charuco
+    from calib.io.images import read_image
+
+    path = Path(path)
+    method = detector.method if detector.method in ("subpixel-edge", "paper", "opencv") else "subpixel-edge"
+    t0 = time.perf_counter()
+    try:
+        image = read_image(path)
+    except InputError as exc:
+        return ImageRecord(path, STATUS_UNREADABLE, reason=str(exc).removeprefix(f"{path}: "),
+                           method=method, seconds=time.perf_counter() - t0)
+    size = (int(image.shape[1]), int(image.shape[0]))
+    try:
+        det = detect_charuco(image, board, method=method, half_window=detector.half_window)
+    except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
+        return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
+                           image_size=size, method=method, seconds=time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    if not det.found:
+        return ImageRecord(path, STATUS_NO_BOARD, reason=det.reason or "board not found", image_size=size,
+                           method=method, seconds=seconds)
+    observation = Observation(camera, path.name, det.ids, det.corners, det.sigma_px, det.status, path=path,
+                              image_size=size, method=method, reason=det.corner_reason)
+    return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=method,
+                       seconds=seconds)
+
+
+def _detect_board_image(path: Path, board: Board, detector: DetectorConfig) -> ImageRecord:
+    """:func:`detect_image` or :func:`detect_charuco_image`, by the board's kind."""
+    if board.kind == "charuco":
+        return detect_charuco_image(path, board, detector)
+    return detect_image(path, board.pattern, detector)
+
+
 def detect_images(
     paths: list[Path],
     pattern_size: tuple[int, int],
@@ -358,7 +413,32 @@ def _breakdown(records: list[ImageRecord]) -> str:
     return f"{len(records)} images: " + ", ".join(parts)
 
 
+def _no_charuco_error(image_dir: Path, records: list[ImageRecord], config: Config) -> ConfigError:
+    from calib.charuco import suggest_charuco
+    from calib.io.images import read_image
+
+    b = config.board
+    where = f"{config.source}: " if config.source else ""
+    images = []
+    for r in [r for r in records if r.image_size is not None][:3]:
+        with contextlib.suppress(InputError):
+            images.append(read_image(r.path))
+    hints = suggest_charuco(images, Board.from_config(b))
+    message = (f"{where}board: no image in {image_dir} shows the ChArUco board of {b.squares[0]}x{b.squares[1]} "
+               f"squares, {b.dictionary}, legacy_pattern {str(b.legacy_pattern).lower()} ({_breakdown(records)})")
+    reasons = collections.Counter(r.reason for r in records if r.status == STATUS_NO_BOARD)
+    if reasons:
+        message += f"; most often: {reasons.most_common(1)[0][0]}"
+    if hints:
+        message += f"; in the first {len(images)} images, try " + " or ".join(hints)
+    elif images:
+        message += f"; no other legacy_pattern or dictionary helps in the first {len(images)} images"
+    return ConfigError(message)
+
+
 def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config) -> ConfigError:
+    if config.board.type == "charuco":
+        return _no_charuco_error(image_dir, records, config)
     cols, rows = config.board.pattern
     readable = [r.path for r in records if r.image_size is not None]
     hits = suggest_pattern(readable, (cols, rows))
@@ -382,7 +462,14 @@ def _detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress
     folder = Path(image_dir)
     paths = list_images(folder)
     t0 = time.perf_counter()
-    records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress)
+    if config.board.type == "charuco":
+        items = [(Path(p), Board.from_config(config.board), config.detector) for p in paths]
+        records = parallel_map(_detect_board_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
+        for rec in records:
+            if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
+                log.warning("%s: %s (skipped)", rec.path, rec.reason)
+    else:
+        records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress)
     t_detect = time.perf_counter() - t0
     if all(r.image_size is None for r in records):
         raise InputError(f"{folder}: none of the {len(records)} image files could be read")
@@ -428,9 +515,22 @@ def weights_by_image(records: list[ImageRecord]) -> dict[str, NDArray]:
     found = [r.observation for r in records if r.has_board and r.observation is not None]
     if not found:
         return {}
-    sigma = np.stack([o.sigma_px for o in found])
+    n = max(int(o.ids.max()) + 1 if len(o.ids) else 0 for o in found)
+    sigma = np.stack([o.dense_sigma(n) for o in found])
     w = corner_weights(sigma, sigma.shape)
-    return {o.frame: w[i] for i, o in enumerate(found)}
+    return {o.frame: w[i][o.ids] for i, o in enumerate(found)}
+
+
+def _vnl_row(rec: ImageRecord, weights: NDArray | None, n_points: int) -> tuple[str, NDArray | None, NDArray | None]:
+    """One image's (name, (n_points, 2) corners by id, weights by id) for corners.vnl (NaN, weight -1: not seen)."""
+    o = rec.observation
+    if not rec.has_board or o is None:
+        return rec.name, None, None
+    if len(o.ids) == n_points and (o.ids == np.arange(n_points)).all():
+        return rec.name, o.points, weights
+    w = np.full(n_points, -1.0)
+    w[o.ids] = 1.0 if weights is None else weights
+    return rec.name, o.dense_points(n_points), w
 
 
 def _write_corner_files(stage: Path, config: Config, records, weights, payload) -> dict[str, str]:
@@ -439,8 +539,8 @@ def _write_corner_files(stage: Path, config: Config, records, weights, payload) 
 
     names = {}
     if "corners-vnl" in config.formats:
-        obs = [(r.name, r.corners if r.has_board else None, weights.get(r.name)) for r in records
-               if r.image_size is not None]
+        n_points = Board.from_config(config.board).n_points
+        obs = [_vnl_row(r, weights.get(r.name), n_points) for r in records if r.image_size is not None]
         write_corners_vnl(stage / OUTPUT_NAMES["corners-vnl"], obs)
         names["corners-vnl"] = OUTPUT_NAMES["corners-vnl"]
     if "json" in config.formats:

@@ -151,7 +151,7 @@ def refine_corners(
     corners: NDArray,
     *,
     method: RefineMethod = "subpixel-edge",
-    half_window: float | None = None,
+    half_window: float | NDArray | None = None,
     pattern_size: tuple[int, int] | None = None,
 ) -> RefineResult:
     """Refine checkerboard corners to sub-pixel accuracy.
@@ -168,8 +168,10 @@ def refine_corners(
         ``"paper"``: the paper's method as published (steps 1-6).
         ``"subpixel-edge"`` (default): the improved edge stage, then the
         blurred X-junction model fit seeded by it.
-    half_window : float, optional
-        Upper bound of the neighbourhood radius, pixels (OpenCV's winSize).
+    half_window : float or (N,) array_like, optional
+        Upper bound of the neighbourhood radius, pixels (OpenCV's winSize),
+        one for all corners or one per corner (e.g. the marker-free radius
+        of ChArUco corners).
     pattern_size : (cols, rows), optional
         If the corners are a whole board in OpenCV's grid order, the
         neighbourhood radius comes from the local square size and the

@@ -78,7 +78,7 @@ def window_radius(
     corners: NDArray,
     *,
     pattern_size: tuple[int, int] | None = None,
-    half_window: float | None = None,
+    half_window: float | NDArray | None = None,
     min_radius: float = 3.0,
 ) -> NDArray[np.float64]:
     """Radius of the neighbourhood used at each corner, pixels.
@@ -86,7 +86,7 @@ def window_radius(
     Half the distance to the nearest grid neighbour (half the local square
     size), so that the window holds the two edges of this corner only; with
     no grid, half the distance to the nearest other corner.  `half_window`
-    (OpenCV's winSize) caps it.
+    (OpenCV's winSize; a number, or one per corner) caps it.
     """
     n = len(corners)
     if pattern_size is not None and n == pattern_size[0] * pattern_size[1] and n > 1:
@@ -109,7 +109,8 @@ def window_radius(
         radius = 0.5 * np.sqrt(d2.min(axis=1))
     else:
         radius = np.full(n, np.inf)
-    if half_window is not None:
-        radius = np.minimum(radius, float(half_window))
-    radius = np.where(np.isfinite(radius), radius, 5.0 if half_window is None else float(half_window))
+    cap = None if half_window is None else np.broadcast_to(np.asarray(half_window, dtype=np.float64), (n,))
+    if cap is not None:
+        radius = np.minimum(radius, cap)
+    radius = np.where(np.isfinite(radius), radius, 5.0 if cap is None else cap)
     return np.maximum(radius, min_radius)

@@ -1,0 +1,263 @@
+"""ChArUco boards: OpenCV's coarse detection, then calib's refiner on every corner found.
+
+OpenCV's ``cv2.aruco.CharucoDetector`` finds the markers and, from them, the
+ids and coarse positions of the chessboard corners it can see: any subset of
+the board.  Each corner is then refined by :func:`calib.refine.refine_corners`
+in a disc that holds only the two edges of the corner: in a ChArUco board
+every white square holds a marker whose black border starts
+``margin = (square_size - marker_size) / 2`` from the square's sides, so the
+nearest marker pixel is ``sqrt(2) * margin`` from the corner.  The disc radius
+of each corner is that distance, in pixels from the local homography of the
+board, less a pixel for the blur (:func:`marker_free_radius`).  The junction
+fit's covariance is computed from the pixels it had, so a smaller disc gives a
+larger 1-sigma.
+
+Coordinates are (x, y) pixels, integer values at pixel centres; board
+coordinates are in the board's unit (:class:`calib.observations.Board`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib._image import as_gray_uint8, check_image
+from calib.observations import Board
+
+__all__ = [
+    "CharucoDetection",
+    "MIN_CORNERS",
+    "charuco_board",
+    "detect_charuco",
+    "marker_free_radius",
+    "suggest_charuco",
+]
+
+MIN_CORNERS = 6
+"""Fewest chessboard corners a ChArUco view needs to count (a pose and more)."""
+
+_BLUR_MARGIN_PX = 1.0
+"""Pixels kept clear of the marker border for the blur of the image."""
+
+
+def charuco_board(board: Board) -> cv2.aruco.CharucoBoard:
+    """OpenCV's ``cv2.aruco.CharucoBoard`` of a ChArUco :class:`Board`.
+
+    Examples
+    --------
+    >>> b = charuco_board(Board.charuco((5, 4), 30.0, 22.0, "DICT_4X4_50"))
+    >>> b.getChessboardSize(), len(b.getChessboardCorners())
+    ((5, 4), 12)
+    """
+    if board.kind != "charuco":
+        raise ValueError(f"not a ChArUco board: {board.kind!r}")
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, str(board.dictionary)))
+    ids = np.arange(board.first_marker_id, board.first_marker_id + board.n_markers, dtype=np.int32)
+    cv = cv2.aruco.CharucoBoard(board.squares, float(board.square_size), float(board.marker_size or 0.0),
+                                dictionary, ids)
+    cv.setLegacyPattern(bool(board.legacy_pattern))
+    return cv
+
+
+@dataclass
+class CharucoDetection:
+    """The ChArUco corners of one image.
+
+    Attributes
+    ----------
+    found : bool
+        At least :data:`MIN_CORNERS` corners, not all on one line.
+    ids : (M,) intp ndarray
+        Chessboard-corner ids found (OpenCV's ``charucoIds``), increasing.
+    corners : (M, 2) float64 ndarray
+        Their refined (x, y) pixels; NaN rows where the refiner could not place one.
+    coarse : (M, 2) float64 ndarray
+        OpenCV's corners (``detectBoard``'s, cornerSubPix-refined from the markers).
+    sigma_px : (M,) float64 ndarray
+        1-sigma of each corner, pixels (NaN where none).
+    status, corner_reason : (M,) object ndarrays of str
+        Per corner status code (:class:`calib.refine.CornerStatus`) and why.
+    radius_px : (M,) float64 ndarray
+        The disc radius each corner was refined in (:func:`marker_free_radius`).
+    marker_ids : (K,) int ndarray
+        Marker ids found.
+    marker_corners : tuple of (1, 4, 2) float32 ndarrays
+        Their corners, as OpenCV returns them.
+    method : str
+    reason : str
+        Why not found ("" when found).
+    details : object
+        The refiner's :class:`calib.refine.RefineResult` (None for ``method="opencv"``).
+    """
+
+    found: bool
+    ids: NDArray[np.intp]
+    corners: NDArray[np.float64]
+    coarse: NDArray[np.float64]
+    sigma_px: NDArray[np.float64]
+    status: NDArray
+    corner_reason: NDArray
+    radius_px: NDArray[np.float64]
+    marker_ids: NDArray
+    marker_corners: tuple = ()
+    method: str = "subpixel-edge"
+    reason: str = ""
+    details: object = field(default=None, repr=False)
+
+
+def marker_free_radius(board: Board, ids: NDArray, corners: NDArray) -> NDArray[np.float64]:
+    """Radius around each corner that holds no marker pixel, pixels.
+
+    From the homography of the board plane fitted to the corners found: at a
+    corner, a board-frame disc of radius ``sqrt(2) * margin`` holds no marker
+    (``margin = (square_size - marker_size) / 2``), and its smallest image
+    radius is that times the smallest singular value of the homography's
+    Jacobian.  Less :data:`_BLUR_MARGIN_PX`, at least 3 px.
+
+    Parameters
+    ----------
+    board : Board
+        A ChArUco board.
+    ids : (M,) int array_like
+        Corner ids.
+    corners : (M, 2) array_like
+        Their (x, y) pixels (coarse is enough).
+
+    Returns
+    -------
+    (M,) float64 ndarray
+    """
+    ids = np.asarray(ids, dtype=np.intp).reshape(-1)
+    q = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    margin = 0.5 * (board.square_size - float(board.marker_size or 0.0))
+    p = board.object_points[ids, :2]
+    if len(ids) < 4:
+        return np.full(len(ids), 3.0)
+    H, _ = cv2.findHomography(p, q, 0)
+    if H is None:
+        return np.full(len(ids), 3.0)
+    w = H[2, 0] * p[:, 0] + H[2, 1] * p[:, 1] + H[2, 2]
+    u = (H[0, 0] * p[:, 0] + H[0, 1] * p[:, 1] + H[0, 2]) / w
+    v = (H[1, 0] * p[:, 0] + H[1, 1] * p[:, 1] + H[1, 2]) / w
+    J = np.empty((len(ids), 2, 2))
+    J[:, 0, 0] = (H[0, 0] - u * H[2, 0]) / w
+    J[:, 0, 1] = (H[0, 1] - u * H[2, 1]) / w
+    J[:, 1, 0] = (H[1, 0] - v * H[2, 0]) / w
+    J[:, 1, 1] = (H[1, 1] - v * H[2, 1]) / w
+    s_min = np.linalg.svd(J, compute_uv=False)[:, -1]
+    return np.maximum(np.sqrt(2.0) * margin * s_min - _BLUR_MARGIN_PX, 3.0)
+
+
+def _collinear(board: Board, ids: NDArray) -> bool:
+    """Whether all corners lie on one board row, column or diagonal line."""
+    p = board.object_points[ids, :2]
+    if len(p) < 3:
+        return True
+    d = p - p.mean(axis=0)
+    s = np.linalg.svd(d, compute_uv=False)
+    return bool(s[-1] <= 1e-9 * max(s[0], 1e-300))
+
+
+def detect_charuco(
+    image: NDArray,
+    board: Board,
+    *,
+    method: str = "subpixel-edge",
+    half_window: float | None = None,
+    min_corners: int = MIN_CORNERS,
+) -> CharucoDetection:
+    """Find a ChArUco board's corners in one image and refine them.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
+        The photo (BGR order for colour).
+    board : Board
+        The ChArUco board (``Board.charuco``).
+    method : {"subpixel-edge", "paper", "opencv"}
+        calib's refiner (default), the paper's method, or OpenCV's corners
+        as ``detectBoard`` returns them.
+    half_window : float, optional
+        Caps the refinement radius, pixels (on top of the marker-free radius).
+    min_corners : int
+        Fewest corners for the view to count.
+
+    Returns
+    -------
+    CharucoDetection
+        ``found`` False with a reason for no markers, too few or collinear corners.
+    """
+    from calib.refine import refine_corners
+
+    check_image(image)
+    gray8 = as_gray_uint8(image)
+    detector = cv2.aruco.CharucoDetector(charuco_board(board))
+    ch_corners, ch_ids, m_corners, m_ids = detector.detectBoard(gray8)
+    marker_ids = np.zeros(0, np.int32) if m_ids is None else np.asarray(m_ids).reshape(-1)
+    markers = tuple(m_corners) if m_corners is not None else ()
+    if ch_ids is None or len(ch_ids) == 0:
+        ids = np.zeros(0, np.intp)
+        coarse = np.zeros((0, 2))
+    else:
+        ids = np.asarray(ch_ids, dtype=np.intp).reshape(-1)
+        coarse = np.asarray(ch_corners, dtype=np.float64).reshape(-1, 2)
+        order = np.argsort(ids, kind="stable")
+        ids, coarse = ids[order], coarse[order]
+    n = len(ids)
+    empty = CharucoDetection(False, ids, coarse.copy(), coarse, np.full(n, np.nan), np.full(n, "ok", dtype=object),
+                             np.full(n, "", dtype=object), np.full(n, np.nan), marker_ids, markers, method)
+    if len(marker_ids) == 0:
+        empty.reason = f"no marker of {board.dictionary} found"
+        return empty
+    if len(np.unique(ids)) != n:
+        empty.reason = "duplicated corner ids (two boards of the same markers in view?)"
+        return empty
+    if n < min_corners:
+        empty.reason = f"{len(marker_ids)} markers found but only {n} chessboard corners (at least {min_corners} needed)"
+        return empty
+    if _collinear(board, ids):
+        empty.reason = f"the {n} chessboard corners found lie on one line"
+        return empty
+    radius = marker_free_radius(board, ids, coarse)
+    if half_window is not None:
+        radius = np.minimum(radius, float(half_window))
+    if method == "opencv":
+        return CharucoDetection(True, ids, coarse.copy(), coarse, np.full(n, np.nan),
+                                np.full(n, "ok", dtype=object), np.full(n, "", dtype=object), radius, marker_ids,
+                                markers, method)
+    result = refine_corners(image, coarse, method=method, half_window=radius)  # type: ignore[arg-type]
+    return CharucoDetection(True, ids, result.corners, coarse, result.sigma_px, result.status.copy(),
+                            result.reason.copy(), result.radius, marker_ids, markers, method, details=result)
+
+
+def suggest_charuco(images: list[NDArray], board: Board) -> list[str]:
+    """What to try when a ChArUco board's markers are not found: other layouts and dictionaries.
+
+    Tries the other ``legacy_pattern`` on each image, then every OpenCV
+    dictionary of the board's marker count.
+
+    Returns
+    -------
+    list of str
+        Suggestions in the ``board.yaml`` form, e.g. ``"legacy_pattern: true"``
+        or ``"dictionary: DICT_5X5_100"``; empty when nothing helps.
+    """
+    import dataclasses
+
+    from calib.config import ARUCO_DICTIONARIES
+
+    hints: list[str] = []
+    other = dataclasses.replace(board, legacy_pattern=not board.legacy_pattern)
+    best = max((len(detect_charuco(im, board, method="opencv").ids) for im in images), default=0)
+    if max((len(detect_charuco(im, other, method="opencv").ids) for im in images), default=0) > best:
+        hints.append(f"legacy_pattern: {'true' if other.legacy_pattern else 'false'}")
+    for name, size in ARUCO_DICTIONARIES.items():
+        if name == board.dictionary or size < board.first_marker_id + board.n_markers:
+            continue
+        cand = dataclasses.replace(board, dictionary=name)
+        if any(len(detect_charuco(im, cand, method="opencv").marker_ids) >= 4 for im in images):
+            hints.append(f"dictionary: {name}")
+    return hints
