@@ -326,7 +326,7 @@ class RunResult:
         from calib.io.run_json import run_record
 
         return run_record(self.config, self.image_dir, self.records, self.image_size, self.calibration,
-                          weights_by_image(self.records), self.timings_s, command)
+                          weights_by_image(self.records, self.board.n_points), self.timings_s, command)
 
     def summary(self) -> str:
         """A few lines for the terminal: images, RMS, fx fy cx cy with 1-sigma, files."""
@@ -508,17 +508,21 @@ def _publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Pat
     return written
 
 
-def weights_by_image(records: list[ImageRecord]) -> dict[str, NDArray]:
-    """Image name -> (N,) corner weights (:func:`calib.calibrate.corner_weights`) over the run's boards."""
+def weights_by_image(records: list[ImageRecord], n_points: int | None = None) -> dict[str, NDArray]:
+    """Image name -> (N,) corner weights by id (:func:`calib.calibrate.corner_weights`) over the run's boards.
+
+    `n_points` is the board's number of points (default: the largest id seen
+    plus one); ids a view did not see have weight 1 (their point is absent).
+    """
     from calib.calibrate import corner_weights
 
     found = [r.observation for r in records if r.has_board and r.observation is not None]
     if not found:
         return {}
-    n = max(int(o.ids.max()) + 1 if len(o.ids) else 0 for o in found)
+    n = max(int(o.ids.max()) + 1 if len(o.ids) else 0 for o in found) if n_points is None else n_points
     sigma = np.stack([o.dense_sigma(n) for o in found])
     w = corner_weights(sigma, sigma.shape)
-    return {o.frame: w[i][o.ids] for i, o in enumerate(found)}
+    return {o.frame: w[i] for i, o in enumerate(found)}
 
 
 def _vnl_row(rec: ImageRecord, weights: NDArray | None, n_points: int) -> tuple[str, NDArray | None, NDArray | None]:
@@ -528,8 +532,10 @@ def _vnl_row(rec: ImageRecord, weights: NDArray | None, n_points: int) -> tuple[
         return rec.name, None, None
     if len(o.ids) == n_points and (o.ids == np.arange(n_points)).all():
         return rec.name, o.points, weights
-    w = np.full(n_points, -1.0)
-    w[o.ids] = 1.0 if weights is None else weights
+    w = np.ones(n_points) if weights is None else np.array(weights, dtype=np.float64)
+    seen = np.zeros(n_points, dtype=bool)
+    seen[o.ids] = True
+    w[~seen] = -1.0
     return rec.name, o.dense_points(n_points), w
 
 
@@ -588,7 +594,7 @@ def run_detection(
     run = RunResult(config, folder, out, records, image_size=size, timings_s={"detect": t_detect})
     if out is not None:
         t0 = time.perf_counter()
-        weights = weights_by_image(records)
+        weights = weights_by_image(records, Board.from_config(config.board).n_points)
         payload = run.to_record("detect")
         with _staging(out) as stage:
             names = _write_corner_files(stage, config, records, weights, payload)
@@ -676,7 +682,7 @@ def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> N
 
     config, result = run.config, run.calibration
     formats = config.formats
-    weights = weights_by_image(run.records)
+    weights = weights_by_image(run.records, run.board.n_points)
     names: dict[str, str] = {}
     with _staging(out_dir) as stage:
         if "opencv-yaml" in formats and result.K is not None:

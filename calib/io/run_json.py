@@ -73,15 +73,43 @@ def read_run_json(path: str | Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------- the schema
 
 
-def image_record(rec: ImageRecord, calibration_rows: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def image_record(rec: ImageRecord, calibration_rows: Mapping[str, Any] | None = None, *,
+                 n_points: int | None = None) -> dict[str, Any]:
     """One entry of run.json's ``images`` list: what happened to one image.
 
     `calibration_rows` (``used``, ``rejection_reason``, ``view_rms_px``,
     ``calibration_status``, ``residuals_px``, ``rvec``, ``tvec``,
     ``pose_std``) are added for an image that took part in the calibration.
+    With the board's `n_points`, a partial view (a ChArUco board seen in
+    part) is written by id like a full one: ``corners``, ``sigma_px`` and
+    ``detector_status`` have a row per board point (null and ``not seen``
+    where not seen), and ``ids`` lists the ids seen.
     """
-    corners = rec.corners
-    d: dict[str, Any] = {
+    o = rec.observation
+    partial = (o is not None and n_points is not None
+               and not (len(o.ids) == n_points and (o.ids == np.arange(n_points)).all()))
+    if partial and o is not None and n_points is not None:
+        d = _image_fields(rec, o.dense_points(n_points), o.dense_sigma(n_points),
+                          [str(s) for s in o.dense_status(n_points)], _dense_reason(o, n_points))
+        d["ids"] = o.ids
+    else:
+        d = _image_fields(rec, rec.corners, rec.sigma_px,
+                          None if rec.corner_status is None else [str(s) for s in rec.corner_status],
+                          None if o is None else [str(s) for s in o.reason])
+    if calibration_rows is not None:
+        d.update(calibration_rows)
+    return d
+
+
+def _dense_reason(o, n_points: int) -> list[str]:
+    out = [""] * n_points
+    for i, r in zip(o.ids, o.reason):
+        out[int(i)] = str(r)
+    return out
+
+
+def _image_fields(rec: ImageRecord, corners, sigma, status, reason) -> dict[str, Any]:
+    return {
         "file": rec.name,
         "status": rec.status,
         "reason": rec.reason,
@@ -90,13 +118,10 @@ def image_record(rec: ImageRecord, calibration_rows: Mapping[str, Any] | None = 
         "seconds": round(rec.seconds, 4),
         "n_corners": None if corners is None else int(np.isfinite(corners).all(axis=1).sum()),
         "corners": corners,
-        "sigma_px": rec.sigma_px,
-        "detector_status": None if rec.corner_status is None else [str(s) for s in rec.corner_status],
-        "detector_reason": None if rec.observation is None else [str(s) for s in rec.observation.reason],
+        "sigma_px": sigma,
+        "detector_status": status,
+        "detector_reason": reason,
     }
-    if calibration_rows is not None:
-        d.update(calibration_rows)
-    return d
 
 
 def calibration_record(c: CalibrationResult) -> dict[str, Any]:
@@ -168,8 +193,9 @@ def run_record(
                 "pose_std": calibration.pose_std[i],
             }
     images = []
+    n_points = config.board.pattern[0] * config.board.pattern[1]
     for rec in records:
-        d = image_record(rec, calib_rows.get(rec.name))
+        d = image_record(rec, calib_rows.get(rec.name), n_points=n_points)
         d["weights"] = weights_by_name.get(rec.name)
         images.append(d)
     return {
