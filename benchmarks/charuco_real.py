@@ -1,0 +1,107 @@
+"""Leave-one-view-out hold-out error on real ChArUco photos: calib's corners vs OpenCV's.
+
+For a folder of ChArUco photos and its board.yaml, both detectors run on every
+image: OpenCV's ``cv2.aruco.CharucoDetector`` (``detectBoard``'s corners) and
+calib (the same coarse corners refined in their marker-free disc).  Over the
+views both found, each view in turn is held out: the camera is calibrated
+from the others with the config's ``calibration`` settings (the same solve for
+both detectors) and the held-out view's pose fitted to its own corners with
+those intrinsics; its RMS reprojection error is the hold-out error
+(:func:`calib.report.metrics.holdout_view`).  Printed: mean and median over
+the views, per detector, and calib's ratio to OpenCV's (the target is <= 0.8).
+
+    uv run python benchmarks/charuco_real.py \\
+        --images ../shared/data/photonvision-lifecam1280-charuco8x8/images \\
+        --config configs/charuco-8x8-photonvision.yaml
+
+A missing folder or config is reported and the script exits 0 (nothing to measure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_IMAGES = Path(__file__).resolve().parents[2] / "shared/data/photonvision-lifecam1280-charuco8x8/images"
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs/charuco-8x8-photonvision.yaml"
+
+
+def detect_all(paths, board):
+    """{method: ((V, N, 2) points by id, (V, N) sigma)} for opencv and calib, over every path."""
+    import cv2
+
+    from calib.charuco import detect_charuco
+
+    n = board.n_points
+    out = {"opencv": ([], []), "calib": ([], [])}
+    for p in paths:
+        image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        for key, method in (("opencv", "opencv"), ("calib", "subpixel-edge")):
+            det = detect_charuco(image, board, method=method)
+            pts = np.full((n, 2), np.nan)
+            sig = np.full(n, np.nan)
+            if det.found:
+                pts[det.ids] = det.corners
+                sig[det.ids] = det.sigma_px
+            out[key][0].append(pts)
+            out[key][1].append(sig)
+    return {k: (np.array(v[0]), np.array(v[1])) for k, v in out.items()}
+
+
+def holdout_errors(points, sigma, board, image_size, config):
+    """(V,) hold-out RMS of each view, pixels."""
+    from calib.report.metrics import holdout_view
+
+    return np.array([holdout_view(points, board, image_size, i, config=config, sigma_px=sigma).rms_px
+                     for i in range(len(points))])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--images", type=Path, default=DEFAULT_IMAGES)
+    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
+    args = ap.parse_args(argv)
+    if not args.images.is_dir() or not args.config.is_file():
+        print(f"skipped: no ChArUco photos at {args.images} or no config {args.config}")
+        return 0
+    import cv2
+
+    from calib.config import load_config
+    from calib.io.images import list_images
+    from calib.observations import Board
+
+    config = load_config(args.config)
+    board = Board.from_config(config.board)
+    if board.kind != "charuco":
+        print(f"skipped: {args.config} is not a ChArUco board")
+        return 0
+    paths = list_images(args.images)
+    first = cv2.imread(str(paths[0]), cv2.IMREAD_UNCHANGED)
+    image_size = (first.shape[1], first.shape[0])
+    dets = detect_all(paths, board)
+    both = np.isfinite(dets["opencv"][0]).all(-1).any(-1) & np.isfinite(dets["calib"][0]).all(-1).any(-1)
+    ids_opencv = np.isfinite(dets["opencv"][0]).all(-1)
+    ids_calib = np.isfinite(dets["calib"][0]).all(-1)
+    print(f"{args.images}: {len(paths)} images, board found by OpenCV in {int(ids_opencv.any(-1).sum())}, "
+          f"by calib in {int(ids_calib.any(-1).sum())}; corners OpenCV {int(ids_opencv.sum())}, "
+          f"calib {int(ids_calib.sum())}, OpenCV's not placed by calib {int((ids_opencv & ~ids_calib).sum())}")
+    rows = {}
+    for label, key, use_sigma in (("opencv CharucoDetector", "opencv", False),
+                                  ("calib (weighted by sigma)", "calib", True),
+                                  ("calib (unweighted)", "calib", False)):
+        pts, sig = dets[key]
+        err = holdout_errors(pts[both], sig[both] if use_sigma else None, board, image_size, config.calibration)
+        rows[label] = err
+        print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
+              f"median {np.nanmedian(err):.4f} px")
+    ref = np.nanmean(rows["opencv CharucoDetector"])
+    for label in ("calib (weighted by sigma)", "calib (unweighted)"):
+        print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
