@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
     from calib.calibrate import CalibrationResult, Lens, calibrate
-    from calib.compat import cornerSubPix, findChessboardCorners, last_diagnostics
+    from calib.charuco import detect_charuco
+    from calib.compat import CharucoDetector, cornerSubPix, findChessboardCorners, last_diagnostics
     from calib.config import Config, load_config, parse_config
     from calib.detect import DETECTOR_METHODS, Detection, detect_corners, find_coarse_corners
     from calib.errors import CalibError, CalibrationError, ConfigError, InputError
@@ -50,7 +51,8 @@ if TYPE_CHECKING:  # what the lazy names are, for type checkers and IDEs
 
 # public name -> the module that defines it
 _LAZY = {
-    **dict.fromkeys(("cornerSubPix", "findChessboardCorners", "last_diagnostics"), "calib.compat"),
+    **dict.fromkeys(("CharucoDetector", "cornerSubPix", "findChessboardCorners", "last_diagnostics"), "calib.compat"),
+    "detect_charuco": "calib.charuco",
     **dict.fromkeys(("DETECTOR_METHODS", "Detection", "detect_corners", "find_coarse_corners"), "calib.detect"),
     **dict.fromkeys(("CalibError", "CalibrationError", "ConfigError", "InputError"), "calib.errors"),
     **dict.fromkeys(("REFINE_METHODS", "ArctanFit", "CornerStatus", "RefineResult", "fit_arctan_edge",
@@ -108,11 +110,13 @@ __all__ = [
     "calibrate",
     "CalibrationError",
     "CalibrationResult",
+    "CharucoDetector",
     "compare_detectors",
     "Config",
     "ConfigError",
     "CornerStatus",
     "cornerSubPix",
+    "detect_charuco",
     "detect_corners",
     "Detection",
     "find_coarse_corners",

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from calib._image import as_gray_uint8, check_image
 from calib.observations import Board
+from calib.refine import RefineResult
 
 __all__ = [
     "CharucoDetection",
@@ -33,6 +34,7 @@ __all__ = [
     "charuco_board",
     "detect_charuco",
     "marker_free_radius",
+    "refine_charuco",
     "suggest_charuco",
 ]
 
@@ -190,8 +192,6 @@ def detect_charuco(
     CharucoDetection
         ``found`` False with a reason for no markers, too few or collinear corners.
     """
-    from calib.refine import refine_corners
-
     check_image(image)
     gray8 = as_gray_uint8(image)
     detector = cv2.aruco.CharucoDetector(charuco_board(board))
@@ -221,16 +221,44 @@ def detect_charuco(
     if _collinear(board, ids):
         empty.reason = f"the {n} chessboard corners found lie on one line"
         return empty
+    if method == "opencv":
+        return CharucoDetection(True, ids, coarse.copy(), coarse, np.full(n, np.nan),
+                                np.full(n, "ok", dtype=object), np.full(n, "", dtype=object),
+                                marker_free_radius(board, ids, coarse), marker_ids, markers, method)
+    result = refine_charuco(image, board, ids, coarse, method=method, half_window=half_window)
+    return CharucoDetection(True, ids, result.corners, coarse, result.sigma_px, result.status.copy(),
+                            result.reason.copy(), result.radius, marker_ids, markers, method, details=result)
+
+
+def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, *, method: str = "subpixel-edge",
+                   half_window: float | None = None) -> RefineResult:
+    """Refine ChArUco corners, each in its marker-free disc (:func:`marker_free_radius`).
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray
+    board : Board
+        A ChArUco board (only its geometry is used).
+    ids : (M,) int array_like
+        The corners' ids.
+    coarse : (M, 2) array_like
+        Their coarse (x, y) pixels.
+    method : {"subpixel-edge", "paper"}
+    half_window : float, optional
+        Caps the disc radius, pixels.
+
+    Returns
+    -------
+    RefineResult
+        In the order of `ids`; NaN rows with a status for corners not refined.
+    """
+    from calib.refine import refine_corners
+
     radius = marker_free_radius(board, ids, coarse)
     if half_window is not None:
         radius = np.minimum(radius, float(half_window))
-    if method == "opencv":
-        return CharucoDetection(True, ids, coarse.copy(), coarse, np.full(n, np.nan),
-                                np.full(n, "ok", dtype=object), np.full(n, "", dtype=object), radius, marker_ids,
-                                markers, method)
-    result = refine_corners(image, coarse, method=method, half_window=radius)  # type: ignore[arg-type]
-    return CharucoDetection(True, ids, result.corners, coarse, result.sigma_px, result.status.copy(),
-                            result.reason.copy(), result.radius, marker_ids, markers, method, details=result)
+    return refine_corners(image, np.asarray(coarse, dtype=np.float64).reshape(-1, 2),
+                          method=method, half_window=radius)  # type: ignore[arg-type]
 
 
 def suggest_charuco(images: list[NDArray], board: Board) -> list[str]:

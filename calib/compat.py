@@ -1,4 +1,4 @@
-"""Drop-in replacements for ``cv2.findChessboardCorners`` and ``cv2.cornerSubPix``.
+"""Drop-in replacements for ``cv2.findChessboardCorners``, ``cv2.cornerSubPix`` and ``cv2.aruco.CharucoDetector``.
 
 These keep OpenCV's camelCase names, positional signatures, return types and
 shapes, and raise the same ``cv2.error`` for bad arguments (OpenCV itself
@@ -22,10 +22,11 @@ from numpy.typing import NDArray
 
 from calib._image import ImageTypeError, ImageValueError, as_gray_uint8, check_image
 from calib.detect import find_board
+from calib.observations import Board
 from calib.refine import CornerStatus, RefineMethod, RefineResult, infer_grid, refine_corners
 from calib.refine.fallback import fallback_by_corner_subpix
 
-__all__ = ["findChessboardCorners", "cornerSubPix", "last_diagnostics"]
+__all__ = ["CharucoDetector", "findChessboardCorners", "cornerSubPix", "last_diagnostics"]
 
 _OPENCV_MAJOR = int(cv2.__version__.split(".")[0])
 _last: dict[str, RefineResult | None] = {"result": None}
@@ -243,3 +244,76 @@ def cornerSubPix(  # noqa: N802 - OpenCV's name is the contract
         corners.reshape(out.shape)[...] = out
         return corners
     return out
+
+
+def _board_of(cv_board) -> Board:
+    """calib's :class:`Board` of an OpenCV ``cv2.aruco.CharucoBoard`` (its geometry; dictionary by name if predefined)."""
+    from calib.config import ARUCO_DICTIONARIES
+
+    cv_dict = cv_board.getDictionary()
+    name = "custom"
+    for candidate in ARUCO_DICTIONARIES:
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, candidate))
+        if d.markerSize == cv_dict.markerSize and d.bytesList.shape == cv_dict.bytesList.shape \
+                and np.array_equal(d.bytesList, cv_dict.bytesList):
+            name = candidate
+            break
+    ids = np.asarray(cv_board.getIds()).reshape(-1)
+    return Board.charuco(cv_board.getChessboardSize(), cv_board.getSquareLength(), cv_board.getMarkerLength(), name,
+                         legacy_pattern=cv_board.getLegacyPattern(), first_marker_id=int(ids.min()) if len(ids) else 0)
+
+
+class CharucoDetector:
+    """Drop-in for ``cv2.aruco.CharucoDetector``: the same arguments and results, the corners refined.
+
+    ``detectBoard(image)`` returns what OpenCV's does -- ``(charucoCorners,
+    charucoIds, markerCorners, markerIds)``, with OpenCV's shapes and dtypes
+    (on OpenCV 5: (M, 2) float32, (M,) int32, a tuple of (1, 4, 2) float32,
+    (K,) int32; ``(None, None, (), empty)`` without a board) -- and the same
+    ids in the same order, each corner refined by calib in its marker-free
+    disc (:func:`calib.charuco.refine_charuco`).  A corner calib cannot
+    refine keeps OpenCV's position; :func:`last_diagnostics` says which.
+
+    Parameters
+    ----------
+    board : cv2.aruco.CharucoBoard
+    charucoParams, detectorParams, refineParams : optional
+        As OpenCV's constructor (``cv2.aruco.CharucoParameters``,
+        ``DetectorParameters``, ``RefineParameters``).
+    """
+
+    def __init__(self, board, charucoParams=None, detectorParams=None, refineParams=None):  # noqa: N803
+        args = [a for a in (charucoParams, detectorParams, refineParams)]
+        while args and args[-1] is None:
+            args.pop()
+        if any(a is None for a in args):
+            defaults = (cv2.aruco.CharucoParameters(), cv2.aruco.DetectorParameters(), cv2.aruco.RefineParameters())
+            args = [d if a is None else a for a, d in zip(args, defaults)]
+        self._cv = cv2.aruco.CharucoDetector(board, *args)
+        self._board = _board_of(board)
+
+    def __getattr__(self, name):
+        # getBoard, setBoard, getCharucoParameters, ... and detectDiamonds are OpenCV's
+        return getattr(self._cv, name)
+
+    def setBoard(self, board) -> None:  # noqa: N802 - OpenCV's name
+        self._cv.setBoard(board)
+        self._board = _board_of(board)
+
+    def detectBoard(self, image, charucoCorners=None, charucoIds=None, markerCorners=None,  # noqa: N802, N803
+                    markerIds=None):
+        """OpenCV's ``detectBoard`` with every corner refined by calib (see the class)."""
+        from calib.charuco import refine_charuco
+
+        kwargs = {k: v for k, v in (("markerCorners", markerCorners), ("markerIds", markerIds)) if v is not None}
+        corners, ids, m_corners, m_ids = self._cv.detectBoard(image, **kwargs)
+        if corners is None or ids is None or len(ids) == 0:
+            _last["result"] = None
+            return corners, ids, m_corners, m_ids
+        check_image(image)
+        coarse = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+        result = refine_charuco(image, self._board, np.asarray(ids).reshape(-1), coarse)
+        refined = _merge_opencv(result, coarse)
+        _last["result"] = result
+        out = refined.astype(corners.dtype).reshape(corners.shape)
+        return out, ids, m_corners, m_ids
