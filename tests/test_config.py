@@ -274,6 +274,12 @@ ROUND_TRIP = {
     "board-metres": {"board": {"pattern": [7, 5], "square_size": "0.1 m"}},
     "board-odd-size": {"board": {"pattern": [9, 6], "square_size": "30.123456789012 mm"}},
     "board-tiny": {"board": {"pattern": [9, 6], "square_size": "1.5e-05 m"}},
+    "charuco": {"board": {"type": "charuco", "squares": [8, 8], "square_size": "1 in", "marker_size": "19.05 mm",
+                          "dictionary": "DICT_4X4_1000"}},
+    "charuco-legacy-first-id": {"board": {"type": "charuco", "squares": "12x9", "square_size": "30 mm",
+                                          "marker_size": "22 mm", "dictionary": "DICT_5X5_100",
+                                          "legacy_pattern": True, "first_marker_id": 46}},
+    "chessboard-typed": {"board": {"type": "chessboard", "pattern": [9, 6], "square_size": "30 mm"}},
 }
 
 

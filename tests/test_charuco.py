@@ -1,0 +1,290 @@
+"""ChArUco boards: config, board geometry, detection and refinement, partial views, drop-in, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import calib
+from calib.calibrate import calibrate
+from calib.charuco import charuco_board, detect_charuco, marker_free_radius, suggest_charuco
+from calib.config import CalibrationConfig, parse_config
+from calib.errors import ConfigError
+from calib.observations import Board, Observation, Observations
+
+REAL = Path(__file__).resolve().parents[2] / "shared/data/photonvision-lifecam1280-charuco8x8/images"
+REPO = Path(__file__).resolve().parents[1]
+BOARD = Board.charuco((7, 5), 30.0, 22.0, "DICT_4X4_50")
+
+
+def charuco_cfg(**board):
+    raw = {"type": "charuco", "squares": [8, 8], "square_size": "25.4 mm", "marker_size": "19.05 mm",
+           "dictionary": "DICT_4X4_1000", **board}
+    return parse_config({"board": raw})
+
+
+def render(board: Board, H_board_to_image: np.ndarray, size=(800, 600), *, blur=0.8, noise=1.0, seed=0,
+           supersample=4, px_per_unit=8.0):
+    """A ChArUco image of `board` through the homography (board units -> image pixels), and its corners' truth.
+
+    OpenCV draws the board (``generateImage``) at `px_per_unit` x `supersample`
+    pixels per board unit; the image is that warped at `supersample` times the
+    output size, area-averaged down, blurred (sigma px) and noised (grey
+    levels).  Truth: the homography applied to the board's corners (exact up to
+    the interpolation of the warp, a few thousandths of a pixel).
+    """
+    sx, sy = board.squares
+    s = px_per_unit * supersample
+    tex = charuco_board(board).generateImage((int(round(sx * board.square_size * s)),
+                                              int(round(sy * board.square_size * s))), marginSize=0, borderBits=1)
+    # texture pixel centre (integer) u <-> board coordinate (u + 0.5) / s, board origin at its outer corner
+    T = np.array([[1 / s, 0, 0.5 / s], [0, 1 / s, 0.5 / s], [0, 0, 1]])
+    # image pixel (integer centres) at supersampled scale: x_big = k (x + 0.5) - 0.5
+    k = supersample
+    S = np.array([[k, 0, 0.5 * (k - 1)], [0, k, 0.5 * (k - 1)], [0, 0, 1]])
+    M = S @ H_board_to_image @ T
+    big = cv2.warpPerspective(tex, M, (size[0] * k, size[1] * k), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=128)
+    img = cv2.resize(big.astype(np.float64), size, interpolation=cv2.INTER_AREA)
+    img = 40 + img * (180 / 255)
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    img = img + np.random.default_rng(seed).normal(0, noise, img.shape)
+    img = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    # board corner (OpenCV frame: origin at the outer corner) = calib's object point + one square
+    p = board.object_points[:, :2] + board.square_size
+    q = cv2.perspectiveTransform(p.reshape(-1, 1, 2), H_board_to_image).reshape(-1, 2)
+    return img, q
+
+
+def tilted_homography(board: Board, *, tilt_deg=25.0, f=900.0, distance=500.0, centre=(400, 300), shift=(0, 0)):
+    """Homography of the board plane seen by a pinhole camera, tilted about its x axis."""
+    sx, sy = board.squares
+    c = np.array([sx, sy]) * board.square_size / 2
+    R, _ = cv2.Rodrigues(np.array([np.radians(tilt_deg), np.radians(10.0), np.radians(5.0)]))
+    t = np.array([shift[0], shift[1], distance]) - R @ np.array([c[0], c[1], 0.0])
+    K = np.array([[f, 0, centre[0]], [0, f, centre[1]], [0, 0, 1]])
+    H = K @ np.column_stack([R[:, 0], R[:, 1], t])
+    return H / H[2, 2]
+
+
+# --------------------------------------------------------------------------- config and board
+
+
+def test_config_reads_charuco_board_and_round_trips():
+    c = charuco_cfg(first_marker_id=3)
+    b = c.board
+    assert (b.type, b.pattern, b.squares, b.unit, b.marker_size, b.dictionary, b.legacy_pattern,
+            b.first_marker_id) == ("charuco", (7, 7), (8, 8), "mm", 19.05, "DICT_4X4_1000", False, 3)
+    assert parse_config(c.to_dict()) == c
+    inches = charuco_cfg(square_size="1 in", marker_size="19.05 mm").board
+    assert inches.unit == "in" and inches.marker_size == 0.75
+
+
+@pytest.mark.parametrize(("board", "key", "words"), [
+    ({"marker_size": None}, "board.marker_size", "expected a positive length"),
+    ({"marker_size": "25.4 mm"}, "board.marker_size", "must be smaller than board.square_size"),
+    ({"dictionary": "DICT_4X4_1001"}, "board.dictionary", "expected one of DICT_4X4_50"),
+    ({"dictionary": "DICT_APRILTAG_16h5"}, "board.dictionary", "has 30 markers; the board needs ids 0..31"),
+    ({"legacy_pattern": "yes"}, "board.legacy_pattern", "expected true or false"),
+    ({"first_marker_id": -1}, "board.first_marker_id", "expected an integer >= 0"),
+    ({"pattern": [7, 7]}, "board.pattern", "unknown key"),
+    ({"squares": [8]}, "board.squares", "expected [cols, rows]"),
+    ({"type": "circles"}, "board.type", "expected one of chessboard, charuco"),
+])
+def test_charuco_config_errors_name_the_key(board, key, words):
+    with pytest.raises(ConfigError, match=re.escape(key) + r".*" + re.escape(words)):
+        charuco_cfg(**board)
+
+
+def test_charuco_config_missing_keys_are_named():
+    for key in ("squares", "marker_size", "dictionary"):
+        raw = {"type": "charuco", "squares": [8, 8], "square_size": "25.4 mm", "marker_size": "19.05 mm",
+               "dictionary": "DICT_4X4_1000"}
+        del raw[key]
+        with pytest.raises(ConfigError, match=f"board.{key}: missing"):
+            parse_config({"board": raw})
+
+
+@pytest.mark.parametrize("squares", [(8, 8), (5, 7), (12, 9), (6, 6)])
+@pytest.mark.parametrize("legacy", [False, True])
+def test_board_ids_and_points_are_opencvs(squares, legacy):
+    board = Board.charuco(squares, 25.0, 18.0, "DICT_5X5_1000", legacy_pattern=legacy, first_marker_id=7)
+    cv = charuco_board(board)
+    assert board.n_points == len(cv.getChessboardCorners())
+    assert board.n_markers == len(cv.getIds()) and int(cv.getIds().min()) == 7
+    np.testing.assert_array_equal(board.object_points + [25.0, 25.0, 0.0], cv.getChessboardCorners())
+    # mrcal's grid is row-major with columns fastest: the same order
+    cols, rows, spacing = board.grid
+    j, i = np.divmod(board.ids, cols)
+    np.testing.assert_array_equal(board.object_points[:, :2], np.stack([i, j], 1) * spacing)
+
+
+def test_board_rejects_bad_charuco():
+    with pytest.raises(ValueError, match="marker_size"):
+        Board.charuco((5, 5), 10.0, 10.0, "DICT_4X4_50")
+    with pytest.raises(ValueError, match="dictionary"):
+        Board("charuco", (4, 4), 10.0, marker_size=5.0)
+
+
+# --------------------------------------------------------------------------- detection and refinement
+
+
+def test_marker_free_radius_is_sqrt2_margin_in_pixels():
+    # frontal, 10 px per board unit: margin 4 units -> sqrt(2) * 40 - 1 px
+    H = np.array([[10.0, 0, 50], [0, 10.0, 40], [0, 0, 1]])
+    q = cv2.perspectiveTransform(BOARD.object_points[:, None, :2], H).reshape(-1, 2)
+    r = marker_free_radius(BOARD, BOARD.ids, q)
+    np.testing.assert_allclose(r, np.sqrt(2) * 40.0 - 1.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize("tilt", [0.0, 35.0])
+def test_refined_corners_beat_opencvs_on_a_rendered_board(tilt):
+    img, truth = render(BOARD, tilted_homography(BOARD, tilt_deg=tilt), blur=1.0, noise=1.5)
+    ours = detect_charuco(img, BOARD)
+    cv = detect_charuco(img, BOARD, method="opencv")
+    assert ours.found and set(ours.ids) >= set(cv.ids) and len(cv.ids) == BOARD.n_points
+    ok = np.isfinite(ours.corners).all(1)
+    assert ok.all(), ours.corner_reason[~ok]
+    err_ours = np.sqrt(np.mean(np.sum((ours.corners - truth[ours.ids]) ** 2, 1)))
+    err_cv = np.sqrt(np.mean(np.sum((cv.corners - truth[cv.ids]) ** 2, 1)))
+    assert err_ours < 0.5 * err_cv, (err_ours, err_cv)
+    assert err_ours < 0.05
+    # the reported 1-sigma is the right size (within a factor 2 of the error actually made)
+    assert 0.5 < err_ours / (np.sqrt(2) * np.median(ours.sigma_px)) < 2.0
+
+
+def test_board_cut_off_by_the_border_gives_a_partial_view():
+    img, truth = render(BOARD, tilted_homography(BOARD, tilt_deg=15.0, shift=(-200, 0)), blur=0.8, noise=1.0)
+    inside = (truth >= 0).all(1) & (truth[:, 0] < img.shape[1]) & (truth[:, 1] < img.shape[0])
+    det = detect_charuco(img, BOARD)
+    cv = detect_charuco(img, BOARD, method="opencv")
+    assert det.found and 6 <= len(det.ids) < BOARD.n_points
+    assert set(det.ids) >= set(cv.ids) and inside[det.ids].all()
+    ok = np.isfinite(det.corners).all(1)
+    err = np.linalg.norm(det.corners[ok] - truth[det.ids[ok]], axis=1)
+    assert ok.sum() >= len(det.ids) - 2 and np.sqrt(np.mean(err ** 2)) < 0.06
+
+
+def test_too_few_or_collinear_corners_are_not_a_board():
+    img, _ = render(BOARD, tilted_homography(BOARD, tilt_deg=0.0), blur=0.8, noise=1.0)
+    few = dataclasses.replace(BOARD)
+    det = detect_charuco(img, few, min_corners=BOARD.n_points + 1)
+    assert not det.found and "chessboard corners (at least" in det.reason
+    blank = np.full_like(img, 128)
+    det = detect_charuco(blank, BOARD)
+    assert not det.found and det.reason == "no marker of DICT_4X4_50 found"
+    from calib.charuco import _collinear  # noqa: PLC2701 - the check itself
+    assert _collinear(BOARD, np.array([0, 1, 2, 3, 4, 5])) and _collinear(BOARD, np.array([0, 7, 14]))
+    assert not _collinear(BOARD, np.array([0, 1, 6]))
+
+
+def test_wrong_dictionary_and_layout_are_suggested():
+    legacy = Board.charuco((6, 6), 30.0, 22.0, "DICT_5X5_100", legacy_pattern=True)
+    img, _ = render(legacy, tilted_homography(legacy, tilt_deg=10.0), blur=0.8, noise=1.0)
+    hints = suggest_charuco([img], dataclasses.replace(legacy, legacy_pattern=False))
+    assert "legacy_pattern: true" in hints
+    hints = suggest_charuco([img], dataclasses.replace(legacy, dictionary="DICT_4X4_100"))
+    assert "dictionary: DICT_5X5_100" in hints and not any("4X4" in h for h in hints)
+
+
+# --------------------------------------------------------------------------- calibration with partial views
+
+
+def _projected_views(board, n_views=12, seed=1, size=(1280, 720)):
+    rng = np.random.default_rng(seed)
+    K = np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]])
+    dist = np.array([-0.25, 0.1, 0.0, 0.0, 0.0])
+    obs = []
+    full = []
+    for v in range(n_views):
+        rvec = rng.normal(0, 0.35, 3)
+        c = np.r_[np.array(board.squares) * board.square_size / 2, 0]
+        R, _ = cv2.Rodrigues(rvec)
+        t = np.r_[rng.uniform(-200, 200), rng.uniform(-120, 120), rng.uniform(550, 800)] - R @ c
+        q, _ = cv2.projectPoints(board.object_points, rvec, t, K, dist)
+        q = q.reshape(-1, 2) + rng.normal(0, 0.05, (board.n_points, 2))
+        seen = (q[:, 0] >= 0) & (q[:, 1] >= 0) & (q[:, 0] < size[0]) & (q[:, 1] < size[1])
+        seen &= rng.uniform(size=board.n_points) > 0.15  # occlusion
+        ids = board.ids[seen]
+        full.append(seen.all())
+        obs.append(Observation("camera", f"v{v}", ids, q[seen], np.full(len(ids), 0.05),
+                               np.full(len(ids), "ok", dtype=object), image_size=size))
+    return Observations(board, obs), K, dist
+
+
+@pytest.mark.parametrize("backend", ["opencv", "mrcal"])
+def test_both_backends_calibrate_from_partial_views(backend):
+    board = Board.charuco((12, 9), 30.0, 22.0, "DICT_5X5_100")
+    observations, K, dist = _projected_views(board)
+    assert all(len(v.ids) < board.n_points for v in observations)
+    config = CalibrationConfig(backend=backend, coefficients=5 if backend == "opencv" else None)
+    result = calibrate(observations, config=config)
+    assert result.view_used.all()
+    assert abs(result.value_of("fx") - K[0, 0]) < 1.0 and abs(result.value_of("cx") - K[0, 2]) < 1.0
+    assert result.rms_px < 0.08
+
+
+# --------------------------------------------------------------------------- drop-in
+
+
+def test_charucodetector_dropin_returns_opencvs_results_refined():
+    img, truth = render(BOARD, tilted_homography(BOARD, tilt_deg=30.0), blur=1.0, noise=1.5)
+    cvb = charuco_board(BOARD)
+    ref = cv2.aruco.CharucoDetector(cvb).detectBoard(img)
+    got = calib.CharucoDetector(cvb, cv2.aruco.CharucoParameters()).detectBoard(img)
+    for a, b in zip(ref, got):
+        if isinstance(a, tuple):
+            assert isinstance(b, tuple) and len(a) == len(b)
+            for x, y in zip(a, b):
+                assert x.shape == y.shape and x.dtype == y.dtype
+        else:
+            assert type(a) is type(b) and a.shape == b.shape and a.dtype == b.dtype
+    np.testing.assert_array_equal(ref[1], got[1])
+    np.testing.assert_array_equal(ref[3], got[3])
+    ids = ref[1].reshape(-1)
+    err_cv = np.linalg.norm(ref[0].reshape(-1, 2) - truth[ids], axis=1)
+    err = np.linalg.norm(got[0].reshape(-1, 2) - truth[ids], axis=1)
+    assert np.sqrt(np.mean(err ** 2)) < 0.5 * np.sqrt(np.mean(err_cv ** 2))
+    empty = calib.CharucoDetector(cvb).detectBoard(np.full_like(img, 128))
+    ref_empty = cv2.aruco.CharucoDetector(cvb).detectBoard(np.full_like(img, 128))
+    assert empty[0] is None and empty[1] is None and empty[2] == () and empty[3].shape == ref_empty[3].shape
+    assert calib.CharucoDetector(cvb).getBoard().getChessboardSize() == (7, 5)
+
+
+# --------------------------------------------------------------------------- the real photos
+
+
+needs_real = pytest.mark.skipif(not REAL.is_dir(), reason=f"no ChArUco photos at {REAL}")
+
+
+@needs_real
+def test_real_photos_run_end_to_end(tmp_path):
+    from calib.config import load_config
+    from calib.pipeline import run_calibration
+
+    config = load_config(REPO / "configs/charuco-8x8-photonvision.yaml")
+    run = run_calibration(REAL, config, out_dir=tmp_path, jobs=1)
+    c = run.calibration
+    assert run.count("used") == 16
+    assert sorted(len(r.observation.ids) for r in run.records)[:2] == [28, 35]
+    assert c.rms_px < 0.22  # OpenCV's corners, same data: 0.250 px (SOURCE.md)
+    assert abs(c.value_of("fx") - 1127.5) < 5 and abs(c.value_of("cx") - 625.6) < 5
+    lines = (tmp_path / "corners.vnl").read_text().splitlines()
+    assert len(lines) == 1 + 16 * 49 and sum(line.endswith(" -1") for line in lines) == 2 * 49 - 28 - 35
+
+
+@needs_real
+def test_real_photos_wrong_dictionary_suggests_the_right_one():
+    from calib.pipeline import run_calibration
+
+    config = charuco_cfg(dictionary="DICT_5X5_100")
+    with pytest.raises(ConfigError, match=r"board: no image .* shows the ChArUco board.*dictionary: DICT_4X4_1000"):
+        run_calibration(REAL, config, jobs=1)
+
+
