@@ -276,7 +276,7 @@ def test_real_photos_run_end_to_end(tmp_path):
     assert c.rms_px < 0.22  # OpenCV's corners, same data: 0.250 px (SOURCE.md)
     assert abs(c.value_of("fx") - 1127.5) < 5 and abs(c.value_of("cx") - 625.6) < 5
     lines = (tmp_path / "corners.vnl").read_text().splitlines()
-    assert len(lines) == 1 + 16 * 49 and sum(line.endswith(" -1") for line in lines) == 2 * 49 - 28 - 35
+    assert len(lines) == 1 + 16 * 49 and sum(line.endswith(" - - -") for line in lines) == 2 * 49 - 28 - 35
 
 
 @needs_real

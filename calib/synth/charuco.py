@@ -1,0 +1,124 @@
+"""ChArUco boards for the renderer: the exact chessboard plus OpenCV's markers.
+
+The image of a ChArUco board is, by the linearity of blur and pixel
+integration, the image of its chessboard (rendered by :func:`render_board`
+with exact corners) plus the image of the markers' difference to white.  The
+chessboard layer is exact; the marker layer is OpenCV's own drawing
+(``cv2.aruco.CharucoBoard.generateImage``, so the markers, their ids and the
+legacy layout are OpenCV's), point-sampled on the board plane at 4 x 4
+sub-samples per pixel through the renderer's exact inverse map
+(:func:`calib.synth.camera.unproject_to_board`), blurred with the same
+Gaussian and averaged over the pixel.  The marker layer is approximate (its
+edges snap to the sub-sample grid, up to 1/8 px), but it lies at least
+``sqrt(2) * (square_size - marker_size) / 2`` from every chessboard corner,
+where the corners' truth does not depend on it: the truth of every corner is
+the chessboard's, ``cv2.projectPoints`` of the board points.
+
+Board frame: calib's (:class:`calib.observations.Board`): corner id 0 at the
+origin, ``u`` along the squares' x, in the board's unit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.observations import Board as BoardSpec
+from calib.synth.board import Board
+from calib.synth.camera import Camera, unproject_to_board
+from calib.synth.renderer import SyntheticImage, render_board
+
+__all__ = ["render_charuco"]
+
+_TEXTURE_PX_PER_SQUARE = 240
+"""Pixels per square of OpenCV's drawing of the board (its markers' bits snap to these)."""
+_SUB = 4
+"""Sub-samples per pixel side of the marker layer."""
+
+
+def _texture(board: BoardSpec) -> tuple[NDArray[np.float64], float]:
+    """(marker - chessboard) difference in [-1, 0] on the board's squares, and pixels per board unit."""
+    from calib.charuco import charuco_board
+
+    sx, sy = board.squares
+    n = _TEXTURE_PX_PER_SQUARE
+    tex = charuco_board(board).generateImage((sx * n, sy * n), marginSize=0, borderBits=1).astype(np.float64) / 255
+    j, i = np.mgrid[0:sy * n, 0:sx * n] // n
+    top_left_black = float(tex[n // 2, 2]) < 0.5 if not board.legacy_pattern else float(tex[2, 2]) < 0.5
+    chess = ((i + j) % 2 == (1 if top_left_black else 0)).astype(np.float64)
+    return tex - chess, n / board.square_size
+
+
+def render_charuco(
+    camera: Camera,
+    rvec,
+    tvec,
+    board: BoardSpec,
+    *,
+    blur_sigma: float = 1.0,
+    noise_sigma: float = 2.0,
+    black: float = 30.0,
+    white: float = 220.0,
+    rng: int | np.random.Generator | None = None,
+    name: str = "",
+) -> tuple[SyntheticImage, NDArray[np.bool_]]:
+    """Render a ChArUco board photo with exact truth for every chessboard corner.
+
+    Parameters
+    ----------
+    camera : Camera
+    rvec, tvec : (3,) array_like
+        ``rt_cam_board`` in calib's board frame (corner id 0 at the origin), tvec in board units.
+    board : calib.observations.Board
+        A ChArUco board (``Board.charuco``); the paper around it is white.
+    blur_sigma, noise_sigma, black, white, rng, name
+        As :func:`calib.synth.render_board` (no illumination gradient).
+
+    Returns
+    -------
+    SyntheticImage
+        ``corners`` are the truth of every corner id (some may be outside
+        the image), ``image_float`` the noise-free image with markers.
+    inside : (N,) bool ndarray
+        Which corners lie inside the image, at least 1 px from its border.
+    """
+    if board.kind != "charuco":
+        raise ValueError(f"board must be a ChArUco board; got {board.kind!r}")
+    rng = np.random.default_rng(0 if rng is None else rng) if not isinstance(rng, np.random.Generator) else rng
+    # The chessboard: top-left square black on both layouts but the legacy one of an even number of rows
+    flip = board.legacy_pattern and board.squares[1] % 2 == 0
+    chess = Board(board.pattern, board.square_size, margin=0.0)
+    lo, hi = (white, black) if flip else (black, white)
+    base = render_board(camera, rvec, tvec, chess, blur_sigma=blur_sigma, noise_sigma=0.0, black=lo, white=hi,
+                        background=white, rng=0, name=name)
+    # The markers: OpenCV's drawing minus the chessboard, on the board plane
+    diff, scale = _texture(board)
+    w, h = camera.image_size
+    off = (np.arange(_SUB) + 0.5) / _SUB - 0.5
+    ys = (np.arange(h)[:, None] + off[None, :]).reshape(-1)
+    xs = (np.arange(w)[:, None] + off[None, :]).reshape(-1)
+    q = np.stack(np.meshgrid(xs, ys), axis=-1)
+    p, ok = unproject_to_board(q, camera, rvec, tvec)
+    # calib's frame -> OpenCV's drawing: origin one square up-left, then texture pixels (centres at +0.5)
+    tu = (p[..., 0] + board.square_size) * scale - 0.5
+    tv = (p[..., 1] + board.square_size) * scale - 0.5
+    iu = np.rint(np.where(ok, tu, -1)).astype(np.int64)
+    iv = np.rint(np.where(ok, tv, -1)).astype(np.int64)
+    inside_tex = ok & (iu >= 0) & (iv >= 0) & (iu < diff.shape[1]) & (iv < diff.shape[0])
+    layer = np.zeros(q.shape[:2])
+    layer[inside_tex] = diff[iv[inside_tex], iu[inside_tex]]
+    if blur_sigma > 0:
+        layer = cv2.GaussianBlur(layer, (0, 0), blur_sigma * _SUB)
+    layer = layer.reshape(h, _SUB, w, _SUB).mean(axis=(1, 3)) * (white - black)
+    scale_out = 257.0 if base.bit_depth == 16 else 1.0
+    image_float = base.image_float + layer * scale_out
+    noisy = image_float + rng.normal(0.0, noise_sigma * scale_out, image_float.shape)
+    image = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    c = base.corners
+    inside = (c[:, 0] >= 1) & (c[:, 1] >= 1) & (c[:, 0] <= w - 2) & (c[:, 1] <= h - 2)
+    synthetic = dataclasses.replace(base, image=image, image_float=image_float, noise_sigma=float(noise_sigma),
+                                    background=float(white))
+    return synthetic, inside
