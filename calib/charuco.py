@@ -110,14 +110,15 @@ class CharucoDetection:
     details: object = field(default=None, repr=False)
 
 
-def marker_free_radius(board: Board, ids: NDArray, corners: NDArray) -> NDArray[np.float64]:
+def marker_free_radius(board: Board, ids: NDArray, corners: NDArray, *,
+                       blur_margin_px: float = _BLUR_MARGIN_PX) -> NDArray[np.float64]:
     """Radius around each corner that holds no marker pixel, pixels.
 
     From the homography of the board plane fitted to the corners found: at a
     corner, a board-frame disc of radius ``sqrt(2) * margin`` holds no marker
     (``margin = (square_size - marker_size) / 2``), and its smallest image
     radius is that times the smallest singular value of the homography's
-    Jacobian.  Less :data:`_BLUR_MARGIN_PX`, at least 3 px.
+    Jacobian.  Less `blur_margin_px` (default :data:`_BLUR_MARGIN_PX`), at least 3 px.
 
     Parameters
     ----------
@@ -150,7 +151,7 @@ def marker_free_radius(board: Board, ids: NDArray, corners: NDArray) -> NDArray[
     J[:, 1, 0] = (H[1, 0] - v * H[2, 0]) / w
     J[:, 1, 1] = (H[1, 1] - v * H[2, 1]) / w
     s_min = np.linalg.svd(J, compute_uv=False)[:, -1]
-    return np.maximum(np.sqrt(2.0) * margin * s_min - _BLUR_MARGIN_PX, 3.0)
+    return np.maximum(np.sqrt(2.0) * margin * s_min - blur_margin_px, 3.0)
 
 
 def _collinear(board: Board, ids: NDArray) -> bool:

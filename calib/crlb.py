@@ -403,6 +403,7 @@ def crlb_for_synthetic(
     *,
     pixel_model: PixelModel = "gaussian",
     subsamples: int = 4,
+    radius: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Cramér–Rao bound of every ground-truth corner of a synthetic image.
 
@@ -416,6 +417,10 @@ def crlb_for_synthetic(
         quantisation step) and, if present, the illumination gain.
     pixel_model, subsamples
         As in :func:`corner_crlb`.
+    radius : float or (N,) array_like, optional
+        The support disc of each corner, pixels: by default half the
+        smallest image distance to a grid neighbour; for a ChArUco board the
+        disc its markers leave (:func:`calib.charuco.marker_free_radius`).
 
     Returns
     -------
@@ -459,7 +464,10 @@ def crlb_for_synthetic(
     square = float(d_board.min())
     neighbours = np.abs(d_board - square) <= 1e-6 * square
     d_image = np.linalg.norm(corners[:, None, :] - corners[None, :, :], axis=-1)
-    radius = 0.5 * np.where(neighbours, d_image, np.inf).min(axis=1)
+    if radius is None:
+        radius = 0.5 * np.where(neighbours, d_image, np.inf).min(axis=1)
+    else:
+        radius = np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,))
 
     eps = 1e-3 * square
     shifts = np.array([[eps, 0, 0], [-eps, 0, 0], [0, eps, 0], [0, -eps, 0]])

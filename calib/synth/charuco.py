@@ -31,7 +31,7 @@ from calib.synth.board import Board
 from calib.synth.camera import Camera, unproject_to_board
 from calib.synth.renderer import SyntheticImage, render_board
 
-__all__ = ["render_charuco"]
+__all__ = ["CHARUCO_SCENARIOS", "make_charuco_scenario", "render_charuco"]
 
 _TEXTURE_PX_PER_SQUARE = 240
 """Pixels per square of OpenCV's drawing of the board (its markers' bits snap to these)."""
@@ -111,7 +111,7 @@ def render_charuco(
     layer = np.zeros(q.shape[:2])
     layer[inside_tex] = diff[iv[inside_tex], iu[inside_tex]]
     if blur_sigma > 0:
-        layer = cv2.GaussianBlur(layer, (0, 0), blur_sigma * _SUB)
+        layer = np.asarray(cv2.GaussianBlur(layer, (0, 0), blur_sigma * _SUB), dtype=np.float64)
     layer = layer.reshape(h, _SUB, w, _SUB).mean(axis=(1, 3)) * (white - black)
     scale_out = 257.0 if base.bit_depth == 16 else 1.0
     image_float = base.image_float + layer * scale_out
@@ -122,3 +122,38 @@ def render_charuco(
     synthetic = dataclasses.replace(base, image=image, image_float=image_float, noise_sigma=float(noise_sigma),
                                     background=float(white))
     return synthetic, inside
+
+
+CHARUCO_SCENARIOS = {
+    # name: (squares, marker fraction, legacy, square px, tilt deg, blur px, noise levels, shift px)
+    "charuco-frontal": ((8, 6), 0.75, False, 45.0, 8.0, 1.0, 2.0, (0.0, 0.0)),
+    "charuco-tilted": ((8, 6), 0.75, False, 45.0, 55.0, 1.0, 2.0, (0.0, 0.0)),
+    "charuco-blur2": ((8, 6), 0.75, False, 45.0, 8.0, 2.0, 2.0, (0.0, 0.0)),
+    "charuco-noisy": ((8, 6), 0.75, False, 45.0, 8.0, 1.0, 7.0, (0.0, 0.0)),
+    "charuco-small": ((12, 9), 0.78, False, 24.0, 15.0, 0.8, 2.0, (0.0, 0.0)),
+    "charuco-cut": ((8, 6), 0.75, False, 55.0, 15.0, 1.0, 2.0, (-260.0, 40.0)),
+    "charuco-legacy": ((6, 6), 0.75, True, 45.0, 20.0, 1.0, 2.0, (0.0, 0.0)),
+}
+"""ChArUco benchmark scenarios, 640x480, hfov 60 deg, k1 = -0.05, k2 = 0.01, DICT_5X5_100, 25 mm squares.
+
+``charuco-small``: markers at 78 % of 24 px squares; ``charuco-cut``: the
+board's left part is beyond the image border; ``charuco-legacy``: the pre-4.6
+layout of a 6 x 6 board."""
+
+
+def make_charuco_scenario(name: str, *, seed: int = 0) -> tuple[SyntheticImage, NDArray[np.bool_], BoardSpec]:
+    """Render one of :data:`CHARUCO_SCENARIOS`: (image with truth, corners inside the image, the board)."""
+    from calib.synth.poses import pose_looking_at
+
+    if name not in CHARUCO_SCENARIOS:
+        raise ValueError(f"name must be one of {', '.join(CHARUCO_SCENARIOS)}; got {name!r}")
+    squares, fraction, legacy, square_px, tilt, blur, noise, shift = CHARUCO_SCENARIOS[name]
+    board = BoardSpec.charuco(squares, 25.0, 25.0 * fraction, "DICT_5X5_100", legacy_pattern=legacy)
+    camera = Camera.from_fov((640, 480), 60.0, dist=(-0.05, 0.01, 0.0, 0.0), fx_over_fy=1.01, principal_offset=(3.7, -2.6))
+    chess = Board(board.pattern, board.square_size, margin=0.0)
+    distance = float(camera.K[0, 0] * board.square_size / square_px)
+    rvec, tvec = pose_looking_at(chess, camera, distance=distance, tilt_deg=tilt, tilt_axis_deg=30.0,
+                                 roll_deg=4.0, shift_px=shift)
+    synthetic, inside = render_charuco(camera, rvec, tvec, board, blur_sigma=blur, noise_sigma=noise, rng=seed,
+                                       name=name)
+    return synthetic, inside, board

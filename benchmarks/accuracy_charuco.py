@@ -1,0 +1,99 @@
+"""ChArUco corner accuracy: calib vs OpenCV's CharucoDetector corners, vs the bound for the markers' support.
+
+For every scenario of :data:`calib.synth.charuco.CHARUCO_SCENARIOS` and
+``--seeds`` noise seeds (the same noise-free render, re-noised), three
+detectors run on the rendered image:
+
+- ``opencv``: ``cv2.aruco.CharucoDetector.detectBoard``'s corners;
+- ``opencv+subpix``: those through ``cv2.cornerSubPix`` 11x11;
+- ``calib``: those corners refined by calib in their marker-free disc.
+
+Printed per scenario: ids found, corner RMS error to the exact truth (px) over
+the ids each found, the CRLB (RMS over the corners of the bound, for the
+support disc the markers leave: ``sqrt(2) * (square - marker) / 2`` in
+pixels, :func:`calib.charuco.marker_free_radius` with no blur margin), and
+the targets: calib <= 0.5x the best OpenCV baseline and <= 1.5x the bound,
+and calib finds at least OpenCV's ids.
+
+    uv run python benchmarks/accuracy_charuco.py --seeds 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import cv2
+import numpy as np
+
+
+def renoise(synthetic, seed: int) -> np.ndarray:
+    """The noise-free image with fresh noise of the same sigma, quantised to 8 bits."""
+    rng = np.random.default_rng(1000 + seed)
+    noisy = synthetic.image_float + rng.normal(0.0, synthetic.noise_sigma, synthetic.image_float.shape)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
+def run_scenario(name: str, seeds: int) -> dict:
+    from calib.charuco import detect_charuco, marker_free_radius
+    from calib.crlb import crlb_for_synthetic
+    from calib.synth.charuco import make_charuco_scenario
+
+    synthetic, inside, board = make_charuco_scenario(name, seed=0)
+    truth = synthetic.corners
+    radius = marker_free_radius(board, board.ids, truth, blur_margin_px=0.0)
+    bound = crlb_for_synthetic(synthetic, radius=radius)
+    errs: dict[str, list] = {"opencv": [], "opencv+subpix": [], "calib": []}
+    ids_missing = 0
+    n_ids = {"opencv": 0, "calib": 0}
+    crlb_sq = []
+    for seed in range(seeds):
+        image = renoise(synthetic, seed)
+        cv = detect_charuco(image, board, method="opencv")
+        ours = detect_charuco(image, board)
+        n_ids["opencv"] += len(cv.ids)
+        n_ids["calib"] += int(np.isfinite(ours.corners).all(1).sum())
+        placed = ours.ids[np.isfinite(ours.corners).all(1)]
+        ids_missing += len(set(cv.ids) - set(placed))
+        if not cv.found:
+            continue
+        sub = cv2.cornerSubPix(image, cv.coarse.astype(np.float32).reshape(-1, 1, 2), (5, 5), (-1, -1),
+                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)).reshape(-1, 2)
+        errs["opencv"].append(cv.corners - truth[cv.ids])
+        errs["opencv+subpix"].append(sub - truth[cv.ids])
+        ok = np.isfinite(ours.corners).all(1)
+        errs["calib"].append(ours.corners[ok] - truth[ours.ids[ok]])
+        crlb_sq.append(bound[ours.ids[ok]] ** 2)
+    rms = {k: float(np.sqrt(np.mean(np.sum(np.concatenate(v) ** 2, 1)))) if v else float("nan")
+           for k, v in errs.items()}
+    crlb = float(np.sqrt(np.mean(np.concatenate(crlb_sq)))) if crlb_sq else float("nan")
+    return dict(name=name, rms=rms, crlb=crlb, ids=n_ids, missing=ids_missing, inside=int(inside.sum()),
+                n=board.n_points, radius=float(np.median(radius[inside])))
+
+
+def main(argv=None) -> int:
+    from calib.synth.charuco import CHARUCO_SCENARIOS
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", nargs="+", default=list(CHARUCO_SCENARIOS), choices=list(CHARUCO_SCENARIOS))
+    ap.add_argument("--seeds", type=int, default=3)
+    args = ap.parse_args(argv)
+    print(f"{'scenario':16s} {'ids cv/calib':>13s} {'in img':>6s} {'r px':>5s} {'opencv':>7s} {'+subpix':>7s} "
+          f"{'calib':>7s} {'CRLB':>7s} {'c/best':>6s} {'c/CRLB':>6s}  targets")
+    all_ok = True
+    for name in args.scenarios:
+        r = run_scenario(name, args.seeds)
+        best = min(r["rms"]["opencv"], r["rms"]["opencv+subpix"])
+        a, b = r["rms"]["calib"] / best, r["rms"]["calib"] / r["crlb"]
+        ok = a <= 0.5 and b <= 1.5 and r["missing"] == 0
+        all_ok &= ok
+        print(f"{name:16s} {r['ids']['opencv']:6d}/{r['ids']['calib']:<6d} {r['inside']:6d} {r['radius']:5.1f} "
+              f"{r['rms']['opencv']:7.4f} {r['rms']['opencv+subpix']:7.4f} {r['rms']['calib']:7.4f} "
+              f"{r['crlb']:7.4f} {a:6.2f} {b:6.2f}  {'met' if ok else 'NOT MET'}"
+              + (f" ({r['missing']} of OpenCV's ids not placed)" if r["missing"] else ""))
+    print(f"all ChArUco targets met: {'yes' if all_ok else 'NO'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
