@@ -41,11 +41,15 @@ _SUB = 4
 
 def _texture(board: BoardSpec) -> tuple[NDArray[np.float64], float]:
     """(marker - chessboard) difference in [-1, 0] on the board's squares, and pixels per board unit."""
-    from calib.charuco import charuco_board
-
     sx, sy = board.squares
     n = _TEXTURE_PX_PER_SQUARE
-    tex = charuco_board(board).generateImage((sx * n, sy * n), marginSize=0, borderBits=1).astype(np.float64) / 255
+    # OpenCV's board, as calib.charuco.charuco_board makes it (the renderer sits below that layer)
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, str(board.dictionary)))
+    ids = np.arange(board.first_marker_id, board.first_marker_id + board.n_markers, dtype=np.int32)
+    cv_board = cv2.aruco.CharucoBoard((sx, sy), float(board.square_size), float(board.marker_size or 0.0),
+                                      dictionary, ids)
+    cv_board.setLegacyPattern(bool(board.legacy_pattern))
+    tex = cv_board.generateImage((sx * n, sy * n), marginSize=0, borderBits=1).astype(np.float64) / 255
     j, i = np.mgrid[0:sy * n, 0:sx * n] // n
     top_left_black = float(tex[n // 2, 2]) < 0.5 if not board.legacy_pattern else float(tex[2, 2]) < 0.5
     chess = ((i + j) % 2 == (1 if top_left_black else 0)).astype(np.float64)
