@@ -83,11 +83,12 @@ def main(argv=None) -> int:
     for key in ("opencv", "calib"):
         res[key] = projection_error(calibrate(Observations(board, views[key]), config=config).lens, camera)
     full_names = {name for name, whole in full if whole}
-    only_full = [o for o in views["calib"] if o.frame in full_names and len(o.ids) == board.n_points]
+    only_full = [o for o in views["calib"] if o.frame in full_names]
     res["calib, full views only"] = (projection_error(calibrate(Observations(board, only_full), config=config).lens,
                                                       camera) if len(only_full) >= 3 else float("nan"))
     print(f"views: {len(views['opencv'])} found by OpenCV, {len(views['calib'])} by calib, "
-          f"{len(only_full)} with the whole board")
+          f"{len(only_full)} with the whole board in the image; corners found: OpenCV "
+          f"{sum(len(o.ids) for o in views['opencv'])}, calib {sum(len(o.ids) for o in views['calib'])}")
     for key, err in res.items():
         print(f"  projection error vs truth, {key:24s}: {err:.4f} px")
     print(f"  calib / opencv: {res['calib'] / res['opencv']:.3f} (target <= 0.5); partial views help: "
