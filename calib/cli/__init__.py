@@ -95,11 +95,13 @@ from calib.cli import detect as _detect  # noqa: E402
 from calib.cli import run as _run  # noqa: E402
 from calib.cli import compare as _compare  # noqa: E402
 from calib.cli import report as _report  # noqa: E402
+from calib.cli import fleet as _fleet  # noqa: E402
 
 main.add_command(_run.run)
 main.add_command(_detect.detect)
 main.add_command(_demo.demo)
 main.add_command(_report.report)
 main.add_command(_compare.compare)
+main.add_command(_fleet.fleet)
 
 __all__ = ["main", "EXIT_DATA", "EXIT_USAGE", "EXIT_INTERRUPTED"]

@@ -1,0 +1,252 @@
+"""One camera of a fleet, as a Dask task: fetch its images, ``calib run`` it, return its files.
+
+:func:`run_camera_job` runs on a worker.  It reads the camera's images from
+their URLs into a private temporary folder (a local folder is used in place),
+runs exactly what ``calib run`` runs (:func:`calib.pipeline.run_calibration`,
+then :func:`calib.report.build_report_or_reason`) into a private temporary
+output folder, and returns every output file's bytes in a
+:class:`CameraOutcome`; the submitting machine writes them (see
+:mod:`calib.fleet.runner`).  Nothing is written on a shared file system, so a
+worker that dies mid-camera leaves nothing behind but its own temporary
+folder, and the camera is simply run again elsewhere by the scheduler.
+
+With a time limit the camera runs in a child process
+(``python -m calib.fleet.child``), killed when the limit passes: a detector
+stuck on a pathological image cannot hold a worker for ever.  The child
+also ends itself when its worker dies.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["CameraJob", "CameraOutcome", "run_camera_job", "calibrate_folder"]
+
+FLEET_KEY = "fleet"
+"""The key of run.json's fleet block: ``input_hash``, ``camera``, ``source``."""
+
+
+@dataclass(frozen=True)
+class CameraJob:
+    """Everything a worker needs for one camera (a few kB: no image data).
+
+    Attributes
+    ----------
+    name : str
+    kind : {"camera", "rig"}
+    source : str
+        The folder or glob as given (written into run.json).
+    folder : str or None
+        The local folder to read in place, when `source` is one; else None
+        and `images` are fetched.
+    images : tuple of (url, name)
+    config : dict
+        :meth:`calib.config.Config.to_dict` of the camera's config.
+    input_hash : str
+        The content hash of config and images (:func:`calib.fleet.runner.input_hash`).
+    report, baselines : bool
+        Build the report; with the baselines' comparison.
+    time_limit_s : float or None
+        Wall-clock limit of the camera, in seconds; None runs it in the
+        worker process itself, without a limit.
+    """
+
+    name: str
+    kind: str
+    source: str
+    folder: str | None
+    images: tuple[tuple[str, str], ...]
+    config: dict[str, Any]
+    input_hash: str
+    report: bool = True
+    baselines: bool = False
+    time_limit_s: float | None = None
+
+
+@dataclass
+class CameraOutcome:
+    """What a worker sends back for one camera.
+
+    Attributes
+    ----------
+    name : str
+    status : {"done", "failed"}
+    reason : str
+        One line, naming the camera's folder or file ("" when done).
+    files : dict of str -> bytes
+        Output file name (relative to the camera's folder) -> content.
+    seconds : float
+        Wall time on the worker, fetching included.
+    worker : str
+        The worker's address.
+    timings_s : dict
+        The run's stages (``fetch``, ``detect``, ``calibrate``, ``write``, ``report``), seconds.
+    """
+
+    name: str
+    status: str
+    reason: str = ""
+    files: dict[str, bytes] = field(default_factory=dict)
+    seconds: float = 0.0
+    worker: str = ""
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def _worker_address() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return ""
+
+
+def _fetch(job: CameraJob, into: Path) -> Path:
+    """The folder the run reads: `job.folder` itself, or `into` filled from the URLs."""
+    if job.folder is not None:
+        return Path(job.folder)
+    import fsspec
+
+    into.mkdir()
+    for url, name in job.images:
+        if "://" not in url or url.startswith("file://"):
+            local = url[len("file://"):] if url.startswith("file://") else url
+            os.symlink(os.path.abspath(local), into / name)
+        else:
+            with fsspec.open(url, "rb") as src, open(into / name, "wb") as dst:
+                shutil.copyfileobj(src, dst, 1 << 20)
+    return into
+
+
+def calibrate_folder(job: CameraJob, image_dir: Path, out_dir: Path) -> dict[str, float]:
+    """``calib run`` of one camera into `out_dir`, with the fleet block added to run.json.
+
+    Returns
+    -------
+    dict
+        The run's timings, seconds.
+
+    Raises
+    ------
+    CalibError
+        What ``calib run`` raises (too few views, no board, no readable image).
+    """
+    from calib.config import parse_config
+    from calib.errors import CalibrationError
+    from calib.io.run_json import read_run_json, write_run_json
+    from calib.pipeline import run_calibration
+
+    if job.kind == "rig":
+        try:
+            from calib import rig  # type: ignore[attr-defined]  # noqa: F401  (issue 10)
+        except ImportError:
+            raise CalibrationError(f"{job.source}: a rig (one folder per camera); "
+                                   f"rig calibration is not in this version of calib") from None
+        raise CalibrationError(f"{job.source}: rigs in a fleet are not wired up yet")  # pragma: no cover
+    config = parse_config(job.config, source=None)
+    t0 = time.perf_counter()
+    run = run_calibration(image_dir, config, out_dir=out_dir, jobs=1, progress=False)
+    timings = dict(run.timings_s)
+    if "report" in config.formats and job.report:
+        from calib.report import build_report_or_reason
+
+        t0 = time.perf_counter()
+        build_report_or_reason(out_dir, baselines=job.baselines, jobs=1, progress=False)
+        timings["report"] = time.perf_counter() - t0
+    run_json = out_dir / "run.json"
+    if run_json.exists():
+        doc = read_run_json(run_json)
+        doc[FLEET_KEY] = {"camera": job.name, "source": job.source, "input_hash": job.input_hash,
+                          "seconds": timings}
+        write_run_json(run_json, doc)
+    return timings
+
+
+def _read_outputs(out_dir: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out_dir)): p.read_bytes() for p in sorted(out_dir.rglob("*"))
+            if p.is_file() and not p.name.startswith(".")}
+
+
+def _in_process(job: CameraJob, image_dir: Path, out_dir: Path) -> tuple[str, str, dict[str, float]]:
+    from calib.errors import CalibError
+
+    try:
+        return "done", "", calibrate_folder(job, image_dir, out_dir)
+    except CalibError as exc:
+        return "failed", str(exc), {}
+    except Exception as exc:  # noqa: BLE001 - one camera's bug must not stop the fleet
+        return "failed", f"{job.source}: {type(exc).__name__}: {exc}", {}
+
+
+def _in_child(job: CameraJob, image_dir: Path, out_dir: Path, work: Path) -> tuple[str, str, dict[str, float]]:
+    spec = work / "job.json"
+    result = work / "result.json"
+    spec.write_text(json.dumps({"job": _job_dict(job), "image_dir": str(image_dir), "out_dir": str(out_dir),
+                                "result": str(result)}), encoding="utf-8")
+    try:
+        proc = subprocess.run([sys.executable, "-m", "calib.fleet.child", str(spec)], timeout=job.time_limit_s,
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    except subprocess.TimeoutExpired:
+        return "failed", f"{job.source}: time limit of {job.time_limit_s:g} s exceeded (the camera was stopped)", {}
+    if result.exists():
+        doc = json.loads(result.read_text(encoding="utf-8"))
+        return doc["status"], doc["reason"], doc["timings_s"]
+    tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no message"]
+    return "failed", f"{job.source}: the calibration process ended with code {proc.returncode} ({tail[0]})", {}
+
+
+def _job_dict(job: CameraJob) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(job)
+
+
+def job_from_dict(doc: dict[str, Any]) -> CameraJob:
+    """The inverse of the child's JSON form of a :class:`CameraJob`."""
+    doc = dict(doc)
+    doc["images"] = tuple(tuple(i) for i in doc["images"])
+    return CameraJob(**doc)
+
+
+def run_camera_job(job: CameraJob) -> CameraOutcome:
+    """Run one camera on this worker and return its outcome (never raises for a camera's problem).
+
+    Parameters
+    ----------
+    job : CameraJob
+
+    Returns
+    -------
+    CameraOutcome
+        ``done`` with every output file's bytes, or ``failed`` with the
+        reason; a failed camera returns no files.
+    """
+    t0 = time.perf_counter()
+    work = Path(tempfile.mkdtemp(prefix=f"calib-fleet-{job.name}-"))
+    try:
+        t_fetch = time.perf_counter()
+        try:
+            image_dir = _fetch(job, work / "images")
+        except OSError as exc:
+            return CameraOutcome(job.name, "failed", f"{job.source}: cannot fetch the images ({exc})",
+                                 seconds=time.perf_counter() - t0, worker=_worker_address())
+        t_fetch = time.perf_counter() - t_fetch
+        out_dir = work / "out"
+        if job.time_limit_s is None:
+            status, reason, timings = _in_process(job, image_dir, out_dir)
+        else:
+            status, reason, timings = _in_child(job, image_dir, out_dir, work)
+        files = _read_outputs(out_dir) if status == "done" and out_dir.exists() else {}
+        return CameraOutcome(job.name, status, reason, files, seconds=time.perf_counter() - t0,
+                             worker=_worker_address(), timings_s={"fetch": t_fetch, **timings})
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
