@@ -289,7 +289,7 @@ def run_fleet(
     if not jobs:
         tell()
         return states
-    own = None
+    own_client, own = client is None, None
     if client is None:
         client, own = _make_client(scheduler, workers)
     try:
@@ -320,8 +320,9 @@ def run_fleet(
             pending.clear()
             raise
     finally:
-        if own is not None:
+        if own_client:
             client.close()
+        if own is not None:
             own.close()
     return states
 

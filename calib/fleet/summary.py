@@ -39,8 +39,12 @@ import numpy as np
 __all__ = ["CORNER_LEVEL_PX", "MIN_CAMERAS", "OWN_SIGMAS", "Z_THRESHOLD", "CameraRow", "Outlier",
            "camera_rows", "find_outliers", "fleet_csv"]
 
-Z_THRESHOLD = 3.5
-"""|robust z| above which a parameter is an outlier (Iglewicz and Hoaglin's 3.5)."""
+Z_THRESHOLD = 5.0
+"""|robust z| above which a parameter is an outlier.  Iglewicz and Hoaglin's 3.5 is for one test; a fleet
+makes one per camera and parameter, and the MAD of ~20 cameras is itself uncertain (its 5th percentile is
+0.57 of the true sigma): for 22 normal cameras and 9 parameters, 3.5 flags at least one in 59 % of fleets,
+5.0 in 10 % (simulated), before the own-sigma condition, which removes most of those in the poorly
+determined coefficients."""
 
 OWN_SIGMAS = 3.0
 """...and its deviation from the fleet median must exceed this many of the camera's own 1-sigma."""
@@ -191,7 +195,7 @@ def find_outliers(rows: Sequence[CameraRow], *, z_threshold: float = Z_THRESHOLD
     >>> rows = [CameraRow(f"c{i}", "done", params={"fx": (600.0 + d, 0.2)})
     ...         for i, d in enumerate([-1, -0.5, 0, 0.3, 0.6, 1.0, -20.0])]
     >>> [(o.camera, o.param, round(o.z, 1)) for o in find_outliers(rows)]
-    [('c6', 'fx', -22.9)]
+    [('c6', 'fx', -22.5)]
     """
     ok = [r for r in rows if r.status in ("done", "skipped") and r.params]
     if len(ok) < MIN_CAMERAS:

@@ -1,0 +1,259 @@
+"""calib fleet: manifest, summary rules, and whole fleets on a local Dask cluster (2 worker processes).
+
+The cluster tests share one small rendered fleet (640x480, 6 views a camera)
+with three good cameras and three broken ones: no board, unreadable files,
+too few views.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.config import parse_config
+from calib.errors import ConfigError, InputError
+from calib.fleet import discover_cameras, load_manifest, run_fleet, write_summary
+from calib.fleet.manifest import CameraSpec, list_camera_images
+from calib.fleet.runner import input_hash, publish_camera
+from calib.fleet.summary import CameraRow, find_outliers, fleet_csv, usability_of
+from calib.fleet.synthetic import FLEET_BOARD, make_fleet, render_fleet
+from calib.fleet.tasks import run_camera_job
+
+CONFIG = {"board": FLEET_BOARD, "output": {"formats": ["opencv-yaml", "json"]}}
+
+
+# --------------------------------------------------------------------------- units, no cluster
+
+
+def test_manifest_folders_globs_and_overrides(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "v1.png").write_bytes(b"x")
+    (tmp_path / "raw").mkdir()
+    for n in ("b_1.png", "b_2.png", "c_1.png"):
+        (tmp_path / "raw" / n).write_bytes(b"xy")
+    (tmp_path / "fleet.yaml").write_text(
+        "cameras:\n  camA: a\n  camB:\n    images: raw/b_*.png\n    overrides:\n      calibration.coefficients: 4\n")
+    specs = load_manifest(tmp_path / "fleet.yaml")
+    assert [(s.name, s.overrides) for s in specs] == [("camA", {}), ("camB", {"calibration.coefficients": 4})]
+    assert [r.name for r in list_camera_images(specs[1])] == ["b_1.png", "b_2.png"]
+    assert [r.size for r in list_camera_images(specs[0])] == [1]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("cameras: []\n", r"cameras: expected a mapping"),
+    ("cameras:\n  a: x\nextra: 1\n", r"extra: unknown key"),
+    ("cameras:\n  a:\n    image: x\n", r"cameras\.a\.image: unknown key"),
+    ("cameras:\n  a:\n    overrides: {}\n", r"cameras\.a\.images: expected a folder or glob"),
+    ("cameras:\n  ../up: x\n", r"camera name '\.\./up' cannot name a folder"),
+    ("cameras: [\n", r"not valid YAML"),
+])
+def test_manifest_errors_name_the_key(tmp_path, text, match):
+    path = tmp_path / "fleet.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_manifest(path)
+
+
+def test_discover_cameras_and_rigs_file_url(tmp_path):
+    for name in ("cam10", "cam2", ".hidden"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "v.png").write_bytes(b"x")
+    (tmp_path / "rig1" / "left").mkdir(parents=True)
+    (tmp_path / "rig1" / "left" / "v.png").write_bytes(b"x")
+    specs = discover_cameras(f"file://{tmp_path}")
+    assert [(s.name, s.kind) for s in specs] == [("cam2", "camera"), ("cam10", "camera"), ("rig1", "rig")]
+    assert specs[0].source.startswith("file://")
+    with pytest.raises(InputError, match="no such folder"):
+        discover_cameras(tmp_path / "missing")
+    with pytest.raises(InputError, match=r"cam2: .*no images"):
+        list_camera_images(CameraSpec("cam2", str(tmp_path / ".hidden" / "*.jpg")))
+
+
+def test_input_hash_follows_config_and_images(tmp_path):
+    (tmp_path / "v.png").write_bytes(b"x")
+    spec = CameraSpec("c", str(tmp_path))
+    cfg = parse_config(CONFIG)
+    h = input_hash(cfg, list_camera_images(spec))
+    assert h == input_hash(parse_config(CONFIG), list_camera_images(spec))
+    assert h != input_hash(parse_config({**CONFIG, "calibration": {"coefficients": 4}}), list_camera_images(spec))
+    (tmp_path / "v.png").write_bytes(b"xy")
+    assert h != input_hash(cfg, list_camera_images(spec))
+
+
+def test_find_outliers_needs_both_fleet_and_own_sigma():
+    fx = 600 + np.linspace(-1.5, 1.5, 12)
+    rows = [CameraRow(f"c{i:02d}", "done", params={"fx": (float(v), 0.1), "cx": (320.0 + 0.1 * i, 0.1)})
+            for i, v in enumerate(fx)]
+    assert find_outliers(rows) == []
+    rows[3].params["fx"] = (fx[3] - 12.0, 0.1)          # a focus error, ~12 robust sigmas
+    rows[5].params["cx"] = (340.0, 20.0)                # far, but within 3 of its own sigma
+    found = find_outliers(rows)
+    assert [(o.camera, o.param) for o in found] == [("c03", "fx")]
+    assert "MAD below the fleet median" in found[0].text and "check focus/lens" in found[0].text
+    assert find_outliers(rows[:4]) == []                # fewer than MIN_CAMERAS
+
+
+def test_usability_from_report_else_corner_rule():
+    run = {"calibration": {"projection_uncertainty_px": {"centre": 0.1, "top-left": 1.4, "top-right": 0.5,
+                                                         "bottom-left": 0.5, "bottom-right": 0.5}}}
+    level, text = usability_of(run, None)
+    assert level == "not usable" and "1.40 px > 1 px" in text
+    assert usability_of(run, {"usability": {"level": "central region", "text": "t"}}) == ("central region", "t")
+    assert usability_of({"calibration": {}}, {})[0] == "unknown"
+
+
+def test_fleet_csv_columns():
+    rows = [CameraRow("a", "done", views_used=6, rms_px=0.1, params={"fx": (600.0, 0.5)}, usable="whole image"),
+            CameraRow("b", "failed", reason="b: no board")]
+    lines = fleet_csv(rows).splitlines()
+    assert lines[0].startswith("camera,status,reason,views_used,rms_px,fx,fx_std,")
+    assert lines[1].startswith("a,done,,6,0.1000,600,0.5,") and lines[2].startswith("b,failed,b: no board,,,,")
+
+
+def test_publish_camera_replaces_whole_folder(tmp_path):
+    publish_camera(tmp_path, "c", {"run.json": b"1", "old.txt": b"o"})
+    publish_camera(tmp_path, "c", {"run.json": b"2", "sub/x": b"x"})
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == ["c", "c/run.json", "c/sub", "c/sub/x"]
+    assert (tmp_path / "c" / "run.json").read_bytes() == b"2"
+
+
+# --------------------------------------------------------------------------- on a local cluster
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as lc:
+        with Client(lc) as client:
+            yield client
+
+
+@pytest.fixture(scope="module")
+def fleet_root(tmp_path_factory):
+    """cam00..cam02 good (6 views), noboard, unreadable, fewviews (2 views, 3 needed)."""
+    root = tmp_path_factory.mktemp("fleet")
+    truths = make_fleet(4, seed=3, defects={3: "no views"})
+    render_fleet(root, truths[:3], n_views=6, seed=3, jobs=2)
+    render_fleet(tmp_path_factory.mktemp("broken"), [truths[3]], n_views=3, seed=3)[0].rename(root / "noboard")
+    (root / "unreadable").mkdir()
+    for i in range(2):
+        (root / "unreadable" / f"v{i}.png").write_bytes(b"not a png")
+    (root / "fewviews").mkdir()
+    for i in range(2):
+        shutil.copy(root / "cam00" / f"view{i:02d}.png", root / "fewviews" / f"view{i:02d}.png")
+    return root, truths[:3]
+
+
+def _by_name(states):
+    return {s.name: s for s in states}
+
+
+def test_fleet_failures_resume_and_ctrl_c(cluster, fleet_root, tmp_path):
+    root, truths = fleet_root
+    specs = discover_cameras(root)
+    config = parse_config(CONFIG)
+    out = tmp_path / "out"
+
+    # Ctrl-C after the first camera is in: it keeps its folder, nothing else is half-there.
+    def interrupt(p):
+        if p.done:
+            raise KeyboardInterrupt
+    good = [s for s in specs if s.name.startswith("cam")]
+    with pytest.raises(KeyboardInterrupt):
+        run_fleet(good, config, out, client=cluster, progress=interrupt, time_limit_s=None)
+    first = [p.name for p in out.iterdir()]
+    assert len(first) == 1 and (out / first[0] / "run.json").exists() and (out / first[0] / "camera.yaml").exists()
+
+    # The whole fleet, in child processes under a time limit: the first camera is skipped, broken ones fail.
+    states = _by_name(run_fleet(specs, config, out, client=cluster, time_limit_s=300))
+    assert states[first[0]].status == "skipped"
+    assert all(states[t.name].status in ("done", "skipped") for t in truths)
+    assert "no image in" in states["noboard"].reason and "shows a board of [9, 6]" in states["noboard"].reason
+    assert "none of the 2 image files could be read" in states["unreadable"].reason
+    assert "too few usable views to calibrate: 2 found, 3 needed" in states["fewviews"].reason
+    assert {p.name for p in out.iterdir()} == {t.name for t in truths}    # no staging, no failed folders
+    for t in truths:
+        doc = json.loads((out / t.name / "run.json").read_text())
+        assert doc["fleet"]["camera"] == t.name and len(doc["fleet"]["input_hash"]) == 64
+        K = np.array(doc["calibration"]["camera_matrix"])
+        assert abs(K[0, 0] - t.truth["fx"]) < 1.0 and abs(K[0, 2] - t.truth["cx"]) < 1.0
+
+    csv_path, html_path, rows = write_summary(out, list(states.values()))
+    lines = csv_path.read_text().splitlines()
+    assert len(lines) == 1 + 6 and sum(",failed," in line for line in lines) == 3
+    page = html_path.read_text()
+    assert "too few usable views" in page and "<script" not in page and "src=" not in page
+
+    # A re-run does nothing but the failed; --force redoes a camera.
+    again = _by_name(run_fleet(specs, config, out, client=cluster, time_limit_s=None))
+    assert [again[t.name].status for t in truths] == ["skipped"] * 3
+    before = (out / "cam01" / "run.json").read_text()
+    forced = _by_name(run_fleet([s for s in specs if s.name == "cam01"], config, out, client=cluster,
+                                force=True, time_limit_s=None))
+    assert forced["cam01"].status == "done"
+    assert json.loads(before)["calibration"]["intrinsics"] == pytest.approx(
+        json.loads((out / "cam01" / "run.json").read_text())["calibration"]["intrinsics"], abs=1e-9)
+
+
+def test_time_limit_stops_a_camera(cluster, fleet_root, tmp_path):
+    root, _ = fleet_root
+    specs = [CameraSpec("cam00", str(root / "cam00"))]
+    t0 = time.perf_counter()
+    states = run_fleet(specs, parse_config(CONFIG), tmp_path, client=cluster, time_limit_s=0.3)
+    assert states[0].status == "failed"
+    assert states[0].reason == f"{root / 'cam00'}: time limit of 0.3 s exceeded (the camera was stopped)"
+    assert time.perf_counter() - t0 < 20 and not (tmp_path / "cam00").exists()
+
+
+def test_worker_killed_mid_camera_is_retried(cluster, fleet_root, tmp_path):
+    root, truths = fleet_root
+    marker = tmp_path / "killed-once"
+
+    def dies_once(job):       # pickled by value: a worker runs it
+        if not marker.exists():
+            from distributed import get_worker
+
+            marker.write_text(get_worker().address)
+            threading.Thread(target=run_camera_job, args=(job,), daemon=True).start()
+            time.sleep(1.5)                 # mid-camera: detection has started
+            os.kill(os.getpid(), signal.SIGKILL)
+        return run_camera_job(job)
+
+    specs = [CameraSpec("cam02", str(root / "cam02"))]
+    states = run_fleet(specs, parse_config(CONFIG), tmp_path / "out", client=cluster, time_limit_s=None,
+                       task=dies_once)
+    assert marker.exists() and states[0].status == "done"
+    doc = json.loads((tmp_path / "out" / "cam02" / "run.json").read_text())
+    assert doc["calibration"]["n_views_used"] == 6
+    assert states[0].worker != marker.read_text() and not math.isnan(doc["calibration"]["rms_px"])
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["cam02"]
+
+
+def test_cli_fleet_on_existing_scheduler(cluster, fleet_root, tmp_path):
+    from click.testing import CliRunner
+
+    from calib.cli import main
+
+    root, _ = fleet_root
+    (tmp_path / "fleet.yaml").write_text(f"root: {root}\ncameras:\n  cam00: cam00\n  noboard: noboard\n")
+    (tmp_path / "board.yaml").write_text("board:\n  pattern: [9, 6]\n  square_size: 25 mm\n")
+    args = ["fleet", "--manifest", str(tmp_path / "fleet.yaml"), "--config", str(tmp_path / "board.yaml"),
+            "--out", str(tmp_path / "out"), "--no-report", "--time-limit", "0"]
+    result = CliRunner().invoke(main, args, env={"DASK_SCHEDULER_ADDRESS": cluster.scheduler.address})
+    assert result.exit_code == 1, result.output
+    assert "1 of 2 cameras calibrated, 0 flagged as outliers, 0 not usable, 1 failed or not run" in result.output
+    assert "noboard: failed: board.pattern: no image in" in result.output
+    assert "Error: " in result.output and "1 of 2 cameras failed" in result.output
+    assert (tmp_path / "out" / "fleet.csv").exists() and (tmp_path / "out" / "cam00" / "camera.yaml").exists()
+    usage = CliRunner().invoke(main, ["fleet", "--config", str(tmp_path / "board.yaml")])
+    assert usage.exit_code == 2 and "give one of --cameras ROOT or --manifest FILE" in usage.output
