@@ -257,3 +257,36 @@ def test_cli_fleet_on_existing_scheduler(cluster, fleet_root, tmp_path):
     assert (tmp_path / "out" / "fleet.csv").exists() and (tmp_path / "out" / "cam00" / "camera.yaml").exists()
     usage = CliRunner().invoke(main, ["fleet", "--config", str(tmp_path / "board.yaml")])
     assert usage.exit_code == 2 and "give one of --cameras ROOT or --manifest FILE" in usage.output
+
+
+def test_ctrl_c_on_the_command_keeps_finished_cameras(fleet_root, tmp_path):
+    """SIGINT to the whole process group (what a terminal's Ctrl-C does) once the first camera is written."""
+    import subprocess
+    import sys
+
+    root, truths = fleet_root
+    cams = tmp_path / "cams"
+    cams.mkdir()
+    for t in truths:
+        (cams / t.name).symlink_to(root / t.name)
+    (tmp_path / "board.yaml").write_text("board:\n  pattern: [9, 6]\n  square_size: 25 mm\n")
+    out = tmp_path / "out"
+    cmd = [str(Path(sys.executable).with_name("calib")), "fleet", "--cameras", str(cams), "--config",
+           str(tmp_path / "board.yaml"), "--out", str(out), "--workers", "1", "--no-report", "--time-limit", "0"]
+    env = {k: v for k, v in os.environ.items() if k != "DASK_SCHEDULER_ADDRESS"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=env)
+    try:
+        deadline = time.monotonic() + 240
+        while not any((out / t.name / "run.json").exists() for t in truths) and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, stderr.decode()
+    finished = sorted(p.name for p in out.iterdir() if p.is_dir())
+    assert 1 <= len(finished) < 3 and all((out / n / "camera.yaml").exists() for n in finished)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert ",interrupted,interrupted before it finished (Ctrl-C)" in (out / "fleet.csv").read_text()

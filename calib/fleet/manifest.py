@@ -101,6 +101,24 @@ def _unstrip(fs, path: str, like: str) -> str:
     return path
 
 
+def _follow(fs, entry: dict[str, Any]) -> dict[str, Any] | None:
+    """`entry` with a symbolic link followed (fsspec gives links type "other"); None for a dangling link."""
+    if not entry.get("islink") and entry.get("type") in ("file", "directory"):
+        return entry
+    dest = str(entry.get("destination") or entry["name"])
+    if not dest.startswith("/") and "://" not in dest:
+        dest = entry["name"].rsplit("/", 1)[0] + "/" + dest
+    try:
+        return {**fs.info(dest), "name": entry["name"]}
+    except OSError:
+        return None
+
+
+def _ls(fs, path: str) -> list[dict[str, Any]]:
+    """``fs.ls(path, detail=True)`` with symbolic links followed."""
+    return [e for e in (_follow(fs, e) for e in fs.ls(path, detail=True)) if e is not None]
+
+
 def _is_image(path: str) -> bool:
     name = path.rstrip("/").rsplit("/", 1)[-1]
     return not name.startswith(".") and name.lower().endswith(IMAGE_SUFFIXES)
@@ -147,7 +165,7 @@ def discover_cameras(root: str | Path) -> list[CameraSpec]:
     try:
         if not fs.isdir(path):
             raise InputError(f"{root}: no such folder")
-        entries = fs.ls(path, detail=True)
+        entries = _ls(fs, path)
     except OSError as exc:
         raise InputError(f"{root}: cannot list the cameras ({exc})") from None
     specs = []
@@ -155,7 +173,7 @@ def discover_cameras(root: str | Path) -> list[CameraSpec]:
         name = entry["name"].rstrip("/").rsplit("/", 1)[-1]
         if entry.get("type") != "directory" or name.startswith("."):
             continue
-        inside = fs.ls(entry["name"], detail=True)
+        inside = _ls(fs, entry["name"])
         has_images = any(e.get("type") == "file" and _is_image(e["name"]) for e in inside)
         has_folders = any(e.get("type") == "directory" for e in inside)
         kind = "rig" if has_folders and not has_images else "camera"
@@ -238,10 +256,10 @@ def list_camera_images(spec: CameraSpec) -> list[ImageRef]:
     fs, path = _fs(spec.source)
     try:
         if any(c in spec.source for c in "*?["):
-            infos = [fs.info(p) for p in fs.glob(path)]
-            infos = [i for i in infos if i.get("type") == "file" and _is_image(i["name"])]
+            found = [_follow(fs, fs.info(p)) for p in fs.glob(path)]
+            infos = [i for i in found if i is not None and i.get("type") == "file" and _is_image(i["name"])]
         elif fs.isdir(path):
-            infos = [i for i in fs.ls(path, detail=True) if i.get("type") == "file" and _is_image(i["name"])]
+            infos = [i for i in _ls(fs, path) if i.get("type") == "file" and _is_image(i["name"])]
         else:
             raise InputError(f"{spec.name}: {spec.source}: no such folder")
     except OSError as exc:

@@ -23,15 +23,21 @@ from calib.parallel import parallel_map
 
 __all__ = ["FleetTruth", "make_fleet", "render_fleet", "FLEET_BOARD", "SPREAD"]
 
-FLEET_BOARD = {"pattern": [9, 6], "square_size": "25 mm"}
+FLEET_BOARD: dict[str, Any] = {"pattern": [9, 6], "square_size": "25 mm"}
 """The board of the synthetic fleet (config ``board`` block); one-square margin."""
 
 SPREAD = {"fx_rel": 0.004, "principal_px": 2.0, "k1": 0.006, "k2": 0.004}
 """1-sigma production spread: focal length (relative, fx and fy together), principal point (px, each axis),
 k1 and k2 (unitless)."""
 
-NOMINAL = {"image_size": (640, 480), "hfov_deg": 60.0, "dist": (-0.12, 0.05, 0.0, 0.0, 0.0), "fx_over_fy": 1.002}
-"""The camera model the fleet is made of."""
+IMAGE_SIZE = (640, 480)
+"""The fleet's camera model: (width, height) pixels, ..."""
+HFOV_DEG = 60.0
+"""...horizontal field of view (fx 554.3 px), ..."""
+DIST = (-0.12, 0.05, 0.0, 0.0, 0.0)
+"""...OpenCV distortion (k1, k2, p1, p2, k3), ..."""
+FX_OVER_FY = 1.002
+"""...and pixel aspect ratio."""
 
 BLUR_PX = 0.8
 FOCUS_BLUR_PX = 1.8
@@ -56,7 +62,7 @@ class FleetTruth:
 
 
 def make_fleet(n_cameras: int = 24, *, seed: int = 0, defects: dict[int, str] | None = None) -> list[FleetTruth]:
-    """Cameras ``cam00 .. cam{n-1}`` of :data:`NOMINAL` with :data:`SPREAD`; `defects` maps index -> defect.
+    """Cameras ``cam00 .. cam{n-1}`` of the model (:data:`IMAGE_SIZE`, ...) with :data:`SPREAD`; `defects` maps index -> defect.
 
     Examples
     --------
@@ -72,12 +78,12 @@ def make_fleet(n_cameras: int = 24, *, seed: int = 0, defects: dict[int, str] | 
         defect = (defects or {}).get(i, "")
         scale = 1.0 + rng.normal(0, SPREAD["fx_rel"])
         offset = rng.normal(0, SPREAD["principal_px"], 2)
-        k1 = NOMINAL["dist"][0] + rng.normal(0, SPREAD["k1"])
-        k2 = NOMINAL["dist"][1] + rng.normal(0, SPREAD["k2"])
+        k1 = DIST[0] + rng.normal(0, SPREAD["k1"])
+        k2 = DIST[1] + rng.normal(0, SPREAD["k2"])
         if defect == "shifted sensor":
             offset = offset + (15.0, -10.0)
-        base = Camera.from_fov(NOMINAL["image_size"], NOMINAL["hfov_deg"], dist=(k1, k2, 0.0, 0.0, 0.0),
-                               fx_over_fy=NOMINAL["fx_over_fy"], principal_offset=tuple(offset))
+        base = Camera.from_fov(IMAGE_SIZE, HFOV_DEG, dist=(k1, k2, 0.0, 0.0, 0.0),
+                               fx_over_fy=FX_OVER_FY, principal_offset=(float(offset[0]), float(offset[1])))
         K = base.K.copy()
         K[0, 0] *= scale * (0.97 if defect == "focus error" else 1.0)
         K[1, 1] *= scale * (0.97 if defect == "focus error" else 1.0)
@@ -98,7 +104,7 @@ def _render_camera(truth: FleetTruth, folder: Path, n_views: int, seed: int) -> 
             img = np.clip(128 + rng.normal(0, 8, (h, w)), 0, 255).astype(np.uint8)
             cv2.imwrite(str(folder / f"view{i:02d}.png"), img)
         return folder
-    board = Board(tuple(FLEET_BOARD["pattern"]), 25.0, margin=1.0)
+    board = Board((9, 6), 25.0, margin=1.0)
     blur = FOCUS_BLUR_PX if truth.defect == "focus error" else BLUR_PX
     views = render_calibration_set(n_views, camera=truth.camera, board=board, seed=seed, blur_sigma=blur,
                                    noise_sigma=NOISE_LEVELS, max_tilt_deg=45.0)
