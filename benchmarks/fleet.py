@@ -11,9 +11,12 @@ flagged.
 Scaling: the first ``--scaling-cameras`` (8) good cameras, calibrated again
 (``force``) on a local cluster of 1 and of 2 worker processes.  Reported:
 throughput (cameras per minute), its ratio; the scheduler's overhead per
-camera, ``(wall x workers - sum of the cameras' own task times) / cameras``,
-against the mean camera time; the peak resident memory of each worker
-process and of the per-camera child processes.
+camera, ``(wall x workers - sum of the cameras' own task times) / cameras``
+(it includes the idle tail when the cameras do not divide evenly, and the
+client's writing of the files), against the mean camera time; the in-task
+overhead, the task's time less the run's stages (fetching, the child
+process's start, reading the outputs back); the peak resident memory of each
+worker process and of the per-camera child processes.
 
 The machine's load average is printed with the numbers: on a shared 2-core
 machine the scaling ratio is bounded by what the other processes leave.
@@ -98,9 +101,12 @@ def scaling(root: Path, names: list[str], work: Path, workers_list=(1, 2), time_
             wall = time.perf_counter() - t0
             mem = client.run(_peak_rss_mb)
         task_s = sum(s.seconds for s in states)
+        stage_s = sum(sum(json.loads((work / f"w{n}" / s.name / "run.json").read_text())["fleet"]["seconds"].values())
+                      for s in states if s.status == "done")
         results[n] = {"wall_s": wall, "cameras": len(states), "done": sum(s.status == "done" for s in states),
                       "task_s": task_s, "per_min": 60.0 * len(states) / wall,
                       "overhead_s": (wall * n - task_s) / len(states), "mean_camera_s": task_s / len(states),
+                      "in_task_s": (task_s - stage_s) / len(states),
                       "worker_rss_mb": max(m["self"] for m in mem.values()),
                       "child_rss_mb": max(m["children"] for m in mem.values())}
     return results
@@ -137,11 +143,11 @@ def main() -> None:
     names = [t.name for t in truths if not t.defect][: args.scaling_cameras]
     sc = scaling(root, names, work)
     lines += ["## Scaling", "", f"load average before scaling {os.getloadavg()[0]:.1f}", "",
-              "| workers | wall s | cameras/min | mean camera s | overhead s/camera | overhead % | worker RSS MB "
-              "| child RSS MB |", "|---|---|---|---|---|---|---|---|"]
+              "| workers | wall s | cameras/min | mean camera s | scheduler overhead s/camera | overhead % "
+              "| in-task overhead s/camera | worker RSS MB | child RSS MB |", "|---|---|---|---|---|---|---|---|---|"]
     for n, r in sc.items():
         lines.append(f"| {n} | {r['wall_s']:.1f} | {r['per_min']:.2f} | {r['mean_camera_s']:.2f} | "
-                     f"{r['overhead_s']:.2f} | {100 * r['overhead_s'] / r['mean_camera_s']:.1f} | "
+                     f"{r['overhead_s']:.2f} | {100 * r['overhead_s'] / r['mean_camera_s']:.1f} | {r['in_task_s']:.2f} | "
                      f"{r['worker_rss_mb']:.0f} | {r['child_rss_mb']:.0f} |")
     if 1 in sc and 2 in sc:
         ratio = sc[2]["per_min"] / sc[1]["per_min"]

@@ -78,6 +78,16 @@ def test_discover_cameras_and_rigs_file_url(tmp_path):
         list_camera_images(CameraSpec("cam2", str(tmp_path / ".hidden" / "*.jpg")))
 
 
+def test_bad_override_names_the_camera(tmp_path):
+    from calib.fleet.runner import camera_config
+
+    spec = CameraSpec("cam7", str(tmp_path), {"calibration.coefficients": 7})
+    with pytest.raises(ConfigError, match=r"^camera cam7: the manifest: calibration\.coefficients.*7"):
+        camera_config(parse_config(CONFIG), spec)
+    assert camera_config(parse_config(CONFIG), CameraSpec("c", "x", {"calibration.coefficients": 4})
+                         ).calibration.coefficients == 4
+
+
 def test_input_hash_follows_config_and_images(tmp_path):
     (tmp_path / "v.png").write_bytes(b"x")
     spec = CameraSpec("c", str(tmp_path))
@@ -245,7 +255,7 @@ def test_cli_fleet_on_existing_scheduler(cluster, fleet_root, tmp_path):
     from calib.cli import main
 
     root, _ = fleet_root
-    (tmp_path / "fleet.yaml").write_text(f"root: {root}\ncameras:\n  cam00: cam00\n  noboard: noboard\n")
+    (tmp_path / "fleet.yaml").write_text(f"root: {root}\ncameras:\n  cam00: cam00/view0*.png\n  noboard: noboard\n")
     (tmp_path / "board.yaml").write_text("board:\n  pattern: [9, 6]\n  square_size: 25 mm\n")
     args = ["fleet", "--manifest", str(tmp_path / "fleet.yaml"), "--config", str(tmp_path / "board.yaml"),
             "--out", str(tmp_path / "out"), "--no-report", "--time-limit", "0"]

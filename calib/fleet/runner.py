@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from calib.config import Config, parse_config
-from calib.errors import CalibError, InputError
+from calib.errors import CalibError, ConfigError, InputError
 from calib.fleet.manifest import CameraSpec, ImageRef, list_camera_images
 from calib.fleet.tasks import FLEET_KEY, CameraJob, CameraOutcome, run_camera_job
 
@@ -154,8 +154,11 @@ def camera_config(base: Config, spec: CameraSpec) -> Config:
     """The fleet's config with `spec`'s overrides on top (ConfigError naming the camera and the key)."""
     if not spec.overrides:
         return base
-    origins = {k: f"camera {spec.name}" for k in spec.overrides}
-    return parse_config(base.to_dict(), overrides=spec.overrides, source=base.source, override_origins=origins)
+    try:
+        return parse_config(base.to_dict(), overrides=spec.overrides,
+                            override_origins={k: "the manifest" for k in spec.overrides})
+    except ConfigError as exc:
+        raise ConfigError(f"camera {spec.name}: {exc}") from None
 
 
 def _local_folder(spec: CameraSpec) -> str | None:
