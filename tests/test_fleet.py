@@ -88,6 +88,27 @@ def test_bad_override_names_the_camera(tmp_path):
                          ).calibration.coefficients == 4
 
 
+def test_rig_listing_and_hook(tmp_path):
+    from calib.fleet.manifest import list_rig_images
+    from calib.fleet.tasks import CameraJob
+
+    for cam in ("left", "right"):
+        (tmp_path / "rig1" / cam).mkdir(parents=True)
+        (tmp_path / "rig1" / cam / "f1.png").write_bytes(b"x")
+    spec = discover_cameras(tmp_path)[0]
+    assert spec.kind == "rig"
+    refs = list_rig_images(spec)
+    assert [r.name for r in refs] == ["left/f1.png", "right/f1.png"]
+    job = CameraJob("rig1", "rig", spec.source, spec.source, tuple((r.url, r.name) for r in refs),
+                    parse_config(CONFIG).to_dict(), "0" * 64)
+    outcome = run_camera_job(job)
+    try:
+        import calib.rig  # noqa: F401  (issue 10)
+    except ImportError:
+        assert outcome.status == "failed"
+        assert outcome.reason == f"{spec.source}: a rig (one folder per camera); rig calibration is not in this version of calib"
+
+
 def test_input_hash_follows_config_and_images(tmp_path):
     (tmp_path / "v.png").write_bytes(b"x")
     spec = CameraSpec("c", str(tmp_path))

@@ -32,7 +32,7 @@ from typing import Any
 
 from calib.errors import ConfigError, InputError
 
-__all__ = ["CameraSpec", "ImageRef", "discover_cameras", "list_camera_images", "load_manifest"]
+__all__ = ["CameraSpec", "ImageRef", "discover_cameras", "list_camera_images", "list_rig_images", "load_manifest"]
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm")
 """File name endings (case-insensitive) taken as images; the same as :data:`calib.io.images.IMAGE_SUFFIXES`."""
@@ -275,3 +275,28 @@ def list_camera_images(spec: CameraSpec) -> list[ImageRef]:
         seen[name] = info["name"]
         refs.append(ImageRef(_unstrip(fs, info["name"], spec.source), name, int(info.get("size") or 0), _stamp(info)))
     return sorted(refs, key=lambda r: _natural_key(r.name))
+
+
+def list_rig_images(spec: CameraSpec) -> list[ImageRef]:
+    """The images of a rig: each camera folder's images, named ``<camera>/<file>``.
+
+    Raises
+    ------
+    InputError
+        ``rig1: ...: no such folder``, a camera folder without images, or no camera folders.
+    """
+    fs, path = _fs(spec.source)
+    try:
+        subs = sorted((e["name"] for e in _ls(fs, path) if e.get("type") == "directory"
+                       and not e["name"].rstrip("/").rsplit("/", 1)[-1].startswith(".")),
+                      key=lambda n: _natural_key(n.rstrip("/").rsplit("/", 1)[-1]))
+    except OSError as exc:
+        raise InputError(f"{spec.name}: {spec.source}: cannot list the rig's cameras ({exc})") from None
+    if not subs:
+        raise InputError(f"{spec.name}: {spec.source}: no camera folders in this rig")
+    refs = []
+    for sub in subs:
+        cam = sub.rstrip("/").rsplit("/", 1)[-1]
+        for r in list_camera_images(CameraSpec(f"{spec.name}/{cam}", _unstrip(fs, sub, spec.source))):
+            refs.append(ImageRef(r.url, f"{cam}/{r.name}", r.size, r.stamp))
+    return refs

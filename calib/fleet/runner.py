@@ -42,7 +42,7 @@ from typing import Any, Callable
 
 from calib.config import Config, parse_config
 from calib.errors import CalibError, ConfigError, InputError
-from calib.fleet.manifest import CameraSpec, ImageRef, list_camera_images
+from calib.fleet.manifest import CameraSpec, ImageRef, list_camera_images, list_rig_images
 from calib.fleet.tasks import FLEET_KEY, CameraJob, CameraOutcome, run_camera_job
 
 __all__ = ["CameraState", "FleetProgress", "input_hash", "run_fleet", "publish_camera"]
@@ -113,12 +113,14 @@ def input_hash(config: Config, images: list[ImageRef], kind: str = "camera") -> 
 
 
 def completed_hash(camera_dir: Path) -> str | None:
-    """The input hash in ``camera_dir/run.json``'s fleet block, or None when absent or unreadable."""
-    try:
-        doc = json.loads((camera_dir / "run.json").read_text(encoding="utf-8"))
-        return str(doc[FLEET_KEY]["input_hash"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+    """The input hash in ``camera_dir/run.json``'s fleet block (a rig's: ``fleet.json``), or None when absent."""
+    for name in ("run.json", "fleet.json"):
+        try:
+            doc = json.loads((camera_dir / name).read_text(encoding="utf-8"))
+            return str(doc[FLEET_KEY]["input_hash"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return None
 
 
 def publish_camera(out_dir: Path, name: str, files: dict[str, bytes]) -> Path:
@@ -258,7 +260,7 @@ def run_fleet(
     for spec, state in zip(specs, states):
         cfg = camera_config(config, spec)
         try:
-            images = list_camera_images(spec) if spec.kind == "camera" else []
+            images = list_camera_images(spec) if spec.kind == "camera" else list_rig_images(spec)
         except CalibError as exc:
             state.status, state.reason = "failed", str(exc)
             continue

@@ -151,6 +151,10 @@ def camera_row(camera_dir: Path, name: str, status: str, reason: str = "", secon
     row = CameraRow(name, status, reason, seconds=seconds, worker=worker)
     if status not in ("done", "skipped"):
         return row
+    rig = _read_json(camera_dir / "fleet.json")
+    if rig is not None and (rig.get("fleet") or {}).get("kind") == "rig":
+        row.usable_text = "a rig: see its folder"
+        return row
     run = _read_json(camera_dir / "run.json")
     cal = (run or {}).get("calibration")
     if run is None or not isinstance(cal, dict):

@@ -118,6 +118,7 @@ def _fetch(job: CameraJob, into: Path) -> Path:
 
     into.mkdir()
     for url, name in job.images:
+        (into / name).parent.mkdir(parents=True, exist_ok=True)   # a rig's <camera>/<file>
         if "://" not in url or url.startswith("file://"):
             local = url[len("file://"):] if url.startswith("file://") else url
             os.symlink(os.path.abspath(local), into / name)
@@ -141,19 +142,12 @@ def calibrate_folder(job: CameraJob, image_dir: Path, out_dir: Path) -> dict[str
         What ``calib run`` raises (too few views, no board, no readable image).
     """
     from calib.config import parse_config
-    from calib.errors import CalibrationError
     from calib.io.run_json import read_run_json, write_run_json
     from calib.pipeline import run_calibration
 
-    if job.kind == "rig":
-        try:
-            from calib import rig  # type: ignore[attr-defined]  # noqa: F401  (issue 10)
-        except ImportError:
-            raise CalibrationError(f"{job.source}: a rig (one folder per camera); "
-                                   f"rig calibration is not in this version of calib") from None
-        raise CalibrationError(f"{job.source}: rigs in a fleet are not wired up yet")  # pragma: no cover
     config = parse_config(job.config, source=None)
-    t0 = time.perf_counter()
+    if job.kind == "rig":
+        return _calibrate_rig(job, config, image_dir, out_dir)
     run = run_calibration(image_dir, config, out_dir=out_dir, jobs=1, progress=False)
     timings = dict(run.timings_s)
     if "report" in config.formats and job.report:
@@ -168,6 +162,32 @@ def calibrate_folder(job: CameraJob, image_dir: Path, out_dir: Path) -> dict[str
         doc[FLEET_KEY] = {"camera": job.name, "source": job.source, "input_hash": job.input_hash,
                           "seconds": timings}
         write_run_json(run_json, doc)
+    return timings
+
+
+def _calibrate_rig(job: CameraJob, config: Any, image_dir: Path, out_dir: Path) -> dict[str, float]:
+    """The hook for multi-camera rigs (issue 10): ``calib.rig.run_rig_calibration`` over the rig's camera folders.
+
+    The rig's input hash goes to ``fleet.json`` (a rig's run files are the rig
+    module's); the fleet summary lists a rig without per-camera intrinsics.
+    """
+    import importlib
+
+    from calib.errors import CalibrationError
+    from calib.io.atomic import atomic_open
+
+    try:
+        run_rig = importlib.import_module("calib.rig").run_rig_calibration
+    except (ImportError, AttributeError):
+        raise CalibrationError(f"{job.source}: a rig (one folder per camera); "
+                               f"rig calibration is not in this version of calib") from None
+    cameras = [(p.name, p) for p in sorted(image_dir.iterdir()) if p.is_dir()]
+    t0 = time.perf_counter()
+    run_rig(cameras, config, out_dir=out_dir, jobs=1, progress=False)
+    timings = {"rig": time.perf_counter() - t0}
+    with atomic_open(out_dir / "fleet.json") as f:
+        json.dump({FLEET_KEY: {"camera": job.name, "source": job.source, "input_hash": job.input_hash,
+                               "kind": "rig", "seconds": timings}}, f)
     return timings
 
 
