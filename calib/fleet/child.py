@@ -1,7 +1,9 @@
-"""``python -m calib.fleet.child JOB.json``: one camera in a process of its own (see :mod:`calib.fleet.tasks`).
+"""``python -m calib.fleet.child JOB.json`` or ``--serve``: cameras in a process of their own (see :mod:`calib.fleet.tasks`).
 
-Reads the job, runs :func:`calib.fleet.tasks.calibrate_folder`, and writes
+Reads a job, runs :func:`calib.fleet.tasks.calibrate_folder`, and writes
 ``{"status", "reason", "timings_s"}`` to the result file named in the job.
+With ``--serve`` it reads one job file name per line from stdin and answers
+``done`` on stdout after each, until stdin closes.
 A watchdog thread ends the process when its parent (the Dask worker) dies,
 so a killed worker leaves no orphan calibrating behind it.
 """
@@ -24,11 +26,24 @@ def _watch_parent(parent: int) -> None:
 
 
 def main(argv: list[str]) -> int:
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+    if argv[:1] != ["--serve"]:
+        return run_one(argv[0])
+    answers = os.fdopen(os.dup(1), "w")  # the protocol's own channel; anything printed goes to stderr
+    os.dup2(2, 1)
+    for line in sys.stdin:
+        run_one(line.strip())
+        answers.write("done\n")
+        answers.flush()
+    return 0
+
+
+def run_one(job_path: str) -> int:
+    """Run the camera of one job file and write its result file."""
     from calib.errors import CalibError
     from calib.fleet.tasks import calibrate_folder, job_from_dict
 
-    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
-    doc = json.loads(Path(argv[0]).read_text(encoding="utf-8"))
+    doc = json.loads(Path(job_path).read_text(encoding="utf-8"))
     job = job_from_dict(doc["job"])
     try:
         timings = calibrate_folder(job, Path(doc["image_dir"]), Path(doc["out_dir"]))

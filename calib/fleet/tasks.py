@@ -10,20 +10,23 @@ output folder, and returns every output file's bytes in a
 worker that dies mid-camera leaves nothing behind but its own temporary
 folder, and the camera is simply run again elsewhere by the scheduler.
 
-With a time limit the camera runs in a child process
-(``python -m calib.fleet.child``), killed when the limit passes: a detector
-stuck on a pathological image cannot hold a worker for ever.  The child
-also ends itself when its worker dies.
+With a time limit the camera runs in a helper process of the worker
+(``python -m calib.fleet.child --serve``, one per worker thread, started
+once and replaced every :data:`HELPER_MAX_CAMERAS` cameras), killed when the
+limit passes: a detector stuck on a pathological image cannot hold a worker
+for ever.  The helper ends itself when its worker dies.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import select
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,21 +210,65 @@ def _in_process(job: CameraJob, image_dir: Path, out_dir: Path) -> tuple[str, st
         return "failed", f"{job.source}: {type(exc).__name__}: {exc}", {}
 
 
+HELPER_MAX_CAMERAS = 20
+"""A worker's helper process is replaced after this many cameras, so that its memory stays that of one camera."""
+
+_helpers: dict[int, tuple[subprocess.Popen, int]] = {}
+"""Thread id -> (helper process, cameras it has run): one helper per worker thread."""
+
+
+def _stop_helper(key: int) -> None:
+    proc, _ = _helpers.pop(key, (None, 0))
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def _helper() -> subprocess.Popen:
+    """This thread's helper process (``python -m calib.fleet.child --serve``), started on first use."""
+    key = threading.get_ident()
+    proc, uses = _helpers.get(key, (None, 0))
+    if proc is not None and (proc.poll() is not None or uses >= HELPER_MAX_CAMERAS):
+        _stop_helper(key)
+        proc = None
+    if proc is None:
+        proc = subprocess.Popen([sys.executable, "-m", "calib.fleet.child", "--serve"], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        uses = 0
+    _helpers[key] = (proc, uses + 1)
+    return proc
+
+
 def _in_child(job: CameraJob, image_dir: Path, out_dir: Path, work: Path) -> tuple[str, str, dict[str, float]]:
+    """The camera in this worker thread's helper process, killed (and replaced next time) at the time limit.
+
+    The helper imports calib once and serves camera after camera (a process
+    start costs 2-3 s of imports on a loaded 2-core machine).
+    """
     spec = work / "job.json"
     result = work / "result.json"
     spec.write_text(json.dumps({"job": _job_dict(job), "image_dir": str(image_dir), "out_dir": str(out_dir),
                                 "result": str(result)}), encoding="utf-8")
+    key = threading.get_ident()
+    proc = _helper()
+    assert proc.stdin is not None and proc.stdout is not None  # both are pipes
     try:
-        proc = subprocess.run([sys.executable, "-m", "calib.fleet.child", str(spec)], timeout=job.time_limit_s,
-                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    except subprocess.TimeoutExpired:
+        proc.stdin.write(f"{spec}\n")
+        proc.stdin.flush()
+    except OSError:
+        _stop_helper(key)
+        return "failed", f"{job.source}: the calibration process could not be started", {}
+    ready, _, _ = select.select([proc.stdout], [], [], job.time_limit_s)
+    if not ready:
+        _stop_helper(key)
         return "failed", f"{job.source}: time limit of {job.time_limit_s:g} s exceeded (the camera was stopped)", {}
-    if result.exists():
+    line = proc.stdout.readline()
+    if line.strip() == "done" and result.exists():
         doc = json.loads(result.read_text(encoding="utf-8"))
         return doc["status"], doc["reason"], doc["timings_s"]
-    tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-1:] or ["no message"]
-    return "failed", f"{job.source}: the calibration process ended with code {proc.returncode} ({tail[0]})", {}
+    code = proc.poll()
+    _stop_helper(key)
+    return "failed", f"{job.source}: the calibration process ended{'' if code is None else f' with code {code}'}", {}
 
 
 def _job_dict(job: CameraJob) -> dict[str, Any]:
