@@ -8,8 +8,9 @@ calibrated camera's fx fy cx cy k1 k2 within 3 of its reported 1-sigma of its
 truth; cam05 and cam11 flagged; cam17 failed with its reason; nothing else
 flagged.
 
-Scaling: the first ``--scaling-cameras`` (8) good cameras, calibrated again
-(``force``) on a local cluster of 1 and of 2 worker processes.  Reported:
+Scaling: the first ``--scaling-cameras`` (21) good cameras, calibrated again
+(``force``) on a local cluster of 1 and of 2 worker processes, each after an
+untimed warm-up run of 2 cameras per worker (the helper processes started).  Reported:
 throughput (cameras per minute), its ratio; the scheduler's overhead per
 camera, ``(wall x workers - sum of the cameras' own task times) / cameras``
 (it includes the idle tail when the cameras do not divide evenly, and the
@@ -47,10 +48,20 @@ CHECKED = ("fx", "fy", "cx", "cy", "k1", "k2")
 
 
 def _peak_rss_mb() -> dict[str, float]:
+    """Peak resident memory of this worker process and of its live camera helper processes, MB."""
     import resource
 
+    from calib.fleet import tasks
+
+    helpers = []
+    for pid in tasks.helper_pids():
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+            helpers.append(int(next(l for l in status.splitlines() if l.startswith("VmHWM")).split()[1]) / 1024.0)
+        except (OSError, StopIteration):
+            pass
     return {"self": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "children": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0}
+            "children": max(helpers + [resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0])}
 
 
 def accuracy(root: Path, out: Path, truths, workers: int, report: bool) -> tuple[list[str], bool]:
@@ -94,7 +105,9 @@ def scaling(root: Path, names: list[str], work: Path, workers_list=(1, 2), time_
     for n in workers_list:
         with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0") as lc, \
                 Client(lc) as client:
-            client.run(lambda: None)  # workers up and importable before the clock starts
+            # warm-up, untimed: every worker thread's helper process started, calib imported
+            run_fleet(specs[: 2 * n], config, work / f"warm{n}", client=client, force=True, time_limit_s=time_limit,
+                      report=False)
             t0 = time.perf_counter()
             states = run_fleet(specs, config, work / f"w{n}", client=client, force=True, time_limit_s=time_limit,
                                report=False)
@@ -117,7 +130,7 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=24)
     ap.add_argument("--views", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--scaling-cameras", type=int, default=8)
+    ap.add_argument("--scaling-cameras", type=int, default=21)
     ap.add_argument("--report", action="store_true", help="Build each camera's report in the accuracy run.")
     ap.add_argument("--skip-accuracy", action="store_true")
     ap.add_argument("--keep", type=Path, default=None, help="Render into (and keep) this folder.")

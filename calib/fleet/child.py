@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import threading
 import time
@@ -27,6 +28,12 @@ def _watch_parent(parent: int) -> None:
 
 def main(argv: list[str]) -> int:
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+    # Ctrl-C at a terminal reaches the whole process group: the fleet's client handles it and the worker's
+    # end ends this process (above).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from calib.fleet.tasks import one_core
+
+    one_core()
     if argv[:1] != ["--serve"]:
         return run_one(argv[0])
     answers = os.fdopen(os.dup(1), "w")  # the protocol's own channel; anything printed goes to stderr

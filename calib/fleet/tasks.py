@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CameraJob", "CameraOutcome", "run_camera_job", "calibrate_folder"]
+__all__ = ["CameraJob", "CameraOutcome", "calibrate_folder", "helper_pids", "one_core", "run_camera_job"]
 
 FLEET_KEY = "fleet"
 """The key of run.json's fleet block: ``input_hash``, ``camera``, ``source``."""
@@ -102,6 +102,24 @@ class CameraOutcome:
     seconds: float = 0.0
     worker: str = ""
     timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def one_core() -> None:
+    """One thread for OpenCV and the BLAS in this process: a fleet's parallelism is one camera per worker thread.
+
+    Without it a single worker's OpenCV would use every core, and N workers
+    would oversubscribe the machine N times.
+    """
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cv2.setNumThreads(1)
+    threadpool_limits(1)
+
+
+def helper_pids() -> list[int]:
+    """Process ids of this worker's live helper processes (for memory measurements)."""
+    return [proc.pid for proc, _ in _helpers.values() if proc.poll() is None]
 
 
 def _worker_address() -> str:
@@ -309,6 +327,7 @@ def run_camera_job(job: CameraJob) -> CameraOutcome:
         t_fetch = time.perf_counter() - t_fetch
         out_dir = work / "out"
         if job.time_limit_s is None:
+            one_core()
             status, reason, timings = _in_process(job, image_dir, out_dir)
         else:
             status, reason, timings = _in_child(job, image_dir, out_dir, work)
