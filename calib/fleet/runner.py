@@ -218,9 +218,9 @@ def run_fleet(
     force : bool
         Redo cameras whose outputs are complete for the same inputs.
     time_limit_s : float or None
-        Per-camera wall-clock limit, in seconds; None runs cameras inside
-        the worker processes, without a limit (saves ~1 s of process start
-        per camera).
+        Per-camera wall-clock limit, in seconds (the camera runs in a
+        helper process of the worker, killed at the limit); None runs
+        cameras inside the worker processes, without a limit.
     report, baselines : bool
         Build each camera's report; with the baselines' comparison.
     progress : callable, optional
