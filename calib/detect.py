@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from calib._image import as_gray_uint8
+from calib._image import as_gray_uint8, check_image
 from calib.methods import CB_FLAGS, DETECTOR_METHODS
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "cb_flags",
     "check_pattern_size",
     "detect_corners",
+    "find_board",
     "find_coarse_corners",
 ]
 
@@ -98,12 +99,77 @@ def check_pattern_size(pattern_size) -> tuple[int, int]:
     return cols, rows
 
 
+COARSE_MAX_SIDE = 1600
+"""Longest image side, pixels, on which OpenCV's board search runs directly.
+
+A larger image is searched on a copy downscaled by the smallest integer
+factor that brings it within this size, with ``CALIB_CB_FAST_CHECK`` added,
+and the corners found there are brought back to full resolution by
+``cv2.cornerSubPix`` (window 0.4 square) before the fine refinement.  This
+bounds the time OpenCV's classic search takes on large images whatever
+their content (opencv#23558: more than 120 s on a 24-MP noise image; see
+``benchmarks/dropin.py``).  A board too small to be found at the reduced
+size is not found."""
+
+
+def _search(gray8: NDArray, pattern_size, coarse: str, flags: int | None, *, fast: bool):
+    """One OpenCV board search on an 8-bit grey image; (found, corners as OpenCV returns them)."""
+    if coarse == "classic":
+        f = _CLASSIC_DEFAULT_FLAGS if flags is None else flags
+        return cv2.findChessboardCorners(gray8, pattern_size, None, f | (cv2.CALIB_CB_FAST_CHECK if fast else 0))
+    if coarse == "sb":
+        return cv2.findChessboardCornersSB(gray8, pattern_size, None, 0 if flags is None else flags)
+    raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+
+
+def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic", flags: int | None = None):
+    """OpenCV's board search, on a downscaled copy when the image is large.
+
+    Parameters
+    ----------
+    gray8 : (H, W) uint8 ndarray
+    pattern_size : (cols, rows)
+        Passed to OpenCV as given (OpenCV raises ``cv2.error`` for a bad one).
+    coarse : {"classic", "sb"}
+        ``cv2.findChessboardCorners`` or ``cv2.findChessboardCornersSB``.
+    flags : int, optional
+        OpenCV's ``CALIB_CB_*`` flags; OpenCV's defaults if None.
+
+    Returns
+    -------
+    found : bool
+    corners : float32 ndarray or None
+        What OpenCV returns, (x, y) pixels of the full image.
+
+    Notes
+    -----
+    Images of at most `COARSE_MAX_SIDE` pixels on the longer side are
+    searched exactly as OpenCV does; see `COARSE_MAX_SIDE` for larger ones.
+    """
+    h, w = gray8.shape[:2]
+    factor = -(-max(h, w) // COARSE_MAX_SIDE)
+    if factor <= 1:
+        return _search(gray8, pattern_size, coarse, flags, fast=False)
+    small = cv2.resize(gray8, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+    found, corners = _search(small, pattern_size, coarse, flags, fast=True)
+    if not found or corners is None:
+        return found, corners
+    from calib.refine.relocate import corner_subpix_by_square, local_square_size
+
+    shape = corners.shape
+    full = factor * (corners.reshape(-1, 2).astype(np.float64) + 0.5) - 0.5  # pixel centres map to centres
+    cols, rows = (int(v) for v in pattern_size)
+    full, _ = corner_subpix_by_square(gray8, full, local_square_size(full, (cols, rows)))
+    return True, full.astype(np.float32).reshape(shape)
+
+
 def find_coarse_corners(
     image: NDArray,
     pattern_size: tuple[int, int],
     *,
     coarse: CoarseName = "classic",
     flags: int | None = None,
+    time_limit: float | None = None,
 ) -> NDArray[np.float64] | None:
     """Find the board with OpenCV and return its inner corners in grid order.
 
@@ -117,23 +183,30 @@ def find_coarse_corners(
         ``cv2.findChessboardCorners`` or ``cv2.findChessboardCornersSB``.
     flags : int, optional
         ``cv2.CALIB_CB_*`` flags passed through; OpenCV's defaults if None.
+    time_limit : float, optional
+        Wall-clock limit of OpenCV's board search, seconds; it then runs in
+        a forked child process (:func:`calib.timelimit.call_with_time_limit`)
+        and raises :class:`calib.timelimit.TimeLimitExceeded` when it passes.
 
     Returns
     -------
     corners : (N, 2) float64 ndarray or None
         (x, y) pixel coordinates in OpenCV's corner order, N = cols * rows;
         None when the board is not found.
+
+    Notes
+    -----
+    Large images are searched on a downscaled copy (:func:`find_board`).
     """
     pattern_size = check_pattern_size(pattern_size)
     gray = as_gray_uint8(image)
-    if coarse == "classic":
-        found, corners = cv2.findChessboardCorners(
-            gray, pattern_size, flags=_CLASSIC_DEFAULT_FLAGS if flags is None else flags
-        )
-    elif coarse == "sb":
-        found, corners = cv2.findChessboardCornersSB(gray, pattern_size, flags=0 if flags is None else flags)
+    if time_limit is None:
+        found, corners = find_board(gray, pattern_size, coarse=coarse, flags=flags)
     else:
-        raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+        from calib.timelimit import call_with_time_limit
+
+        found, corners = call_with_time_limit(find_board, gray, pattern_size, seconds=time_limit, coarse=coarse,
+                                              flags=flags)
     if not found or corners is None:
         return None
     return corners.reshape(-1, 2).astype(np.float64)
@@ -153,8 +226,9 @@ class Detection:
     sigma_px : (N,) float64 ndarray or None
         Estimated 1-sigma position uncertainty of each corner, in pixels
         (isotropic); NaN where the method gives none.
-    status : (N,) str ndarray or None
-        Per-corner refinement status ("ok", or why it fell back / failed).
+    status : (N,) object ndarray or None
+        Per-corner status code (:class:`calib.refine.CornerStatus`: ``ok``,
+        or why the corner is NaN or was placed by another route).
     method : str
         The detector method (one of :data:`DETECTOR_METHODS`).
     reason : str
@@ -162,6 +236,9 @@ class Detection:
     details : object
         The refiner's full diagnostics (:class:`calib.refine.RefineResult`)
         when the method has them, else None.
+    corner_reason : (N,) object ndarray of str or None
+        Why each corner has its status, in words ("" for ``ok``); None when
+        the method gives no reasons.
     """
 
     found: bool
@@ -171,6 +248,7 @@ class Detection:
     method: str
     reason: str = ""
     details: object = field(default=None, repr=False)
+    corner_reason: NDArray | None = None
 
 
 def detect_corners(
@@ -181,6 +259,7 @@ def detect_corners(
     coarse: CoarseName = "classic",
     flags: int | None = None,
     half_window: int | None = None,
+    time_limit: float | None = None,
 ) -> Detection:
     """Detect the board and refine its corners with one of calib's methods.
 
@@ -203,12 +282,21 @@ def detect_corners(
     half_window : int, optional
         Half side of the refinement window in pixels; by default chosen per
         corner from the grid spacing.
+    time_limit : float, optional
+        Wall-clock limit of OpenCV's board search (see
+        :func:`find_coarse_corners`), seconds; the refinement's own time is
+        bounded by the number of corners.
 
     Returns
     -------
     Detection
         Never raises for an image without a board: ``found`` is False and
         ``reason`` says why.
+
+    Raises
+    ------
+    calib.timelimit.TimeLimitExceeded
+        When `time_limit` is set and the board search takes longer.
     """
     if method not in DETECTOR_METHODS:
         raise ValueError(f"method must be one of {', '.join(DETECTOR_METHODS)}; got {method!r}")
@@ -225,7 +313,7 @@ def detect_corners(
         corners = sb.reshape(-1, 2).astype(np.float64)
         return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
 
-    coarse_corners = find_coarse_corners(image, pattern_size, coarse=coarse, flags=flags)
+    coarse_corners = find_coarse_corners(image, pattern_size, coarse=coarse, flags=flags, time_limit=time_limit)
     if coarse_corners is None:
         name = "findChessboardCorners" if coarse == "classic" else "findChessboardCornersSB"
         return Detection(False, None, None, None, method, reason=f"board not found ({name})")
@@ -250,4 +338,5 @@ def detect_corners(
     result = refine_corners(
         image, coarse_corners, method=cast(RefineMethod, method), half_window=half_window, pattern_size=pattern_size
     )
-    return Detection(True, result.corners, result.sigma_px, result.status, method, details=result)
+    return Detection(True, result.corners, result.sigma_px, result.status, method, details=result,
+                     corner_reason=result.reason)

@@ -30,6 +30,7 @@ def default_jobs() -> int:
 def _worker_init() -> None:
     # Ctrl-C goes to the whole process group; the parent handles it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba loads: the pool is the parallelism
     import cv2
 
     cv2.setNumThreads(1)

@@ -51,6 +51,7 @@ from calib.observations import (
     Observations,
 )
 from calib.parallel import parallel_map
+from calib.timelimit import IMAGE_TIME_LIMIT_S, TimeLimitExceeded
 
 if TYPE_CHECKING:
     from calib.detect import CoarseName
@@ -116,7 +117,11 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
         det = detect_corners(image, pattern_size, method=detector.method, coarse=cast("CoarseName", detector.coarse),
-                             flags=cb_flags(detector.flags), half_window=detector.half_window)
+                             flags=cb_flags(detector.flags), half_window=detector.half_window,
+                             time_limit=IMAGE_TIME_LIMIT_S)
+    except TimeLimitExceeded as exc:
+        return ImageRecord(path, STATUS_ERROR, reason=f"detection stopped: {exc} (the time limit per image)",
+                           image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
                            image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
@@ -128,7 +133,7 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     sigma = det.sigma_px if det.sigma_px is not None else np.full(n, np.nan)
     status = det.status if det.status is not None else np.full(n, "ok", dtype=object)
     observation = Observation.full_view(camera, path.name, det.corners, sigma_px=sigma, status=status, path=path,
-                                        image_size=size, method=detector.method)
+                                        image_size=size, method=detector.method, reason=det.corner_reason)
     return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=detector.method,
                        seconds=seconds)
 

@@ -1,34 +1,41 @@
 """Stage 2 of the pipeline: sub-pixel refinement of checkerboard corners.
 
-:func:`refine_corners` runs, for all corners of an image at once, either the
-paper's sub-pixel-edge method as published (``method="paper"``) or calib's
-default (``method="subpixel-edge"``): the paper's steps with the
-improvements of :data:`calib.refine.edge_method.IMPROVED`, followed by the
-blurred X-junction model fit of :mod:`calib.refine.junction` seeded by the
-edge result.
+The modules, in the order the refiner runs them:
 
-Coordinates are (x, y) pixels; integer values are pixel centres.
+* :mod:`~calib.refine.corners` -- :func:`refine_corners`, the orchestration
+  (the paper's method, or calib's: edge stage, junction fit, grid self-check
+  and re-location);
+* the paper's steps, one module each: :mod:`~calib.refine.windows`,
+  :mod:`~calib.refine.orientation`, :mod:`~calib.refine.edge_pixels` (step 2),
+  :mod:`~calib.refine.normals` (step 3), :mod:`~calib.refine.profiles`
+  (step 4, eq. 6), :mod:`~calib.refine.arctan` (step 5, eqs. 7-10),
+  :mod:`~calib.refine.lines`, :mod:`~calib.refine.intersect` (step 6, Fig. 4),
+  assembled by :mod:`~calib.refine.edge_method`;
+* beyond the paper: :mod:`~calib.refine.junction` (the blurred X-junction
+  fit), :mod:`~calib.refine.curvature` (grid-line curvature),
+  :mod:`~calib.refine.grid_check`, :mod:`~calib.refine.relocate`,
+  :mod:`~calib.refine.fallback`;
+* :mod:`~calib.refine.grid` (grid shape, window radius),
+  :mod:`~calib.refine.result` (:class:`RefineResult`),
+  :mod:`~calib.refine.status` (:class:`CornerStatus`).
+
+This package only re-exports.  Coordinates are (x, y) pixels; integer values
+are pixel centres.
 """
 
-from __future__ import annotations
-
-from dataclasses import dataclass
-from typing import Literal
-
-import numpy as np
-from numpy.typing import NDArray
-
-from calib._image import as_gray_float
 from calib.refine.arctan import ArctanFit, fit_arctan_edge, fit_arctan_profiles
-from calib.refine.curvature import curvature_per_edge, grid_line_curvature
-from calib.refine.edge_method import IMPROVED, PAPER, EdgeOptions, EdgeResult, refine_by_edges
-from calib.refine.junction import JunctionFit, fit_junctions
+from calib.refine.corners import REFINE_METHODS, RefineMethod, refine_corners
+from calib.refine.edge_method import EdgeOptions
+from calib.refine.grid import infer_grid, window_radius
+from calib.refine.result import RefineResult
+from calib.refine.status import CornerStatus
 
 __all__ = [
     "REFINE_METHODS",
     "ArctanFit",
-    "RefineMethod",
+    "CornerStatus",
     "EdgeOptions",
+    "RefineMethod",
     "RefineResult",
     "fit_arctan_edge",
     "fit_arctan_profiles",
@@ -36,376 +43,3 @@ __all__ = [
     "refine_corners",
     "window_radius",
 ]
-
-REFINE_METHODS = ("subpixel-edge", "paper")
-
-RefineMethod = Literal["subpixel-edge", "paper"]
-
-
-@dataclass
-class RefineResult:
-    """Refined corners of one image, with per-corner diagnostics.
-
-    Attributes
-    ----------
-    corners : (N, 2) float64 ndarray
-        Refined (x, y) pixels, in the input order; NaN where `status` says
-        the corner could not be refined.
-    sigma_px : (N,) float64 ndarray
-        Estimated 1-sigma position uncertainty per axis, pixels:
-        ``sqrt(trace(covariance) / 2)``.  It is the statistical
-        uncertainty of the fit under the local model (image noise, via the
-        fit residuals); it does not include model error (e.g. a lens blur
-        that is far from Gaussian) and is a weight, not a guarantee.
-    covariance : (N, 2, 2) float64 ndarray
-        Position covariance, pixels^2.
-    status : (N,) object ndarray of str
-        ``"ok"``, or why the corner is NaN or fell back (e.g.
-        ``"not an X-junction: ..."``).
-    form : (N,) int ndarray
-        The paper's Fig. 4 intersection form of the edge stage: 1, 2 or 3
-        (1, 2 or 4 line intersections); 0 if the edge stage failed.
-    residual_rms : (N,) float64 ndarray
-        RMS residual of the final fit: grey levels for the junction fit
-        (``subpixel-edge``), pixels (edge points about their lines) for
-        ``paper``.
-    radius : (N,) float64 ndarray
-        Radius of the neighbourhood used, pixels.
-    method : str
-    edges : EdgeResult
-        The edge stage: sub-pixel edge points and fitted lines.
-    junction : JunctionFit or None
-        The junction-model fit (``subpixel-edge`` only).
-    """
-
-    corners: NDArray[np.float64]
-    sigma_px: NDArray[np.float64]
-    covariance: NDArray[np.float64]
-    status: NDArray
-    form: NDArray[np.intp]
-    residual_rms: NDArray[np.float64]
-    radius: NDArray[np.float64]
-    method: str
-    edges: EdgeResult
-    junction: JunctionFit | None = None
-
-    def edge_points(self, i_corner: int) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
-        """Sub-pixel edge points of one corner and the edge (0 or 1) of each.
-
-        Returns
-        -------
-        points : (M, 2) float64 ndarray
-            (x, y) pixels, as used by the line fits (points that the robust
-            fit rejected included; see ``edges.point_weight``).
-        edge : (M,) int ndarray
-        """
-        sel = self.edges.point_corner == i_corner
-        return self.edges.points[sel], self.edges.point_edge[sel]
-
-    def edge_lines(self, i_corner: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The two edge lines of one corner from the edge stage, ``normal . q = rho``.
-
-        Returns
-        -------
-        normal : (2, 2) float64 ndarray
-            Unit normals (x, y) of edge 0 and edge 1.
-        rho : (2,) float64 ndarray
-            Offsets, pixels.
-        """
-        return self.edges.edge_normal[i_corner], self.edges.edge_rho[i_corner]
-
-
-def _check_corners(corners) -> NDArray[np.float64]:
-    arr = np.asarray(corners)
-    if arr.ndim == 3 and arr.shape[1] == 1 and arr.shape[2] == 2:
-        arr = arr.reshape(-1, 2)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"corners must have shape (N, 2) or (N, 1, 2); got {np.shape(corners)}")
-    arr = arr.astype(np.float64)
-    if not np.isfinite(arr).all():
-        raise ValueError("corners must be finite")
-    return arr
-
-
-def infer_grid(corners: NDArray, *, max_bend: float = 0.35) -> tuple[int, int] | None:
-    """The board's (cols, rows) if `corners` are a whole grid in OpenCV's order.
-
-    Parameters
-    ----------
-    corners : (N, 2) ndarray
-        (x, y) pixels.
-    max_bend : float
-        Largest second difference along a grid line, as a fraction of the
-        median corner spacing: perspective and lens distortion bend and
-        stretch a real grid line a little from one square to the next, but a
-        wrong row length wraps to the next row, a jump of a whole row.
-
-    Returns
-    -------
-    (cols, rows) or None
-        The factorisation of N (both at least 3) under which every row and
-        every column is a smooth line of evenly advancing corners; None if
-        there is none or more than one.
-
-    Examples
-    --------
-    >>> xs, ys = np.meshgrid(np.arange(9) * 30.0, np.arange(6) * 30.0)
-    >>> infer_grid(np.stack([xs.ravel(), ys.ravel()], axis=1))
-    (9, 6)
-    """
-    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
-    n = len(corners)
-    found = []
-    for cols in range(3, n // 3 + 1):
-        if n % cols:
-            continue
-        rows = n // cols
-        if rows < 3:
-            continue
-        g = corners.reshape(rows, cols, 2)
-        ok = True
-        for axis in (1, 0):
-            step = np.diff(g, axis=axis)
-            spacing = np.median(np.linalg.norm(step, axis=2))
-            bend = np.linalg.norm(np.diff(step, axis=axis), axis=2)
-            if not (spacing > 0 and bend.max() <= max_bend * spacing):
-                ok = False
-                break
-        if ok:
-            found.append((cols, rows))
-    return found[0] if len(found) == 1 else None
-
-
-def window_radius(
-    corners: NDArray,
-    *,
-    pattern_size: tuple[int, int] | None = None,
-    half_window: float | None = None,
-    min_radius: float = 3.0,
-) -> NDArray[np.float64]:
-    """Radius of the neighbourhood used at each corner, pixels.
-
-    Half the distance to the nearest grid neighbour (half the local square
-    size), so that the window holds the two edges of this corner only; with
-    no grid, half the distance to the nearest other corner.  `half_window`
-    (OpenCV's winSize) caps it.
-    """
-    n = len(corners)
-    if pattern_size is not None and n == pattern_size[0] * pattern_size[1] and n > 1:
-        cols, rows = pattern_size
-        g = corners.reshape(rows, cols, 2)
-        big = np.full((rows, cols), np.inf)
-        near = big.copy()
-        if cols > 1:
-            dc = np.linalg.norm(np.diff(g, axis=1), axis=2)
-            near[:, :-1] = np.minimum(near[:, :-1], dc)
-            near[:, 1:] = np.minimum(near[:, 1:], dc)
-        if rows > 1:
-            dr = np.linalg.norm(np.diff(g, axis=0), axis=2)
-            near[:-1] = np.minimum(near[:-1], dr)
-            near[1:] = np.minimum(near[1:], dr)
-        radius = 0.5 * near.reshape(-1)
-    elif n > 1:
-        d2 = ((corners[:, None, :] - corners[None, :, :]) ** 2).sum(-1)
-        np.fill_diagonal(d2, np.inf)
-        radius = 0.5 * np.sqrt(d2.min(axis=1))
-    else:
-        radius = np.full(n, np.inf)
-    if half_window is not None:
-        radius = np.minimum(radius, float(half_window))
-    radius = np.where(np.isfinite(radius), radius, 5.0 if half_window is None else float(half_window))
-    return np.maximum(radius, min_radius)
-
-
-def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
-    """Corner covariance of the edge stage from its two line fits.
-
-    The corner solves ``N c = rho`` with N the 2x2 matrix of the two edge
-    normals; each offset rho_k has variance ``rms_k^2 / n_k`` (line-fit
-    residual over the number of points), so ``cov = N^-1 diag(var) N^-T``.
-    """
-    n = len(edges.corners)
-    rms = np.nan_to_num(edges.line_rms, nan=np.inf)
-    counts = np.stack([np.bincount(edges.point_corner[edges.point_edge == k], minlength=n) for k in (0, 1)], 1)
-    var = np.where(counts > 0, rms[:, None] ** 2 / np.maximum(counts, 1), np.inf)
-    mat = edges.edge_normal  # (N, 2 edges, 2)
-    det = mat[:, 0, 0] * mat[:, 1, 1] - mat[:, 0, 1] * mat[:, 1, 0]
-    ok = np.isfinite(det) & (np.abs(det) > 1e-6) & np.isfinite(var).all(axis=1)
-    inv = np.zeros((n, 2, 2))
-    safe = np.where(ok, det, 1.0)
-    inv[:, 0, 0], inv[:, 0, 1] = mat[:, 1, 1] / safe, -mat[:, 1, 0] / safe
-    inv[:, 1, 0], inv[:, 1, 1] = -mat[:, 0, 1] / safe, mat[:, 0, 0] / safe
-    cov = np.einsum("nij,nj,nkj->nik", inv, np.where(ok[:, None], var, 0.0), inv)
-    cov[~ok] = np.nan
-    return cov
-
-
-_SEED_RADIUS = 10.0
-"""Largest radius of the edge stage when it seeds the junction fit, pixels."""
-
-_MAX_SAGITTA = 2.0
-"""Largest plausible sag of an edge over the window radius, pixels
-(``|kappa| R^2``); a larger curvature comes from a bad neighbour and is
-clipped."""
-
-_CURVATURE_PASSES = 2
-"""Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
-
-_KAPPA_TOL = 0.005
-"""Change of curvature, as sag over the window radius in pixels, below which
-the curvature passes stop."""
-
-_FIT_SAGITTA = 0.25
-"""Largest sag over the window that the junction model's parabola is trusted
-with, pixels.  Where a grid line bends more, the window radius shrinks to
-``sqrt(_FIT_SAGITTA / |kappa|)``: the higher-order bending that the
-parabola leaves out grows like R^4, the noise only falls like 1/sqrt(R).
-On the barrel-distortion scenario this takes the error from 1.5x to 1.0x
-the fit's own uncertainty."""
-
-
-def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
-    """Which junction fits describe a checkerboard X-junction, and why not.
-
-    Returns the boolean of good fits and the list of (failed, reason) pairs.
-    """
-    refined = junction.corners
-    angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
-    shift = np.linalg.norm(refined - coarse, axis=1)
-    level = np.abs(junction.params[:, 5]) + junction.contrast  # grey level, for a floor on the contrast
-    checks = [
-        (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
-        (~(shift <= radius), "junction fit moved out of the window"),
-        (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
-        (~(junction.contrast >= np.maximum(4.0 * junction.residual_rms, 1e-3 * level)),
-         "contrast below 4x the residual"),
-        (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
-    ]
-    good = ~np.any([bad for bad, _ in checks], axis=0)
-    return good, checks
-
-
-def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
-    """The junction fit in two passes, seeded by the edge stage.
-
-    Pass 1 starts from the edge-stage corners and angles (the coarse corner
-    and histogram angles where the edge stage failed).  Pass 2 re-centres
-    the window on the fitted corner and, for a whole board, fixes each
-    edge's curvature from the grid lines through the pass-1 corners (those
-    that passed the checks; the others are left out of the line fits),
-    shrinking the window
-    where a line bends more than the parabola model is trusted with.  The
-    pass-1 corners are themselves biased where lines bend (they had no
-    curvature), and a polynomial's second derivative at the end of a grid
-    line leans on them heavily, so while the curvature still changes by more
-    than `_KAPPA_TOL` px of sag over the window, one more pass follows (at
-    most `_CURVATURE_PASSES` in all; on a strongly distorted demo view the
-    third pass took the last column from 0.15 to 0.01 px).
-
-    Returns the final fit and the radii it used.
-    """
-    n = len(corners)
-    seed = np.where(edge_ok[:, None], edges.corners, corners)
-    seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
-    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
-    grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
-    kappa = None
-    for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
-        if grid:
-            good = _junction_checks(junction, corners, radius)[0]
-            positions = np.where(good[:, None], junction.corners, corners)
-            new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size, good), junction.theta)
-            limit = _MAX_SAGITTA / radius[:, None] ** 2
-            new_kappa = np.clip(new_kappa, -limit, limit)
-            if kappa is not None and np.max(np.abs(new_kappa - kappa) * radius[:, None] ** 2) < _KAPPA_TOL:
-                break
-            kappa = new_kappa
-            bend = np.abs(kappa).max(axis=1)
-            radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
-        junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                                 kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
-    return junction, radius
-
-
-def refine_corners(
-    image: NDArray,
-    corners: NDArray,
-    *,
-    method: RefineMethod = "subpixel-edge",
-    half_window: float | None = None,
-    pattern_size: tuple[int, int] | None = None,
-) -> RefineResult:
-    """Refine checkerboard corners to sub-pixel accuracy.
-
-    Parameters
-    ----------
-    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
-        The photo (BGR order for colour).  Refinement works on the grey
-        values in the image's own units, so 16-bit images keep their
-        precision.
-    corners : (N, 2) or (N, 1, 2) array_like
-        Coarse corners (x, y), pixels; integer values are pixel centres.
-    method : {"subpixel-edge", "paper"}
-        ``"paper"``: the paper's method as published (steps 1-6).
-        ``"subpixel-edge"`` (default): the improved edge stage, then the
-        blurred X-junction model fit seeded by it.
-    half_window : float, optional
-        Upper bound of the neighbourhood radius, pixels (OpenCV's winSize).
-    pattern_size : (cols, rows), optional
-        If the corners are a whole board in OpenCV's grid order, the
-        neighbourhood radius comes from the local square size and the
-        junction fit accounts for the curvature of the grid lines.
-
-    Returns
-    -------
-    RefineResult
-        Never raises for a corner that cannot be refined: its row is NaN
-        and its `status` says why.
-    """
-    if method not in REFINE_METHODS:
-        raise ValueError(f"method must be one of {', '.join(REFINE_METHODS)}; got {method!r}")
-    gray = as_gray_float(image)
-    corners = _check_corners(corners)
-    n = len(corners)
-    radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
-    status = np.full(n, "ok", dtype=object)
-    if n == 0:
-        empty = np.zeros((0, 2))
-        edges = refine_by_edges(gray, empty, np.zeros(0))
-        return RefineResult(empty, np.zeros(0), np.zeros((0, 2, 2)), status, np.zeros(0, np.intp),
-                            np.zeros(0), radius, method, edges)
-
-    h, w = gray.shape
-    outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
-
-    if method == "paper":
-        edges = refine_by_edges(gray, corners, radius, PAPER)
-    else:
-        # The edge stage only seeds the junction fit: a radius of 10 px gives
-        # seeds to a few hundredths of a pixel at a fraction of the cost.
-        edges = refine_by_edges(gray, corners, np.minimum(radius, _SEED_RADIUS), IMPROVED)
-    edge_ok = np.isfinite(edges.corners).all(axis=1)
-    moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
-    edge_ok &= moved <= radius
-
-    if method == "paper":
-        refined = np.where(edge_ok[:, None], edges.corners, np.nan)
-        cov = _edge_covariance(edges)
-        residual = edges.line_rms
-        status[~edge_ok] = "edge stage failed: too few edge points or corner outside the window"
-        junction = None
-    else:
-        junction, radius = _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size)
-        refined = junction.corners.copy()
-        residual = junction.residual_rms
-        _, checks = _junction_checks(junction, corners, radius)
-        for bad, why in reversed(checks):
-            status[bad] = f"not an X-junction: {why}"
-        failed = status != "ok"
-        refined[failed] = np.nan
-        cov = np.where(failed[:, None, None], np.nan, junction.covariance)
-
-    status[outside] = "corner outside the image"
-    refined[outside] = np.nan
-    sigma = np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1]))
-    return RefineResult(refined, sigma, cov, status, edges.form, residual, radius, method, edges, junction)

@@ -53,12 +53,13 @@ from calib.synth.camera import Camera, project_points, undistort_points_exact, u
 from calib.synth.matching import match_to_truth, reorder_to_truth
 from calib.synth.poses import board_in_view, pose_looking_at
 from calib.synth.renderer import SyntheticImage, choose_supersample, illumination_gain, render_board
-from calib.synth.scenarios import SCENARIO_NAMES, make_scenario, render_calibration_set
+from calib.synth.scenarios import SCENARIO_NAMES, WIDE_ANGLE_DIST, make_scenario, render_calibration_set
 
 __all__ = [
     "Board",
     "Camera",
     "SCENARIO_NAMES",
+    "WIDE_ANGLE_DIST",
     "SyntheticImage",
     "board_in_view",
     "board_object_points",

@@ -47,10 +47,16 @@ SCENARIO_NAMES: tuple[str, ...] = (
     "lowcontrast",
     "small",
     "5mp",
+    "wide",
+    "sharp",
+    "sharp05",
 )
 """Names accepted by :func:`make_scenario`."""
 
 _SQUARE_MM = 25.0
+
+WIDE_ANGLE_DIST = (-0.40, 0.15, 3e-4, -2e-4, -0.02)
+"""OpenCV distortion of the wide-angle scenes (k1, k2, p1, p2, k3): strong barrel."""
 
 
 def _scenario_camera(image_size, hfov_deg, dist=(), offset=(3.7, -2.6)) -> Camera:
@@ -81,6 +87,15 @@ _SCENARIOS: dict[str, dict] = {
                   tilt=20.0, axis=10.0, roll=7.0, shift=(-60.0, 40.0), render={}),
     "5mp": dict(size=(2592, 1944), hfov=60.0, dist=(-0.12, 0.05, 2e-4, -1e-4), square_px=160.0,
                 tilt=25.0, axis=135.0, roll=-4.0, shift=(30.0, -20.0), render={}),
+    "wide": dict(size=(1280, 960), hfov=85.0, dist=WIDE_ANGLE_DIST, square_px=None, fill=0.90,
+                 tilt=20.0, axis=60.0, roll=3.0, shift=(0.0, 0.0), render={}, pattern=(11, 8)),
+    # Sharp focus, edges within a degree of the pixel rows and columns: where
+    # the pixel area (not a Gaussian) shapes the edge profile.  The
+    # non-integer square size puts the corners at many sub-pixel phases.
+    "sharp": dict(size=(640, 480), hfov=60.0, dist=(-0.01, 0.0, 0.0, 0.0), square_px=43.37,
+                  tilt=1.0, axis=30.0, roll=0.4, shift=(0.3, 0.7), render=dict(blur_sigma=0.8, noise_sigma=1.5)),
+    "sharp05": dict(size=(640, 480), hfov=60.0, dist=(-0.01, 0.0, 0.0, 0.0), square_px=41.71,
+                    tilt=0.5, axis=-60.0, roll=-0.3, shift=(-0.4, 0.2), render=dict(blur_sigma=0.55, noise_sigma=1.5)),
 }
 
 
@@ -113,8 +128,20 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
             squares ~12 px, off-centre.
         ``"5mp"``
             2592x1944, squares ~160 px, tilt 25 deg, k1 = -0.12, k2 = 0.05.
+        ``"wide"``
+            1280x960, hfov 85 deg, :data:`WIDE_ANGLE_DIST` (k1 = -0.40,
+            k2 = 0.15, k3 = -0.02), an (11, 8) board spanning ~90% of the
+            width, tilt 20 deg: the outer columns are close to the border,
+            where the lines bend most.
+        ``"sharp"``
+            sharp focus: 640x480, blur 0.8 px, noise 1.5 levels, edges within
+            a degree of the pixel rows and columns (tilt 1 deg, roll 0.4 deg,
+            k1 = -0.01), squares 43.37 px so that the corners fall at many
+            sub-pixel phases.
+        ``"sharp05"``
+            as sharp with blur 0.55 px, squares 41.71 px, tilt 0.5 deg.
 
-        All use a (9, 6) board of 25 mm squares with a one-square margin,
+        All but ``"wide"`` use a (9, 6) board of 25 mm squares with a one-square margin,
         ``fx / fy = 1.01`` and a principal point (+3.7, -2.6) px from the
         image centre; the whole board and margin are in the image and
         ``cv2.findChessboardCorners`` finds every one of them.
@@ -130,7 +157,7 @@ def make_scenario(name: str, *, seed: int = 0) -> SyntheticImage:
         raise ValueError(f"name must be one of {', '.join(SCENARIO_NAMES)}; got {name!r}")
     spec = _SCENARIOS[name]
     camera = _scenario_camera(spec["size"], spec["hfov"], spec["dist"])
-    board = Board((9, 6), _SQUARE_MM, margin=1.0)
+    board = Board(spec.get("pattern", (9, 6)), _SQUARE_MM, margin=1.0)
     if spec["square_px"] is not None:
         distance = _distance_for_square(camera, board, spec["square_px"])
     else:  # board (squares + margin) spanning a fraction of the image width, pinhole estimate
@@ -154,6 +181,7 @@ def render_calibration_set(
     blur_sigma: float = 1.0,
     noise_sigma: float = 2.0,
     max_tilt_deg: float = 50.0,
+    fill_range: tuple[float, float] = (0.35, 0.65),
     **render_kwargs,
 ) -> list[SyntheticImage]:
     """Render views of a board with a realistic spread of poses, for calibration.
@@ -174,6 +202,9 @@ def render_calibration_set(
         As :func:`render_board`.
     max_tilt_deg : float
         Largest tilt; tilts are drawn uniformly in ``[0, max_tilt_deg]``.
+    fill_range : (float, float)
+        Range of the board's width (squares and margin) as a fraction of
+        the image width; ``(0.6, 0.95)`` puts the board near the border.
     **render_kwargs
         Passed on to :func:`render_board` (``black``, ``white``,
         ``illumination``, ``bit_depth``, ...).
@@ -187,7 +218,7 @@ def render_calibration_set(
     -----
     View i aims the board centre at one of nine anchors (centre, the four
     corners, the four mid-sides of the image, in a shuffled cycle), at a
-    distance where the board spans 35-65% of the image width, with a random
+    distance where the board spans `fill_range` (35-65%) of the image width, with a random
     tilt axis and roll (+-20 deg); tilts are relative to the line of sight
     (see :func:`pose_looking_at`).  A pose is accepted when the whole board
     and margin are inside the image with a clearance of ``4 blur + 3``
@@ -213,7 +244,7 @@ def render_calibration_set(
     for i_view in range(int(n_views)):
         anchor = anchors[order[i_view]]
         for attempt in range(_MAX_ATTEMPTS):
-            fill = rng.uniform(0.35, 0.65)
+            fill = rng.uniform(*fill_range)
             distance = camera.K[0, 0] * width_board / (fill * w)
             tilt = rng.uniform(0.0, max_tilt_deg)
             axis = rng.uniform(0.0, 180.0)
