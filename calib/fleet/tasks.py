@@ -105,16 +105,19 @@ class CameraOutcome:
 
 
 def one_core() -> None:
-    """One thread for OpenCV and the BLAS in this process: a fleet's parallelism is one camera per worker thread.
+    """One thread for OpenCV, numba and the BLAS in this process: a fleet's parallelism is one camera per worker thread.
 
     Without it a single worker's OpenCV would use every core, and N workers
     would oversubscribe the machine N times.
     """
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # read when numba loads
     import cv2
     from threadpoolctl import threadpool_limits
 
     cv2.setNumThreads(1)
     threadpool_limits(1)
+    if "numba" in sys.modules:
+        sys.modules["numba"].set_num_threads(1)
 
 
 def helper_pids() -> list[int]:
