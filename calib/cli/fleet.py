@@ -61,7 +61,7 @@ class _Progress:
               help="An existing Dask scheduler, e.g. tcp://host:8786 (or DASK_SCHEDULER_ADDRESS).")
 @click.option("--force", is_flag=True, help="Redo cameras already complete for the same config and images.")
 @click.option("--time-limit", "time_limit", metavar="SECONDS", type=click.FloatRange(min=0), default=1800.0,
-              show_default=True, help="Per-camera wall-clock limit; 0: none (cameras run inside the workers).")
+              show_default=True, help="Per-camera wall-clock limit; 0: none.")
 @click.option("--no-report", "no_report", is_flag=True, help="Do not build each camera's report.")
 @click.option("--baselines", is_flag=True, help="Each camera's report with the baselines' comparison (slower).")
 @click.pass_context

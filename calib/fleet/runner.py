@@ -219,8 +219,7 @@ def run_fleet(
         Redo cameras whose outputs are complete for the same inputs.
     time_limit_s : float or None
         Per-camera wall-clock limit, in seconds (the camera runs in a
-        helper process of the worker, killed at the limit); None runs
-        cameras inside the worker processes, without a limit.
+        helper process of the worker, killed at the limit); None for none.
     report, baselines : bool
         Build each camera's report; with the baselines' comparison.
     progress : callable, optional

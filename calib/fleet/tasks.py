@@ -10,11 +10,13 @@ output folder, and returns every output file's bytes in a
 worker that dies mid-camera leaves nothing behind but its own temporary
 folder, and the camera is simply run again elsewhere by the scheduler.
 
-With a time limit the camera runs in a helper process of the worker
+The camera runs in a helper process of the worker
 (``python -m calib.fleet.child --serve``, one per worker thread, started
 once and replaced every :data:`HELPER_MAX_CAMERAS` cameras), killed when the
 limit passes: a detector stuck on a pathological image cannot hold a worker
-for ever.  The helper ends itself when its worker dies.
+for ever; and the pipeline's own per-image time limit, which needs child
+processes, works there (Dask's worker processes are daemonic and may not
+have any).  The helper ends itself when its worker dies.
 """
 
 from __future__ import annotations
@@ -59,8 +61,7 @@ class CameraJob:
     report, baselines : bool
         Build the report; with the baselines' comparison.
     time_limit_s : float or None
-        Wall-clock limit of the camera, in seconds; None runs it in the
-        worker process itself, without a limit.
+        Wall-clock limit of the camera, in seconds; None for none.
     """
 
     name: str
@@ -220,17 +221,6 @@ def _read_outputs(out_dir: Path) -> dict[str, bytes]:
             if p.is_file() and not p.name.startswith(".")}
 
 
-def _in_process(job: CameraJob, image_dir: Path, out_dir: Path) -> tuple[str, str, dict[str, float]]:
-    from calib.errors import CalibError
-
-    try:
-        return "done", "", calibrate_folder(job, image_dir, out_dir)
-    except CalibError as exc:
-        return "failed", str(exc), {}
-    except Exception as exc:  # noqa: BLE001 - one camera's bug must not stop the fleet
-        return "failed", f"{job.source}: {type(exc).__name__}: {exc}", {}
-
-
 HELPER_MAX_CAMERAS = 20
 """A worker's helper process is replaced after this many cameras, so that its memory stays that of one camera."""
 
@@ -261,7 +251,7 @@ def _helper() -> subprocess.Popen:
 
 
 def _in_child(job: CameraJob, image_dir: Path, out_dir: Path, work: Path) -> tuple[str, str, dict[str, float]]:
-    """The camera in this worker thread's helper process, killed (and replaced next time) at the time limit.
+    """The camera in this worker thread's helper process, killed (and replaced next time) at the time limit, if any.
 
     The helper imports calib once and serves camera after camera (a process
     start costs 2-3 s of imports on a loaded 2-core machine).
@@ -329,11 +319,7 @@ def run_camera_job(job: CameraJob) -> CameraOutcome:
                                  seconds=time.perf_counter() - t0, worker=_worker_address())
         t_fetch = time.perf_counter() - t_fetch
         out_dir = work / "out"
-        if job.time_limit_s is None:
-            one_core()
-            status, reason, timings = _in_process(job, image_dir, out_dir)
-        else:
-            status, reason, timings = _in_child(job, image_dir, out_dir, work)
+        status, reason, timings = _in_child(job, image_dir, out_dir, work)
         files = _read_outputs(out_dir) if status == "done" and out_dir.exists() else {}
         return CameraOutcome(job.name, status, reason, files, seconds=time.perf_counter() - t0,
                              worker=_worker_address(), timings_s={"fetch": t_fetch, **timings})
