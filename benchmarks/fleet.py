@@ -154,8 +154,8 @@ def main() -> None:
                                               f"of its truth, the two defective flagged, the broken one failed, "
                                               f"nothing else flagged.", ""]
     names = [t.name for t in truths if not t.defect][: args.scaling_cameras]
-    sc = scaling(root, names, work)
-    lines += ["## Scaling", "", f"load average before scaling {os.getloadavg()[0]:.1f}", "",
+    sc = scaling(root, names, work) if names else {}
+    lines += [] if not sc else ["## Scaling", "", f"load average before scaling {os.getloadavg()[0]:.1f}", "",
               "| workers | wall s | cameras/min | mean camera s | scheduler overhead s/camera | overhead % "
               "| in-task overhead s/camera | worker RSS MB | child RSS MB |", "|---|---|---|---|---|---|---|---|---|"]
     for n, r in sc.items():
