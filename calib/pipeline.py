@@ -60,19 +60,46 @@ __all__ = [
     "OUTPUT_NAMES",
     "ImageRecord",
     "RunResult",
+    "calibrate_records",
+    "check_found",
     "check_jobs",
+    "check_pattern_not_smaller",
+    "detect_folder",
     "detect_image",
     "detect_images",
+    "mark_records",
+    "publish",
     "run_calibration",
     "run_detection",
+    "staging",
     "suggest_pattern",
     "weights_by_image",
+    "write_camera_files",
 ]
 
 CAMERA = "camera"
 """The camera name of a single-camera run."""
 
 log = logging.getLogger("calib")
+
+PER_IMAGE = "calib_per_image"
+"""Set (True) on the log records of per-image problems, so that a caller that
+runs the same images again (the report's baselines) can keep them from being
+printed twice (:func:`quiet_per_image`)."""
+
+
+@contextlib.contextmanager
+def quiet_per_image():
+    """Within the block, per-image warnings (an unreadable file, an odd size) are not printed."""
+
+    def keep(record: logging.LogRecord) -> bool:
+        return not getattr(record, PER_IMAGE, False)
+
+    log.addFilter(keep)
+    try:
+        yield
+    finally:
+        log.removeFilter(keep)
 
 OUTPUT_NAMES = {
     "opencv-yaml": "camera.yaml",
@@ -138,6 +165,12 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
                        seconds=seconds)
 
 
+def _detect_image_of(path: Path, pattern_size: tuple[int, int], detector: DetectorConfig, camera: str
+                     ) -> ImageRecord:
+    """:func:`detect_image` with the camera positional (:func:`calib.parallel.parallel_map` passes ``*item``)."""
+    return detect_image(path, pattern_size, detector, camera=camera)
+
+
 def detect_images(
     paths: list[Path],
     pattern_size: tuple[int, int],
@@ -145,6 +178,7 @@ def detect_images(
     *,
     jobs: int = 1,
     progress: bool = False,
+    camera: str = CAMERA,
 ) -> list[ImageRecord]:
     """Detect corners in many images, in parallel; one record per path, in order.
 
@@ -157,63 +191,126 @@ def detect_images(
         Worker processes (1 = in this process).
     progress : bool
         Show a progress bar on stderr.
+    camera : str
+        The camera's name in the observations.
 
     Returns
     -------
     list of ImageRecord
         Unreadable files are logged as warnings on the ``calib`` logger.
     """
-    items = [(Path(p), tuple(pattern_size), detector) for p in paths]
-    records = parallel_map(detect_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
+    items = [(Path(p), tuple(pattern_size), detector, camera) for p in paths]
+    records = parallel_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
     for rec in records:
         if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
-            log.warning("%s: %s (skipped)", rec.path, rec.reason)
+            log.warning("%s: %s (skipped)", rec.path, rec.reason, extra={PER_IMAGE: True})
     return records
 
 
-def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_images: int = 3) -> list[tuple[str, tuple[int, int]]]:
-    """Look for a nearby pattern size that the board finder does accept.
+def _board_size_sb(gray: NDArray, seed: tuple[int, int]) -> tuple[int, int] | None:
+    """The full inner-corner size of the chessboard in `gray`, by ``findChessboardCornersSB``'s
+    ``CALIB_CB_LARGER`` (the board may be larger than `seed`), as (larger, smaller); None if none is found."""
+    import cv2
 
-    Tries (cols + dc, rows + dr) for dc, dr in -2..2 on up to `max_images`
-    readable images (downscaled to at most 1000 pixels, with
-    ``CALIB_CB_FAST_CHECK``).
+    flags = cv2.CALIB_CB_LARGER | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE
+    try:
+        ok, _, meta = cv2.findChessboardCornersSBWithMeta(gray, seed, flags)
+    except cv2.error:
+        return None
+    if not ok or meta is None or meta.ndim != 2:
+        return None
+    a, b = int(meta.shape[0]), int(meta.shape[1])
+    return (max(a, b), min(a, b))
 
-    Returns
-    -------
-    list of (image name, (cols, rows))
-        The largest accepted size per image (a board also shows its smaller
-        sub-boards), at most one per image.
-    """
+
+def _small_gray(path: Path) -> NDArray | None:
     import cv2
 
     from calib._image import as_gray_uint8
     from calib.io.images import read_image
 
-    cols, rows = pattern_size
-    candidates = sorted(
-        {(cols + dc, rows + dr) for dc in range(-2, 3) for dr in range(-2, 3)} - {(cols, rows)},
-        key=lambda s: (abs(s[0] - cols) + abs(s[1] - rows), -s[0] * s[1]),
-    )
-    candidates = [c for c in candidates if min(c) >= 3]
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    try:
+        gray = as_gray_uint8(read_image(path))
+    except (InputError, ValueError, TypeError):
+        return None
+    scale = min(1.0, 1000.0 / max(gray.shape))
+    return cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1.0 else gray
+
+
+def _oriented(size: tuple[int, int], like: tuple[int, int]) -> tuple[int, int]:
+    """`size` (larger, smaller) in the order of `like` (cols >= rows or not)."""
+    return size if like[0] >= like[1] else (size[1], size[0])
+
+
+def suggest_pattern(paths: list[Path], pattern_size: tuple[int, int], *, max_images: int = 3) -> list[tuple[str, tuple[int, int]]]:
+    """The chessboard sizes the images show, for a pattern that found no board.
+
+    One ``findChessboardCornersSBWithMeta`` call with ``CALIB_CB_LARGER`` per
+    seed (3x3 and 5x4 inner corners) on up to `max_images` readable images,
+    downscaled to at most 1000 pixels: the detector grows the seed to the
+    whole board and reports its size (about 0.2 s an image, where trying
+    every size within +-2 took 57 s on 3 images).
+
+    Returns
+    -------
+    list of (image name, (cols, rows))
+        The largest size found per image, in the order of `pattern_size`
+        (cols >= rows or not); at most one per image.
+    """
     found = []
     tried = 0
     for path in paths:
         if tried >= max_images:
             break
-        try:
-            gray = as_gray_uint8(read_image(path))
-        except (InputError, ValueError, TypeError):
+        gray = _small_gray(path)
+        if gray is None:
             continue
         tried += 1
-        scale = min(1.0, 1000.0 / max(gray.shape))
-        small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1.0 else gray
-        # A board also shows every smaller sub-board, so the largest accepted
-        # size is the likely one.
-        accepted = [size for size in candidates if cv2.findChessboardCorners(small, size, flags=flags)[0]]
-        if accepted:
-            found.append((path.name, max(accepted, key=lambda s: (s[0] * s[1], s))))
+        sizes = [s for s in (_board_size_sb(gray, seed) for seed in ((5, 4), (3, 3))) if s is not None]
+        if sizes:
+            found.append((path.name, _oriented(max(sizes, key=lambda s: (s[0] * s[1], s)), pattern_size)))
     return found
+
+
+def check_pattern_not_smaller(records: list[ImageRecord], config: Config, *, max_images: int = 3) -> None:
+    """Stop when the board in the images is larger than ``board.pattern``.
+
+    ``findChessboardCorners`` accepts any sub-board of a larger board, so an
+    8x6 pattern "finds" a 9x6 board -- a grid shifted by one column, which
+    ruins the calibration without any error.  The first `max_images` images
+    with a board are given to ``findChessboardCornersSBWithMeta`` with
+    ``CALIB_CB_LARGER`` seeded with the pattern; if most of them show a board
+    larger than it in some direction (and at least as large in the other),
+    the run stops.
+
+    Raises
+    ------
+    ConfigError
+        ``board.pattern: [8, 6] is smaller than the board in the images ...``
+    """
+    cols, rows = config.board.pattern
+    want = (max(cols, rows), min(cols, rows))
+    checked, larger = 0, []
+    for rec in records:
+        if checked >= max_images:
+            break
+        if not rec.has_board:
+            continue
+        gray = _small_gray(rec.path)
+        if gray is None:
+            continue
+        checked += 1
+        size = _board_size_sb(gray, (cols, rows))
+        if size is not None and size[0] >= want[0] and size[1] >= want[1] and size != want:
+            larger.append((rec.name, _oriented(size, (cols, rows))))
+    if larger and 2 * len(larger) > checked:
+        where = f"{config.source}: " if config.source else ""
+        shown = ", ".join(f"[{s[0]}, {s[1]}] in {name}" for name, s in larger)
+        best = max((s for _, s in larger), key=lambda s: s[0] * s[1])
+        raise ConfigError(
+            f"{where}board.pattern: [{cols}, {rows}] is smaller than the board in the images (the board finder "
+            f"sees {shown}); a pattern smaller than the board matches a shifted part of it and ruins the "
+            f"calibration; set board.pattern: [{best[0]}, {best[1]}] (inner corners per row and per column)")
 
 
 # --------------------------------------------------------------------------- a run
@@ -293,6 +390,7 @@ class RunResult:
             for rec, reason in zip(self._calibrated_records(), c.view_reasons):
                 if reason:
                     lines.append(f"  rejected {rec.name}: {reason}")
+            self._skipped_lines(lines)
             model = c.lensmodel or (f"{c.model}, {len(c.dist)} coefficients" if c.dist is not None else c.model)
             lines.append(f"model: {model} ({c.backend} backend), image {c.image_size[0]}x{c.image_size[1]}")
             n_out = int(np.count_nonzero(c.corner_status == "outlier"))
@@ -310,11 +408,22 @@ class RunResult:
                     f"projection uncertainty (1-sigma): centre {u.get('centre', math.nan):.3f} px, "
                     f"corners up to {max(v for k, v in u.items() if k != 'centre'):.3f} px"
                 )
+        if c is None:
+            self._skipped_lines(lines)
         for fmt, path in self.files.items():
             lines.append(f"wrote {path}")
         if self.report_error:
             lines.append(f"report not written: {self.report_error}")
         return "\n".join(lines)
+
+    def _skipped_lines(self, lines: list[str]) -> None:
+        """The images without a board, unreadable or of another size, named (the first 10 of each)."""
+        for label, statuses in (("no board", (STATUS_NO_BOARD,)), ("unreadable", (STATUS_UNREADABLE, STATUS_ERROR)),
+                                ("size mismatch", (STATUS_SIZE,))):
+            names = [r.name for r in self.records if r.status in statuses]
+            if names:
+                more = f" and {len(names) - 10} more" if len(names) > 10 else ""
+                lines.append(f"  {label}: {', '.join(names[:10])}{more}")
 
     def _calibrated_records(self) -> list[ImageRecord]:
         return [r for r in self.records if r.status in (STATUS_USED, STATUS_REJECTED)]
@@ -344,7 +453,7 @@ def _apply_size_policy(records: list[ImageRecord], config: Config) -> tuple[int,
         for r in odd:
             r.status = STATUS_SIZE
             r.reason = f"{_size_text(r.image_size)}, not {size[0]}x{size[1]} like the others"
-            log.warning("%s: %s (skipped)", r.path, r.reason)
+            log.warning("%s: %s (skipped)", r.path, r.reason, extra={PER_IMAGE: True})
     return size
 
 
@@ -371,18 +480,33 @@ def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config)
     if hits:
         message += "; the board finder accepts " + ", ".join(f"[{s[0]}, {s[1]}] in {name}" for name, s in hits)
     elif readable:
-        message += f"; no size within +-2 of it was found in the first {min(3, len(readable))} images either"
+        message += f"; no chessboard of any size was found in the first {min(3, len(readable))} images either"
     return ConfigError(message)
 
 
-def _detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool
-                   ) -> tuple[Path, list[ImageRecord], tuple[int, int] | None, float]:
+def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool, camera: str = CAMERA
+                  ) -> tuple[Path, list[ImageRecord], tuple[int, int] | None, float]:
+    """Detect the board in every image of one camera's folder.
+
+    Returns
+    -------
+    folder, records, image_size, seconds
+        The folder, one record per image (in file-name order), the images'
+        (width, height) (odd sizes handled by ``images.size_mismatch``) and
+        the detection wall time.
+
+    Raises
+    ------
+    InputError
+        Missing or empty folder, no readable image, images of different sizes.
+    """
     from calib.io.images import list_images
 
     folder = Path(image_dir)
     paths = list_images(folder)
     t0 = time.perf_counter()
-    records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress)
+    records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress,
+                            camera=camera)
     t_detect = time.perf_counter() - t0
     if all(r.image_size is None for r in records):
         raise InputError(f"{folder}: none of the {len(records)} image files could be read")
@@ -391,8 +515,8 @@ def _detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress
 
 
 @contextlib.contextmanager
-def _staging(out_dir: Path):
-    """A temporary folder inside `out_dir`; its files are moved into `out_dir` on success.
+def staging(out_dir: Path):
+    """A temporary folder inside `out_dir`, removed on exit; :func:`publish` moves its files into `out_dir`.
 
     Raises
     ------
@@ -411,11 +535,13 @@ def _staging(out_dir: Path):
             shutil.rmtree(stage, ignore_errors=True)
 
 
-def _publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Path]:
+def publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Path]:
+    """Move the staged files `names` (format -> name relative to `stage`) into `out_dir`; format -> path."""
     written = {}
     for fmt, name in names.items():
         src = stage / name
         if src.exists():
+            (out_dir / name).parent.mkdir(parents=True, exist_ok=True)
             os.replace(src, out_dir / name)
             written[fmt] = out_dir / name
     return written
@@ -433,7 +559,8 @@ def weights_by_image(records: list[ImageRecord]) -> dict[str, NDArray]:
     return {o.frame: w[i] for i, o in enumerate(found)}
 
 
-def _write_corner_files(stage: Path, config: Config, records, weights, payload) -> dict[str, str]:
+def _write_corner_files(stage: Path, config: Config, records, weights, payload, *, prefix: str = ""
+                        ) -> dict[str, str]:
     from calib.io.corners_vnl import write_corners_vnl
     from calib.io.run_json import write_run_json
 
@@ -441,11 +568,11 @@ def _write_corner_files(stage: Path, config: Config, records, weights, payload) 
     if "corners-vnl" in config.formats:
         obs = [(r.name, r.corners if r.has_board else None, weights.get(r.name)) for r in records
                if r.image_size is not None]
-        write_corners_vnl(stage / OUTPUT_NAMES["corners-vnl"], obs)
-        names["corners-vnl"] = OUTPUT_NAMES["corners-vnl"]
+        names["corners-vnl"] = prefix + OUTPUT_NAMES["corners-vnl"]
+        write_corners_vnl(stage / names["corners-vnl"], obs)
     if "json" in config.formats:
-        write_run_json(stage / OUTPUT_NAMES["json"], payload)
-        names["json"] = OUTPUT_NAMES["json"]
+        names["json"] = prefix + OUTPUT_NAMES["json"]
+        write_run_json(stage / names["json"], payload)
     return names
 
 
@@ -483,18 +610,77 @@ def run_detection(
         Missing or empty folder, no readable image, images of different sizes.
     """
     jobs = check_jobs(jobs)
-    folder, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
     out = None if out_dir is None else Path(out_dir)
     run = RunResult(config, folder, out, records, image_size=size, timings_s={"detect": t_detect})
     if out is not None:
         t0 = time.perf_counter()
         weights = weights_by_image(records)
         payload = run.to_record("detect")
-        with _staging(out) as stage:
+        with staging(out) as stage:
             names = _write_corner_files(stage, config, records, weights, payload)
-            run.files = _publish(stage, out, names)
+            run.files = publish(stage, out, names)
         run.timings_s["write"] = time.perf_counter() - t0
     return run
+
+
+def check_found(folder: Path, records: list[ImageRecord], config: Config, *, check_pattern: bool = True) -> None:
+    """Raise if no image of `folder` shows the board, the pattern is smaller than the board, or fewer than
+    ``calibration.min_views`` images show it.
+
+    Raises
+    ------
+    ConfigError
+        No image shows a board of the configured pattern (with suggestions), or the board is larger than
+        the pattern (:func:`check_pattern_not_smaller`, when `check_pattern`).
+    CalibrationError
+        Too few views.
+    """
+    found = [r for r in records if r.status == STATUS_FOUND]
+    if not found:
+        raise _no_board_error(folder, records, config)
+    if check_pattern:
+        check_pattern_not_smaller(found, config)
+    if len(found) < config.calibration.min_views:
+        raise CalibrationError(
+            f"{folder}: too few usable views to calibrate: {len(found)} found, "
+            f"{config.calibration.min_views} needed ({_breakdown(records)})"
+        )
+
+
+def calibrate_records(folder: Path, records: list[ImageRecord], config: Config
+                      ) -> tuple[list[ImageRecord], Any]:
+    """Calibrate one camera from its records' observations and mark each record used or rejected.
+
+    Returns
+    -------
+    found : list of ImageRecord
+        The records that showed the board, in order: the result's views.
+    result : CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        ``folder: ...`` when the camera cannot be calibrated.
+    """
+    from calib.calibrate import calibrate
+
+    found = [r for r in records if r.status == STATUS_FOUND]
+    observations = Observations(Board.from_config(config.board),
+                                [r.observation for r in found if r.observation is not None])
+    try:
+        result = calibrate(observations, config=config.calibration)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{folder}: {exc}") from None
+    mark_records(found, result)
+    return found, result
+
+
+def mark_records(found: list[ImageRecord], result) -> None:
+    """Set each record's status to used or rejected (with the reason) from a result over their views."""
+    for i, rec in enumerate(found):
+        rec.status = STATUS_USED if result.view_used[i] else STATUS_REJECTED
+        rec.reason = result.view_reasons[i]
 
 
 def run_calibration(
@@ -504,6 +690,7 @@ def run_calibration(
     out_dir: str | Path | None = None,
     jobs: int = 1,
     progress: bool = False,
+    check_pattern: bool = True,
 ) -> RunResult:
     """Detect, calibrate and write every output file of a run (the report is a step of its own).
 
@@ -519,6 +706,10 @@ def run_calibration(
         Worker processes for detection.
     progress : bool
         Progress bar on stderr.
+    check_pattern : bool
+        Stop when the board is larger than the pattern
+        (:func:`check_pattern_not_smaller`, about 0.2 s an image on 3 images);
+        False for a second detection of images already checked (the report's baselines).
 
     Returns
     -------
@@ -529,34 +720,17 @@ def run_calibration(
     InputError
         Missing or empty folder, no readable image, images of different sizes.
     ConfigError
-        No image shows a board of the configured pattern (with suggestions).
+        No image shows a board of the configured pattern (with suggestions), or
+        the board is larger than the pattern.
     CalibrationError
         Too few usable views, or the solver failed.
     """
-    from calib.calibrate import calibrate
-
     jobs = check_jobs(jobs)
-    folder, records, size, t_detect = _detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
     timings = {"detect": t_detect}
-    found = [r for r in records if r.status == STATUS_FOUND]
-    if not found:
-        raise _no_board_error(folder, records, config)
-    if len(found) < config.calibration.min_views:
-        raise CalibrationError(
-            f"{folder}: too few usable views to calibrate: {len(found)} found, "
-            f"{config.calibration.min_views} needed ({_breakdown(records)})"
-        )
-
+    check_found(folder, records, config, check_pattern=check_pattern)
     t0 = time.perf_counter()
-    observations = Observations(Board.from_config(config.board),
-                                [r.observation for r in found if r.observation is not None])
-    try:
-        result = calibrate(observations, config=config.calibration)
-    except CalibrationError as exc:
-        raise CalibrationError(f"{folder}: {exc}") from None
-    for i, rec in enumerate(found):
-        rec.status = STATUS_USED if result.view_used[i] else STATUS_REJECTED
-        rec.reason = result.view_reasons[i]
+    found, result = calibrate_records(folder, records, config)
     timings["calibrate"] = time.perf_counter() - t0
 
     out = None if out_dir is None else Path(out_dir)
@@ -570,6 +744,33 @@ def run_calibration(
 
 
 def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> None:
+    with staging(out_dir) as stage:
+        names = write_camera_files(stage, run, found)
+        run.files = publish(stage, out_dir, names)
+
+
+def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *, prefix: str = "",
+                       camera_name: str | None = None) -> dict[str, str]:
+    """Write one camera's files (camera.yaml, camera_info.yaml, .cameramodel, corners.vnl, run.json) into `stage`.
+
+    Parameters
+    ----------
+    stage : Path
+        The staging folder.
+    run : RunResult
+        The camera's run, with its calibration.
+    found : list of ImageRecord
+        The records of the calibration's views, in order.
+    prefix : str
+        Sub-folder of `stage` to write into (``"left/"`` for a rig's camera).
+    camera_name : str, optional
+        ROS camera_info's ``camera_name``; default ``output.camera_name``.
+
+    Returns
+    -------
+    dict
+        Format -> file name relative to `stage`, for :func:`publish`.
+    """
     from calib.io.cameramodel import write_cameramodel
     from calib.io.opencv_yaml import write_opencv_yaml
     from calib.io.ros_yaml import write_ros_yaml
@@ -578,19 +779,20 @@ def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> N
     formats = config.formats
     weights = weights_by_image(run.records)
     names: dict[str, str] = {}
-    with _staging(out_dir) as stage:
-        if "opencv-yaml" in formats and result.K is not None:
-            write_opencv_yaml(stage / OUTPUT_NAMES["opencv-yaml"], result, pattern_size=config.board.pattern,
-                              square_size=config.board.square_size, unit=config.board.unit,
-                              view_names=[r.name for r in found])
-            names["opencv-yaml"] = OUTPUT_NAMES["opencv-yaml"]
-        if "ros-yaml" in formats:
-            write_ros_yaml(stage / OUTPUT_NAMES["ros-yaml"], result, camera_name=config.output.camera_name)
-            names["ros-yaml"] = OUTPUT_NAMES["ros-yaml"]
-        if "cameramodel" in formats:
-            note = f"calib {result.backend} backend, RMS {result.rms_px:.3f} px (per point, OpenCV's definition)"
-            write_cameramodel(stage / OUTPUT_NAMES["cameramodel"], result, note=note)
-            names["cameramodel"] = OUTPUT_NAMES["cameramodel"]
-        payload = run.to_record("run")
-        names.update(_write_corner_files(stage, config, run.records, weights, payload))
-        run.files = _publish(stage, out_dir, names)
+    if prefix:
+        (stage / prefix).mkdir(parents=True, exist_ok=True)
+    if "opencv-yaml" in formats and result.K is not None:
+        names["opencv-yaml"] = prefix + OUTPUT_NAMES["opencv-yaml"]
+        write_opencv_yaml(stage / names["opencv-yaml"], result, pattern_size=config.board.pattern,
+                          square_size=config.board.square_size, unit=config.board.unit,
+                          view_names=[r.name for r in found])
+    if "ros-yaml" in formats:
+        names["ros-yaml"] = prefix + OUTPUT_NAMES["ros-yaml"]
+        write_ros_yaml(stage / names["ros-yaml"], result, camera_name=camera_name or config.output.camera_name)
+    if "cameramodel" in formats:
+        names["cameramodel"] = prefix + OUTPUT_NAMES["cameramodel"]
+        note = f"calib {result.backend} backend, RMS {result.rms_px:.3f} px (per point, OpenCV's definition)"
+        write_cameramodel(stage / names["cameramodel"], result, note=note)
+    payload = run.to_record("run")
+    names.update(_write_corner_files(stage, config, run.records, weights, payload, prefix=prefix))
+    return names

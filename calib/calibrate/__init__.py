@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from calib.calibrate.lens import Lens
 from calib.calibrate.outliers import reject_outliers
 from calib.calibrate.residuals import rms_px, view_rms_px
-from calib.calibrate.result import UNCERTAINTY_POINTS, BackendFit, CalibrationResult
+from calib.calibrate.result import UNCERTAINTY_POINTS, BackendFit, CalibrationResult, uncertainty_grid_axes
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 from calib.observations import Observations
@@ -83,6 +83,7 @@ def calibrate(
     *,
     camera: str | None = None,
     config: CalibrationConfig | None = None,
+    uncertainty: bool = True,
 ) -> CalibrationResult:
     """Calibrate one camera from its observations of the board.
 
@@ -98,6 +99,10 @@ def calibrate(
     config : CalibrationConfig, optional
         Backend, model, fix list, outlier rejection; defaults to OpenCV's
         5-coefficient pinhole model.
+    uncertainty : bool
+        Compute the parameters' 1-sigma and the projection uncertainty
+        (False leaves them NaN, for fits whose intrinsics alone matter, such
+        as the report's hold-out fits).
 
     Returns
     -------
@@ -155,7 +160,8 @@ def calibrate(
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views
         )
-        fit = finish_opencv(solution, image_points, object_points, image_size, config=config)
+        fit = finish_opencv(solution, image_points, object_points, image_size, config=config,
+                            uncertainty=uncertainty)
     elif config.backend == "mrcal":
         from calib.calibrate.mrcal_backend import finish_mrcal, solve_mrcal
 
@@ -163,7 +169,7 @@ def calibrate(
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views, reject_corners=False
         )
-        fit = finish_mrcal(solution, image_points, board, image_size, config=config)
+        fit = finish_mrcal(solution, image_points, board, image_size, config=config, uncertainty=uncertainty)
     else:
         raise ValueError(f"config.backend must be 'opencv' or 'mrcal'; got {config.backend!r}")
 
@@ -195,10 +201,18 @@ def calibrate(
         residuals_px=residuals,
         corner_status=status,
         projection_uncertainty_px=dict(zip(UNCERTAINTY_POINTS, map(float, fit.projection_uncertainty))),
+        projection_uncertainty_grid=_grid_record(image_size, fit.projection_uncertainty_grid),
         iterations=iterations,
         board_warp=fit.board_warp,
         cameramodel=fit.cameramodel,
     )
+
+
+def _grid_record(image_size: tuple[int, int], sigma: NDArray | None) -> dict[str, NDArray[np.float64]] | None:
+    if sigma is None or not np.isfinite(sigma).any():
+        return None
+    xs, ys = uncertainty_grid_axes(image_size, (sigma.shape[1], sigma.shape[0]))
+    return {"x_px": xs, "y_px": ys, "sigma_px": np.asarray(sigma, dtype=np.float64)}
 
 
 class _CallableModule(types.ModuleType):
