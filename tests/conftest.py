@@ -28,3 +28,17 @@ def data_dir():
     if not DATA_DIR.is_dir():
         pytest.skip(f"real photo sets not present at {DATA_DIR}")
     return DATA_DIR
+
+
+def pytest_configure(config):
+    """Give child processes a Ctrl-C to react to, however pytest was started.
+
+    A process started in the background of a non-interactive shell (``cmd &``,
+    ``nohup``) inherits SIGINT ignored, and so do the ``calib`` processes the
+    Ctrl-C tests start, which then never see the SIGINT they are sent.  A
+    handler here (not SIG_IGN) makes their SIGINT the default again.
+    """
+    import signal
+
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
