@@ -176,6 +176,8 @@ def run_demo(
         t0 = time.perf_counter()
         run.report_error = build_report_or_reason(out_dir, jobs=jobs, progress=progress)
         run.timings_s["report"] = time.perf_counter() - t0
+        if not run.report_error and (out_dir / "report.html").is_file():
+            run.files["report"] = out_dir / "report.html"
     run.timings_s = {"render": t_render, **run.timings_s}
     c = run.calibration
     K = camera.K

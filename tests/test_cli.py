@@ -341,6 +341,8 @@ def test_demo_prints_truth_next_to_the_recovered_values(tmp_path):
     assert "projection error over the image: RMS" in r.output
     assert len(list((tmp_path / "demo" / "images").glob("view*.png"))) == 4
     assert (tmp_path / "demo" / "camera.yaml").is_file()
+    # the summary names every file the demo wrote, the report too
+    assert f"wrote {tmp_path / 'demo' / 'report.html'}" in r.output and (tmp_path / "demo" / "report.html").is_file()
 
 
 @pytest.fixture
