@@ -15,7 +15,8 @@ and the run goes on; whole-run problems raise a
 :class:`calib.errors.CalibError`.  Detection runs in parallel across
 processes (``jobs``, :mod:`calib.parallel`); all output files of a run are
 written to a staging folder and moved into the output folder only once all
-were written, so an error leaves the output folder as it was.
+were written (:mod:`calib.io.run_folder`), so an error leaves the output
+folder as it was.
 """
 
 from __future__ import annotations
@@ -24,9 +25,6 @@ import collections
 import contextlib
 import logging
 import math
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +35,7 @@ from numpy.typing import NDArray
 
 from calib.config import Config, DetectorConfig
 from calib.errors import CalibrationError, ConfigError, InputError
+from calib.io.run_folder import publish_run, staged_run
 from calib.observations import (
     STATUS_ERROR,
     STATUS_FOUND,
@@ -68,13 +67,12 @@ __all__ = [
     "detect_image",
     "detect_images",
     "mark_records",
-    "publish",
     "run_calibration",
     "run_detection",
-    "staging",
     "suggest_pattern",
     "weights_by_image",
     "write_camera_files",
+    "write_run_files",
 ]
 
 CAMERA = "camera"
@@ -601,39 +599,6 @@ def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress:
     return folder, records, size, t_detect
 
 
-@contextlib.contextmanager
-def staging(out_dir: Path):
-    """A temporary folder inside `out_dir`, removed on exit; :func:`publish` moves its files into `out_dir`.
-
-    Raises
-    ------
-    InputError
-        ``out_dir: cannot write the outputs (...)`` for any file-system error.
-    """
-    stage = None
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=".calib-staging-", dir=out_dir))
-        yield stage
-    except OSError as exc:
-        raise InputError(f"{out_dir}: cannot write the outputs ({exc.strerror or exc})") from None
-    finally:
-        if stage is not None:
-            shutil.rmtree(stage, ignore_errors=True)
-
-
-def publish(stage: Path, out_dir: Path, names: dict[str, str]) -> dict[str, Path]:
-    """Move the staged files `names` (format -> name relative to `stage`) into `out_dir`; format -> path."""
-    written = {}
-    for fmt, name in names.items():
-        src = stage / name
-        if src.exists():
-            (out_dir / name).parent.mkdir(parents=True, exist_ok=True)
-            os.replace(src, out_dir / name)
-            written[fmt] = out_dir / name
-    return written
-
-
 def weights_by_image(records: list[ImageRecord], n_points: int | None = None) -> dict[str, NDArray]:
     """Image name -> (N,) corner weights by id (:func:`calib.calibrate.corner_weights`) over the run's boards.
 
@@ -723,9 +688,10 @@ def run_detection(
         t0 = time.perf_counter()
         weights = weights_by_image(records, Board.from_config(config.board).n_points)
         payload = run.to_record("detect")
-        with staging(out) as stage:
+        with staged_run(out) as stage:
             names = _write_corner_files(stage, config, records, weights, payload)
-            run.files = publish(stage, out, names)
+            publish_run(stage, out)
+        run.files = {fmt: out / name for fmt, name in names.items()}
         run.timings_s["write"] = time.perf_counter() - t0
     return run
 
@@ -850,9 +816,39 @@ def run_calibration(
 
 
 def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> None:
-    with staging(out_dir) as stage:
+    with staged_run(out_dir) as stage:
         names = write_camera_files(stage, run, found)
-        run.files = publish(stage, out_dir, names)
+        publish_run(stage, out_dir)
+    run.files = {fmt: out_dir / name for fmt, name in names.items()}
+
+
+def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
+    """Write a calibrated run's camera files straight into `folder` (a run's staging folder).
+
+    ``calib run`` builds the whole run -- these files and the report -- in one
+    staging folder (:func:`calib.io.run_folder.staged_run`) and publishes it
+    at once; this writes its first part.  Sets ``run.files`` and
+    ``run.timings_s["write"]``.
+
+    Parameters
+    ----------
+    run : RunResult
+        A run with its calibration (:func:`run_calibration` with ``out_dir=None``).
+    folder : str or Path
+        An existing folder.
+
+    Returns
+    -------
+    dict
+        Format -> written path.
+    """
+    folder = Path(folder)
+    t0 = time.perf_counter()
+    found = [r for r in run.records if r.status in (STATUS_USED, STATUS_REJECTED)]
+    names = write_camera_files(folder, run, found)
+    run.files = {fmt: folder / name for fmt, name in names.items()}
+    run.timings_s["write"] = time.perf_counter() - t0
+    return run.files
 
 
 def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *, prefix: str = "",
@@ -875,7 +871,7 @@ def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *,
     Returns
     -------
     dict
-        Format -> file name relative to `stage`, for :func:`publish`.
+        Format -> file name relative to `stage`.
     """
     from calib.io.cameramodel import write_cameramodel
     from calib.io.opencv_yaml import write_opencv_yaml

@@ -32,6 +32,7 @@ from calib.calibrate.result import CalibrationResult
 from calib.calibrate.rig import RigResult, calibrate_rig, epipolar_errors_px, stereo_rectify
 from calib.config import CAMERA_NAME_RE, UNITS_TO_MM, Config
 from calib.errors import InputError
+from calib.io.run_folder import publish_run, staged_run
 from calib.observations import Board, ImageRecord, Observations
 from calib.pipeline import (
     RunResult,
@@ -40,8 +41,6 @@ from calib.pipeline import (
     check_jobs,
     detect_folder,
     mark_records,
-    publish,
-    staging,
     weights_by_image,
     write_camera_files,
 )
@@ -310,7 +309,7 @@ def _write_rig_outputs(result: RigRun, out_dir: Path, founds: dict[str, list[Ima
     config, rig = result.config, result.rig
     formats = config.formats
     pinhole = all(rig.lens(n).K is not None for n in rig.cameras)
-    with staging(out_dir) as stage:
+    with staged_run(out_dir) as stage:
         per_camera: dict[str, dict[str, str]] = {}
         for name, run in result.runs.items():
             per_camera[name] = write_camera_files(stage, run, founds[name], prefix=f"{name}/", camera_name=name)
@@ -342,9 +341,10 @@ def _write_rig_outputs(result: RigRun, out_dir: Path, founds: dict[str, list[Ima
         if "json" in formats:
             write_run_json(stage / RIG_NAMES["rig-json"], result.to_record("run"))
             names["rig-json"] = RIG_NAMES["rig-json"]
-        for name, run in result.runs.items():
-            run.files = publish(stage, out_dir, per_camera[name])
-        result.files = publish(stage, out_dir, names)
+        publish_run(stage, out_dir)
+    for name, run in result.runs.items():
+        run.files = {fmt: out_dir / path for fmt, path in per_camera[name].items()}
+    result.files = {fmt: out_dir / path for fmt, path in names.items()}
 
 
 def check_pair_by(value: str) -> Literal["number", "order"]:

@@ -64,7 +64,7 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
     import time
 
     from calib.io.run_folder import publish_run, staged_run
-    from calib.pipeline import run_calibration
+    from calib.pipeline import run_calibration, write_run_files
 
     if not images and (config_path is None or not config_path.is_file()):
         raise click.UsageError(_NO_IMAGES)  # only a config file can list the cameras instead
@@ -84,8 +84,9 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
         return
     # the whole run -- camera files, run.json, the report -- is built aside and published at once, so that
     # an error or Ctrl-C leaves --out as it was, and no file of an earlier run stays beside this one's
+    result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"])
     with staged_run(out) as stage:
-        result = run_calibration(cameras[0][1], config, out_dir=stage, jobs=jobs, progress=ctx.obj["progress"])
+        write_run_files(result, stage)
         if "report" in config.formats:
             from calib.report import build_report_or_reason
 
