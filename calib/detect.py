@@ -30,6 +30,7 @@ __all__ = [
     "detect_corners",
     "find_board",
     "find_coarse_corners",
+    "refine_coarse_corners",
 ]
 
 CoarseName = Literal["classic", "sb"]
@@ -239,6 +240,11 @@ class Detection:
     corner_reason : (N,) object ndarray of str or None
         Why each corner has its status, in words ("" for ``ok``); None when
         the method gives no reasons.
+    coarse : (N, 2) float64 ndarray or None
+        The coarse corners the refiner started from (OpenCV's board finder,
+        grid order, pixels); None for ``"sb"`` and when no board was found.
+        Another refiner can start from them without searching the board
+        again (:func:`refine_coarse_corners`).
     """
 
     found: bool
@@ -249,6 +255,7 @@ class Detection:
     reason: str = ""
     details: object = field(default=None, repr=False)
     corner_reason: NDArray | None = None
+    coarse: NDArray[np.float64] | None = field(default=None, repr=False)
 
 
 def detect_corners(
@@ -318,6 +325,47 @@ def detect_corners(
         name = "findChessboardCorners" if coarse == "classic" else "findChessboardCornersSB"
         return Detection(False, None, None, None, method, reason=f"board not found ({name})")
 
+    return refine_coarse_corners(image, coarse_corners, pattern_size, method=method, half_window=half_window)
+
+
+def refine_coarse_corners(
+    image: NDArray,
+    coarse_corners: NDArray,
+    pattern_size: tuple[int, int],
+    *,
+    method: str = "subpixel-edge",
+    half_window: int | None = None,
+) -> Detection:
+    """Refine coarse corners already found by OpenCV's board finder (stage 2 of :func:`detect_corners`).
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) ndarray, uint8, uint16 or float
+        The photo (BGR order for colour).
+    coarse_corners : (N, 2) array_like
+        (x, y) pixels in OpenCV's grid order, integer values at pixel centres
+        (:attr:`Detection.coarse` of an earlier detection).
+    pattern_size : (int, int)
+        Inner corners per row and per column.
+    method : str
+        Any of :data:`DETECTOR_METHODS` but ``"sb"``, which finds its own corners.
+    half_window : int, optional
+        As for :func:`detect_corners`.
+
+    Returns
+    -------
+    Detection
+        Found, with `coarse` set.
+    """
+    if method not in DETECTOR_METHODS or method == "sb":
+        raise ValueError(f"method must be one of {', '.join(m for m in DETECTOR_METHODS if m != 'sb')}; "
+                         f"got {method!r}")
+    pattern_size = check_pattern_size(pattern_size)
+    n = pattern_size[0] * pattern_size[1]
+    coarse_corners = np.asarray(coarse_corners, dtype=np.float64).reshape(-1, 2)
+    if len(coarse_corners) != n:
+        raise ValueError(f"coarse_corners must hold {n} corners for a {pattern_size} pattern; "
+                         f"got {len(coarse_corners)}")
     if method == "opencv":
         gray = as_gray_uint8(image)
         win = _OPENCV_SUBPIX_WINDOW if half_window is None else (half_window, half_window)
@@ -325,13 +373,15 @@ def detect_corners(
             gray, coarse_corners.astype(np.float32).reshape(-1, 1, 2), win, (-1, -1), _OPENCV_SUBPIX_CRITERIA
         )
         corners = refined.reshape(-1, 2).astype(np.float64)
-        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
+        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method,
+                         coarse=coarse_corners)
 
     if method == "harris":
         from calib.baselines import harris_refine
 
         corners = harris_refine(image, coarse_corners, half_window=half_window or 5)
-        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
+        return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method,
+                         coarse=coarse_corners)
 
     from calib.refine import RefineMethod, refine_corners
 
@@ -339,4 +389,4 @@ def detect_corners(
         image, coarse_corners, method=cast(RefineMethod, method), half_window=half_window, pattern_size=pattern_size
     )
     return Detection(True, result.corners, result.sigma_px, result.status, method, details=result,
-                     corner_reason=result.reason)
+                     corner_reason=result.reason, coarse=coarse_corners)

@@ -429,6 +429,9 @@ class ImageRecord:
         Detector method.
     seconds : float
         Time spent reading and detecting this image.
+    coarse : (N, 2) float64 ndarray or None
+        The board finder's coarse corners the detector refined (grid order,
+        pixels), for another refiner to start from; None if there are none.
     """
 
     path: Path
@@ -438,6 +441,7 @@ class ImageRecord:
     observation: Observation | None = None
     method: str = ""
     seconds: float = 0.0
+    coarse: NDArray[np.float64] | None = field(default=None, repr=False)
 
     @property
     def name(self) -> str:

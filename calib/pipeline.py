@@ -67,6 +67,8 @@ __all__ = [
     "detect_image",
     "detect_images",
     "mark_records",
+    "refine_image",
+    "refine_records",
     "run_calibration",
     "run_detection",
     "suggest_pattern",
@@ -160,7 +162,100 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     observation = Observation.full_view(camera, path.name, det.corners, sigma_px=sigma, status=status, path=path,
                                         image_size=size, method=detector.method, reason=det.corner_reason)
     return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=detector.method,
-                       seconds=seconds)
+                       seconds=seconds, coarse=det.coarse)
+
+
+def refine_image(path: str | Path, coarse: NDArray, pattern_size: tuple[int, int], detector: DetectorConfig, *,
+                 camera: str = CAMERA) -> ImageRecord:
+    """Read one image and refine coarse corners found in it before (:func:`calib.detect.refine_coarse_corners`).
+
+    What a second detector needs when the board finder already ran on the
+    image: the report's baseline (``cornerSubPix`` on the same coarse corners)
+    costs a read and a refinement instead of a second board search.  Never
+    raises for a bad image.
+
+    Parameters
+    ----------
+    path : str or Path
+    coarse : (N, 2) ndarray
+        The earlier detection's coarse corners (:attr:`ImageRecord.coarse`), pixels.
+    pattern_size : (int, int)
+    detector : DetectorConfig
+        ``method`` (not ``"sb"``) and ``half_window``.
+    camera : str
+
+    Returns
+    -------
+    ImageRecord
+    """
+    from calib.detect import refine_coarse_corners
+    from calib.io.images import read_image
+
+    path = Path(path)
+    t0 = time.perf_counter()
+    try:
+        image = read_image(path)
+    except InputError as exc:
+        return ImageRecord(path, STATUS_UNREADABLE, reason=str(exc).removeprefix(f"{path}: "),
+                           method=detector.method, seconds=time.perf_counter() - t0)
+    size = (int(image.shape[1]), int(image.shape[0]))
+    try:
+        det = refine_coarse_corners(image, coarse, pattern_size, method=detector.method,
+                                    half_window=detector.half_window)
+    except Exception as exc:  # noqa: BLE001 - a refiner bug must not stop the batch; it is recorded
+        return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
+                           image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
+    n = len(coarse)
+    corners = det.corners if det.corners is not None else np.full((n, 2), np.nan)
+    sigma = det.sigma_px if det.sigma_px is not None else np.full(n, np.nan)
+    status = det.status if det.status is not None else np.full(n, "ok", dtype=object)
+    observation = Observation.full_view(camera, path.name, corners, sigma_px=sigma, status=status, path=path,
+                                        image_size=size, method=detector.method, reason=det.corner_reason)
+    return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=detector.method,
+                       seconds=time.perf_counter() - t0, coarse=det.coarse)
+
+
+def _refine_image_of(path: Path, coarse: NDArray, pattern_size: tuple[int, int], detector: DetectorConfig,
+                     camera: str) -> ImageRecord:
+    return refine_image(path, coarse, pattern_size, detector, camera=camera)
+
+
+def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1, progress: bool = False,
+                   camera: str = CAMERA) -> list[ImageRecord]:
+    """Another detector's records for the images of `records`, from their coarse corners.
+
+    Each record with coarse corners is refined again with ``config.detector``
+    (:func:`refine_image`, in parallel); every other record (no board,
+    unreadable, odd size) keeps its status and reason, since the same board
+    finder on the same image gives the same answer.
+
+    Parameters
+    ----------
+    records : list of ImageRecord
+        An earlier detection of a chessboard with the same board finder
+        (``detector.coarse`` and ``flags``) and pattern.
+    config : Config
+        Its ``detector.method`` is the refiner to run (not ``"sb"``).
+    jobs : int
+    progress : bool
+    camera : str
+
+    Returns
+    -------
+    list of ImageRecord
+        One per record, in order, with ``method`` the new one.
+    """
+    pattern = config.board.pattern
+    todo = [i for i, r in enumerate(records) if r.coarse is not None and r.status != STATUS_SIZE]
+    items = [(records[i].path, records[i].coarse, pattern, config.detector, camera) for i in todo]
+    refined = parallel_map(_refine_image_of, items, jobs=jobs, progress=progress, desc="refine", unit="image")
+    out = [ImageRecord(r.path, r.status if r.status in (STATUS_SIZE, STATUS_NO_BOARD, STATUS_UNREADABLE,
+                                                           STATUS_ERROR) else STATUS_NO_BOARD,
+                       reason=r.reason, image_size=r.image_size, method=config.detector.method)
+           for r in records]
+    for i, rec in zip(todo, refined):
+        out[i] = rec
+    return out
 
 
 def _detect_image_of(path: Path, pattern_size: tuple[int, int], detector: DetectorConfig, camera: str

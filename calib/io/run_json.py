@@ -4,8 +4,8 @@ Top-level keys (see ``docs/cli.md`` for the full schema)::
 
     calib_version, created, command, config, image_folder, image_size,
     pattern_size, images: [ {file, status, reason, image_size, n_corners,
-    corners, sigma_px, corner_status, weights, residuals_px, view_rms_px,
-    rvec, tvec}, ... ], calibration: { ... } or null, timings_s
+    corners, sigma_px, corner_status, coarse_corners, weights, residuals_px,
+    view_rms_px, rvec, tvec}, ... ], calibration: { ... } or null, timings_s
 
 Non-finite numbers are written as ``null`` (JSON has no NaN).
 """
@@ -96,6 +96,8 @@ def image_record(rec: ImageRecord, calibration_rows: Mapping[str, Any] | None = 
         d = _image_fields(rec, rec.corners, rec.sigma_px,
                           None if rec.corner_status is None else [str(s) for s in rec.corner_status],
                           None if o is None else [str(s) for s in o.reason])
+    if rec.coarse is not None:
+        d["coarse_corners"] = rec.coarse  # the board finder's corners, for another refiner (the report's baseline)
     if calibration_rows is not None:
         d.update(calibration_rows)
     return d

@@ -150,7 +150,7 @@ def build_report(
                                  f"from the stored corners")
             t0 = time.perf_counter()
             run_comparison(image_dir, config, run_dir, methods=baseline_methods(config.detector.method, baseline_set),
-                           for_run=payload.get("created", ""), jobs=jobs, progress=progress)
+                           for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress)
             timings["baselines"] = time.perf_counter() - t0
     methods, notes = load_methods(run_dir, baselines=baselines)
     if baselines and len(methods) == 1:
@@ -780,7 +780,7 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
     add("eq11_views", "Eq. (11) corner-distance variance per view",
         f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent corners "
         f"mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
-        ylabel=f"eq. (11), {rep_run['unit']}$^2$", log=True)
+        ylabel=f"eq. (11), {rep_run['unit']}\u00b2", log=True)
     add("residual_vectors", "Residual vectors over the image",
         "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
         "and scaled per panel as its key says; outlier corners in red; rejected views are left out.")

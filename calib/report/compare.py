@@ -42,6 +42,7 @@ __all__ = [
     "CALIB_METHOD",
     "COMPARE_DIR",
     "MethodData",
+    "REFINES_COARSE",
     "compared_methods",
     "config_from_dict",
     "load_methods",
@@ -136,6 +137,62 @@ def _method_payload(run, command: str, error: str = "") -> dict[str, Any]:
     return payload
 
 
+REFINES_COARSE = ("subpixel-edge", "paper", "opencv", "harris")
+"""The methods that refine the classic board finder's coarse corners (all but ``sb``)."""
+
+
+def _earlier_records(image_dir: Path, run_payload: dict[str, Any] | None, config) -> list | None:
+    """The run's images as records with their coarse corners, if another refiner can start from them.
+
+    None unless the run used the same board finder, pattern and detector
+    flags on a chessboard, and every image where it found the board stored
+    its coarse corners (run.json's ``coarse_corners``).
+    """
+    from calib.observations import STATUS_FOUND, STATUS_REJECTED, STATUS_USED, ImageRecord
+
+    if run_payload is None or config.board.type != "chessboard" or config.detector.method not in REFINES_COARSE:
+        return None
+    try:
+        earlier = config_from_dict(run_payload["config"])
+    except (KeyError, ConfigError):
+        return None
+    if (earlier.detector.method not in REFINES_COARSE or earlier.detector.coarse != config.detector.coarse
+            or earlier.detector.flags != config.detector.flags or earlier.board != config.board):
+        return None
+    records = []
+    for im in run_payload.get("images", []):
+        board = im["status"] in (STATUS_USED, STATUS_REJECTED, STATUS_FOUND)
+        coarse = im.get("coarse_corners")
+        if board and coarse is None:
+            return None
+        size = tuple(im["image_size"]) if im.get("image_size") else None
+        records.append(ImageRecord(image_dir / im["file"], STATUS_FOUND if board else im["status"],
+                                   reason=im.get("reason") or "", image_size=size,
+                                   coarse=None if coarse is None else np.array(coarse, dtype=np.float64)))
+    return records
+
+
+def _refine_and_calibrate(image_dir: Path, records: list, size, config, *, jobs: int, progress: bool
+                          ) -> dict[str, Any]:
+    """:func:`_detect_and_calibrate` from the run's coarse corners: a read and a refinement per image."""
+    from calib.pipeline import RunResult, calibrate_records, check_found, refine_records
+
+    t0 = time.perf_counter()
+    records = refine_records(records, config, jobs=jobs, progress=progress)
+    timings = {"detect": time.perf_counter() - t0}
+    try:
+        check_found(image_dir, records, config, check_pattern=False)
+        t0 = time.perf_counter()
+        _, result = calibrate_records(image_dir, records, config)
+        timings["calibrate"] = time.perf_counter() - t0
+    except (CalibrationError, ConfigError) as exc:
+        log.warning("%s: %s could not be calibrated: %s", image_dir, config.detector.method, exc)
+        run = RunResult(config, image_dir, None, records, image_size=size, timings_s=timings)
+        return _method_payload(run, "compare", error=str(exc))
+    run = RunResult(config, image_dir, None, records, image_size=size, calibration=result, timings_s=timings)
+    return _method_payload(run, "compare")
+
+
 def _detect_and_calibrate(image_dir: Path, config, *, jobs: int, progress: bool) -> dict[str, Any]:
     from calib.pipeline import run_calibration, run_detection
 
@@ -157,6 +214,7 @@ def run_comparison(
     methods: list[str] | None = None,
     primary: str | None = None,
     for_run: str = "",
+    run_payload: dict[str, Any] | None = None,
     jobs: int = 1,
     progress: bool = False,
 ) -> dict[str, float]:
@@ -179,6 +237,11 @@ def run_comparison(
     for_run : str
         The ``created`` stamp of the run.json these baselines belong to
         ("" when there is none, as for ``calib compare``).
+    run_payload : dict, optional
+        That run.json.  A method that refines the board finder's coarse
+        corners (:data:`REFINES_COARSE`) starts from the run's own
+        (``coarse_corners``) instead of searching the board again: the same
+        corners for a read and a refinement per image.
     jobs : int
         Worker processes for detection.
     progress : bool
@@ -209,8 +272,15 @@ def run_comparison(
         t0 = time.perf_counter()
         # an image's problem is the same for every detector: printed once, by the run (or the first method)
         quiet = quiet_per_image() if (for_run or i > 0) else contextlib.nullcontext()
+        method_config = _with_method(config, method)
+        earlier = _earlier_records(image_dir, run_payload, method_config)
         with quiet:
-            payload = _detect_and_calibrate(image_dir, _with_method(config, method), jobs=jobs, progress=progress)
+            if earlier is not None:
+                size = None if run_payload is None else run_payload.get("image_size")
+                payload = _refine_and_calibrate(image_dir, earlier, None if size is None else tuple(size),
+                                                method_config, jobs=jobs, progress=progress)
+            else:
+                payload = _detect_and_calibrate(image_dir, method_config, jobs=jobs, progress=progress)
         seconds[method] = time.perf_counter() - t0
         write_run_json(out / f"{method}.json", payload)
     write_run_json(out / INDEX_NAME, {
