@@ -169,10 +169,9 @@ def run_demo(
     config = parse_config(raw, overrides={"detector.method": method})
     from calib.report.truth import write_truth  # the report's error against the truth and the bound
 
-    run = run_calibration(image_dir, config, out_dir=out_dir, jobs=jobs, progress=progress)
-    # after the run: publishing a run removes the run-owned files it did not write, truth.json among them
     write_truth(out_dir / "truth.json", camera, board, poses, [item[-1].name for item in items],
                 blur_sigma=blur_sigma, noise_sigma=noise_sigma)
+    run = run_calibration(image_dir, config, out_dir=out_dir, jobs=jobs, progress=progress)
     if report and "report" in config.formats:
         t0 = time.perf_counter()
         run.report_error = build_report_or_reason(out_dir, jobs=jobs, progress=progress)

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from calib.config import Config, DetectorConfig
 from calib.errors import CalibrationError, ConfigError, InputError
-from calib.io.run_folder import publish_run, staged_run
+from calib.io.run_folder import CAMERA_FILES, publish_run, staged_run
 from calib.observations import (
     STATUS_ERROR,
     STATUS_FOUND,
@@ -785,7 +785,7 @@ def run_detection(
         payload = run.to_record("detect")
         with staged_run(out) as stage:
             names = _write_corner_files(stage, config, records, weights, payload)
-            publish_run(stage, out)
+            publish_run(stage, out, owned=CAMERA_FILES)
         run.files = {fmt: out / name for fmt, name in names.items()}
         run.timings_s["write"] = time.perf_counter() - t0
     return run
@@ -913,7 +913,7 @@ def run_calibration(
 def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> None:
     with staged_run(out_dir) as stage:
         names = write_camera_files(stage, run, found)
-        publish_run(stage, out_dir)
+        publish_run(stage, out_dir, owned=CAMERA_FILES)
     run.files = {fmt: out_dir / name for fmt, name in names.items()}
 
 

@@ -32,7 +32,7 @@ from calib.calibrate.result import CalibrationResult
 from calib.calibrate.rig import RigResult, calibrate_rig, epipolar_errors_px, stereo_rectify
 from calib.config import CAMERA_NAME_RE, UNITS_TO_MM, Config
 from calib.errors import InputError
-from calib.io.run_folder import publish_run, staged_run
+from calib.io.run_folder import CAMERA_FILES, publish_run, staged_run
 from calib.observations import Board, ImageRecord, Observations
 from calib.pipeline import (
     RunResult,
@@ -341,7 +341,7 @@ def _write_rig_outputs(result: RigRun, out_dir: Path, founds: dict[str, list[Ima
         if "json" in formats:
             write_run_json(stage / RIG_NAMES["rig-json"], result.to_record("run"))
             names["rig-json"] = RIG_NAMES["rig-json"]
-        publish_run(stage, out_dir)
+        publish_run(stage, out_dir, owned=CAMERA_FILES)
     for name, run in result.runs.items():
         run.files = {fmt: out_dir / path for fmt, path in per_camera[name].items()}
     result.files = {fmt: out_dir / path for fmt, path in names.items()}

@@ -84,6 +84,7 @@ def calibrate(
     camera: str | None = None,
     config: CalibrationConfig | None = None,
     uncertainty: bool = True,
+    guess: Lens | None = None,
 ) -> CalibrationResult:
     """Calibrate one camera from its observations of the board.
 
@@ -103,6 +104,10 @@ def calibrate(
         Compute the parameters' 1-sigma and the projection uncertainty
         (False leaves them NaN, for fits whose intrinsics alone matter, such
         as the report's hold-out fits).
+    guess : Lens, optional
+        A calibration of similar views to start the OpenCV solver from (the
+        full calibration, for the report's hold-out fits); the solution is
+        the same, in fewer iterations.  The mrcal backend ignores it.
 
     Returns
     -------
@@ -156,7 +161,8 @@ def calibrate(
     if config.backend == "opencv":
         from calib.calibrate.opencv_backend import finish_opencv, solve_opencv
 
-        solve = functools.partial(solve_opencv, image_points, object_points, image_size, config=config)
+        solve = functools.partial(solve_opencv, image_points, object_points, image_size, config=config,
+                                  guess=guess)
         solution, view_used, reasons, outlier, iterations = reject_outliers(
             solve, valid, weights, config=config.outliers, min_views=config.min_views
         )

@@ -1,4 +1,4 @@
-"""Calibration with OpenCV: ``cv2.calibrateCameraExtended`` or ``cv2.fisheye.calibrate``.
+"""Calibration with OpenCV: ``cv2.calibrateCamera`` or ``cv2.fisheye.calibrate``.
 
 OpenCV's solvers take no per-corner weights, so every inlier corner counts
 the same here; the weights still scale the residuals in outlier rejection.
@@ -9,7 +9,9 @@ reprojection residuals (intrinsics and every view's pose),
 
 as ``calibrateCameraExtended`` does for its ``stdDeviationsIntrinsics``
 (which it matches, see the tests); doing it here gives the full covariance
-(for the projection uncertainty) and covers the fisheye model too.
+(for the projection uncertainty) and covers the fisheye model too, so the
+solve itself is ``calibrateCamera``, which skips OpenCV's own (a third less
+time per solve, the same solution).
 """
 
 from __future__ import annotations
@@ -264,6 +266,7 @@ def solve_opencv(
     corner_ok: NDArray,
     *,
     config: CalibrationConfig,
+    guess=None,
 ) -> Solution:
     """One OpenCV solve on the given inliers.
 
@@ -278,6 +281,11 @@ def solve_opencv(
     view_used : (V,) bool ndarray
     corner_ok : (V, N) bool ndarray
     config : CalibrationConfig
+    guess : Lens, optional
+        A pinhole lens to start from (``CALIB_USE_INTRINSIC_GUESS``), such as
+        the full calibration for a fit on all views but one: the solver then
+        needs fewer iterations (about half the time of the report's hold-out
+        fits, the same intrinsics to 1e-6 px).  Ignored for the fisheye model.
 
     Returns
     -------
@@ -304,12 +312,17 @@ def solve_opencv(
             )
         else:
             K_start = np.eye(3) if "aspect_ratio" in config.fix else None
-            _, K, dist, rvecs, tvecs, *_ = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
+            dist_start = None
+            if guess is not None and guess.K is not None:
+                K_start = np.array(guess.K, dtype=np.float64)
+                dist_start = np.array(guess.dist, dtype=np.float64).ravel()
+                flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+            _, K, dist, rvecs, tvecs = cv2.calibrateCamera(  # type: ignore[call-overload]
                 obj,  # float64: float32 would round the corners to ~1e-4 px
                 img,
                 image_size,
                 K_start,
-                None,
+                dist_start,
                 flags=flags,
                 criteria=_CRITERIA,
             )

@@ -24,13 +24,16 @@ from typing import Iterator
 
 from calib.errors import InputError
 
-__all__ = ["RUN_OWNED", "publish_run", "staged_run"]
+__all__ = ["CAMERA_FILES", "RUN_OWNED", "publish_run", "staged_run"]
 
 RUN_OWNED = (
     "camera.yaml", "camera_info.yaml", "camera.cameramodel", "corners.vnl", "run.json",
     "report.html", "report.md", "report.json", "report-figures", "compare", "truth.json",
 )
 """Names in an output folder that belong to a calib run (files and folders)."""
+
+CAMERA_FILES = ("camera.yaml", "camera_info.yaml", "camera.cameramodel", "corners.vnl", "run.json")
+"""The files of a calibration without its report (:func:`calib.pipeline.run_calibration` from Python)."""
 
 _STAGE_PREFIX = ".calib-run-"
 
@@ -48,7 +51,7 @@ def _sigint_held() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-def publish_run(stage: Path, out_dir: Path) -> list[str]:
+def publish_run(stage: Path, out_dir: Path, *, owned: tuple[str, ...] = RUN_OWNED) -> list[str]:
     """Move everything in `stage` into `out_dir`, removing run-owned names the stage does not have.
 
     Parameters
@@ -57,6 +60,11 @@ def publish_run(stage: Path, out_dir: Path) -> list[str]:
         A folder holding one complete run.
     out_dir : Path
         The output folder.
+    owned : tuple of str
+        The names this publish may remove: a whole run's (``calib run``), or
+        only the camera files (:data:`CAMERA_FILES`) for a step that writes
+        those alone and leaves the report, and a ``truth.json`` written
+        beside it, to the caller.
 
     Returns
     -------
@@ -68,7 +76,7 @@ def publish_run(stage: Path, out_dir: Path) -> list[str]:
     trash = Path(tempfile.mkdtemp(prefix=".calib-old-", dir=out_dir))
     removed = []
     with _sigint_held():
-        for name in RUN_OWNED:
+        for name in owned:
             old = out_dir / name
             if name not in new and (old.exists() or old.is_symlink()):
                 os.replace(old, trash / name)

@@ -229,11 +229,11 @@ def _single_threaded_blas() -> None:
     threadpool_limits(1)
 
 
-def _holdout_task(image_points, board, image_size, i_view, config, sigma_px, train_mask):
+def _holdout_task(image_points, board, image_size, i_view, config, sigma_px, train_mask, guess=None):
     _single_threaded_blas()
     t0 = time.perf_counter()
     h = metrics.holdout_view(image_points, board, image_size, i_view, config=config, sigma_px=sigma_px,
-                             train_mask=train_mask)
+                             train_mask=train_mask, guess=guess)
     return h, time.perf_counter() - t0
 
 
@@ -334,7 +334,7 @@ def compute_report(
         train_mask = (m.corner_status == "inlier") & m.used[:, None]
         for i in range(len(m.views)):
             items.append(("holdout", (m.corners, board, image_size, i, holdout_config, m.sigma_px,
-                                      train_mask)))
+                                      train_mask, m.lens)))
             keys.append((m.method, i))
     truth_views = [] if truth is None else [v for v in primary.files if v in truth.views]
     for name in truth_views:

@@ -359,6 +359,7 @@ def holdout_view(
     config=None,
     sigma_px: NDArray | None = None,
     train_mask: NDArray | None = None,
+    guess=None,
 ) -> Holdout:
     """Leave-one-out hold-out reprojection error of one view.
 
@@ -381,6 +382,10 @@ def holdout_view(
         The corners the other views may train with (others count as
         missing; a view left with none is dropped) -- e.g. the inliers of the
         used views of the full calibration.  Default: every located corner.
+    guess : Lens, optional
+        The full calibration, to start the solver from
+        (:func:`calib.calibrate.calibrate`'s `guess`): the same intrinsics in
+        about half the time.
 
     Returns
     -------
@@ -411,7 +416,7 @@ def holdout_view(
     object_points = board.object_points
     try:
         observations = Observations.from_arrays(board, train, sigma_px=sigma, image_size=image_size)
-        lens = calibrate(observations, config=config, uncertainty=False).lens
+        lens = calibrate(observations, config=config, uncertainty=False, guess=guess).lens
     except (CalibrationError, cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
         # one view's hold-out must not stop the others: it becomes NaN with the reason
         return Holdout(float("nan"), nan, f"calibration without this view failed: {type(exc).__name__}: {exc}")
