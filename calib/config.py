@@ -15,6 +15,8 @@ A configuration is a YAML mapping with five sections, all optional except
       # first_marker_id: 0         # id of the board's first marker
     images:       # how the photos are read
       size_mismatch: error   # error | skip: images whose size differs from the majority
+      recursive: false       # also the images in subfolders (names in run.json relative to the folder)
+      glob: null             # only the files matching this pattern, relative to the folder, e.g. "*.png"
     detector:     # how corners are found
       method: subpixel-edge  # subpixel-edge | paper | opencv | sb | harris
       coarse: classic        # classic | sb: the OpenCV board finder
@@ -199,9 +201,18 @@ class ImagesConfig:
     size_mismatch : {"error", "skip"}
         What to do with images whose size differs from the most common one:
         stop with an error naming them, or leave them out (recorded per image).
+    recursive : bool
+        Take the images in subfolders too (hidden ones excepted); each image
+        is then named by its path relative to the folder (``left/img01.png``).
+    glob : str or None
+        Take only the files matching this pattern relative to the folder
+        (:meth:`pathlib.Path.glob`: ``*.png``, ``run2_*.jpg``, ``**/*.png``);
+        None takes every image file.
     """
 
     size_mismatch: str = "error"
+    recursive: bool = False
+    glob: str | None = None
 
 
 @dataclass(frozen=True)
@@ -830,8 +841,15 @@ def _parse_charuco(where: _Where, raw: dict) -> BoardConfig:
 def _parse_images(where: _Where, raw) -> ImagesConfig:
     raw = _section(where, "images", raw, _keys(ImagesConfig))
     d = ImagesConfig()
+    pattern = raw.get("glob", d.glob)
+    if pattern is not None and (not isinstance(pattern, str) or not pattern.strip() or pattern.startswith("/")
+                                or ".." in Path(pattern).parts):
+        raise where.error("images.glob", f"expected a file pattern relative to the image folder, like '*.png'; "
+                                         f"got {pattern!r}")
     return ImagesConfig(
-        size_mismatch=_choice(where, "images.size_mismatch", raw.get("size_mismatch", d.size_mismatch), SIZE_MISMATCH)
+        size_mismatch=_choice(where, "images.size_mismatch", raw.get("size_mismatch", d.size_mismatch), SIZE_MISMATCH),
+        recursive=_bool(where, "images.recursive", raw.get("recursive", d.recursive)),
+        glob=pattern,
     )
 
 

@@ -432,6 +432,10 @@ class ImageRecord:
     coarse : (N, 2) float64 ndarray or None
         The board finder's coarse corners the detector refined (grid order,
         pixels), for another refiner to start from; None if there are none.
+    label : str
+        The image's name in the run when it is not the file name: its path
+        relative to the run's folder (``left/img01.png``) for images found in
+        subfolders; "" otherwise.
     """
 
     path: Path
@@ -442,10 +446,18 @@ class ImageRecord:
     method: str = ""
     seconds: float = 0.0
     coarse: NDArray[np.float64] | None = field(default=None, repr=False)
+    label: str = ""
 
     @property
     def name(self) -> str:
-        return self.path.name
+        """The image's name in the run: `label`, else the file name."""
+        return self.label or self.path.name
+
+    def named(self, name: str) -> None:
+        """Name the image `name` in the run (its observation's frame too)."""
+        self.label = "" if name == self.path.name else name
+        if self.observation is not None:
+            self.observation.frame = name
 
     @property
     def has_board(self) -> bool:

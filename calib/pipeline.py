@@ -255,6 +255,8 @@ def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1,
            for r in records]
     for i, rec in zip(todo, refined):
         out[i] = rec
+    for old, new in zip(records, out):
+        new.named(old.name)
     return out
 
 
@@ -486,6 +488,9 @@ class RunResult:
     report_error : str
         Why the report was not written ("" if it was, or was not asked for);
         set by whoever builds the report (the CLI, :mod:`calib.demo`).
+    video : dict or None
+        When the images are frames taken from a video, run.json's ``video``
+        block (:meth:`calib.io.video.VideoFrames.to_dict`).
     """
 
     config: Config
@@ -497,6 +502,7 @@ class RunResult:
     files: dict[str, Path] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
     report_error: str = ""
+    video: dict[str, Any] | None = None
 
     def count(self, *statuses: str) -> int:
         return sum(r.status in statuses for r in self.records)
@@ -515,8 +521,11 @@ class RunResult:
         """The run.json document of this run (:func:`calib.io.run_json.run_record`)."""
         from calib.io.run_json import run_record
 
-        return run_record(self.config, self.image_dir, self.records, self.image_size, self.calibration,
-                          weights_by_image(self.records, self.board.n_points), self.timings_s, command)
+        record = run_record(self.config, self.image_dir, self.records, self.image_size, self.calibration,
+                            weights_by_image(self.records, self.board.n_points), self.timings_s, command)
+        if self.video is not None:
+            record["video"] = self.video
+        return record
 
     def summary(self) -> str:
         """A few lines for the terminal: images, RMS, fx fy cx cy with 1-sigma, files."""
@@ -673,10 +682,10 @@ def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress:
     InputError
         Missing or empty folder, no readable image, images of different sizes.
     """
-    from calib.io.images import list_images
+    from calib.io.images import image_name, list_images
 
     folder = Path(image_dir)
-    paths = list_images(folder)
+    paths = list_images(folder, recursive=config.images.recursive, pattern=config.images.glob)
     t0 = time.perf_counter()
     if config.board.type == "charuco":
         items = [(Path(p), Board.from_config(config.board), config.detector, camera) for p in paths]
@@ -688,6 +697,8 @@ def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress:
         records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress,
                                 camera=camera)
     t_detect = time.perf_counter() - t0
+    for rec in records:  # images in subfolders are named by their path below the folder
+        rec.named(image_name(rec.path, folder))
     if all(r.image_size is None for r in records):
         raise InputError(f"{folder}: none of the {len(records)} image files could be read")
     size = _apply_size_policy(records, config)

@@ -12,32 +12,10 @@ from click.testing import CliRunner
 
 from calib.cli import main
 
-K_TRUE = np.array([[560.0, 0.0, 322.4], [0.0, 554.0, 236.1], [0.0, 0.0, 1.0]])  # fx != fy, cx, cy off centre
-DIST_TRUE = (-0.22, 0.06, 2e-4, -1e-4, 0.0)
-CONFIG = """\
-board:
-  pattern: [9, 6]
-  square_size: 25 mm
-detector:
-  method: {method}
-calibration:
-  coefficients: 5
-{extra}"""
-
-
 @pytest.fixture(scope="session")
-def photo_dir(tmp_path_factory):
-    """Seven rendered 640x480 photos of a 9x6 board with blur, noise and barrel distortion."""
-    from calib.demo import demo_poses
-    from calib.synth import Board, Camera, render_board
-
-    camera = Camera(K=K_TRUE, dist=DIST_TRUE, image_size=(640, 480))
-    board = Board((9, 6), 25.0, margin=1.0)
-    folder = tmp_path_factory.mktemp("photos")
-    for i, (rvec, tvec) in enumerate(demo_poses(7, camera, board, 3, 0.8)):
-        view = render_board(camera, rvec, tvec, board, blur_sigma=0.8, noise_sigma=1.5, rng=np.random.default_rng(i))
-        assert cv2.imwrite(str(folder / f"img{i:02d}.png"), view.image)
-    return folder
+def photo_dir(rendered_photos):
+    """Seven rendered 640x480 photos of a 9x6 board with blur, noise and barrel distortion (conftest)."""
+    return rendered_photos(7)
 
 
 def copy_photos(photo_dir, tmp_path, n=None):
@@ -46,12 +24,6 @@ def copy_photos(photo_dir, tmp_path, n=None):
     for p in sorted(photo_dir.iterdir())[:n]:
         shutil.copy(p, dst / p.name)
     return dst
-
-
-def write_config(tmp_path, method="opencv", extra="", name="board.yaml"):
-    p = tmp_path / name
-    p.write_text(CONFIG.format(method=method, extra=extra))
-    return p
 
 
 def invoke(*args, report=False):
@@ -91,15 +63,15 @@ def test_version():
 
 
 @pytest.fixture(scope="module")
-def default_run(photo_dir, tmp_path_factory):
+def default_run(board_yaml, photo_dir, tmp_path_factory):
     """``calib run`` with the default detector (subpixel-edge) on the rendered photos."""
     tmp = tmp_path_factory.mktemp("run")
-    cfg = write_config(tmp, method="subpixel-edge")
+    cfg = board_yaml(tmp, method="subpixel-edge")
     r = invoke("run", "--images", photo_dir, "--config", cfg, "--out", tmp / "out", "--jobs", 1)
     return r, tmp / "out"
 
 
-def test_run_writes_files_and_prints_the_numbers(default_run):
+def test_run_writes_files_and_prints_the_numbers(default_run, rendered_photos):
     r, out = default_run
     assert r.exit_code == 0, r.output
     assert "images: 7, used 7, rejected 0, no board 0, unreadable 0" in r.output
@@ -112,8 +84,9 @@ def test_run_writes_files_and_prints_the_numbers(default_run):
     K = fs.getNode("camera_matrix").mat()
     std = fs.getNode("std_dev_intrinsics").mat().ravel()
     fs.release()
-    for i, (name, true) in enumerate([("fx", K_TRUE[0, 0]), ("fy", K_TRUE[1, 1]), ("cx", K_TRUE[0, 2]),
-                                      ("cy", K_TRUE[1, 2])]):
+    K_true = rendered_photos.K
+    for i, (name, true) in enumerate([("fx", K_true[0, 0]), ("fy", K_true[1, 1]), ("cx", K_true[0, 2]),
+                                      ("cy", K_true[1, 2])]):
         value, sigma = summary_value(r.output, name)
         file_value = K[(0, 1, 0, 1)[i], (0, 1, 2, 2)[i]]
         assert value == pytest.approx(file_value, abs=1e-3)
@@ -137,8 +110,8 @@ def test_run_json_records_every_image(default_run):
     assert float(rows[0][1]) == pytest.approx(im["corners"][0][0], abs=1e-4)
 
 
-def test_run_options_override_the_config(photo_dir, tmp_path):
-    cfg = write_config(tmp_path, method="subpixel-edge")
+def test_run_options_override_the_config(board_yaml, photo_dir, tmp_path):
+    cfg = board_yaml(tmp_path, method="subpixel-edge")
     r = invoke("run", "--images", photo_dir, "--config", cfg, "--out", tmp_path / "out", "--jobs", 2,
                "--method", "opencv", "--backend", "mrcal", "--ros")
     assert r.exit_code == 0, r.output
@@ -173,27 +146,27 @@ def test_detect_writes_corner_files_only(photo_dir, tmp_path):
 # --------------------------------------------------------------------------- bad input
 
 
-def test_missing_folder(tmp_path):
-    cfg = write_config(tmp_path)
+def test_missing_folder(board_yaml, tmp_path):
+    cfg = board_yaml(tmp_path)
     r = invoke("run", "--images", tmp_path / "nope", "--config", cfg, "--out", tmp_path / "out")
     assert r.exit_code == 1
     assert r.stderr == f"Error: {tmp_path / 'nope'}: no such folder\n"
     assert not (tmp_path / "out").exists()
 
 
-def test_empty_folder(tmp_path):
-    cfg = write_config(tmp_path)
+def test_empty_folder(board_yaml, tmp_path):
+    cfg = board_yaml(tmp_path)
     (tmp_path / "empty").mkdir()
     r = invoke("run", "--images", tmp_path / "empty", "--config", cfg, "--out", tmp_path / "out")
     assert r.exit_code == 1 and "empty: no images (jpg" in r.stderr
 
 
-def test_unreadable_files_are_skipped_with_a_warning(photo_dir, tmp_path):
+def test_unreadable_files_are_skipped_with_a_warning(board_yaml, photo_dir, tmp_path):
     photos = copy_photos(photo_dir, tmp_path)
     (photos / "junk.png").write_text("not a png")
     data = (photos / "img00.png").read_bytes()
     (photos / "cut.png").write_bytes(data[: len(data) // 2])
-    cfg = write_config(tmp_path)
+    cfg = board_yaml(tmp_path)
     r = invoke("run", "--images", photos, "--config", cfg, "--out", tmp_path / "out", "--jobs", 1)
     assert r.exit_code == 0, r.output
     assert f"warning: {photos / 'junk.png'}: not an image or truncated (skipped)" in r.stderr
@@ -205,10 +178,10 @@ def test_unreadable_files_are_skipped_with_a_warning(photo_dir, tmp_path):
     assert set(status.values()) <= {"used", "rejected"}
 
 
-def test_image_without_board_is_recorded(photo_dir, tmp_path):
+def test_image_without_board_is_recorded(board_yaml, photo_dir, tmp_path):
     photos = copy_photos(photo_dir, tmp_path)
     cv2.imwrite(str(photos / "wall.png"), np.full((480, 640), 128, np.uint8))
-    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
+    r = invoke("run", "--images", photos, "--config", board_yaml(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
     assert r.exit_code == 0, r.output
     assert "no board 1" in r.output
     run = json.loads((tmp_path / "out" / "run.json").read_text())
@@ -217,16 +190,16 @@ def test_image_without_board_is_recorded(photo_dir, tmp_path):
     assert "wall.png - - -" in (tmp_path / "out" / "corners.vnl").read_text()
 
 
-def test_images_of_different_sizes(photo_dir, tmp_path):
+def test_images_of_different_sizes(board_yaml, photo_dir, tmp_path):
     photos = copy_photos(photo_dir, tmp_path)
     img = cv2.imread(str(photos / "img01.png"), cv2.IMREAD_UNCHANGED)
     cv2.imwrite(str(photos / "img01.png"), cv2.copyMakeBorder(img, 0, 1, 0, 1, cv2.BORDER_REPLICATE))
-    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
+    r = invoke("run", "--images", photos, "--config", board_yaml(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
     assert r.exit_code == 1
     assert "images differ in size: most are 640x480, but img01.png (641x481)" in r.stderr
     assert "images.size_mismatch: skip" in r.stderr
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
-    cfg = write_config(tmp_path, extra="images:\n  size_mismatch: skip\n", name="skip.yaml")
+    cfg = board_yaml(tmp_path, extra="images:\n  size_mismatch: skip\n", name="skip.yaml")
     r = invoke("run", "--images", photos, "--config", cfg, "--out", tmp_path / "out", "--jobs", 1)
     assert r.exit_code == 0, r.output
     assert "size mismatch 1" in r.output
@@ -235,12 +208,12 @@ def test_images_of_different_sizes(photo_dir, tmp_path):
     assert odd["status"] == "size mismatch" and odd["reason"] == "641x481, not 640x480 like the others"
 
 
-def test_too_few_views(photo_dir, tmp_path):
+def test_too_few_views(board_yaml, photo_dir, tmp_path):
     photos = copy_photos(photo_dir, tmp_path, n=2)
     out = tmp_path / "out"
     out.mkdir()
     (out / "camera.yaml").write_text("previous result")
-    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", out, "--jobs", 1)
+    r = invoke("run", "--images", photos, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 1)
     assert r.exit_code == 1
     assert "too few usable views to calibrate: 2 found, 3 needed (2 images: 2 found)" in r.stderr
     assert (out / "camera.yaml").read_text() == "previous result"  # nothing half-written or replaced
@@ -265,8 +238,8 @@ def test_broken_yaml_names_the_line(tmp_path, photo_dir):
     assert r.exit_code == 1 and re.match(rf"Error: {re.escape(str(cfg))}:3:\d+: invalid YAML", r.stderr)
 
 
-def test_invalid_key_names_the_key(tmp_path, photo_dir):
-    cfg = write_config(tmp_path, extra="  backend: ceres\n")
+def test_invalid_key_names_the_key(board_yaml, tmp_path, photo_dir):
+    cfg = board_yaml(tmp_path, extra="  backend: ceres\n")
     r = invoke("run", "--images", photo_dir, "--config", cfg)
     assert r.exit_code == 1
     assert r.stderr == f"Error: {cfg}:8: calibration.backend: expected one of opencv, mrcal; got 'ceres'\n"
@@ -299,14 +272,14 @@ def test_usage_mistakes_exit_2(args, message):
     assert "Try 'calib" in r.stderr
 
 
-def test_ctrl_c_exits_130(monkeypatch, tmp_path, photo_dir):
+def test_ctrl_c_exits_130(board_yaml, monkeypatch, tmp_path, photo_dir):
     import calib.pipeline
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(calib.pipeline, "run_calibration", interrupted)
-    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path))
+    r = invoke("run", "--images", photo_dir, "--config", board_yaml(tmp_path))
     assert r.exit_code == 130 and "Interrupted" in r.stderr
 
 
@@ -363,9 +336,9 @@ def fake_report(monkeypatch):
     return record
 
 
-def test_run_calls_the_report_hook(photo_dir, tmp_path, fake_report):
+def test_run_calls_the_report_hook(board_yaml, photo_dir, tmp_path, fake_report):
     out = tmp_path / "out"
-    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", out, "--jobs", 1,
+    r = invoke("run", "--images", photo_dir, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 1,
                report=True)
     assert r.exit_code == 0, r.output
     # the report is built in the run's staging folder, beside the run's files, and published with them
@@ -376,17 +349,17 @@ def test_run_calls_the_report_hook(photo_dir, tmp_path, fake_report):
     assert "report not written" not in r.output
 
 
-def test_a_failing_report_does_not_fail_the_run(photo_dir, tmp_path, fake_report):
+def test_a_failing_report_does_not_fail_the_run(board_yaml, photo_dir, tmp_path, fake_report):
     fake_report.fail = True
-    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+    r = invoke("run", "--images", photo_dir, "--config", board_yaml(tmp_path), "--out", tmp_path / "out",
                "--jobs", 1, report=True)
     assert r.exit_code == 0, r.output
     assert "report not written: RuntimeError: plotting exploded" in r.output
     assert (tmp_path / "out" / "camera.yaml").is_file()
 
 
-def test_no_report_skips_the_hook(photo_dir, tmp_path, fake_report):
-    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+def test_no_report_skips_the_hook(board_yaml, photo_dir, tmp_path, fake_report):
+    r = invoke("run", "--images", photo_dir, "--config", board_yaml(tmp_path), "--out", tmp_path / "out",
                "--jobs", 1)
     assert r.exit_code == 0 and fake_report.calls == []
 
@@ -394,7 +367,7 @@ def test_no_report_skips_the_hook(photo_dir, tmp_path, fake_report):
 # --------------------------------------------------------------------------- more inputs and failures
 
 
-def test_16bit_and_colour_images(photo_dir, tmp_path):
+def test_16bit_and_colour_images(board_yaml, photo_dir, tmp_path):
     photos = tmp_path / "mixed"
     photos.mkdir()
     for i, p in enumerate(sorted(photo_dir.iterdir())):
@@ -405,14 +378,14 @@ def test_16bit_and_colour_images(photo_dir, tmp_path):
             cv2.imwrite(str(photos / f"{p.stem}.bmp"), cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
         else:
             cv2.imwrite(str(photos / f"{p.stem}.pgm"), img)
-    r = invoke("run", "--images", photos, "--config", write_config(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
+    r = invoke("run", "--images", photos, "--config", board_yaml(tmp_path), "--out", tmp_path / "out", "--jobs", 1)
     assert r.exit_code == 0, r.output
     assert re.search(r"images: 7, used \d, rejected \d, no board 0, unreadable 0", r.output)
 
 
-def test_output_folder_that_is_a_file(photo_dir, tmp_path):
+def test_output_folder_that_is_a_file(board_yaml, photo_dir, tmp_path):
     (tmp_path / "out").write_text("a file")
-    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+    r = invoke("run", "--images", photo_dir, "--config", board_yaml(tmp_path), "--out", tmp_path / "out",
                "--jobs", 1)
     assert r.exit_code == 2 and "Invalid value for '--out'" in r.stderr  # click checks the option
     from calib.errors import InputError
@@ -420,11 +393,11 @@ def test_output_folder_that_is_a_file(photo_dir, tmp_path):
     from calib.config import load_config
 
     with pytest.raises(InputError, match=rf"^{tmp_path / 'out'}: cannot write the outputs"):
-        run_calibration(photo_dir, load_config(write_config(tmp_path)), out_dir=tmp_path / "out")
+        run_calibration(photo_dir, load_config(board_yaml(tmp_path)), out_dir=tmp_path / "out")
     assert (tmp_path / "out").read_text() == "a file"
 
 
-def test_detector_failure_is_recorded_not_raised(photo_dir, tmp_path, monkeypatch):
+def test_detector_failure_is_recorded_not_raised(board_yaml, photo_dir, tmp_path, monkeypatch):
     import calib.detect
 
     real = calib.detect.detect_corners
@@ -437,7 +410,7 @@ def test_detector_failure_is_recorded_not_raised(photo_dir, tmp_path, monkeypatc
 
     flaky.calls = 0
     monkeypatch.setattr(calib.detect, "detect_corners", flaky)
-    r = invoke("run", "--images", photo_dir, "--config", write_config(tmp_path), "--out", tmp_path / "out",
+    r = invoke("run", "--images", photo_dir, "--config", board_yaml(tmp_path), "--out", tmp_path / "out",
                "--jobs", 1)
     assert r.exit_code == 0, r.output
     assert "img00.png: detector failed: FloatingPointError: synthetic detector bug (skipped)" in r.stderr
@@ -504,8 +477,8 @@ def _running(pid):
     return state not in ("Z", "X")
 
 
-def test_ros_with_a_model_ros_cannot_hold(photo_dir, tmp_path):
-    cfg = write_config(tmp_path).read_text().replace("coefficients: 5", "coefficients: 12")
+def test_ros_with_a_model_ros_cannot_hold(board_yaml, photo_dir, tmp_path):
+    cfg = board_yaml(tmp_path).read_text().replace("coefficients: 5", "coefficients: 12")
     (tmp_path / "c12.yaml").write_text(cfg)
     r = invoke("run", "--images", photo_dir, "--config", tmp_path / "c12.yaml", "--ros", "--out", tmp_path / "o")
     assert r.exit_code == 1

@@ -23,32 +23,10 @@ from click.testing import CliRunner
 
 from calib.cli import main
 
-K_TRUE = np.array([[560.0, 0.0, 322.4], [0.0, 554.0, 236.1], [0.0, 0.0, 1.0]])
-DIST_TRUE = (-0.22, 0.06, 2e-4, -1e-4, 0.0)
-CONFIG = """\
-board:
-  pattern: [{cols}, 6]
-  square_size: 25 mm
-detector:
-  method: {method}
-calibration:
-  coefficients: 5
-{extra}"""
-
-
 @pytest.fixture(scope="module")
-def photos9x6(tmp_path_factory):
-    """Nine rendered 640x480 photos of a 9x6 board."""
-    from calib.demo import demo_poses
-    from calib.synth import Board, Camera, render_board
-
-    camera = Camera(K=K_TRUE, dist=DIST_TRUE, image_size=(640, 480))
-    board = Board((9, 6), 25.0, margin=1.0)
-    folder = tmp_path_factory.mktemp("photos9x6")
-    for i, (rvec, tvec) in enumerate(demo_poses(9, camera, board, 3, 0.8)):
-        view = render_board(camera, rvec, tvec, board, blur_sigma=0.8, noise_sigma=1.5, rng=np.random.default_rng(i))
-        assert cv2.imwrite(str(folder / f"img{i:02d}.png"), view.image)
-    return folder
+def photos9x6(rendered_photos):
+    """Nine rendered 640x480 photos of a 9x6 board (conftest)."""
+    return rendered_photos(9)
 
 
 def _copy(src: Path, dst: Path) -> Path:
@@ -58,12 +36,6 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
-def _config(tmp_path: Path, *, cols=9, method="opencv", extra="") -> Path:
-    p = tmp_path / "board.yaml"
-    p.write_text(CONFIG.format(cols=cols, method=method, extra=extra))
-    return p
-
-
 def _invoke(*args):
     return CliRunner().invoke(main, [str(a) for a in args], prog_name="calib", catch_exceptions=False)
 
@@ -71,12 +43,12 @@ def _invoke(*args):
 # ----------------------------------------------------------------------------- 1. each problem once
 
 
-def test_image_problems_are_printed_once_in_one_path_form(photos9x6, tmp_path, monkeypatch):
+def test_image_problems_are_printed_once_in_one_path_form(board_yaml, photos9x6, tmp_path, monkeypatch):
     photos = _copy(photos9x6, tmp_path / "photos")
     (photos / "junk.png").write_bytes(b"not a png")
     small = cv2.imread(str(photos / "img00.png"))
     cv2.imwrite(str(photos / "odd.png"), small[:-2, :-2])
-    cfg = _config(tmp_path, extra="images:\n  size_mismatch: skip\n")
+    cfg = board_yaml(tmp_path, extra="images:\n  size_mismatch: skip\n")
     monkeypatch.chdir(tmp_path)
     r = _invoke("run", "--images", "photos", "--config", cfg, "--out", "out", "--jobs", 1, "--baselines", "all")
     assert r.exit_code == 0, r.output
@@ -90,7 +62,7 @@ def test_image_problems_are_printed_once_in_one_path_form(photos9x6, tmp_path, m
 # ----------------------------------------------------------------------------- 2. one run per folder
 
 
-def test_reused_output_folder_keeps_no_file_of_the_earlier_run(photos9x6, tmp_path):
+def test_reused_output_folder_keeps_no_file_of_the_earlier_run(board_yaml, photos9x6, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     for name in ("camera_info.yaml", "report.html", "report.json", "camera.yaml"):
@@ -98,7 +70,7 @@ def test_reused_output_folder_keeps_no_file_of_the_earlier_run(photos9x6, tmp_pa
     (out / "compare").mkdir()
     (out / "compare" / "sb.json").write_text("{}")
     (out / "my-notes.txt").write_text("not calib's")
-    r = _invoke("run", "--images", photos9x6, "--config", _config(tmp_path), "--out", out, "--jobs", 1,
+    r = _invoke("run", "--images", photos9x6, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 1,
                 "--no-report")
     assert r.exit_code == 0, r.output
     names = sorted(p.name for p in out.iterdir())
@@ -110,13 +82,13 @@ def test_reused_output_folder_keeps_no_file_of_the_earlier_run(photos9x6, tmp_pa
 # ----------------------------------------------------------------------------- 3. Ctrl-C in the report
 
 
-def test_real_sigint_during_the_report_leaves_the_output_folder_as_it_was(photos9x6, tmp_path):
+def test_real_sigint_during_the_report_leaves_the_output_folder_as_it_was(board_yaml, photos9x6, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "camera.yaml").write_text("previous result")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-c", "from calib.cli import main; main()", "run", "--images",
-                             str(photos9x6), "--config", str(_config(tmp_path)), "--out", str(out), "--jobs", "2"],
+                             str(photos9x6), "--config", str(board_yaml(tmp_path)), "--out", str(out), "--jobs", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 120
     in_report = False
@@ -190,11 +162,11 @@ def test_wrong_pattern_suggestion_within_5_seconds(photos9x6):
 # ----------------------------------------------------------------------------- 6. summary, help, docs
 
 
-def test_summary_names_the_report_and_the_images_without_a_board(photos9x6, tmp_path):
+def test_summary_names_the_report_and_the_images_without_a_board(board_yaml, photos9x6, tmp_path):
     photos = _copy(photos9x6, tmp_path / "photos")
     cv2.imwrite(str(photos / "blank.png"), np.full((480, 640), 128, np.uint8))
     out = tmp_path / "out"
-    r = _invoke("run", "--images", photos, "--config", _config(tmp_path), "--out", out, "--jobs", 2)
+    r = _invoke("run", "--images", photos, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 2)
     assert r.exit_code == 0, r.output
     assert "  no board: blank.png" in r.stdout
     assert f"wrote {out / 'report.html'}" in r.stdout
@@ -207,11 +179,11 @@ def test_summary_names_the_report_and_the_images_without_a_board(photos9x6, tmp_
     assert not list(out.glob(".calib-*"))
 
 
-def test_report_help_and_no_report_notes(photos9x6, tmp_path):
+def test_report_help_and_no_report_notes(board_yaml, photos9x6, tmp_path):
     r = _invoke("report", "--help")
     assert "hold-out calibrations" in r.stdout and "reading and detecting" not in r.stdout
     out = tmp_path / "out"
-    assert _invoke("run", "--images", photos9x6, "--config", _config(tmp_path), "--out", out, "--jobs", 1,
+    assert _invoke("run", "--images", photos9x6, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 1,
                    "--no-report").exit_code == 0
     r = _invoke("report", out, "--jobs", 1)
     assert r.exit_code == 0, r.output

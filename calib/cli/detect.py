@@ -14,6 +14,8 @@ from calib.cli.options import (
     method_option,
     out_option,
     pattern_option,
+    recursive_option,
+    image_source,
 )
 
 
@@ -24,9 +26,10 @@ from calib.cli.options import (
 @jobs_option
 @method_option
 @pattern_option
+@recursive_option
 @click.pass_context
 def detect(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jobs: int, method,
-           pattern) -> None:
+           pattern, recursive: bool) -> None:
     """Find and refine the board's corners in every image; no calibration.
 
     Writes corners.vnl (filename x y weight, '-' for a missing corner; the
@@ -39,8 +42,9 @@ def detect(ctx, images: Path, config_path: Path | None, out_dir: Path | None, jo
     """
     from calib.pipeline import run_detection
 
-    config = build_config(config_path, pattern=pattern, method=method, need_square=False)
-    result = run_detection(images, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
+    folder, more = image_source(images, recursive)
+    config = build_config(config_path, pattern=pattern, method=method, need_square=False, more=more)
+    result = run_detection(folder, config, out_dir=out_dir or Path("calib-out"), jobs=jobs,
                            progress=ctx.obj["progress"])
     click.echo(result.summary())
     if ctx.obj["verbose"]:

@@ -33,8 +33,31 @@ def _square(ctx, param, value):
 
 images_option = click.option(
     "--images", "images", required=True, metavar="DIR", type=click.Path(file_okay=True, path_type=Path),
-    help="Folder of photos of the board (jpg, png, tif, bmp, pgm; 8/16-bit; grey or colour).",
+    help="Folder of photos of the board (jpg, png, tif, bmp, pgm; 8/16-bit; grey or colour), or a glob "
+         "in quotes ('photos/*.png', 'photos/**/*.jpg').",
 )
+recursive_option = click.option(
+    "--recursive", "-r", "recursive", is_flag=True,
+    help="Also take the images in subfolders (images.recursive); run.json names them by their path below DIR.",
+)
+
+
+def image_source(images: Path, recursive: bool = False) -> tuple[Path, dict[str, tuple]]:
+    """The folder of an --images value and its config overrides (images.glob, images.recursive).
+
+    ``--images 'photos/run2_*.png'`` is the folder ``photos`` with
+    ``images.glob: run2_*.png``; a folder or file that exists as given is
+    never read as a glob.
+    """
+    from calib.io.images import split_glob
+
+    folder, pattern = split_glob(str(images))
+    more: dict[str, tuple] = {}
+    if pattern is not None:
+        more["images.glob"] = (pattern, "--images")
+    if recursive:
+        more["images.recursive"] = (True, "--recursive")
+    return folder, more
 config_option = click.option(
     "--config", "config_path", metavar="FILE", type=click.Path(path_type=Path),
     help="Board and calibration settings (YAML, see configs/). Options below override it.",

@@ -16,15 +16,24 @@ from calib.cli.options import (
     method_option,
     out_option,
     pattern_option,
+    recursive_option,
+    image_source,
     square_option,
 )
 
 
 @click.command()
 @click.option("--images", "images", multiple=True, metavar="DIR", type=click.Path(file_okay=True, path_type=Path),
-              help="Folder of photos of the board (jpg, png, tif, bmp, pgm; 8/16-bit; grey or colour). "
-                   "Give it once per camera to calibrate a rig (the first is the reference); "
-                   "or list the cameras under cameras: in the config.")
+              help="Folder of photos of the board (jpg, png, tif, bmp, pgm; 8/16-bit; grey or colour), or a "
+                   "glob in quotes ('photos/*.png'). Give it once per camera to calibrate a rig (the first is "
+                   "the reference); or list the cameras under cameras: in the config.")
+@recursive_option
+@click.option("--frame-step", "frame_step", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Video input (--images run.mp4): search every N-th frame for the board.  [default: about "
+                   "200 frames spread over the video]")
+@click.option("--min-move", "min_move", type=click.FloatRange(min=0.0), default=None, metavar="PX",
+              help="Video input: skip a frame whose board corners all moved less than PX pixels from a frame "
+                   "already taken (the same pose).  [default: 5]")
 @click.option("--pair-by", "pair_by", type=click.Choice(("number", "order")), default="number", show_default=True,
               help="Rig: pair the cameras' frames by the last number in the file name, or by sorted position.")
 @config_option
@@ -43,13 +52,16 @@ from calib.cli.options import (
                    "findChessboardCornersSB and Harris (slower); none = no comparison.")
 @click.option("--no-baselines", "no_baselines", is_flag=True, help="Same as --baselines none.")
 @click.pass_context
-def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, out_dir: Path | None, jobs: int,
+def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, min_move: float | None,
+        pair_by: str, config_path: Path | None, out_dir: Path | None, jobs: int,
         backend, method, pattern, square_size, model, coefficients, fix_aspect_ratio, zero_tangent,
         fix_principal_point, camera_name, skip_odd_sizes, ros: bool, no_report: bool, baselines: str,
         no_baselines: bool) -> None:
-    """Calibrate a camera, or a rig of cameras, from folders of board photos.
+    """Calibrate a camera, or a rig of cameras, from folders of board photos or a video.
 
-    Reads every image in DIR, finds and refines the board's corners in
+    Reads every image in DIR (with --recursive, its subfolders too; or the
+    files a glob matches; or the frames of a video file that show the board
+    in new poses, written to OUT/frames), finds and refines the board's corners in
     parallel, calibrates with the chosen backend while rejecting outlier
     corners and views (each with its reason), writes camera.yaml (OpenCV
     FileStorage), corners.vnl and run.json (plus camera_info.yaml with --ros,
@@ -63,11 +75,24 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
     """
     import time
 
-    from calib.io.run_folder import publish_run, staged_run
+    from calib.io.run_folder import RUN_OWNED, publish_run, staged_run
+    from calib.io.video import FRAMES_DIR, is_video
     from calib.pipeline import run_calibration, write_run_files
 
     if not images and (config_path is None or not config_path.is_file()):
         raise click.UsageError(_NO_IMAGES)  # only a config file can list the cameras instead
+    source: dict[str, tuple] = {}
+    video_file = images[0] if len(images) == 1 and is_video(images[0]) else None
+    if video_file is not None and recursive:
+        raise click.UsageError("--recursive is for a folder of images, not for a video file")
+    if video_file is None and (frame_step is not None or min_move is not None):
+        raise click.UsageError("--frame-step and --min-move are for a video file given as --images")
+    if video_file is None and len(images) == 1:
+        folder, source = image_source(images[0], recursive)
+        images = (folder,)
+    elif len(images) > 1 and (recursive or any(image_source(p)[1] for p in images)):
+        raise click.UsageError("--recursive and a glob in --images are for one camera; for a rig, give one "
+                               "folder per camera")
     config = build_config(config_path, pattern=pattern, square_size=square_size, method=method,
                           backend=backend, extra_formats=("ros-yaml",) if ros else (),
                           drop_formats=("report",) if no_report else (),
@@ -75,16 +100,22 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
                           more=model_overrides(model=model, coefficients=coefficients,
                                                fix_aspect_ratio=fix_aspect_ratio, zero_tangent=zero_tangent,
                                                fix_principal_point=fix_principal_point, camera_name=camera_name,
-                                               skip_odd_sizes=skip_odd_sizes))
+                                               skip_odd_sizes=skip_odd_sizes) | source)
     out = out_dir or Path("calib-out")
     which = "none" if no_baselines else baselines
     cameras = camera_folders(images, config)
     if len(cameras) > 1:
         _run_rig(ctx, cameras, config, out_dir=out, jobs=jobs, pair_by=pair_by, baselines=which != "none")
         return
+    video = None
+    if video_file is not None:
+        video = _frames_of(video_file, out, config, frame_step=frame_step, min_move=min_move)
+        cameras = [(cameras[0][0], video.folder)]
     # the whole run -- camera files, run.json, the report -- is built aside and published at once, so that
     # an error or Ctrl-C leaves --out as it was, and no file of an earlier run stays beside this one's
     result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"])
+    if video is not None:
+        result.video = video.to_dict()
     with staged_run(out) as stage:
         write_run_files(result, stage)
         if "report" in config.formats:
@@ -97,14 +128,36 @@ def run(ctx, images: tuple[Path, ...], pair_by: str, config_path: Path | None, o
             result.timings_s["report"] = time.perf_counter() - t0
             if not result.report_error and (stage / "report.html").is_file():
                 result.files["report"] = stage / "report.html"
-        publish_run(stage, out)
+        # a video's frames were written to out/frames before the run (they are its images); others' are stale
+        publish_run(stage, out, owned=tuple(n for n in RUN_OWNED if n != FRAMES_DIR) if video else RUN_OWNED)
     result.out_dir = out
     result.files = {fmt: out / path.name for fmt, path in result.files.items()}
+    if video is not None:
+        click.echo(_video_line(video))
     click.echo(result.summary())
     if "report" in result.files:
         _echo_usability(out / "report.json")
     if ctx.obj["verbose"]:
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+
+
+def _frames_of(video_file: Path, out: Path, config, *, frame_step, min_move):
+    """The frames of a video that show the board in new poses, written to ``out/frames`` (:mod:`calib.io.video`)."""
+    from calib.detect import cb_flags
+    from calib.errors import ConfigError
+    from calib.io.video import MIN_MOVE_PX, extract_video_frames
+
+    if config.board.type != "chessboard":
+        raise ConfigError(f"{video_file}: video input needs a chessboard (board.type: chessboard)")
+    return extract_video_frames(video_file, out, config.board.pattern, step=frame_step,
+                                min_move_px=MIN_MOVE_PX if min_move is None else min_move,
+                                flags=cb_flags(config.detector.flags))
+
+
+def _video_line(video) -> str:
+    skipped = ", ".join(f"{n} {why}" for why, n in video.skipped.items()) or "none skipped"
+    return (f"video: {video.source}: {len(video.frames)} frames taken of {video.n_frames} "
+            f"(every {video.step}-th searched; {skipped}), written to {video.folder}")
 
 
 def _echo_usability(report_json: Path) -> None:

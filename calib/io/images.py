@@ -18,18 +18,58 @@ from numpy.typing import NDArray
 
 from calib.errors import InputError
 
-__all__ = ["IMAGE_SUFFIXES", "list_images", "read_image", "image_size_of"]
+__all__ = ["IMAGE_SUFFIXES", "image_name", "image_size_of", "list_images", "read_image", "split_glob"]
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm")
 """File name endings (case-insensitive) taken as images."""
 
 
 def _natural_key(path: Path):
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.as_posix())]
 
 
-def list_images(folder: str | Path) -> list[Path]:
-    """The image files directly inside `folder`, in natural order (img2 before img10).
+_GLOB_CHARS = re.compile(r"[*?\[]")
+
+
+def split_glob(text: str) -> tuple[Path, str | None]:
+    """A path that may hold a glob, as (folder, pattern relative to it or None).
+
+    The folder is the part before the first component with ``*``, ``?`` or
+    ``[``; a path without one (or one that exists as given) has no pattern.
+
+    Examples
+    --------
+    >>> split_glob("photos/run2_*.png")
+    (PosixPath('photos'), 'run2_*.png')
+    >>> split_glob("photos/**/*.jpg")
+    (PosixPath('photos'), '**/*.jpg')
+    >>> split_glob("photos/")
+    (PosixPath('photos'), None)
+    """
+    path = Path(text)
+    if not _GLOB_CHARS.search(text) or path.exists():
+        return path, None
+    parts = path.parts
+    first = next(i for i, part in enumerate(parts) if _GLOB_CHARS.search(part))
+    folder = Path(*parts[:first]) if first else Path(".")
+    return folder, "/".join(parts[first:])
+
+
+def _hidden(rel: Path) -> bool:
+    return any(part.startswith(".") for part in rel.parts)
+
+
+def list_images(folder: str | Path, *, recursive: bool = False, pattern: str | None = None) -> list[Path]:
+    """The image files of `folder`, in natural order of their path (img2 before img10).
+
+    Parameters
+    ----------
+    folder : str or Path
+    recursive : bool
+        Also the images in subfolders (not in hidden ones).
+    pattern : str, optional
+        Only the files matching this glob relative to `folder` (``*.png``,
+        ``**/*.jpg``); they must still end in an image suffix.
 
     Raises
     ------
@@ -43,14 +83,27 @@ def list_images(folder: str | Path) -> list[Path]:
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder")
     try:
-        paths = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
-                 and not p.name.startswith(".")]
+        if pattern is not None:
+            found = folder.glob(pattern) if not recursive or pattern.startswith("**") else folder.rglob(pattern)
+        else:
+            found = folder.rglob("*") if recursive else folder.iterdir()
+        paths = [p for p in found if p.suffix.lower() in IMAGE_SUFFIXES and not _hidden(p.relative_to(folder))
+                 and p.is_file()]
     except OSError as exc:
         raise InputError(f"{folder}: cannot list the folder ({exc.strerror or exc})") from None
     if not paths:
         names = ", ".join(s.lstrip(".") for s in IMAGE_SUFFIXES)
-        raise InputError(f"{folder}: no images ({names}) in this folder")
-    return sorted(paths, key=_natural_key)
+        where = "matching " + pattern if pattern is not None else "in this folder" + (" or below" if recursive else "")
+        raise InputError(f"{folder}: no images ({names}) {where}")
+    return sorted(paths, key=lambda p: _natural_key(p.relative_to(folder)))
+
+
+def image_name(path: str | Path, folder: str | Path) -> str:
+    """An image's name in a run: its path relative to the run's folder, with ``/``."""
+    try:
+        return Path(path).relative_to(folder).as_posix()
+    except ValueError:
+        return Path(path).name
 
 
 @contextlib.contextmanager

@@ -28,7 +28,7 @@ __all__ = ["CAMERA_FILES", "RUN_OWNED", "publish_run", "staged_run"]
 
 RUN_OWNED = (
     "camera.yaml", "camera_info.yaml", "camera.cameramodel", "corners.vnl", "run.json",
-    "report.html", "report.md", "report.json", "report-figures", "compare", "truth.json",
+    "report.html", "report.md", "report.json", "report-figures", "compare", "truth.json", "frames",
 )
 """Names in an output folder that belong to a calib run (files and folders)."""
 

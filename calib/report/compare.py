@@ -166,9 +166,11 @@ def _earlier_records(image_dir: Path, run_payload: dict[str, Any] | None, config
         if board and coarse is None:
             return None
         size = tuple(im["image_size"]) if im.get("image_size") else None
-        records.append(ImageRecord(image_dir / im["file"], STATUS_FOUND if board else im["status"],
-                                   reason=im.get("reason") or "", image_size=size,
-                                   coarse=None if coarse is None else np.array(coarse, dtype=np.float64)))
+        rec = ImageRecord(image_dir / im["file"], STATUS_FOUND if board else im["status"],
+                          reason=im.get("reason") or "", image_size=size,
+                          coarse=None if coarse is None else np.array(coarse, dtype=np.float64))
+        rec.named(im["file"])
+        records.append(rec)
     return records
 
 

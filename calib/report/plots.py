@@ -29,10 +29,20 @@ DPI = 96
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
 
 
-def _figure(width_in: float, height_in: float):
+def _figure(width_in: float, height_in: float, *, left_in: float = 0.8, right_in: float = 0.25,
+            bottom_in: float = 0.55, top_in: float = 0.35, hspace: float = 0.35, wspace: float = 0.3):
+    """A figure with fixed margins in inches.
+
+    No layout engine: constrained layout measures every text several times
+    and took half of the figures' time; the margins here fit the labels each
+    figure draws (a colorbar takes its room from its axes).
+    """
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
+    fig.subplots_adjust(left=left_in / width_in, right=1.0 - right_in / width_in, bottom=bottom_in / height_in,
+                        top=1.0 - top_in / height_in, hspace=hspace, wspace=wspace)
+    return fig
 
 
 def _png(fig) -> bytes:
@@ -72,7 +82,7 @@ def plot_view_errors(views: list[str], rms_px: dict[str, list], holdout_px: dict
     rms_px, holdout_px : dict
         Method -> per-view values in pixels (None where absent).
     """
-    fig = _figure(10, 6)
+    fig = _figure(10, 6, left_in=1.05, bottom_in=1.25, hspace=0.12)
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     _grouped_bars(ax1, views, rms_px, log=True)
     ax1.set_ylabel("RMS reprojection (px)")
@@ -84,7 +94,7 @@ def plot_view_errors(views: list[str], rms_px: dict[str, list], holdout_px: dict
 
 def plot_view_values(views: list[str], values: dict[str, list], *, ylabel: str, log: bool = False) -> bytes:
     """Grouped bars of one per-view quantity per method."""
-    fig = _figure(10, 3.6)
+    fig = _figure(10, 3.6, left_in=1.05, bottom_in=1.25)
     ax = fig.subplots()
     _grouped_bars(ax, views, values, log=log)
     ax.set_ylabel(ylabel)
