@@ -232,9 +232,15 @@ def test_report_files_and_verdict(synthetic_run):
     assert s["subpixel-edge"]["holdout_rms_px"] <= 0.5 * s["opencv"]["holdout_rms_px"]
     # every figure the issue asks for (no mrcal here, so no uncertainty map)
     names = {f["name"] for f in report["figures"]}
-    assert {"view_errors", "residual_vectors", "residual_histogram", "coverage", "board_error", "truth"} <= names
+    assert {"view_errors", "residual_vectors", "residual_histogram", "coverage", "board_error", "truth",
+            "undistorted"} <= names
+    preview = next(f for f in report["figures"] if f["name"] == "undistorted")
+    assert preview["file"] == "report-figures/undistorted.jpg"
+    assert (out / preview["file"]).read_bytes()[:3] == b"\xff\xd8\xff"        # a JPEG thumbnail sheet
+    assert 'src="data:image/jpeg;base64,' in (out / "report.html").read_text()
     for f in report["figures"]:
-        assert (out / f["file"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        if f["name"] != "undistorted":
+            assert (out / f["file"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_html_markdown_json_agree(synthetic_run):

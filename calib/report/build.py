@@ -811,7 +811,36 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
             "Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
             "uncertainty (mrcal's projection_uncertainty, at infinity), pixels. It does not include lens-model "
             "error.", plots.plot_projection_uncertainty, run_dir / "camera.cameramodel")
+    preview = _preview_figure(primary, image_size)
+    if preview is not None:
+        figs.append(preview)
     return figs
+
+
+def _preview_figure(m: MethodData, image_size) -> dict[str, Any] | None:
+    """The undistorted preview (:mod:`calib.report.preview`) of up to 3 used views; None without images."""
+    from calib.report.preview import choose_views, preview_jpeg, read_views
+
+    folder = m.payload.get("image_folder")
+    if m.lens is None or not folder or not Path(folder).is_dir() or not len(m.views):
+        return None
+    chosen = choose_views(m.corners, m.used, tuple(image_size))
+    images = read_views(Path(folder), [m.views[i] for i in chosen])
+    views = [(m.views[i], img, m.corners[i]) for i, img in zip(chosen, images) if img is not None]
+    if not views:
+        return None
+    p = m.payload
+    try:
+        data = preview_jpeg(views, m.lens, (int(p["pattern_size"][0]), int(p["pattern_size"][1])))
+    except Exception as exc:  # noqa: BLE001 - a figure must not cost the report its numbers
+        log.warning("report figure undistorted failed: %s: %s", type(exc).__name__, exc)
+        return None
+    return {"name": "undistorted", "format": "jpeg", "png": data,
+            "title": "Undistorted preview",
+            "caption": f"{len(views)} of the used views as taken (left) and resampled through the fitted lens to an "
+                       f"ideal pinhole camera (right). The lines join the first and last corner of each board row "
+                       f"and column: on the photo the corners (dots) bow away from them where the lens bends lines; "
+                       f"undistorted they lie on them. Views chosen for corners farthest from the image centre."}
 
 
 def compare_detectors(

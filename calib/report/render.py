@@ -24,7 +24,7 @@ __all__ = ["Table", "fmt", "render_html", "render_markdown", "report_tables", "w
 USABILITY_TABLES = ("usability-checks", "parameters")
 """Tables of the first section, the verdict on the calibration."""
 
-USABILITY_FIGURES = ("uncertainty_map", "coverage")
+USABILITY_FIGURES = ("uncertainty_map", "coverage", "undistorted")
 """Figures of the first section."""
 
 LEAD_TABLES = ("summary", "truth", "truth-intrinsics")
@@ -333,11 +333,17 @@ def render_html(report: dict[str, Any], figures: list[dict[str, Any]]) -> str:
     return "\n".join(out) + "\n"
 
 
+def _file_name(f: dict[str, Any]) -> str:
+    """A figure's file name: ``name.png``, or ``name.jpg`` for a JPEG figure (``"format": "jpeg"``)."""
+    return f"{f['name']}.{'jpg' if f.get('format') == 'jpeg' else 'png'}"
+
+
 def _html_figure(f: dict[str, Any]) -> str:
     e = html.escape
     data = base64.b64encode(f["png"]).decode("ascii")
+    mime = "image/jpeg" if f.get("format") == "jpeg" else "image/png"
     return (f'<figure id="fig-{e(f["name"])}"><img alt="{e(f["title"])}" '
-            f'src="data:image/png;base64,{data}"><figcaption><strong>{e(f["title"])}.</strong> '
+            f'src="data:{mime};base64,{data}"><figcaption><strong>{e(f["title"])}.</strong> '
             f'{e(f["caption"])}</figcaption></figure>')
 
 
@@ -381,7 +387,7 @@ def render_markdown(report: dict[str, Any], figures: list[dict[str, Any]], figur
     for name in USABILITY_FIGURES:
         if name in by_name:
             f = by_name[name]
-            out += [f"![{f['title']}]({figure_dir}/{f['name']}.png)", "", f"**{f['title']}.** {f['caption']}", ""]
+            out += [f"![{f['title']}]({figure_dir}/{_file_name(f)})", "", f"**{f['title']}.** {f['caption']}", ""]
             if name == "coverage" and u:
                 out += ["**Next views.**", ""] + [f"- {a}" for a in u["coverage"]["advice"]] + [""]
     out += ["## Detector comparison", "", report["verdict"]["text"], ""]
@@ -393,7 +399,7 @@ def render_markdown(report: dict[str, Any], figures: list[dict[str, Any]], figur
     if rest:
         out += ["### Figures", ""]
         for f in rest:
-            out += [f"![{f['title']}]({figure_dir}/{f['name']}.png)", "", f"**{f['title']}.** {f['caption']}", ""]
+            out += [f"![{f['title']}]({figure_dir}/{_file_name(f)})", "", f"**{f['title']}.** {f['caption']}", ""]
     for t in (t for t in tables if t.id not in LEAD_TABLES and t.id not in USABILITY_TABLES):
         out += [_md_table(t, level=3), ""]
     out.append(f"calib {report['calib_version']}, report made {report['created']}; numbers in report.json, "
@@ -416,9 +422,9 @@ def write_report(run_dir: str | Path, report: dict[str, Any], figures: list[dict
     fig_dir = run_dir / "report-figures"
     fig_dir.mkdir(exist_ok=True)
     report["figures"] = [{"name": f["name"], "title": f["title"], "caption": f["caption"],
-                          "file": f"{fig_dir.name}/{f['name']}.png"} for f in figures]
+                          "file": f"{fig_dir.name}/{_file_name(f)}"} for f in figures]
     for f in figures:
-        with atomic_open(fig_dir / f"{f['name']}.png", "wb") as fh:
+        with atomic_open(fig_dir / _file_name(f), "wb") as fh:
             fh.write(f["png"])
     files = {"json": write_run_json(run_dir / "report.json", report)}
     with atomic_open(run_dir / "report.md") as fh:
