@@ -180,7 +180,9 @@ def _refine_and_calibrate(image_dir: Path, records: list, size, config, *, jobs:
     from calib.pipeline import RunResult, calibrate_records, check_found, refine_records
 
     t0 = time.perf_counter()
-    records = refine_records(records, config, jobs=jobs, progress=progress)
+    # cornerSubPix and Harris take milliseconds an image: less than starting the worker processes
+    cheap = config.detector.method in ("opencv", "harris")
+    records = refine_records(records, config, jobs=1 if cheap else jobs, progress=progress)
     timings = {"detect": time.perf_counter() - t0}
     try:
         check_found(image_dir, records, config, check_pattern=False)
