@@ -248,6 +248,32 @@ def _task(kind: str, args: tuple):
     return _holdout_task(*args) if kind == "holdout" else _crlb_task(*args)
 
 
+THREADED_FITS = 120
+"""Up to this many OpenCV hold-out fits run in threads of this process rather than in worker processes."""
+
+
+def _threads_suffice(items: list[tuple[str, tuple]], calibration_config) -> bool:
+    """Whether the hold-out fits are cheap enough for threads: OpenCV solves only (tens of milliseconds each,
+    with the GIL released), no bounds, at most :data:`THREADED_FITS`; starting worker processes that import
+    the calibration code costs more than the fits themselves."""
+    backend = getattr(calibration_config, "backend", "opencv")
+    return (backend == "opencv" and len(items) <= THREADED_FITS
+            and all(kind == "holdout" for kind, _ in items))
+
+
+def _thread_map(fn, items: list[tuple[str, tuple]], *, jobs: int) -> list:
+    """``[fn(*item) for item in items]`` in `jobs` threads, in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):  # a BLAS thread pool on top of these threads oversubscribes the CPUs
+        if jobs <= 1 or len(items) <= 1:
+            return [fn(*item) for item in items]
+        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="calib-holdout") as pool:
+            return list(pool.map(lambda item: fn(*item), items))
+
+
 def _finite(v) -> float | None:
     v = float(v)
     return v if math.isfinite(v) else None
@@ -341,7 +367,10 @@ def compute_report(
         items.append(("crlb", (truth.synthetic_view(name),)))
         keys.append(("crlb", name))
     t0 = time.perf_counter()
-    results = parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
+    if _threads_suffice(items, calibration_config):
+        results = _thread_map(_task, items, jobs=jobs)
+    else:
+        results = parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
     timings["holdout"] = time.perf_counter() - t0
     holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
     holdout_cpu: collections.Counter[str] = collections.Counter()
