@@ -120,8 +120,9 @@ def preview_jpeg(views: list[tuple[str, NDArray, NDArray]], lens: Lens, pattern:
         ideal = np.stack([K_new[0, 0] * rays[:, 0] + K_new[0, 2], K_new[1, 1] * rays[:, 1] + K_new[1, 2]], axis=1)
         _grid_lines(after, _to_thumb(ideal, s), pattern, _AFTER)
         for img, label in ((before, f"{name}: as taken"), (after, "undistorted")):
-            cv2.putText(img, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(img, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
+            (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.42, 1)
+            cv2.rectangle(img, (0, 0), (tw + 10, th + base + 8), (0, 0, 0), -1)
+            cv2.putText(img, label, (5, th + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
         gap = np.full((before.shape[0], 6, 3), 255, dtype=np.uint8)
         rows.append(np.hstack([before, gap, after]))
     sheet = rows[0] if len(rows) == 1 else np.vstack(
