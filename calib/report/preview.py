@@ -76,7 +76,7 @@ def undistort_thumbnail(image: NDArray, lens: Lens, K_new: NDArray, width: int =
     map_xy = ((q + 0.5) * s - 0.5).astype(np.float32)         # thumbnail pixels of the downscaled photo
     after = cv2.remap(small, map_xy[..., 0], map_xy[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                       borderValue=(0, 0, 0))
-    return small, after, s
+    return np.asarray(small, dtype=np.uint8), np.asarray(after, dtype=np.uint8), s
 
 
 def _grid_lines(img: NDArray[np.uint8], q: NDArray, pattern: tuple[int, int], colour) -> None:
