@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ImageTypeError", "ImageValueError", "as_gray_float", "as_gray_uint8", "check_image"]
+__all__ = ["ImageTypeError", "ImageValueError", "as_gray", "as_gray_float", "as_gray_uint8", "check_image"]
 
 
 class ImageValueError(ValueError, cv2.error):
@@ -72,6 +72,23 @@ def as_gray_float(image: NDArray) -> NDArray[np.float64]:
             b, g, r = (image[..., i].astype(np.float64) for i in range(3))
             return 0.114 * b + 0.587 * g + 0.299 * r
     return image.astype(np.float64)
+
+
+def as_gray(image: NDArray) -> NDArray:
+    """Return `image` as one channel in its own grey units, without copying where possible.
+
+    A single-channel uint8 or uint16 image is returned as it is (a view, not
+    a copy: the caller must not write to it); float images become float64
+    and colour images the float64 luma of :func:`as_gray_float`.  For code
+    that reads a few pixels around each corner, this saves converting the
+    whole image (70 ms for 13 MP).
+    """
+    image = check_image(image)
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[..., 0]
+    if image.ndim == 2 and image.dtype in (np.uint8, np.uint16):
+        return image
+    return as_gray_float(image)
 
 
 def as_gray_uint8(image: NDArray) -> NDArray[np.uint8]:

@@ -110,3 +110,22 @@ def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
     np.testing.assert_allclose(results[True].corners, results[False].corners, rtol=0, atol=1e-9)
     np.testing.assert_allclose(results[True].sigma_px, results[False].sigma_px, rtol=0.02)
     assert list(results[True].status) == list(results[False].status)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_integer_image_read_in_place_gives_the_float_result(scenes, backend, monkeypatch):
+    """uint8 / uint16 images are read where they are (no float64 copy of the whole image): same corners."""
+    from calib._image import as_gray
+
+    scene, coarse = scenes["barrel"]
+    assert scene.image.dtype == np.uint8
+    assert as_gray(scene.image) is scene.image
+    monkeypatch.setattr(junction, "BACKEND", backend)
+    results = [calib.refine_corners(image, coarse, pattern_size=(9, 6))
+               for image in (scene.image, scene.image.astype(np.float64), scene.image.astype(np.uint16))]
+    ok = results[1].status == "ok"
+    assert ok.sum() == 54
+    for other in (results[0], results[2]):
+        assert list(other.status) == list(results[1].status)
+        np.testing.assert_array_equal(other.corners, results[1].corners)
+        np.testing.assert_array_equal(other.sigma_px, results[1].sigma_px)

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from calib._image import as_gray_float
+from calib._image import as_gray
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
 from calib.refine.grid import check_corners, window_radius
@@ -185,7 +185,7 @@ def refine_corners(
     """
     if method not in REFINE_METHODS:
         raise ValueError(f"method must be one of {', '.join(REFINE_METHODS)}; got {method!r}")
-    gray = as_gray_float(image)
+    gray = as_gray(image)  # uint8 / uint16 as they are: the stages read only pixels near the corners
     corners = check_corners(corners)
     result = _refine_once(gray, corners, method, half_window, pattern_size)
     if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:

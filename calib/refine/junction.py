@@ -308,7 +308,8 @@ def select_junction_pixels(
 
     def values(off):
         """Grey values of the windows, (N, W, W), border pixels repeated."""
-        return gray[np.clip(y0[:, None] + off, 0, h - 1)[:, :, None], np.clip(x0[:, None] + off, 0, w - 1)[:, None, :]]
+        rows, cols = np.clip(y0[:, None] + off, 0, h - 1)[:, :, None], np.clip(x0[:, None] + off, 0, w - 1)[:, None, :]
+        return gray[rows, cols].astype(np.float64)
 
     r3 = r[:, :, None]
     band3 = band[:, :, None]
@@ -387,7 +388,12 @@ def select_junction_pixels(
 
 
 def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas) -> _Samples:
-    """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums)."""
+    """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums).
+
+    uint8, uint16 and float64 images go to the kernel as they are (one
+    compiled version each, read as float64 values): converting a whole
+    13-MP image to float64 costs more than the fit of its 54 corners.
+    """
     from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
 
     f64 = np.float64
@@ -402,7 +408,7 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
     select: Any = select_pixels  # a numba dispatcher
     bx, by, bv, count, hp, bp, vvp, n_plateau = select(
-        np.ascontiguousarray(gray, dtype=f64), np.ascontiguousarray(centre, dtype=f64),
+        _kernel_image(gray), np.ascontiguousarray(centre, dtype=f64),
         np.ascontiguousarray(theta, dtype=f64), np.ascontiguousarray(band, dtype=f64),
         np.ascontiguousarray(radius, dtype=f64), max_band, half_p, stride, float(extent), linear is not None, lin,
         scale, float(outlier_sigmas))
@@ -414,6 +420,12 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     v = np.where(slots, bv[:, :p], 0.0)
     r = radius[:, None]
     return _Samples(bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r, hp, bp, vvp, n_plateau)
+
+
+def _kernel_image(gray: NDArray) -> NDArray:
+    """`gray` as a C-contiguous uint8, uint16 or float64 array (no copy when it is one already)."""
+    dtype = gray.dtype if gray.dtype in (np.uint8, np.uint16, np.float64) else np.float64
+    return np.ascontiguousarray(gray, dtype=dtype)
 
 
 PLATEAU_STRIDE_DIVISOR = 12

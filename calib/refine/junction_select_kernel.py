@@ -61,7 +61,7 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
                     continue
                 bx[count] = x
                 by[count] = y
-                bv[count] = gray[int(y), int(x)]
+                bv[count] = float(gray[int(y), int(x)])
                 count += 1
     return count
 
@@ -107,7 +107,7 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
                 continue
             same = (s1 > 0) == (s2 > 0)
             ux = dx / radius
-            pv = gray[int(yy), int(xx)]
+            pv = float(gray[int(yy), int(xx)])
             if has_linear:
                 sign = 1.0 if same else -1.0
                 level = lin[0] + lin[1] * ux + lin[2] * uy
@@ -147,7 +147,8 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
 
     Parameters
     ----------
-    gray : (H, W) float64 ndarray
+    gray : (H, W) uint8, uint16 or float64 ndarray
+        Grey values (read as float64).
     centre : (N, 2), theta : (N, 2), band : (N,), radius : (N,) float64 ndarrays
         Corner (x, y) pixels, edge angles (radians), band half width and
         disc radius (pixels).
