@@ -16,6 +16,7 @@ robust line fits.  Its result then seeds the junction-model fit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -142,8 +143,60 @@ def _estimate_blur(windows, radius):
     return np.clip(sigma, 0.5, 8.0)
 
 
+def _backend(backend: str | None) -> str:
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend must be 'numba' or 'numpy'; got {backend!r}")
+    return backend
+
+
+def _n_samples(options: EdgeOptions, blur: NDArray) -> int:
+    """One profile length per image (one batched fit); from the median blur if not given."""
+    return options.n_samples or 2 * max(2, int(np.ceil(2.0 * np.median(blur)))) + 1
+
+
+def _min_distance(options: EdgeOptions, blur: NDArray) -> NDArray:
+    if options.min_distance is None:
+        return np.maximum(2.0, 2.0 * blur + 1.0)
+    return np.full(len(blur), float(options.min_distance))
+
+
+def _steps_1_to_3(gray, corners, radius, half, options):
+    """Windows, edge angles, blur, edge pixels (step 1), 5x5 normals (step 2), virtual pixels (step 3): numpy."""
+    windows = gather_windows(gray, corners, half)
+    theta0, _ = estimate_edge_angles(windows, radius)
+    blur = _estimate_blur(windows, radius)
+    min_distance_px = _min_distance(options, blur)
+    pixels = find_edge_pixels(windows, theta0, radius, min_distance=float(min_distance_px.min()))
+    c, e = pixels.corner, pixels.edge
+    ref = np.stack([-np.sin(theta0[c, e]), np.cos(theta0[c, e])], axis=1)
+    normals, _ = edge_normals_5x5(pixels.maps, c, e, pixels.row, pixels.col, ref)
+    n_samples = _n_samples(options, blur)
+    prof = sample_normal_profiles(gray, pixels.xy, normals, n_samples=n_samples)
+    return theta0, blur, min_distance_px, n_samples, c, e, pixels.xy, normals, prof
+
+
+def _steps_1_to_3_compiled(gray, corners, radius, half, options):
+    """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
+    from calib.refine import edge_kernel  # here: numba loads on the first fit only
+    from calib.refine.junction import _kernel_image
+
+    image = _kernel_image(gray)
+    kernels: Any = edge_kernel  # numba dispatchers
+    _, gx, gy, inside, origin, theta0, blur = kernels.edge_windows(
+        image, np.ascontiguousarray(corners), np.ascontiguousarray(radius), half, 20.0)
+    min_distance_px = _min_distance(options, blur)
+    maps = kernels.edge_maps(gx, gy, inside, theta0, radius, 2.5, float(min_distance_px.min()), 0.25)
+    c, e, row, col = (a.astype(np.intp) for a in np.nonzero(maps))
+    n_samples = _n_samples(options, blur)
+    xy, _, normals, prof = kernels.normals_and_profiles(image, maps, gx, gy, origin, theta0, c, e, row, col,
+                                                        n_samples, 1.0)
+    return theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof
+
+
 def refine_by_edges(
-    gray: NDArray, corners: NDArray, radius: NDArray, options: EdgeOptions = PAPER
+    gray: NDArray, corners: NDArray, radius: NDArray, options: EdgeOptions = PAPER, *, backend: str | None = None
 ) -> EdgeResult:
     """Sub-pixel-edge corners (paper, sections 1-2) for all `corners` at once.
 
@@ -158,6 +211,12 @@ def refine_by_edges(
         pixels (about half the local square size).
     options : EdgeOptions
         :data:`PAPER` or :data:`IMPROVED` or a variant.
+    backend : {"numba", "numpy"}, optional
+        Steps 1-3 (windows, edge angles, blur, edge pixels, 5x5 normals,
+        virtual pixels) by the compiled kernels of
+        :mod:`calib.refine.edge_kernel` or by the numpy reference modules;
+        the same results (``tests/test_edge_kernel.py``).  Default
+        :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -171,28 +230,13 @@ def refine_by_edges(
         return EdgeResult(z((0, 2)), z(0, np.intp), z((0, 2)), z((0, 2)), z((0, 2, 2)), z((0, 2)), z((0, 2, 2, 2)),
                           z((0, 2, 2)), z(0), z(0, np.intp), z(0), z(0), z((0, 2)), z(0, np.intp), z(0, np.intp), z(0))
     half = int(np.ceil(radius.max())) + 2
-    windows = gather_windows(gray, corners, half)
-    theta0, _ = estimate_edge_angles(windows, radius)
-    blur = _estimate_blur(windows, radius)
-
-    min_distance = options.min_distance
-    if min_distance is None:
-        min_distance_px = np.maximum(2.0, 2.0 * blur + 1.0)
-    else:
-        min_distance_px = np.full(n, float(min_distance))
-    pixels = find_edge_pixels(windows, theta0, radius, min_distance=float(min_distance_px.min()))
-    c, e = pixels.corner, pixels.edge
-
-    ref = np.stack([-np.sin(theta0[c, e]), np.cos(theta0[c, e])], axis=1)
-    normals, _ = edge_normals_5x5(pixels.maps, c, e, pixels.row, pixels.col, ref)
-
-    # One profile length per image (one batched fit); from the median blur if not given.
-    n_samples = options.n_samples or 2 * max(2, int(np.ceil(2.0 * np.median(blur)))) + 1
-    prof = sample_normal_profiles(gray, pixels.xy, normals, n_samples=n_samples)
-    params, rms, good = fit_arctan_profiles(prof)
+    backend = _backend(backend)
+    steps = _steps_1_to_3_compiled if backend == "numba" else _steps_1_to_3
+    theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
+    params, rms, good = fit_arctan_profiles(prof, backend=backend)
     offset = -params[:, 2] / params[:, 1] - (n_samples + 1) / 2.0  # eq. (10), from the centre pixel
     good &= np.abs(offset) <= 1.0
-    points = pixels.xy + offset[:, None] * normals
+    points = xy + offset[:, None] * normals
     amp = np.pi * np.abs(params[:, 0])
 
     # Arms: which side of the corner each edge point lies on, along its edge.

@@ -1,0 +1,66 @@
+"""The compiled edge stage (steps 1-3, :mod:`calib.refine.edge_kernel`) against the numpy reference."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from calib.refine.edge_method import IMPROVED, PAPER, refine_by_edges
+from calib.refine.grid import window_radius
+from calib.synth import make_scenario
+
+SCENES = ("frontal", "barrel", "small", "lowcontrast", "sharp05", "wide")
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    out = {}
+    for name in SCENES:
+        scene = make_scenario(name)
+        pattern = tuple(scene.pattern_size)
+        found, coarse = cv2.findChessboardCorners(scene.image, pattern)
+        assert found
+        coarse = coarse.reshape(-1, 2).astype(np.float64)
+        out[name] = (scene, coarse, window_radius(coarse, pattern_size=pattern))
+    return out
+
+
+@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("options", [IMPROVED, PAPER], ids=["improved", "paper"])
+def test_edge_stage_same_with_both_backends(scenes, name, options):
+    scene, coarse, radius = scenes[name]
+    if options is IMPROVED:
+        radius = np.minimum(radius, 10.0)  # as refine_corners seeds the junction fit
+    ref = refine_by_edges(scene.image, coarse, radius, options, backend="numpy")
+    fast = refine_by_edges(scene.image, coarse, radius, options, backend="numba")
+    placed = np.isfinite(ref.corners).all(axis=1)
+    assert placed.sum() >= 50
+    np.testing.assert_array_equal(np.isfinite(fast.corners).all(axis=1), placed)
+    np.testing.assert_allclose(fast.corners[placed], ref.corners[placed], rtol=0, atol=1e-9)
+    # the same edge pixels, edge points and Fig. 4 forms
+    for field in ("point_corner", "point_edge", "form", "n_points"):
+        np.testing.assert_array_equal(getattr(fast, field), getattr(ref, field))
+    np.testing.assert_allclose(fast.points, ref.points, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.theta_initial, ref.theta_initial, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(fast.blur, ref.blur)
+
+
+def test_edge_stage_near_the_border_and_on_float_images(scenes):
+    """Windows cut by the image border, and a float image: still the reference's result."""
+    scene, coarse, radius = scenes["frontal"]
+    image = scene.image.astype(np.float64)[:, : int(coarse[:, 0].max()) + 3]  # right column 3 px from the border
+    radius = np.minimum(radius, 10.0)
+    ref = refine_by_edges(image, coarse, radius, IMPROVED, backend="numpy")
+    fast = refine_by_edges(image, coarse, radius, IMPROVED, backend="numba")
+    placed = np.isfinite(ref.corners).all(axis=1)
+    assert placed.sum() >= 45
+    np.testing.assert_array_equal(np.isfinite(fast.corners).all(axis=1), placed)
+    np.testing.assert_allclose(fast.corners[placed], ref.corners[placed], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.point_corner, ref.point_corner)
+
+
+def test_edge_backend_is_checked(scenes):
+    scene, coarse, radius = scenes["frontal"]
+    with pytest.raises(ValueError, match="backend"):
+        refine_by_edges(scene.image, coarse, radius, IMPROVED, backend="cuda")
