@@ -73,6 +73,8 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
             r2 = dx**2 + dy**2
             inner = inside[r, c] and r2 <= lim and r2 >= 1.0
             weight = gx[r, c] * gx[r, c] + gy[r, c] * gy[r, c] if inner else 0.0
+            if weight == 0.0:
+                continue  # a vote of 0 (the reference adds it; the sums are the same)
             phi = math.atan2(gy[r, c], gx[r, c]) % _PI
             pos = phi / _PI * _N_BINS
             fl = math.floor(pos)
@@ -126,10 +128,11 @@ def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
             work_v[k] = values[r, c] if use else centre
             k += 1
     k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
-    work_g.sort()
-    work_v.sort()
-    g_peak = work_g[k_g]
-    sigma = (work_v[k_hi] - work_v[k_lo]) / (math.sqrt(2 * _PI) * max(g_peak, 1e-9))
+    g_peak = np.partition(work_g, k_g)[k_g]
+    upper = np.partition(work_v, k_hi)  # the k_hi smallest first: the k_lo-th of them is the k_lo-th of all
+    v_hi = upper[k_hi]
+    v_lo = np.partition(upper[:k_hi], k_lo)[k_lo] if k_lo < k_hi else upper[k_lo]
+    sigma = (v_hi - v_lo) / (math.sqrt(2 * _PI) * max(g_peak, 1e-9))
     return min(max(sigma, 0.5), 8.0)
 
 
