@@ -27,21 +27,36 @@ def _cost_grad(p, x, y, h, g):
         for j in range(4):
             h[i, j] = 0.0
     cost = 0.0
-    jr = np.empty(4)
     for k in range(x.shape[0]):
         u = a2 * x[k] + a3
         at = math.atan(u)
         du = a1 / (1.0 + u * u)
         r = a1 * at + a4 - y[k]
         cost += r * r
-        jr[0] = at
-        jr[1] = du * x[k]
-        jr[2] = du
-        jr[3] = 1.0
-        for i in range(4):
-            g[i] += jr[i] * r
-            for j in range(4):
-                h[i, j] += jr[i] * jr[j]
+        j0 = at
+        j1 = du * x[k]
+        j2 = du
+        j3 = 1.0
+        g[0] += j0 * r
+        g[1] += j1 * r
+        g[2] += j2 * r
+        g[3] += j3 * r
+        h[0, 0] += j0 * j0
+        h[0, 1] += j0 * j1
+        h[0, 2] += j0 * j2
+        h[0, 3] += j0 * j3
+        h[1, 0] += j1 * j0
+        h[1, 1] += j1 * j1
+        h[1, 2] += j1 * j2
+        h[1, 3] += j1 * j3
+        h[2, 0] += j2 * j0
+        h[2, 1] += j2 * j1
+        h[2, 2] += j2 * j2
+        h[2, 3] += j2 * j3
+        h[3, 0] += j3 * j0
+        h[3, 1] += j3 * j1
+        h[3, 2] += j3 * j2
+        h[3, 3] += j3 * j3
     return cost
 
 
@@ -69,8 +84,8 @@ def arctan_lm(start, x, y, max_iter, edge_tol):
     params = start.copy()
     cost = np.zeros(m)
     conv = np.zeros(m, dtype=np.bool_)
-    for i in prange(m):
-        p = params[i]
+    chunk = 64  # profiles per task: the work arrays are allocated once per chunk
+    for i_chunk in prange((m + chunk - 1) // chunk):
         h = np.empty((4, 4))
         g = np.empty(4)
         ht = np.empty((4, 4))
@@ -79,32 +94,39 @@ def arctan_lm(start, x, y, max_iter, edge_tol):
         rhs = np.empty(4)
         step = np.empty(4)
         trial = np.empty(4)
-        c = _cost_grad(p, x, y[i], h, g)
-        lam = 1e-3
-        for _ in range(max_iter):
-            for a in range(4):
-                for b in range(4):
-                    damped[a, b] = h[a, b]
-                damped[a, a] += lam * h[a, a] + 1e-9
-                rhs[a] = -g[a]
-            _solve(damped, rhs, step)
-            for a in range(4):
-                trial[a] = p[a] + step[a]
-            ct = _cost_grad(trial, x, y[i], ht, gt)
-            better = ct <= c
-            moved = abs(trial[2] / trial[1] - p[2] / p[1])
-            if better:
-                for a in range(4):
-                    p[a] = trial[a]
-                    g[a] = gt[a]
-                    for b in range(4):
-                        h[a, b] = ht[a, b]
-                c = ct
-                lam = max(lam / 3.0, 1e-12)
-            else:
-                lam = lam * 4.0
-            if (better and moved < edge_tol) or lam > 1e8:
-                conv[i] = True
-                break
-        cost[i] = c
+        for i in range(i_chunk * chunk, min(m, (i_chunk + 1) * chunk)):
+            _fit_profile(params[i], x, y[i], max_iter, edge_tol, h, g, ht, gt, damped, rhs, step, trial, cost, conv, i)
     return params, cost, conv
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _fit_profile(p, x, y, max_iter, edge_tol, h, g, ht, gt, damped, rhs, step, trial, cost, conv, i):
+    """Levenberg-Marquardt of profile i in place on p; cost[i], conv[i] receive the result."""
+    c = _cost_grad(p, x, y, h, g)
+    lam = 1e-3
+    for _ in range(max_iter):
+        for a in range(4):
+            for b in range(4):
+                damped[a, b] = h[a, b]
+            damped[a, a] += lam * h[a, a] + 1e-9
+            rhs[a] = -g[a]
+        _solve(damped, rhs, step)
+        for a in range(4):
+            trial[a] = p[a] + step[a]
+        ct = _cost_grad(trial, x, y, ht, gt)
+        better = ct <= c
+        moved = abs(trial[2] / trial[1] - p[2] / p[1])
+        if better:
+            for a in range(4):
+                p[a] = trial[a]
+                g[a] = gt[a]
+                for b in range(4):
+                    h[a, b] = ht[a, b]
+            c = ct
+            lam = max(lam / 3.0, 1e-12)
+        else:
+            lam = lam * 4.0
+        if (better and moved < edge_tol) or lam > 1e8:
+            conv[i] = True
+            break
+    cost[i] = c
