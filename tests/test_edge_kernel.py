@@ -64,3 +64,32 @@ def test_edge_backend_is_checked(scenes):
     scene, coarse, radius = scenes["frontal"]
     with pytest.raises(ValueError, match="backend"):
         refine_by_edges(scene.image, coarse, radius, IMPROVED, backend="cuda")
+
+
+@pytest.mark.parametrize("robust", [True, False])
+def test_line_fits_same_with_both_backends(robust):
+    """Robust TLS lines (step 5): noisy points with outliers, groups of 0, 1 and many points."""
+    from calib.refine.lines import fit_lines_tls
+
+    rng = np.random.default_rng(5)
+    n_groups = 40
+    sizes = rng.integers(0, 30, n_groups)
+    sizes[:2] = (0, 1)
+    group = np.repeat(np.arange(n_groups), sizes)
+    theta = rng.uniform(0, np.pi, n_groups)[group]
+    t = rng.uniform(-10, 10, len(group))
+    points = np.stack([100 + t * np.cos(theta), 50 + t * np.sin(theta)], axis=1) + rng.normal(0, 0.05, (len(group), 2))
+    points[rng.random(len(group)) < 0.1] += rng.normal(0, 2.0, 2)  # outliers
+    order = rng.permutation(len(group))  # groups interleaved, as the edge stage's are not
+    points, group = points[order], group[order]
+    prior = rng.uniform(0.5, 2.0, len(group))
+    ref, fast = (fit_lines_tls(points, group, n_groups, weights=prior, robust=robust, backend=b)
+                 for b in ("numpy", "numba"))
+    np.testing.assert_array_equal(fast.count, ref.count)
+    np.testing.assert_array_equal(fast.valid, ref.valid)
+    assert ref.valid.sum() >= 30 and not ref.valid[:2].any()
+    np.testing.assert_allclose(fast.normal[ref.valid], ref.normal[ref.valid], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.rho[ref.valid], ref.rho[ref.valid], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.weight, ref.weight, rtol=0, atol=1e-12)
+    if robust:
+        assert (ref.weight == 0).sum() >= 10  # the outliers were rejected

@@ -254,9 +254,9 @@ def refine_by_edges(
     pc, pe, pa, pw, pts = c[keep], e[keep], arm[keep], weight[keep], points[keep]
 
     arm_group = (pc * 2 + pe) * 2 + pa
-    arm_fit = fit_lines_tls(pts, arm_group, 4 * n, weights=pw, robust=options.robust)
+    arm_fit = fit_lines_tls(pts, arm_group, 4 * n, weights=pw, robust=options.robust, backend=backend)
     edge_group = pc * 2 + pe
-    edge_fit = fit_lines_tls(pts, edge_group, 2 * n, weights=pw, robust=options.robust)
+    edge_fit = fit_lines_tls(pts, edge_group, 2 * n, weights=pw, robust=options.robust, backend=backend)
 
     edge_normal = edge_fit.normal.reshape(n, 2, 2)
     edge_rho = edge_fit.rho.reshape(n, 2)

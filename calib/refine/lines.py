@@ -10,6 +10,7 @@ iteratively re-weighting with Tukey's biweight.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,6 +76,7 @@ def fit_lines_tls(
     n_iter: int = 4,
     tukey_c: float = 4.685,
     min_scale: float = 0.02,
+    backend: str | None = None,
 ) -> LineFits:
     """Fit one straight line to each group of points.
 
@@ -97,6 +99,10 @@ def fit_lines_tls(
         Tukey's constant, in units of the robust scale.
     min_scale : float
         Floor of the robust scale, pixels, so that exact data keep weight.
+    backend : {"numba", "numpy"}, optional
+        The compiled iteration (:mod:`calib.refine.lines_kernel`) or this
+        numpy reference (the same iteration); default
+        :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -105,6 +111,16 @@ def fit_lines_tls(
     points = np.asarray(points, dtype=np.float64)
     group = np.asarray(group, dtype=np.intp)
     prior = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    if backend == "numba" and len(points):
+        from calib.refine.lines_kernel import tls_lines  # here: numba loads on the first fit only
+
+        fit: Any = tls_lines  # a numba dispatcher
+        normal, rho, weight = fit(np.ascontiguousarray(points), group.astype(np.int64), int(n_groups),
+                                  np.ascontiguousarray(prior), int(n_iter if robust else 0), float(tukey_c),
+                                  float(min_scale))
+        return _line_fits(points, group, n_groups, normal, rho, weight)
     weight = prior.copy()
     normal, rho, _ = _weighted_tls(points, group, weight, n_groups)
     for _ in range(n_iter if robust else 0):
@@ -122,6 +138,11 @@ def fit_lines_tls(
         u = resid / (tukey_c * scale[group])
         weight = prior * np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
         normal, rho, _ = _weighted_tls(points, group, weight, n_groups)
+    return _line_fits(points, group, n_groups, normal, rho, weight)
+
+
+def _line_fits(points, group, n_groups, normal, rho, weight) -> LineFits:
+    """Counts, RMS residuals and validity of the final lines."""
     resid = np.einsum("mi,mi->m", points, normal[group]) - rho[group]
     count = np.bincount(group, weights=(weight > 0).astype(np.float64), minlength=n_groups).astype(np.intp)
     wsum = np.bincount(group, weights=weight, minlength=n_groups)
