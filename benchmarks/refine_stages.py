@@ -1,0 +1,116 @@
+"""CPU time per corner of the stages of ``calib.refine_corners``, side by side in one process.
+
+On the images of ``benchmarks/speed.py`` (0.7, 5 and 13 MP, cached in
+``benchmarks/.cache/``), every library on one thread, median of
+``--repeats`` alternating runs after a warm-up:
+
+- the edge stage (``refine_by_edges`` with the options and 10-px radius that
+  seed the junction fit) by the compiled kernels and by the numpy reference;
+- ``refine_corners`` reading the uint8 image in place and, as before, from a
+  float64 copy of the whole image;
+- the junction fit's share (``fit_junctions``, pixel selection included).
+
+Usage::
+
+    uv run python benchmarks/refine_stages.py [--sizes 0.7MP 13MP] [--repeats 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before calib loads numba
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+import calib  # noqa: E402
+import calib.refine.corners as corners_module  # noqa: E402
+from calib._image import as_gray, as_gray_float  # noqa: E402
+from calib.refine.edge_method import IMPROVED, refine_by_edges  # noqa: E402
+from calib.refine.grid import window_radius  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import speed  # noqa: E402
+
+
+def medians(fns: dict[str, Callable], repeats: int) -> dict[str, float]:
+    """Median CPU seconds of each function, called in turn, after one warm-up call of each."""
+    for f in fns.values():
+        f()
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.process_time()
+            f()
+            times[k].append(time.process_time() - t0)
+    return {k: statistics.median(t) for k, t in times.items()}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", nargs="+", default=list(speed.SIZES), choices=list(speed.SIZES))
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args()
+    threadpool_limits(1)
+    cv2.setNumThreads(1)
+    print("| image | edge stage numba (us/corner) | edge stage numpy (us/corner) | numpy / numba | "
+          "refine_corners (us/corner) | with a float64 copy (us/corner) | junction fit (us/corner) |")
+    print("|---|---|---|---|---|---|---|")
+    for label in args.sizes:
+        image = speed.load_image(label)
+        found, coarse = cv2.findChessboardCorners(image, speed.PATTERN)
+        if not found:
+            print(f"| {label} | board not found | | | | | |")
+            continue
+        c = coarse.reshape(-1, 2).astype(np.float64)
+        n = len(c)
+        seed_radius = np.minimum(window_radius(c, pattern_size=speed.PATTERN), 10.0)
+        junction_s = [0.0]
+        fit = corners_module.fit_junctions
+
+        def timed_fit(*a, **k):
+            t0 = time.process_time()
+            out = fit(*a, **k)
+            junction_s[0] += time.process_time() - t0
+            return out
+
+        def refine(convert):
+            def run():
+                corners_module.as_gray = convert
+                try:
+                    calib.refine_corners(image, c, pattern_size=speed.PATTERN)
+                finally:
+                    corners_module.as_gray = as_gray
+            return run
+
+        t = medians({
+            "edge numba": lambda: refine_by_edges(image, c, seed_radius, IMPROVED, backend="numba"),
+            "edge numpy": lambda: refine_by_edges(image, c, seed_radius, IMPROVED, backend="numpy"),
+            "refine": refine(as_gray),
+            "refine float64": refine(as_gray_float),
+        }, args.repeats)
+        corners_module.fit_junctions = timed_fit
+        try:
+            k = max(1, args.repeats // 2)
+            t0 = time.process_time()
+            for _ in range(k):
+                calib.refine_corners(image, c, pattern_size=speed.PATTERN)
+            share = junction_s[0] / (time.process_time() - t0)
+        finally:
+            corners_module.fit_junctions = fit
+        us = {key: 1e6 * v / n for key, v in t.items()}
+        print(f"| {label} | {us['edge numba']:.0f} | {us['edge numpy']:.0f} | {us['edge numpy'] / us['edge numba']:.1f} | "
+              f"{us['refine']:.0f} | {us['refine float64']:.0f} | {share * us['refine']:.0f} ({100 * share:.0f} %) |")
+    print(f"\nLoad average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
