@@ -31,6 +31,9 @@ def _worker_init() -> None:
     # Ctrl-C goes to the whole process group; the parent handles it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba loads: the pool is the parallelism
+    numba = sys.modules.get("numba")
+    if numba is not None:  # loaded already by the fork server (calib.refine.preload)
+        numba.set_num_threads(1)
     import cv2
 
     cv2.setNumThreads(1)
@@ -42,8 +45,9 @@ def _mp_context():
     if "forkserver" not in methods:
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
-    # the server imports these once; each worker forked from it starts warm
-    ctx.set_forkserver_preload(["calib.pipeline", "calib.detect", "calib.refine"])
+    # the server imports these once; each worker forked from it starts warm (numba and the compiled
+    # kernels included: calib.refine.preload)
+    ctx.set_forkserver_preload(["calib.refine.preload", "calib.pipeline", "calib.detect", "calib.refine"])
     return ctx
 
 

@@ -1,0 +1,24 @@
+"""The process pool's workers start with numba and the compiled kernels loaded (issue 9)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import sys
+
+import pytest
+
+from calib.parallel import parallel_map
+
+
+def _worker_state(_: int) -> tuple[bool, bool, int]:
+    """What a worker holds when its task starts: numba, the kernels, numba's thread count."""
+    loaded = "numba" in sys.modules, "calib.refine.junction_kernel" in sys.modules
+    import numba
+
+    return (*loaded, numba.get_num_threads())
+
+
+@pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(), reason="needs the forkserver")
+def test_pool_workers_start_with_the_kernels_loaded():
+    states = parallel_map(_worker_state, [(i,) for i in range(4)], jobs=2, progress=False, desc="", unit="")
+    assert states == [(True, True, 1)] * 4
