@@ -150,7 +150,10 @@ def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic
     factor = -(-max(h, w) // COARSE_MAX_SIDE)
     if factor <= 1:
         return _search(gray8, pattern_size, coarse, flags, fast=False)
-    small = cv2.resize(gray8, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+    # cropped to whole blocks of factor x factor pixels: OpenCV's area resize then takes its integer-scale
+    # path (13 MP to 1/3: 17 -> 6 ms CPU), and pixel centres map exactly as below
+    small = cv2.resize(gray8[: h // factor * factor, : w // factor * factor], (w // factor, h // factor),
+                       interpolation=cv2.INTER_AREA)
     found, corners = _search(small, pattern_size, coarse, flags, fast=True)
     if not found or corners is None:
         return found, corners

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from calib._image import as_gray_float
+from calib._image import check_image, fill_gray_float
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
 from calib.refine.grid import check_corners, window_radius
@@ -185,19 +185,34 @@ def refine_corners(
     """
     if method not in REFINE_METHODS:
         raise ValueError(f"method must be one of {', '.join(REFINE_METHODS)}; got {method!r}")
-    gray = as_gray_float(image)
+    image = check_image(image)
     corners = check_corners(corners)
+    # grey values (float64, the image's units) where the refinement reads them only, not over the whole image
+    gray = np.zeros(image.shape[:2])
+    radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
+    fill_gray_float(gray, image, corners, _read_margin(radius))
     result = _refine_once(gray, corners, method, half_window, pattern_size)
     if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:
         relocated = np.zeros(len(corners), dtype=bool)
         centres = corners
         for _ in range(_RELOCATE_ROUNDS):
-            result, redo, centres = _relocate_and_refit(gray, centres, result, pattern_size, half_window)
+            result, redo, centres = _relocate_and_refit(gray, image, centres, result, pattern_size, half_window)
             relocated |= redo
             if not redo.any():
                 break
         result.relocated = relocated
     return result
+
+
+def _read_margin(radius: NDArray) -> float:
+    """Pixels around the window centres that one refinement may read.
+
+    A junction window may be re-centred on its fit (up to its radius away)
+    and its plateau reaches 1.5 radii beyond that; a re-location's
+    ``cornerSubPix`` window is 0.8 radius at most: 3 radii, plus 8 pixels of
+    filter stencils and interpolation.
+    """
+    return 3.0 * float(np.max(radius)) + 8.0 if len(radius) else 0.0
 
 
 def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResult:
@@ -261,7 +276,7 @@ _RELOCATE_ROUNDS = 3
 board again when some corner is doubtful; a round with none stops)."""
 
 
-def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_window):
+def _relocate_and_refit(gray, image, corners, result: RefineResult, pattern_size, half_window):
     """Self-check every corner against its grid neighbours and re-locate the doubtful ones.
 
     A corner is doubtful when its fit failed its checks or it disagrees with
@@ -284,6 +299,10 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
     Parameters
     ----------
     gray : (H, W) float64 ndarray
+        Grey values near the corners (:func:`calib._image.fill_gray_float`);
+        extended here around the re-located corners.
+    image : ndarray
+        The photo `gray` comes from.
     corners : (N, 2) ndarray
         The window centres of the fits in `result` (the coarse corners, or
         the previous round's re-located ones), (x, y) pixels.
@@ -309,10 +328,15 @@ def _relocate_and_refit(gray, corners, result: RefineResult, pattern_size, half_
         result.grid_distance = distance
         return result, redo, corners
     start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
-    searched, _ = corner_subpix_by_square(gray.astype(np.float32), start[search], square[search])
+    margin = _read_margin(result.radius)
+    for point in start[search]:  # each corner's own neighbourhood (a box over all could be the whole board)
+        fill_gray_float(gray, image, point[None], margin)
+    searched, _ = corner_subpix_by_square(gray, start[search], square[search])
     coarse = corners.copy()
     coarse[search] = searched
     coarse[recentre] = result.corners[recentre]
+    for point in coarse[redo]:
+        fill_gray_float(gray, image, point[None], margin)
     second = _refine_once(gray, coarse, result.method, half_window, pattern_size)
     merged = RefineResult(
         result.corners.copy(), result.sigma_px.copy(), result.covariance.copy(), result.status.copy(),

@@ -72,7 +72,9 @@ def corner_subpix_by_square(
 
     Parameters
     ----------
-    gray8 : (H, W) uint8 ndarray
+    gray8 : (H, W) ndarray
+        uint8 or float32 (OpenCV's types), or another real type, which is
+        converted to float32 in a box around the points only.
     start : (N, 2) ndarray
         Starting points (x, y), pixels.
     square_px : (N,) ndarray
@@ -93,8 +95,19 @@ def corner_subpix_by_square(
     start = np.asarray(start, dtype=np.float64).reshape(-1, 2)
     half = search_half_window(square_px)
     out = start.copy()
+    image, offset = gray8, np.zeros(2)
+    if gray8.dtype not in (np.uint8, np.float32) and len(start):
+        # OpenCV's cornerSubPix takes 8-bit or float32: convert a box around the points, not the whole image
+        # (2 windows beyond the points: the iterations move a point by a few pixels)
+        reach = 2 * int(half.max()) + 8
+        size = np.array([gray8.shape[1], gray8.shape[0]])
+        x0, y0 = np.clip(np.floor(start.min(axis=0)).astype(np.int64) - reach, 0, size - 1)
+        x1, y1 = np.clip(np.ceil(start.max(axis=0)).astype(np.int64) + reach + 1, 1, size)
+        x0, y0 = min(x0, x1 - 1), min(y0, y1 - 1)
+        image = gray8[y0:y1, x0:x1].astype(np.float32)
+        offset = np.array([x0, y0], dtype=np.float64)
     for h in np.unique(half):
         sel = half == h
-        pts = start[sel].astype(np.float32).reshape(-1, 1, 2)
-        out[sel] = cv2.cornerSubPix(gray8, pts, (int(h), int(h)), (-1, -1), _CRITERIA).reshape(-1, 2)
+        pts = (start[sel] - offset).astype(np.float32).reshape(-1, 1, 2)
+        out[sel] = cv2.cornerSubPix(image, pts, (int(h), int(h)), (-1, -1), _CRITERIA).reshape(-1, 2) + offset
     return out, half
