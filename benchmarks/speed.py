@@ -42,6 +42,7 @@ from tqdm import tqdm
 
 import calib
 import calib.refine.junction
+from calib.detect import find_board
 
 HERE = Path(__file__).resolve().parent
 CACHE = HERE / ".cache"
@@ -209,6 +210,10 @@ def main(argv: list[str] | None = None) -> int:
         found_sb, _ = sb_pipeline(image)
         t_calib, t_cv, t_sb = time_many([lambda: run_calib(image), lambda: opencv_pipeline(image),
                                          lambda: sb_pipeline(image)], args.repeats)
+        # the board search alone: calib's (on a downscaled copy above COARSE_MAX_SIDE, then brought back
+        # to full resolution) against OpenCV's on the full image
+        c_calib, c_cv = time_many([lambda: find_board(image, PATTERN), lambda: cv2.findChessboardCorners(image, PATTERN)],
+                                  args.repeats)
         if found_cv:
             coarse64 = coarse.reshape(-1, 2).astype(np.float64)
             coarse32 = coarse.reshape(-1, 1, 2)
@@ -220,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
             refine = (1e6 * r_calib / n, 1e6 * r_cv / n)
         else:
             refine = (np.nan, np.nan)
+            n = 0
+        other = t_calib - c_calib - 1e-6 * refine[0] * n  # conversions, fallback, diagnostics, copies
         ratio = t_calib / t_cv
         refine_ok = label != "0.7MP" or bool(refine[0] <= REFINE_TARGET_US)
         ok = bool(ratio <= target) and t_calib < t_sb and refine_ok and bool(found_calib) == bool(found_cv)
@@ -227,7 +234,9 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(
             f"| {label} ({width}x{height}) | {1e3 * t_calib:.1f} | {1e3 * t_cv:.1f} | {1e3 * t_sb:.1f} | "
             f"{ratio:.2f} (<= {target:g}) | {t_calib / t_sb:.2f} (< 1) | {refine[0]:.0f}"
-            f"{' (<= 100)' if label == '0.7MP' else ''} | {refine[1]:.1f} | {'PASS' if ok else 'FAIL'} | "
+            f"{' (<= 100)' if label == '0.7MP' else ''} | {refine[1]:.1f} | "
+            f"{1e3 * c_calib:.1f} / {1e3 * refine[0] * n / 1e6:.1f} / {1e3 * other:.1f} | {1e3 * c_cv:.1f} | "
+            f"{'PASS' if ok else 'FAIL'} | "
             f"{'yes' if found_calib else 'NO'} / {'yes' if found_cv else 'NO'} / {'yes' if found_sb else 'NO'} |"
         )
     first = [first_call_seconds(args.sizes[0]) for _ in range(5)]
@@ -243,13 +252,16 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} CPUs, Python {platform.python_version()}).  calib: {calib_name} "
         f"(junction backend {getattr(calib.refine.junction, 'BACKEND', 'numpy')}); classic: cv2.findChessboardCorners + "
         "cv2.cornerSubPix(winSize=(5,5), i.e. 11x11); SB: cv2.findChessboardCornersSB(CALIB_CB_ACCURACY).  "
-        f"Median of {args.repeats} runs after a warm-up, the three alternating; "
+        f"Median of {args.repeats} runs after a warm-up, the three alternating; the board searches "
+        "(calib.detect.find_board, cv2.findChessboardCorners) and the refinements timed alone the same way "
+        "(rest = calib - board search - refine_corners: conversions, fallback, copies); "
         + ("**CPU time** of the process, every library on one thread (`--cpu`)." if args.cpu else "wall time.")
         + f"  Load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}.",
         "",
         "| image | calib (ms) | classic (ms) | SB (ms) | calib / classic | calib / SB | "
-        "refine_corners (us/corner) | cornerSubPix (us/corner) | verdict | board found calib / classic / SB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "refine_corners (us/corner) | cornerSubPix (us/corner) | calib board search / refine_corners / rest (ms) | "
+        "classic board search (ms) | verdict | board found calib / classic / SB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         f"First call in a fresh process (import calib + compiled kernels from the cache + one {args.sizes[0]} "
