@@ -328,7 +328,9 @@ def _relocate_and_refit(gray, image, corners, result: RefineResult, pattern_size
         result.grid_distance = distance
         return result, redo, corners
     start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
-    margin = _read_margin(result.radius)
+    # the radii before any shrinking for curvature: the refit below starts from them again
+    margin = _read_margin(np.maximum(result.radius, window_radius(corners, pattern_size=pattern_size,
+                                                                 half_window=half_window)))
     for point in start[search]:  # each corner's own neighbourhood (a box over all could be the whole board)
         fill_gray_float(gray, image, point[None], margin)
     searched, _ = corner_subpix_by_square(gray, start[search], square[search])
