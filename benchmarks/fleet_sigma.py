@@ -95,8 +95,7 @@ def one_camera(seed: int, n_views: int, iid_sigma: float | None = None) -> dict:
     return out
 
 
-def _run(args_tuple):
-    seed, n_views = args_tuple
+def _run(seed: int, n_views: int) -> dict:
     try:
         return one_camera(seed, n_views)
     except Exception as exc:  # one bad scene must not stop the study
