@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import threading
@@ -321,3 +322,41 @@ def test_ctrl_c_on_the_command_keeps_finished_cameras(fleet_root, tmp_path):
     assert 1 <= len(finished) < 3 and all((out / n / "camera.yaml").exists() for n in finished)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
     assert ",interrupted,interrupted before it finished (Ctrl-C)" in (out / "fleet.csv").read_text()
+
+
+def test_rig_through_the_fleet(cluster, tmp_path):
+    """A subfolder with one folder per camera is a rig: calibrated as one, summarised one row per camera."""
+    import cv2
+
+    from calib.demo_stereo import StereoTruth, render_rig, rig_poses
+    from calib.synth import Board
+
+    left, right = (t.camera for t in make_fleet(2, seed=5))
+    r = np.radians([0.5, -2.0, 0.3])
+    t = -cv2.Rodrigues(r.reshape(3, 1))[0] @ np.array([100.0, 1.0, -2.0])   # right camera 100 mm to the right
+    truth = StereoTruth((left, right), np.concatenate([r, t]))
+    board = Board((9, 6), 25.0, margin=1.0)
+    root = tmp_path / "cams"
+    render_rig(root / "rig1", truth, board, rig_poses(truth, board, 5, seed=1), seed=1, blur_sigma=0.8, jobs=2)
+    specs = discover_cameras(root)
+    assert [(s.name, s.kind) for s in specs] == [("rig1", "rig")]
+    out = tmp_path / "out"
+    states = run_fleet(specs, parse_config(CONFIG), out, client=cluster, time_limit_s=300, report=False)
+    assert [(s.name, s.status) for s in states] == [("rig1", "done")]
+    assert {p.name for p in (out / "rig1").iterdir()} >= {"left", "right", "rig.json", "stereo.yaml", "fleet.json"}
+    _, _, rows = write_summary(out, states)
+    assert [r.camera for r in rows] == ["rig1/left", "rig1/right"]
+    for row, cam in zip(rows, (left, right)):
+        assert row.status == "done" and row.views_used == 5
+        assert abs(row.params["fx"][0] - cam.K[0, 0]) < 4 * row.params["fx"][1] + 0.05
+        assert abs(row.params["cx"][0] - cam.K[0, 2]) < 4 * row.params["cx"][1] + 0.05
+    assert rows[0].usable_text.endswith("reference camera of rig rig1")
+    assert re.search(r"rig rig1: epipolar RMS 0\.0\d\d px to left$", rows[1].usable_text)
+    doc = json.loads((out / "rig1" / "rig.json").read_text())
+    right_doc = doc["rig"]["cameras"]["right"]
+    assert abs(right_doc["baseline"] - math.sqrt(100.0**2 + 1 + 4)) < 4 * right_doc["baseline_std"] + 0.01  # mm
+    csv_text = (out / "fleet.csv").read_text()
+    assert csv_text.count("\nrig1/") == 2
+    # a re-run skips the rig as a whole
+    again = run_fleet(specs, parse_config(CONFIG), out, client=cluster, time_limit_s=300, report=False)
+    assert [s.status for s in again] == ["skipped"]

@@ -37,7 +37,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["CORNER_LEVEL_PX", "MIN_CAMERAS", "OWN_SIGMAS", "Z_THRESHOLD", "CameraRow", "Outlier",
-           "camera_rows", "find_outliers", "fleet_csv"]
+           "camera_rows", "find_outliers", "fleet_csv", "rig_rows"]
 
 Z_THRESHOLD = 5.0
 """|robust z| above which a parameter is an outlier.  Iglewicz and Hoaglin's 3.5 is for one test; a fleet
@@ -151,10 +151,6 @@ def camera_row(camera_dir: Path, name: str, status: str, reason: str = "", secon
     row = CameraRow(name, status, reason, seconds=seconds, worker=worker)
     if status not in ("done", "skipped"):
         return row
-    rig = _read_json(camera_dir / "fleet.json")
-    if rig is not None and (rig.get("fleet") or {}).get("kind") == "rig":
-        row.usable_text = "a rig: see its folder"
-        return row
     run = _read_json(camera_dir / "run.json")
     cal = (run or {}).get("calibration")
     if run is None or not isinstance(cal, dict):
@@ -176,10 +172,51 @@ def camera_row(camera_dir: Path, name: str, status: str, reason: str = "", secon
     return row
 
 
+def rig_rows(rig_dir: Path, name: str, status: str, reason: str = "", seconds: float = 0.0,
+             worker: str = "") -> list[CameraRow]:
+    """The rows of one rig from its folder: one per camera, named ``<rig>/<camera>``.
+
+    A rig that calibrated has ``rig.json`` (its cameras and reference) and one
+    ``<camera>/run.json`` each; each camera's row is read like a single
+    camera's, its usability text followed by the rig's epipolar error against
+    the reference camera (RMS over the frames, pixels).  A rig that failed, or
+    whose rig.json is missing, is one row named `name`.
+    """
+    doc = _read_json(rig_dir / "rig.json") if status in ("done", "skipped") else None
+    block = (doc or {}).get("rig") or {}
+    cams = list(block.get("cameras") or [])
+    if not cams:
+        if status in ("done", "skipped"):
+            status, reason = "failed", f"{rig_dir / 'rig.json'}: missing or without the rig's cameras"
+        return [CameraRow(name, status, reason, seconds=seconds, worker=worker)]
+    epipolar = (doc or {}).get("epipolar_px") or {}
+    reference = str(block.get("reference") or cams[0])
+    rows = []
+    for cam in map(str, cams):
+        row = camera_row(rig_dir / cam, f"{name}/{cam}", status, reason, seconds / len(cams), worker)
+        errs = [float(v) for v in (epipolar.get(cam) or {}).values()]
+        note = (f"reference camera of rig {name}" if cam == reference else
+                f"rig {name}: epipolar RMS {math.sqrt(np.mean(np.square(errs))):.3f} px to {reference}"
+                if errs else f"rig {name}")
+        row.usable_text = f"{row.usable_text}; {note}" if row.usable_text else note
+        rows.append(row)
+    return rows
+
+
 def camera_rows(out_dir: str | Path, states: Sequence[Any]) -> list[CameraRow]:
-    """Rows for the runner's camera states (:class:`calib.fleet.runner.CameraState`), outliers filled in."""
+    """Rows for the runner's camera states (:class:`calib.fleet.runner.CameraState`), outliers filled in.
+
+    A rig (a state whose folder holds ``fleet.json`` of kind ``rig``, or
+    whose ``kind`` is ``rig``) gives one row per camera (:func:`rig_rows`).
+    """
     out = Path(out_dir)
-    rows = [camera_row(out / s.name, s.name, s.status, s.reason, s.seconds, s.worker) for s in states]
+    rows: list[CameraRow] = []
+    for s in states:
+        marker = _read_json(out / s.name / "fleet.json")
+        if getattr(s, "kind", "") == "rig" or (marker or {}).get("fleet", {}).get("kind") == "rig":
+            rows += rig_rows(out / s.name, s.name, s.status, s.reason, s.seconds, s.worker)
+        else:
+            rows.append(camera_row(out / s.name, s.name, s.status, s.reason, s.seconds, s.worker))
     for o in find_outliers(rows):
         next(r for r in rows if r.camera == o.camera).outliers.append(o)
     return rows
