@@ -9,7 +9,7 @@ rejection), then records ``z = (estimate - truth) / sigma`` for fx fy cx cy
 k1 k2.  If the sigmas are honest each z is ~N(0, 1): its standard deviation
 is ~1 and about 0.27 % of the |z| exceed 3.
 
-To find where an excess comes from, three more calibrations of the same
+To find where an excess comes from, more calibrations of the same
 views separate the causes:
 
 ``truth+iid``
@@ -20,6 +20,9 @@ views separate the causes:
     The exact corners without noise: the estimate's error is then only the
     lens-model error (the renderer's camera is the OpenCV 5-coefficient
     model, so this should be ~0).
+``truth+shuffled``
+    The true corners plus the detector's own errors, shuffled among the
+    camera's corners: the same error sizes without their spatial pattern.
 ``detected``
     The detector's corners (the real case).
 
@@ -84,7 +87,9 @@ def one_camera(seed: int, n_views: int, iid_sigma: float | None = None) -> dict:
         "detected": (det_a, sig_a),
         "truth": (true_a, None),
         "truth+iid": (true_a + rng.normal(0, out["err_rms_px"], true_a.shape), None),
+        "truth+shuffled": (true_a + _shuffled(err, ok, rng), None),
     }
+    out["arrays"] = {"detected": det_a.tolist(), "true": true_a.tolist(), "sigma_px": sig_a.tolist()}
     t = truth.truth
     for name, (pts, s) in cases.items():
         res = calibrate(Observations.from_arrays(obs_board, pts, sigma_px=s, image_size=size), config=cfg)
@@ -92,6 +97,14 @@ def one_camera(seed: int, n_views: int, iid_sigma: float | None = None) -> dict:
         out[name] = {"z": z, "rms_px": float(res.rms_px),
                      "err": {p: res.value_of(p) - t[p] for p in CHECKED},
                      "std": {p: float(res.param_std[res.param_names.index(p)]) for p in CHECKED}}
+    return out
+
+
+def _shuffled(err, ok, rng):
+    """The detected corners' errors, each (dx, dy) moved to a random other corner of the camera: same sizes, no spatial pattern."""
+    flat = err[ok]
+    out = np.zeros_like(err)
+    out[ok] = flat[rng.permutation(len(flat))]
     return out
 
 
@@ -107,7 +120,7 @@ def summarise(rows: list[dict]) -> list[str]:
     lines = [f"{len(good)} cameras ({len(rows) - len(good)} failed), {good[0]['views'] if good else 0} views each", ""]
     lines += ["| corners | " + " | ".join(f"std z {p}" for p in CHECKED) + " | mean z fx | |z|>3 of all | "
               "max |z| |", "|---|" + "---|" * (len(CHECKED) + 3)]
-    for case in ("detected", "truth+iid", "truth"):
+    for case in ("detected", "truth+shuffled", "truth+iid", "truth"):
         z = np.array([[r[case]["z"][p] for p in CHECKED] for r in good])
         if case == "truth":
             e = np.array([[r[case]["err"][p] for p in CHECKED] for r in good])
