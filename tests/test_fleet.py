@@ -237,14 +237,37 @@ def test_fleet_failures_resume_and_ctrl_c(cluster, fleet_root, tmp_path):
         json.loads((out / "cam01" / "run.json").read_text())["calibration"]["intrinsics"], abs=1e-9)
 
 
-def test_time_limit_stops_a_camera(cluster, fleet_root, tmp_path):
-    root, _ = fleet_root
-    specs = [CameraSpec("cam00", str(root / "cam00"))]
+def _noise_png(path: Path, size=(1600, 1200)) -> Path:
+    """Uniform 8-bit noise: OpenCV's classic board search takes long on it (opencv#23558)."""
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img = np.random.default_rng(0).integers(0, 256, (size[1], size[0]), dtype=np.uint8)
+    assert cv2.imwrite(str(path), img)
+    return path
+
+
+def test_time_limit_stops_a_camera_on_a_pathological_image(cluster, tmp_path):
+    """A 1600x1200 noise image (the largest calib searches at full size, without FAST_CHECK): bounded and reported."""
+    import cv2
+
+    from calib.detect import find_board
+    from calib.timelimit import TimeLimitExceeded, call_with_time_limit
+
+    noise = _noise_png(tmp_path / "cams" / "stuck" / "view00.png")
+    # it really is pathological: the board search alone outlasts the camera's limit
+    with pytest.raises(TimeLimitExceeded):
+        call_with_time_limit(find_board, cv2.imread(str(noise), cv2.IMREAD_GRAYSCALE), (9, 6), seconds=3.0)
     t0 = time.perf_counter()
-    states = run_fleet(specs, parse_config(CONFIG), tmp_path, client=cluster, time_limit_s=0.3)
-    assert states[0].status == "failed"
-    assert states[0].reason == f"{root / 'cam00'}: time limit of 0.3 s exceeded (the camera was stopped)"
-    assert time.perf_counter() - t0 < 20 and not (tmp_path / "cam00").exists()
+    states = run_fleet(discover_cameras(tmp_path / "cams"), parse_config(CONFIG), tmp_path / "out", client=cluster,
+                       time_limit_s=3.0, report=False)
+    wall = time.perf_counter() - t0
+    assert [(s.name, s.status) for s in states] == [("stuck", "failed")]
+    assert states[0].reason == f"{noise.parent}: time limit of 3 s exceeded (the camera was stopped)"
+    assert 3.0 <= states[0].seconds < 15 and wall < 30
+    assert not (tmp_path / "out" / "stuck").exists()
+    _, _, rows = write_summary(tmp_path / "out", states)
+    assert (rows[0].camera, rows[0].status, rows[0].reason) == ("stuck", "failed", states[0].reason)
 
 
 def test_worker_killed_mid_camera_is_retried(cluster, fleet_root, tmp_path):
