@@ -383,3 +383,68 @@ def test_rig_through_the_fleet(cluster, tmp_path):
     # a re-run skips the rig as a whole
     again = run_fleet(specs, parse_config(CONFIG), out, client=cluster, time_limit_s=300, report=False)
     assert [s.status for s in again] == ["skipped"]
+
+
+def _four_views_into_memory(root: Path, prefix: str) -> None:
+    import fsspec
+
+    fs = fsspec.filesystem("memory")
+    for i in range(4):
+        fs.pipe(f"/{prefix}/cam00/view{i:02d}.png", (root / "cam00" / f"view{i:02d}.png").read_bytes())
+
+
+def test_memory_fsspec_store_read_by_in_process_workers(fleet_root, tmp_path):
+    """A non-local fsspec store (memory://, no network here): listed by the client, fetched by the workers.
+
+    memory:// lives in one process, so the workers are threads of this one
+    (``processes=False``); the helper process then reads the fetched copies.
+    """
+    from distributed import Client, LocalCluster
+
+    root, truths = fleet_root
+    _four_views_into_memory(root, "memfleet")
+    specs = discover_cameras("memory://memfleet")
+    assert [(s.name, s.source) for s in specs] == [("cam00", "memory:///memfleet/cam00")]
+    refs = list_camera_images(specs[0])
+    assert [r.url for r in refs] == [f"memory:///memfleet/cam00/view{i:02d}.png" for i in range(4)]
+    assert all(r.stamp.startswith("created=") and r.size > 10_000 for r in refs)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
+            Client(lc) as client:
+        states = run_fleet(specs, parse_config(CONFIG), tmp_path / "out", client=client, time_limit_s=300,
+                           report=False)
+    assert [(s.name, s.status) for s in states] == [("cam00", "done")]
+    doc = json.loads((tmp_path / "out" / "cam00" / "run.json").read_text())
+    assert doc["calibration"]["n_views_used"] == 4 and doc["fleet"]["source"] == "memory:///memfleet/cam00"
+    K = np.array(doc["calibration"]["camera_matrix"])
+    assert abs(K[0, 0] - truths[0].truth["fx"]) < 1.0 and abs(K[1, 2] - truths[0].truth["cy"]) < 1.0
+
+
+def test_memory_store_is_not_seen_by_worker_processes(cluster, fleet_root, tmp_path):
+    """The same store on a cluster of processes: each worker has its own empty memory:// -- failed, and said so."""
+    root, _ = fleet_root
+    _four_views_into_memory(root, "memfleet2")
+    states = run_fleet(discover_cameras("memory://memfleet2"), parse_config(CONFIG), tmp_path, client=cluster,
+                       time_limit_s=300, report=False)
+    assert states[0].status == "failed"
+    assert states[0].reason == ("memory:///memfleet2/cam00: cannot fetch the images "
+                                "(no such file: /memfleet2/cam00/view00.png)")
+
+
+def test_chained_fsspec_url_is_fetched_through_the_chain_by_worker_processes(cluster, fleet_root, tmp_path):
+    """``simplecache::file://``: the URL the workers read keeps the chain, so they fetch through fsspec."""
+    from calib.fleet import runner
+
+    root, truths = fleet_root
+    cams = tmp_path / "cams"
+    (cams / "cam01").mkdir(parents=True)
+    for i in range(4):
+        shutil.copy(root / "cam01" / f"view{i:02d}.png", cams / "cam01" / f"view{i:02d}.png")
+    specs = discover_cameras(f"simplecache::file://{cams}")
+    assert [s.source for s in specs] == [f"simplecache::file://{cams}/cam01"]
+    assert runner._local_folder(specs[0]) is None       # not read in place: fetched
+    assert list_camera_images(specs[0])[0].url == f"simplecache::file://{cams}/cam01/view00.png"
+    states = run_fleet(specs, parse_config(CONFIG), tmp_path / "out", client=cluster, time_limit_s=300,
+                       report=False)
+    assert [(s.name, s.status) for s in states] == [("cam01", "done")]
+    K = np.array(json.loads((tmp_path / "out" / "cam01" / "run.json").read_text())["calibration"]["camera_matrix"])
+    assert abs(K[0, 0] - truths[1].truth["fx"]) < 1.0 and abs(K[0, 2] - truths[1].truth["cx"]) < 1.0

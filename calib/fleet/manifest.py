@@ -95,9 +95,24 @@ def _fs(url: str):
 
 
 def _unstrip(fs, path: str, like: str) -> str:
-    """`path` as fsspec returned it, with the protocol put back when `like` had one."""
+    """`path` as fsspec returned it, with the protocol put back when `like` had one.
+
+    A chained URL keeps its chain: under ``simplecache::s3://bucket/cams`` a
+    file is ``simplecache::s3://bucket/cams/cam01/v1.png``, so the workers
+    read it through the same chain (fsspec's listing returns the innermost
+    file system's paths).
+
+    Examples
+    --------
+    >>> from fsspec.core import url_to_fs
+    >>> fs, _ = url_to_fs("simplecache::memory://cams")
+    >>> _unstrip(fs, "/cams/cam01", "simplecache::memory://cams")
+    'simplecache::memory:///cams/cam01'
+    """
     if "://" in like and "://" not in path:
-        return fs.unstrip_protocol(path)
+        path = fs.unstrip_protocol(path)
+    if "::" in like and "::" not in path:
+        path = like.rsplit("::", 1)[0] + "::" + path
     return path
 
 
@@ -125,7 +140,8 @@ def _is_image(path: str) -> bool:
 
 
 def _stamp(info: dict[str, Any]) -> str:
-    for key in ("ETag", "etag", "md5Hash", "crc32c", "checksum", "mtime", "LastModified", "last_modified", "updated"):
+    for key in ("ETag", "etag", "md5Hash", "crc32c", "checksum", "mtime", "LastModified", "last_modified", "updated",
+                "created"):
         if info.get(key) is not None:
             return f"{key}={info[key]}"
     return ""

@@ -315,7 +315,8 @@ def run_camera_job(job: CameraJob) -> CameraOutcome:
         try:
             image_dir = _fetch(job, work / "images")
         except OSError as exc:
-            return CameraOutcome(job.name, "failed", f"{job.source}: cannot fetch the images ({exc})",
+            what = f"no such file: {exc}" if isinstance(exc, FileNotFoundError) else f"{type(exc).__name__}: {exc}"
+            return CameraOutcome(job.name, "failed", f"{job.source}: cannot fetch the images ({what})",
                                  seconds=time.perf_counter() - t0, worker=_worker_address())
         t_fetch = time.perf_counter() - t_fetch
         out_dir = work / "out"
