@@ -22,9 +22,14 @@ worker process and of the per-camera child processes.
 The machine's load average is printed with the numbers: on a shared 2-core
 machine the scaling ratio is bounded by what the other processes leave.
 
+``--scaling`` runs only the scaling part, on 12 defect-free cameras (an
+even number: no idle tail), with the CPU accounting of :func:`scaling`; it
+takes ~2-3 min on a quiet 2-core machine.
+
 Usage::
 
     uv run python benchmarks/fleet.py                       # ~10 min on 2 cores
+    uv run python benchmarks/fleet.py --scaling             # the scaling table only
     uv run python benchmarks/fleet.py --cameras 12 --scaling-cameras 4 --out benchmarks/results/fleet.md
 """
 
@@ -96,7 +101,48 @@ def accuracy(root: Path, out: Path, truths, workers: int, report: bool) -> tuple
     return lines, ok
 
 
+def _worker_cpu_s() -> float:
+    """CPU seconds (user + system) of this Dask worker process so far (not its helper processes)."""
+    t = os.times()
+    return t.user + t.system
+
+
+class _LoadSampler:
+    """The 1-minute load average, sampled every second in a thread while a run lasts: its mean and max."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append(os.getloadavg()[0])
+            self._stop.wait(1.0)
+
+    def __enter__(self) -> "_LoadSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def scaling(root: Path, names: list[str], work: Path, workers_list=(1, 2), time_limit: float | None = 900):
+    """Each worker count on its own local cluster: wall and CPU accounting of the same cameras.
+
+    CPU: each camera's helper process reports its own CPU time (user + system,
+    with its children), and each worker's own CPU (fetching, reading outputs
+    back, Dask) is read before and after.  ``cores`` = total camera CPU / wall
+    is how much of the machine the run got; ``wall/CPU`` per camera is > 1
+    when a camera had to share its core with other processes.  The 2-to-1
+    throughput ratio is then ``cores(2) / cores(1) x cpu_per_camera(1) /
+    cpu_per_camera(2)``: what the other processes left, times how much the
+    cameras slowed each other (memory bandwidth, caches).
+    """
     from distributed import Client, LocalCluster
 
     config = parse_config({"board": FLEET_BOARD, "output": {"formats": ["opencv-yaml", "corners-vnl", "json"]}})
@@ -108,21 +154,61 @@ def scaling(root: Path, names: list[str], work: Path, workers_list=(1, 2), time_
             # warm-up, untimed: every worker thread's helper process started, calib imported
             run_fleet(specs[: 2 * n], config, work / f"warm{n}", client=client, force=True, time_limit_s=time_limit,
                       report=False)
-            t0 = time.perf_counter()
-            states = run_fleet(specs, config, work / f"w{n}", client=client, force=True, time_limit_s=time_limit,
-                               report=False)
-            wall = time.perf_counter() - t0
+            load0 = os.getloadavg()[0]
+            wcpu0 = client.run(_worker_cpu_s)
+            c0 = time.process_time()
+            with _LoadSampler() as load:
+                t0 = time.perf_counter()
+                states = run_fleet(specs, config, work / f"w{n}", client=client, force=True,
+                                   time_limit_s=time_limit, report=False)
+                wall = time.perf_counter() - t0
+            client_cpu = time.process_time() - c0
+            wcpu1 = client.run(_worker_cpu_s)
             mem = client.run(_peak_rss_mb)
         task_s = sum(s.seconds for s in states)
+        cpu_s = sum(s.cpu_s for s in states)
         stage_s = sum(sum(json.loads((work / f"w{n}" / s.name / "run.json").read_text())["fleet"]["seconds"].values())
                       for s in states if s.status == "done")
-        results[n] = {"wall_s": wall, "cameras": len(states), "done": sum(s.status == "done" for s in states),
-                      "task_s": task_s, "per_min": 60.0 * len(states) / wall,
-                      "overhead_s": (wall * n - task_s) / len(states), "mean_camera_s": task_s / len(states),
-                      "in_task_s": (task_s - stage_s) / len(states),
+        k = len(states)
+        results[n] = {"wall_s": wall, "cameras": k, "done": sum(s.status == "done" for s in states),
+                      "task_s": task_s, "per_min": 60.0 * k / wall,
+                      "overhead_s": (wall * n - task_s) / k, "mean_camera_s": task_s / k,
+                      "in_task_s": (task_s - stage_s) / k,
+                      "cpu_per_camera_s": cpu_s / k, "wall_per_cpu": task_s / cpu_s, "cores": cpu_s / wall,
+                      "worker_cpu_per_camera_s": sum(wcpu1[a] - wcpu0[a] for a in wcpu1) / k,
+                      "client_cpu_per_camera_s": client_cpu / k,
+                      "load_before": load0, "load_mean": float(sum(load.samples) / max(len(load.samples), 1)),
+                      "load_max": max(load.samples, default=load0),
                       "worker_rss_mb": max(m["self"] for m in mem.values()),
                       "child_rss_mb": max(m["children"] for m in mem.values())}
     return results
+
+
+def scaling_lines(sc: dict) -> list[str]:
+    """The scaling tables and the ratio's decomposition, as Markdown lines."""
+    lines = ["## Scaling", "",
+             "| workers | cameras | wall s | cameras/min | mean camera wall s | camera CPU s | wall/CPU per camera "
+             "| cores used | load avg before / mean / max |", "|---|---|---|---|---|---|---|---|---|"]
+    for n, r in sc.items():
+        lines.append(f"| {n} | {r['cameras']} | {r['wall_s']:.1f} | {r['per_min']:.2f} | {r['mean_camera_s']:.2f} | "
+                     f"{r['cpu_per_camera_s']:.2f} | {r['wall_per_cpu']:.2f} | {r['cores']:.2f} | "
+                     f"{r['load_before']:.1f} / {r['load_mean']:.1f} / {r['load_max']:.1f} |")
+    lines += ["", "| workers | scheduler overhead s/camera | overhead % of a camera | in-task overhead s/camera "
+              "| worker CPU s/camera | client CPU s/camera | worker RSS MB | helper RSS MB |",
+              "|---|---|---|---|---|---|---|---|"]
+    for n, r in sc.items():
+        lines.append(f"| {n} | {r['overhead_s']:.2f} | {100 * r['overhead_s'] / r['mean_camera_s']:.1f} | "
+                     f"{r['in_task_s']:.2f} | {r['worker_cpu_per_camera_s']:.3f} | {r['client_cpu_per_camera_s']:.3f} | "
+                     f"{r['worker_rss_mb']:.0f} | {r['child_rss_mb']:.0f} |")
+    if 1 in sc and 2 in sc:
+        a, b = sc[1], sc[2]
+        ratio = b["per_min"] / a["per_min"]
+        lines += ["", f"throughput 2 workers / 1 worker: **{ratio:.2f}x** (target >= 1.8x) = cores used "
+                      f"{b['cores']:.2f} / {a['cores']:.2f} ({b['cores'] / a['cores']:.2f}x) x camera CPU "
+                      f"{a['cpu_per_camera_s']:.2f} / {b['cpu_per_camera_s']:.2f} s "
+                      f"({a['cpu_per_camera_s'] / b['cpu_per_camera_s']:.2f}x); in CPU terms (cameras per CPU "
+                      f"second) the two runs differ by {abs(1 - a['cpu_per_camera_s'] / b['cpu_per_camera_s']) * 100:.0f} %."]
+    return lines
 
 
 def main() -> None:
@@ -130,41 +216,43 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=24)
     ap.add_argument("--views", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--scaling-cameras", type=int, default=21)
+    ap.add_argument("--scaling-cameras", type=int, default=None,
+                    help="Cameras of the scaling runs (default 21; 12 with --scaling).")
+    ap.add_argument("--scaling", action="store_true",
+                    help="Only the scaling runs, on a fleet of defect-free cameras (~2-3 min on a quiet machine).")
     ap.add_argument("--report", action="store_true", help="Build each camera's report in the accuracy run.")
     ap.add_argument("--skip-accuracy", action="store_true")
-    ap.add_argument("--keep", type=Path, default=None, help="Render into (and keep) this folder.")
+    ap.add_argument("--keep", type=Path, default=None, help="Render into (and keep, and reuse) this folder.")
     ap.add_argument("--out", type=Path, default=None, help="Write the results as Markdown here.")
     args = ap.parse_args()
 
     work = args.keep or Path(tempfile.mkdtemp(prefix="calib-fleet-bench-"))
-    root = work / "cameras"
-    truths = make_fleet(args.cameras, seed=0, defects={k: v for k, v in DEFECTS.items() if k < args.cameras})
+    root = work / ("scaling-cameras" if args.scaling else "cameras")
+    n_scaling = args.scaling_cameras if args.scaling_cameras is not None else (12 if args.scaling else 21)
+    if args.scaling:
+        truths = make_fleet(n_scaling, seed=1)
+    else:
+        truths = make_fleet(args.cameras, seed=0, defects={k: v for k, v in DEFECTS.items() if k < args.cameras})
+    load0 = os.getloadavg()
     t0 = time.perf_counter()
     if not root.exists():
         render_fleet(root, truths, n_views=args.views, seed=0, jobs=2)
+    command = ("--scaling" + (f" --scaling-cameras {n_scaling}" if n_scaling != 12 else "") if args.scaling else
+               f"--cameras {args.cameras} --views {args.views} --workers {args.workers} --scaling-cameras {n_scaling}")
     lines = [f"# Fleet benchmark ({datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC)", "",
-             f"`uv run python benchmarks/fleet.py --cameras {args.cameras} --views {args.views} "
-             f"--workers {args.workers} --scaling-cameras {args.scaling_cameras}`; {os.cpu_count()} CPUs, "
-             f"load average at start {os.getloadavg()[0]:.1f}; rendering {time.perf_counter() - t0:.0f} s.", ""]
+             f"`uv run python benchmarks/fleet.py {command}`; {os.cpu_count()} CPUs, load average at start "
+             f"{load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f} (1 / 5 / 15 min); rendering "
+             f"{time.perf_counter() - t0:.0f} s.", ""]
     ok = True
-    if not args.skip_accuracy:
+    if not (args.skip_accuracy or args.scaling):
         acc, ok = accuracy(root, work / "out", truths, args.workers, args.report)
         lines += ["## Accuracy", ""] + acc + ["", f"**{'PASS' if ok else 'FAIL'}**: every camera within 3 sigma "
                                               f"of its truth, the two defective flagged, the broken one failed, "
                                               f"nothing else flagged.", ""]
-    names = [t.name for t in truths if not t.defect][: args.scaling_cameras]
+    names = [t.name for t in truths if not t.defect][:n_scaling]
     sc = scaling(root, names, work) if names else {}
-    lines += [] if not sc else ["## Scaling", "", f"load average before scaling {os.getloadavg()[0]:.1f}", "",
-              "| workers | wall s | cameras/min | mean camera s | scheduler overhead s/camera | overhead % "
-              "| in-task overhead s/camera | worker RSS MB | child RSS MB |", "|---|---|---|---|---|---|---|---|---|"]
-    for n, r in sc.items():
-        lines.append(f"| {n} | {r['wall_s']:.1f} | {r['per_min']:.2f} | {r['mean_camera_s']:.2f} | "
-                     f"{r['overhead_s']:.2f} | {100 * r['overhead_s'] / r['mean_camera_s']:.1f} | {r['in_task_s']:.2f} | "
-                     f"{r['worker_rss_mb']:.0f} | {r['child_rss_mb']:.0f} |")
-    if 1 in sc and 2 in sc:
-        ratio = sc[2]["per_min"] / sc[1]["per_min"]
-        lines += ["", f"throughput 2 workers / 1 worker: **{ratio:.2f}x** (target >= 1.8x)"]
+    if sc:
+        lines += scaling_lines(sc)
     text = "\n".join(lines) + "\n"
     print(text)
     (work / "fleet-bench.json").write_text(json.dumps(sc, indent=1))

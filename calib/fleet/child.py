@@ -1,7 +1,7 @@
 """``python -m calib.fleet.child JOB.json`` or ``--serve``: cameras in a process of their own (see :mod:`calib.fleet.tasks`).
 
 Reads a job, runs :func:`calib.fleet.tasks.calibrate_folder`, and writes
-``{"status", "reason", "timings_s"}`` to the result file named in the job.
+``{"status", "reason", "timings_s", "cpu_s"}`` to the result file named in the job.
 With ``--serve`` it reads one job file name per line from stdin and answers
 ``done`` on stdout after each, until stdin closes.
 A watchdog thread ends the process when its parent (the Dask worker) dies,
@@ -45,6 +45,12 @@ def main(argv: list[str]) -> int:
     return 0
 
 
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process and of its finished children (the board search's forks)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def run_one(job_path: str) -> int:
     """Run the camera of one job file and write its result file."""
     from calib.errors import CalibError
@@ -52,6 +58,7 @@ def run_one(job_path: str) -> int:
 
     doc = json.loads(Path(job_path).read_text(encoding="utf-8"))
     job = job_from_dict(doc["job"])
+    cpu0 = _cpu_s()
     try:
         timings = calibrate_folder(job, Path(doc["image_dir"]), Path(doc["out_dir"]))
         status, reason = "done", ""
@@ -60,7 +67,8 @@ def run_one(job_path: str) -> int:
     except Exception as exc:  # noqa: BLE001 - reported as the camera's reason
         status, reason, timings = "failed", f"{job.source}: {type(exc).__name__}: {exc}", {}
     tmp = Path(doc["result"] + ".tmp")
-    tmp.write_text(json.dumps({"status": status, "reason": reason, "timings_s": timings}), encoding="utf-8")
+    tmp.write_text(json.dumps({"status": status, "reason": reason, "timings_s": timings, "cpu_s": _cpu_s() - cpu0}),
+                   encoding="utf-8")
     os.replace(tmp, doc["result"])
     return 0
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -63,6 +64,8 @@ class CameraState:
         Wall time of the camera on its worker (0 when skipped).
     worker : str
     source : str
+    cpu_s : float
+        CPU time of the camera's run in its helper process, seconds (NaN when unknown).
     """
 
     name: str
@@ -71,6 +74,7 @@ class CameraState:
     seconds: float = 0.0
     worker: str = ""
     source: str = ""
+    cpu_s: float = math.nan
 
 
 @dataclass
@@ -355,7 +359,7 @@ def _settle(fut: Any, state: CameraState, out: Path) -> None:
         state.status = "failed"
         state.reason = f"{state.source}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": ")
         return
-    state.seconds, state.worker = outcome.seconds, outcome.worker
+    state.seconds, state.worker, state.cpu_s = outcome.seconds, outcome.worker, outcome.cpu_s
     if outcome.status != "done":
         state.status, state.reason = "failed", outcome.reason
         return

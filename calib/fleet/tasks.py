@@ -22,6 +22,7 @@ have any).  The helper ends itself when its worker dies.
 from __future__ import annotations
 
 import json
+import math
 import os
 import select
 import shutil
@@ -94,6 +95,10 @@ class CameraOutcome:
         The worker's address.
     timings_s : dict
         The run's stages (``fetch``, ``detect``, ``calibrate``, ``write``, ``report``), seconds.
+    cpu_s : float
+        CPU time (user + system) the camera's run took in the helper process
+        and its children, seconds; NaN when the helper did not report it
+        (stopped at the time limit, or died).
     """
 
     name: str
@@ -103,6 +108,7 @@ class CameraOutcome:
     seconds: float = 0.0
     worker: str = ""
     timings_s: dict[str, float] = field(default_factory=dict)
+    cpu_s: float = math.nan
 
 
 def one_core() -> None:
@@ -250,11 +256,16 @@ def _helper() -> subprocess.Popen:
     return proc
 
 
-def _in_child(job: CameraJob, image_dir: Path, out_dir: Path, work: Path) -> tuple[str, str, dict[str, float]]:
+def _in_child(job: CameraJob, image_dir: Path, out_dir: Path, work: Path
+              ) -> tuple[str, str, dict[str, float], float]:
     """The camera in this worker thread's helper process, killed (and replaced next time) at the time limit, if any.
 
     The helper imports calib once and serves camera after camera (a process
     start costs 2-3 s of imports on a loaded 2-core machine).
+
+    Returns
+    -------
+    (status, reason, timings in seconds, CPU seconds or NaN)
     """
     spec = work / "job.json"
     result = work / "result.json"
@@ -268,18 +279,20 @@ def _in_child(job: CameraJob, image_dir: Path, out_dir: Path, work: Path) -> tup
         proc.stdin.flush()
     except OSError:
         _stop_helper(key)
-        return "failed", f"{job.source}: the calibration process could not be started", {}
+        return "failed", f"{job.source}: the calibration process could not be started", {}, math.nan
     ready, _, _ = select.select([proc.stdout], [], [], job.time_limit_s)
     if not ready:
         _stop_helper(key)
-        return "failed", f"{job.source}: time limit of {job.time_limit_s:g} s exceeded (the camera was stopped)", {}
+        return ("failed", f"{job.source}: time limit of {job.time_limit_s:g} s exceeded (the camera was stopped)", {},
+                math.nan)
     line = proc.stdout.readline()
     if line.strip() == "done" and result.exists():
         doc = json.loads(result.read_text(encoding="utf-8"))
-        return doc["status"], doc["reason"], doc["timings_s"]
+        return doc["status"], doc["reason"], doc["timings_s"], float(doc.get("cpu_s", math.nan))
     code = proc.poll()
     _stop_helper(key)
-    return "failed", f"{job.source}: the calibration process ended{'' if code is None else f' with code {code}'}", {}
+    return ("failed", f"{job.source}: the calibration process ended{'' if code is None else f' with code {code}'}", {},
+            math.nan)
 
 
 def _job_dict(job: CameraJob) -> dict[str, Any]:
@@ -320,9 +333,9 @@ def run_camera_job(job: CameraJob) -> CameraOutcome:
                                  seconds=time.perf_counter() - t0, worker=_worker_address())
         t_fetch = time.perf_counter() - t_fetch
         out_dir = work / "out"
-        status, reason, timings = _in_child(job, image_dir, out_dir, work)
+        status, reason, timings, cpu_s = _in_child(job, image_dir, out_dir, work)
         files = _read_outputs(out_dir) if status == "done" and out_dir.exists() else {}
         return CameraOutcome(job.name, status, reason, files, seconds=time.perf_counter() - t0,
-                             worker=_worker_address(), timings_s={"fetch": t_fetch, **timings})
+                             worker=_worker_address(), timings_s={"fetch": t_fetch, **timings}, cpu_s=cpu_s)
     finally:
         shutil.rmtree(work, ignore_errors=True)
