@@ -129,7 +129,15 @@ def summarise(rows: list[dict]) -> list[str]:
         lines.append(f"| {case} | " + " | ".join(f"{v:.2f}" for v in z.std(axis=0)) +
                      f" | {z[:, 0].mean():+.2f} | {np.mean(np.abs(z) > 3) * 100:.1f} % | {np.abs(z).max():.2f} |")
     lines += ["", "(`truth`: the error of the fit to the exact corners, in units of the `detected` sigma: the "
-              "lens-model and convention error.)", ""]
+              "lens-model and convention error.  A standard deviation estimated from n cameras is itself "
+              f"uncertain by about 1/sqrt(2n) = {1 / np.sqrt(2 * len(good)):.2f}.)", ""]
+    lines += ["| corners | cameras with max over the 6 of |z| > 3 | P(all 23 cameras of a fleet within 3 sigma) |",
+              "|---|---|---|"]
+    for case in ("detected", "truth+shuffled", "truth+iid"):
+        worst = np.array([max(abs(r[case]["z"][p]) for p in CHECKED) for r in good])
+        f = float(np.mean(worst > 3))
+        lines.append(f"| {case} | {100 * f:.1f} % ({int(np.sum(worst > 3))} of {len(good)}) | {(1 - f) ** 23:.2f} |")
+    lines += [""]
     e = np.array([[r["err_rms_px"], r["err_view_mean_rms_px"], r["err_rest_rms_px"], r["detected"]["rms_px"],
                    r["sigma_px_rms"]] for r in good])
     lines += ["| corner error vs truth, px (median over cameras) | value |", "|---|---|",
