@@ -44,12 +44,18 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from calib.config import parse_config
 from calib.fleet import discover_cameras, run_fleet, write_summary
 from calib.fleet.synthetic import FLEET_BOARD, make_fleet, render_fleet
 
 DEFECTS = {5: "shifted sensor", 11: "focus error", 17: "no views"}
 CHECKED = ("fx", "fy", "cx", "cy", "k1", "k2")
+P_CAMERA_BEYOND_3 = 0.012
+"""Chance that an honestly calibrated camera of this model has at least one of the six |z| above 3: six
+correlated normal z (fx with fy, k1 with k2), simulated with the correlations measured by
+``benchmarks/fleet_sigma.py`` (see benchmarks/results/fleet_sigma.md)."""
 
 
 def _peak_rss_mb() -> dict[str, float]:
@@ -80,12 +86,15 @@ def accuracy(root: Path, out: Path, truths, workers: int, report: bool) -> tuple
     lines = [f"fleet of {len(truths)} cameras, {workers} workers: {wall:.0f} s wall", "",
              "| camera | defect | status | worst |error|/sigma (param) | flagged |", "|---|---|---|---|---|"]
     ok = True
+    zs: list[list[float]] = []
     expect_flag = {t.name for t in truths if t.defect in ("shifted sensor", "focus error")}
     for t in truths:
         r = by[t.name]
         worst, worst_name = math.nan, ""
         if r.params:
             ratios = {n: abs(r.params[n][0] - t.truth[n]) / r.params[n][1] for n in CHECKED}
+            if not t.defect:
+                zs.append([(r.params[n][0] - t.truth[n]) / r.params[n][1] for n in CHECKED])
             worst_name = max(ratios, key=lambda n: ratios[n])
             worst = ratios[worst_name]
             ok &= worst <= 3.0
@@ -98,6 +107,14 @@ def accuracy(root: Path, out: Path, truths, workers: int, report: bool) -> tuple
         shown = f"{worst:.2f} ({worst_name})" if math.isfinite(worst) else "-"
         lines.append(f"| {t.name} | {t.defect or '-'} | {r.status}{': ' + r.reason if r.reason else ''} | "
                      f"{shown} | {flagged or '-'} |")
+    if zs:
+        z = np.array(zs)
+        beyond = int(np.sum(np.abs(z).max(axis=1) > 3))
+        lines += ["", f"(estimate - truth) / sigma over the {len(z)} calibrated cameras without a defect: standard "
+                      f"deviation per parameter " + ", ".join(f"{n} {v:.2f}" for n, v in zip(CHECKED, z.std(axis=0)))
+                  + f" (honest sigmas: 1, +-{1 / np.sqrt(2 * len(z)):.2f}); pooled {z.std():.2f}; cameras with a "
+                    f"|z| > 3: {beyond} of {len(z)}, expected {len(z) * P_CAMERA_BEYOND_3:.2f} with honest sigmas "
+                    f"(P(a camera has one) = {P_CAMERA_BEYOND_3:.3f}, `benchmarks/fleet_sigma.py`)."]
     return lines, ok
 
 

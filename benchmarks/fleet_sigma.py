@@ -137,7 +137,16 @@ def summarise(rows: list[dict]) -> list[str]:
         worst = np.array([max(abs(r[case]["z"][p]) for p in CHECKED) for r in good])
         f = float(np.mean(worst > 3))
         lines.append(f"| {case} | {100 * f:.1f} % ({int(np.sum(worst > 3))} of {len(good)}) | {(1 - f) ** 23:.2f} |")
-    lines += [""]
+    z = np.array([[r["detected"]["z"][p] for p in CHECKED] for r in good])
+    corr = np.corrcoef(z.T)
+    sim = np.random.default_rng(0).multivariate_normal(np.zeros(len(CHECKED)), corr, 400_000)
+    p3 = float(np.mean(np.abs(sim).max(axis=1) > 3))
+    lam = 23 * p3
+    lines += ["", f"With honest sigmas (six normal z with the correlations of the `detected` z: fx-fy "
+                  f"{corr[0, 1]:.2f}, k1-k2 {corr[4, 5]:.2f}, fx-cx {corr[0, 2]:.2f}), a camera has some |z| > 3 with "
+                  f"probability **{p3:.4f}**; a fleet of 23 then has none with probability {(1 - p3) ** 23:.2f}, "
+                  f"exactly one {lam * (1 - p3) ** 22:.2f}, two or more "
+                  f"{1 - (1 - p3) ** 23 - lam * (1 - p3) ** 22:.3f}.", ""]
     e = np.array([[r["err_rms_px"], r["err_view_mean_rms_px"], r["err_rest_rms_px"], r["detected"]["rms_px"],
                    r["sigma_px_rms"]] for r in good])
     lines += ["| corner error vs truth, px (median over cameras) | value |", "|---|---|",
