@@ -232,6 +232,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cameras", type=int, default=24)
     ap.add_argument("--views", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0, help="Seed of the accuracy fleet (its cameras and renders).")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scaling-cameras", type=int, default=None,
                     help="Cameras of the scaling runs (default 21; 12 with --scaling).")
@@ -249,13 +250,14 @@ def main() -> None:
     if args.scaling:
         truths = make_fleet(n_scaling, seed=1)
     else:
-        truths = make_fleet(args.cameras, seed=0, defects={k: v for k, v in DEFECTS.items() if k < args.cameras})
+        truths = make_fleet(args.cameras, seed=args.seed, defects={k: v for k, v in DEFECTS.items() if k < args.cameras})
     load0 = os.getloadavg()
     t0 = time.perf_counter()
     if not root.exists():
-        render_fleet(root, truths, n_views=args.views, seed=0, jobs=2)
+        render_fleet(root, truths, n_views=args.views, seed=0 if args.scaling else args.seed, jobs=2)
     command = ("--scaling" + (f" --scaling-cameras {n_scaling}" if n_scaling != 12 else "") if args.scaling else
-               f"--cameras {args.cameras} --views {args.views} --workers {args.workers} --scaling-cameras {n_scaling}")
+               f"--cameras {args.cameras} --views {args.views} --workers {args.workers} --scaling-cameras {n_scaling}"
+               + (f" --seed {args.seed}" if args.seed else ""))
     lines = [f"# Fleet benchmark ({datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC)", "",
              f"`uv run python benchmarks/fleet.py {command}`; {os.cpu_count()} CPUs, load average at start "
              f"{load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f} (1 / 5 / 15 min); rendering "
