@@ -52,7 +52,7 @@ from calib.fleet.synthetic import FLEET_BOARD, make_fleet, render_fleet
 
 DEFECTS = {5: "shifted sensor", 11: "focus error", 17: "no views"}
 CHECKED = ("fx", "fy", "cx", "cy", "k1", "k2")
-P_CAMERA_BEYOND_3 = 0.012
+P_CAMERA_BEYOND_3 = 0.0125
 """Chance that an honestly calibrated camera of this model has at least one of the six |z| above 3: six
 correlated normal z (fx with fy, k1 with k2), simulated with the correlations measured by
 ``benchmarks/fleet_sigma.py`` (see benchmarks/results/fleet_sigma.md)."""

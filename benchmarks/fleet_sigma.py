@@ -181,7 +181,8 @@ def main() -> None:
             args.json.write_text(json.dumps(rows))
     lines = [f"# Honest sigmas? ({datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC)", "",
              f"`uv run python benchmarks/fleet_sigma.py --seeds {args.seeds} --views {args.views}`; "
-             f"{os.cpu_count()} CPUs, CPU time {time.process_time() - t0:.0f} s (this process).", ""]
+             f"{os.cpu_count()} CPUs" + (f", CPU time {time.process_time() - t0:.0f} s (this process)" if todo else
+                                         f", summarised from {args.json}") + ".", ""]
     lines += summarise(rows)
     text = "\n".join(lines) + "\n"
     print(text)
