@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import threading
@@ -236,14 +237,37 @@ def test_fleet_failures_resume_and_ctrl_c(cluster, fleet_root, tmp_path):
         json.loads((out / "cam01" / "run.json").read_text())["calibration"]["intrinsics"], abs=1e-9)
 
 
-def test_time_limit_stops_a_camera(cluster, fleet_root, tmp_path):
-    root, _ = fleet_root
-    specs = [CameraSpec("cam00", str(root / "cam00"))]
+def _noise_png(path: Path, size=(1600, 1200)) -> Path:
+    """Uniform 8-bit noise: OpenCV's classic board search takes long on it (opencv#23558)."""
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img = np.random.default_rng(0).integers(0, 256, (size[1], size[0]), dtype=np.uint8)
+    assert cv2.imwrite(str(path), img)
+    return path
+
+
+def test_time_limit_stops_a_camera_on_a_pathological_image(cluster, tmp_path):
+    """A 1600x1200 noise image (the largest calib searches at full size, without FAST_CHECK): bounded and reported."""
+    import cv2
+
+    from calib.detect import find_board
+    from calib.timelimit import TimeLimitExceeded, call_with_time_limit
+
+    noise = _noise_png(tmp_path / "cams" / "stuck" / "view00.png")
+    # it really is pathological: the board search alone outlasts the camera's limit
+    with pytest.raises(TimeLimitExceeded):
+        call_with_time_limit(find_board, cv2.imread(str(noise), cv2.IMREAD_GRAYSCALE), (9, 6), seconds=3.0)
     t0 = time.perf_counter()
-    states = run_fleet(specs, parse_config(CONFIG), tmp_path, client=cluster, time_limit_s=0.3)
-    assert states[0].status == "failed"
-    assert states[0].reason == f"{root / 'cam00'}: time limit of 0.3 s exceeded (the camera was stopped)"
-    assert time.perf_counter() - t0 < 20 and not (tmp_path / "cam00").exists()
+    states = run_fleet(discover_cameras(tmp_path / "cams"), parse_config(CONFIG), tmp_path / "out", client=cluster,
+                       time_limit_s=3.0, report=False)
+    wall = time.perf_counter() - t0
+    assert [(s.name, s.status) for s in states] == [("stuck", "failed")]
+    assert states[0].reason == f"{noise.parent}: time limit of 3 s exceeded (the camera was stopped)"
+    assert 3.0 <= states[0].seconds < 15 and wall < 30
+    assert not (tmp_path / "out" / "stuck").exists()
+    _, _, rows = write_summary(tmp_path / "out", states)
+    assert (rows[0].camera, rows[0].status, rows[0].reason) == ("stuck", "failed", states[0].reason)
 
 
 def test_worker_killed_mid_camera_is_retried(cluster, fleet_root, tmp_path):
@@ -321,3 +345,106 @@ def test_ctrl_c_on_the_command_keeps_finished_cameras(fleet_root, tmp_path):
     assert 1 <= len(finished) < 3 and all((out / n / "camera.yaml").exists() for n in finished)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
     assert ",interrupted,interrupted before it finished (Ctrl-C)" in (out / "fleet.csv").read_text()
+
+
+def test_rig_through_the_fleet(cluster, tmp_path):
+    """A subfolder with one folder per camera is a rig: calibrated as one, summarised one row per camera."""
+    import cv2
+
+    from calib.demo_stereo import StereoTruth, render_rig, rig_poses
+    from calib.synth import Board
+
+    left, right = (t.camera for t in make_fleet(2, seed=5))
+    r = np.radians([0.5, -2.0, 0.3])
+    t = -cv2.Rodrigues(r.reshape(3, 1))[0] @ np.array([100.0, 1.0, -2.0])   # right camera 100 mm to the right
+    truth = StereoTruth((left, right), np.concatenate([r, t]))
+    board = Board((9, 6), 25.0, margin=1.0)
+    root = tmp_path / "cams"
+    render_rig(root / "rig1", truth, board, rig_poses(truth, board, 5, seed=1), seed=1, blur_sigma=0.8, jobs=2)
+    specs = discover_cameras(root)
+    assert [(s.name, s.kind) for s in specs] == [("rig1", "rig")]
+    out = tmp_path / "out"
+    states = run_fleet(specs, parse_config(CONFIG), out, client=cluster, time_limit_s=300, report=False)
+    assert [(s.name, s.status) for s in states] == [("rig1", "done")]
+    assert {p.name for p in (out / "rig1").iterdir()} >= {"left", "right", "rig.json", "stereo.yaml", "fleet.json"}
+    _, _, rows = write_summary(out, states)
+    assert [r.camera for r in rows] == ["rig1/left", "rig1/right"]
+    for row, cam in zip(rows, (left, right)):
+        assert row.status == "done" and row.views_used == 5
+        assert abs(row.params["fx"][0] - cam.K[0, 0]) < 4 * row.params["fx"][1] + 0.05
+        assert abs(row.params["cx"][0] - cam.K[0, 2]) < 4 * row.params["cx"][1] + 0.05
+    assert rows[0].usable_text.endswith("reference camera of rig rig1")
+    assert re.search(r"rig rig1: epipolar RMS 0\.0\d\d px to left$", rows[1].usable_text)
+    doc = json.loads((out / "rig1" / "rig.json").read_text())
+    right_doc = doc["rig"]["cameras"]["right"]
+    assert abs(right_doc["baseline"] - math.sqrt(100.0**2 + 1 + 4)) < 4 * right_doc["baseline_std"] + 0.01  # mm
+    csv_text = (out / "fleet.csv").read_text()
+    assert csv_text.count("\nrig1/") == 2
+    # a re-run skips the rig as a whole
+    again = run_fleet(specs, parse_config(CONFIG), out, client=cluster, time_limit_s=300, report=False)
+    assert [s.status for s in again] == ["skipped"]
+
+
+def _four_views_into_memory(root: Path, prefix: str) -> None:
+    import fsspec
+
+    fs = fsspec.filesystem("memory")
+    for i in range(4):
+        fs.pipe(f"/{prefix}/cam00/view{i:02d}.png", (root / "cam00" / f"view{i:02d}.png").read_bytes())
+
+
+def test_memory_fsspec_store_read_by_in_process_workers(fleet_root, tmp_path):
+    """A non-local fsspec store (memory://, no network here): listed by the client, fetched by the workers.
+
+    memory:// lives in one process, so the workers are threads of this one
+    (``processes=False``); the helper process then reads the fetched copies.
+    """
+    from distributed import Client, LocalCluster
+
+    root, truths = fleet_root
+    _four_views_into_memory(root, "memfleet")
+    specs = discover_cameras("memory://memfleet")
+    assert [(s.name, s.source) for s in specs] == [("cam00", "memory:///memfleet/cam00")]
+    refs = list_camera_images(specs[0])
+    assert [r.url for r in refs] == [f"memory:///memfleet/cam00/view{i:02d}.png" for i in range(4)]
+    assert all(r.stamp.startswith("created=") and r.size > 10_000 for r in refs)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, \
+            Client(lc) as client:
+        states = run_fleet(specs, parse_config(CONFIG), tmp_path / "out", client=client, time_limit_s=300,
+                           report=False)
+    assert [(s.name, s.status) for s in states] == [("cam00", "done")]
+    doc = json.loads((tmp_path / "out" / "cam00" / "run.json").read_text())
+    assert doc["calibration"]["n_views_used"] == 4 and doc["fleet"]["source"] == "memory:///memfleet/cam00"
+    K = np.array(doc["calibration"]["camera_matrix"])
+    assert abs(K[0, 0] - truths[0].truth["fx"]) < 1.0 and abs(K[1, 2] - truths[0].truth["cy"]) < 1.0
+
+
+def test_memory_store_is_not_seen_by_worker_processes(cluster, fleet_root, tmp_path):
+    """The same store on a cluster of processes: each worker has its own empty memory:// -- failed, and said so."""
+    root, _ = fleet_root
+    _four_views_into_memory(root, "memfleet2")
+    states = run_fleet(discover_cameras("memory://memfleet2"), parse_config(CONFIG), tmp_path, client=cluster,
+                       time_limit_s=300, report=False)
+    assert states[0].status == "failed"
+    assert states[0].reason == ("memory:///memfleet2/cam00: cannot fetch the images "
+                                "(no such file: /memfleet2/cam00/view00.png)")
+
+
+def test_chained_fsspec_url_is_fetched_through_the_chain_by_worker_processes(cluster, fleet_root, tmp_path):
+    """``simplecache::file://``: the URL the workers read keeps the chain, so they fetch through fsspec."""
+    from calib.fleet import runner
+
+    root, truths = fleet_root
+    cams = tmp_path / "cams"
+    (cams / "cam01").mkdir(parents=True)
+    for i in range(4):
+        shutil.copy(root / "cam01" / f"view{i:02d}.png", cams / "cam01" / f"view{i:02d}.png")
+    specs = discover_cameras(f"simplecache::file://{cams}")
+    assert [s.source for s in specs] == [f"simplecache::file://{cams}/cam01"]
+    assert runner._local_folder(specs[0]) is None       # not read in place: fetched
+    assert list_camera_images(specs[0])[0].url == f"simplecache::file://{cams}/cam01/view00.png"
+    states = run_fleet(specs, parse_config(CONFIG), tmp_path / "out", client=cluster, time_limit_s=300,
+                       report=False)
+    assert [(s.name, s.status) for s in states] == [("cam01", "done")]
+    K = np.array(json.loads((tmp_path / "out" / "cam01" / "run.json").read_text())["calibration"]["camera_matrix"])
+    assert abs(K[0, 0] - truths[1].truth["fx"]) < 1.0 and abs(K[0, 2] - truths[1].truth["cx"]) < 1.0
