@@ -2,7 +2,8 @@
 
 For a folder of ChArUco photos and its board.yaml, both detectors run on every
 image: OpenCV's ``cv2.aruco.CharucoDetector`` (``detectBoard``'s corners) and
-calib (the same coarse corners refined in their marker-free disc).  Over the
+calib (the same coarse corners refined with the markers masked out, and, for
+comparison, in their marker-free disc alone).  Over the
 views both found, each view in turn is held out: the camera is calibrated
 from the others with the config's ``calibration`` settings (the same solve for
 both detectors) and the held-out view's pose fitted to its own corners with
@@ -36,11 +37,12 @@ def detect_all(paths, board):
     from calib.charuco import detect_charuco
 
     n = board.n_points
-    out = {"opencv": ([], []), "calib": ([], [])}
+    out = {"opencv": ([], []), "calib": ([], []), "calib-disc": ([], [])}
     for p in paths:
         image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        for key, method in (("opencv", "opencv"), ("calib", "subpixel-edge")):
-            det = detect_charuco(image, board, method=method)
+        for key, method, support in (("opencv", "opencv", "mask"), ("calib", "subpixel-edge", "mask"),
+                                     ("calib-disc", "subpixel-edge", "disc")):
+            det = detect_charuco(image, board, method=method, support=support)
             pts = np.full((n, 2), np.nan)
             sig = np.full(n, np.nan)
             if det.found:
@@ -91,14 +93,15 @@ def main(argv=None) -> int:
     rows = {}
     for label, key, use_sigma in (("opencv CharucoDetector", "opencv", False),
                                   ("calib (weighted by sigma)", "calib", True),
-                                  ("calib (unweighted)", "calib", False)):
+                                  ("calib (unweighted)", "calib", False),
+                                  ("calib, disc support (weighted)", "calib-disc", True)):
         pts, sig = dets[key]
         err = holdout_errors(pts[both], sig[both] if use_sigma else None, board, image_size, config.calibration)
         rows[label] = err
         print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
               f"median {np.nanmedian(err):.4f} px")
     ref = np.nanmean(rows["opencv CharucoDetector"])
-    for label in ("calib (weighted by sigma)", "calib (unweighted)"):
+    for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)"):
         print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
     return 0
 

@@ -34,7 +34,9 @@ __all__ = [
     "charuco_board",
     "detect_charuco",
     "marker_free_radius",
+    "marker_mask",
     "refine_charuco",
+    "square_radius",
     "suggest_charuco",
 ]
 
@@ -171,6 +173,7 @@ def detect_charuco(
     method: str = "subpixel-edge",
     half_window: float | None = None,
     min_corners: int = MIN_CORNERS,
+    support: str = "mask",
 ) -> CharucoDetection:
     """Find a ChArUco board's corners in one image and refine them.
 
@@ -187,6 +190,8 @@ def detect_charuco(
         Caps the refinement radius, pixels (on top of the marker-free radius).
     min_corners : int
         Fewest corners for the view to count.
+    support : {"mask", "disc"}
+        The refiner's support (:func:`refine_charuco`).
 
     Returns
     -------
@@ -226,14 +231,105 @@ def detect_charuco(
         return CharucoDetection(True, ids, coarse.copy(), coarse, np.full(n, np.nan),
                                 np.full(n, "ok", dtype=object), np.full(n, "", dtype=object),
                                 marker_free_radius(board, ids, coarse), marker_ids, markers, method)
-    result = refine_charuco(image, board, ids, coarse, method=method, half_window=half_window)
+    result = refine_charuco(image, board, ids, coarse, method=method, half_window=half_window,
+                            marker_corners=markers, marker_ids=marker_ids, support=support)
     return CharucoDetection(True, ids, result.corners, coarse, result.sigma_px, result.status.copy(),
                             result.reason.copy(), result.radius, marker_ids, markers, method, details=result)
 
 
+def marker_mask(shape: tuple[int, int], board: Board, ids: NDArray, corners: NDArray,
+                marker_corners: tuple = (), marker_ids: NDArray | None = None, *,
+                clearance_px: float = 3.0, undetected_px: float = 2.0) -> NDArray[np.bool_]:
+    """Pixels of a ChArUco image that no marker reaches: True where the two-edge model holds.
+
+    Every marker of the board is drawn as its quadrilateral: the detected
+    markers at their detected corners, the others at their board corners
+    mapped by the homography fitted to the chessboard corners found (less
+    exact under lens distortion, so they keep `undetected_px` more).  A pixel
+    is kept when its centre is more than `clearance_px` from every marker
+    pixel: the blur of a marker's border reaches about 3 sigma + 1/2 px.
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Image size, pixels.
+    board : Board
+        A ChArUco board.
+    ids : (M,) int array_like
+        Chessboard-corner ids found.
+    corners : (M, 2) array_like
+        Their (x, y) pixels (coarse is enough; integer values are pixel centres).
+    marker_corners : tuple of (1, 4, 2) arrays
+        Detected markers' corners, as ``detectBoard`` returns them.
+    marker_ids : (K,) int array_like, optional
+        Their ids.
+    clearance_px, undetected_px : float
+        Distance kept from a detected marker, and the extra for an undetected one, pixels.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
+    h, w = shape
+    cv = charuco_board(board)
+    offset = board.object_points[0, :2] - np.asarray(cv.getChessboardCorners(), np.float64)[0, :2]
+    obj = np.asarray(cv.getObjPoints(), np.float64)[:, :, :2] + offset  # (K, 4, 2) in calib's board frame
+    board_ids = np.asarray(cv.getIds()).reshape(-1)
+    found = dict(zip(np.asarray(marker_ids if marker_ids is not None else [], dtype=int).reshape(-1).tolist(),
+                     [np.asarray(c, np.float64).reshape(4, 2) for c in marker_corners]))
+    ids = np.asarray(ids, dtype=np.intp).reshape(-1)
+    q = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    H = cv2.findHomography(board.object_points[ids, :2], q, 0)[0] if len(ids) >= 4 else None
+    layers = [np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8)]  # detected, undetected
+    for k, mid in enumerate(board_ids.tolist()):
+        if mid in found:
+            quad, layer = found[mid], layers[0]
+        elif H is not None:
+            quad, layer = cv2.perspectiveTransform(obj[k][None], H)[0], layers[1]
+        else:
+            continue
+        if not np.isfinite(quad).all() or np.abs(quad).max() > 4 * (h + w):
+            continue
+        cv2.fillConvexPoly(layer, np.rint(quad * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+    keep = np.ones((h, w), dtype=bool)
+    for layer, extra in ((layers[0], 0.0), (layers[1], undetected_px)):
+        if layer.any():
+            dist = cv2.distanceTransform((1 - layer).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            keep &= dist > clearance_px + extra
+    return keep
+
+
+def square_radius(board: Board, ids: NDArray, corners: NDArray) -> NDArray[np.float64]:
+    """Half the square size at each corner, pixels (the chessboard window, markers masked).
+
+    As :func:`marker_free_radius`, for a board-frame disc of half a square,
+    at least 3 px.
+    """
+    free = np.sqrt(2.0) * 0.5 * (board.square_size - float(board.marker_size or 0.0))
+    scale = (marker_free_radius(board, ids, corners, blur_margin_px=0.0) / free if free > 0
+             else np.full(len(np.atleast_1d(ids)), np.nan))
+    return np.maximum(0.5 * board.square_size * scale, 3.0)
+
+
+_CLEARANCE_SIGMAS = 3.0
+"""Marker clearance in blur sigmas (plus half a pixel for the pixel area and
+one for the pixel-centre rounding of the marker's fill)."""
+
+
 def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, *, method: str = "subpixel-edge",
-                   half_window: float | None = None) -> RefineResult:
-    """Refine ChArUco corners, each in its marker-free disc (:func:`marker_free_radius`).
+                   half_window: float | None = None, marker_corners: tuple = (),
+                   marker_ids: NDArray | None = None, support: str = "mask") -> RefineResult:
+    """Refine ChArUco corners in the support the markers leave.
+
+    First every corner is refined in its marker-free disc
+    (:func:`marker_free_radius`).  With ``support="mask"`` (the default, for
+    ``method="subpixel-edge"``) the junction model is then fitted again from
+    there in a window of half a square (:func:`square_radius`, the window of
+    a chessboard corner) with the marker pixels masked out
+    (:func:`marker_mask`, clearance 1.5 px + 3 sigma of the first fit's
+    blur): the edges' whole length up to half a square and the squares'
+    marker-free margins.  A corner whose second fit fails its checks keeps
+    the first.
 
     Parameters
     ----------
@@ -246,20 +342,57 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
         Their coarse (x, y) pixels.
     method : {"subpixel-edge", "paper"}
     half_window : float, optional
-        Caps the disc radius, pixels.
+        Caps the window radius, pixels.
+    marker_corners, marker_ids
+        The detected markers (``detectBoard``'s), for the mask.
+    support : {"mask", "disc"}
+        The marker mask and half-square window, or the marker-free disc alone.
 
     Returns
     -------
     RefineResult
         In the order of `ids`; NaN rows with a status for corners not refined.
     """
+    from calib._image import as_gray_float
     from calib.refine import refine_corners
+    from calib.refine.corners import _junction_checks
+    from calib.refine.junction import P_GRADIENTS, fit_junctions
 
+    if support not in ("mask", "disc"):
+        raise ValueError(f"support must be 'mask' or 'disc'; got {support!r}")
+    coarse = np.asarray(coarse, dtype=np.float64).reshape(-1, 2)
     radius = marker_free_radius(board, ids, coarse)
     if half_window is not None:
         radius = np.minimum(radius, float(half_window))
-    return refine_corners(image, np.asarray(coarse, dtype=np.float64).reshape(-1, 2),
-                          method=method, half_window=radius)  # type: ignore[arg-type]
+    first = refine_corners(image, coarse, method=method, half_window=radius)  # type: ignore[arg-type]
+    if support == "disc" or method != "subpixel-edge" or first.junction is None or len(ids) == 0:
+        return first
+    ok = first.status == "ok"
+    if not ok.any():
+        return first
+    big = square_radius(board, ids, coarse)
+    if half_window is not None:
+        big = np.minimum(big, float(half_window))
+    big = np.maximum(big, first.radius)
+    gray = as_gray_float(image).astype(np.float64, copy=True)
+    blur = float(np.median(first.junction.sigma_blur[ok]))
+    gray[~marker_mask(gray.shape, board, ids, coarse, marker_corners, marker_ids,
+                      clearance_px=1.5 + _CLEARANCE_SIGMAS * blur)] = np.nan
+    sel = np.flatnonzero(ok)
+    start = first.junction.params[sel].copy()
+    start[:, P_GRADIENTS] *= (big[sel] / first.radius[sel])[:, None]  # gradients are per window radius
+    fit = fit_junctions(gray, start[:, 0:2], start[:, 2:4], first.junction.sigma_blur[sel], big[sel], n_passes=2,
+                        start=start, noise=first.junction.residual_rms[sel])
+    good, _ = _junction_checks(fit, coarse[sel], big[sel])
+    good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
+    take = sel[good]
+    result = first
+    result.corners[take] = fit.corners[good]
+    result.covariance[take] = fit.covariance[good]
+    result.sigma_px[take] = np.sqrt(0.5 * (fit.covariance[good, 0, 0] + fit.covariance[good, 1, 1]))
+    result.residual_rms[take] = fit.residual_rms[good]
+    result.radius[take] = big[sel][good]
+    return result
 
 
 def suggest_charuco(images: list[NDArray], board: Board) -> list[str]:

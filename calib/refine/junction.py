@@ -246,7 +246,8 @@ def select_junction_pixels(
     Parameters
     ----------
     gray : (H, W) ndarray
-        Single-channel image.
+        Single-channel image; NaN pixels are masked out (never selected), e.g.
+        the markers of a ChArUco board.
     centre : (N, 2) ndarray
         Current corner estimates (x, y), pixels; the disc is centred here.
     theta : (N, 2) ndarray
@@ -315,6 +316,7 @@ def select_junction_pixels(
 
     # Band: every pixel of the disc near an edge, found along the edges.
     bx_all, by_all, use = _band_candidates(centre, theta, band[:, 0], radius, (h, w))
+    use &= ~np.isnan(gray[by_all, bx_all])  # NaN: masked out
 
     # Plateau: inside the four squares that meet at the corner, on a grid of
     # stride ~R/12 (they only pin the six grey-level parameters, for which
@@ -331,6 +333,8 @@ def select_junction_pixels(
     )
     same = (s1 > 0) == (s2 > 0)  # quadrant sign S = +1
     pv = values(p_off).astype(np.float64)
+    plateau &= ~np.isnan(pv)  # NaN: masked out
+    pv = np.nan_to_num(pv)
     ux_x = pdx / r3  # (N, 1, W): the window's x offsets / R
     uy_y = pdy / r3  # (N, W, 1)
     if linear is not None:

@@ -7,7 +7,7 @@ grid for the moment sums directly.  The grid's half size and stride are
 passed in, as the reference takes them from the largest radius of the batch.
 
 Coordinates are (x, y) pixels, integer values pixel centres; ``gray`` is
-indexed ``gray[y, x]``.
+indexed ``gray[y, x]``.  NaN grey values are masked out: never selected.
 """
 
 from __future__ import annotations
@@ -59,9 +59,12 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
                         continue
                 if not (dx * dx + dy * dy <= r2 and x >= 0 and x < w and y >= 0 and y < h):
                     continue
+                value = gray[int(y), int(x)]
+                if math.isnan(value):  # masked out (e.g. a ChArUco marker)
+                    continue
                 bx[count] = x
                 by[count] = y
-                bv[count] = gray[int(y), int(x)]
+                bv[count] = value
                 count += 1
     return count
 
@@ -108,6 +111,8 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
             same = (s1 > 0) == (s2 > 0)
             ux = dx / radius
             pv = gray[int(yy), int(xx)]
+            if math.isnan(pv):  # masked out
+                continue
             if has_linear:
                 sign = 1.0 if same else -1.0
                 level = lin[0] + lin[1] * ux + lin[2] * uy
