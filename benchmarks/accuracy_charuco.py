@@ -6,12 +6,14 @@ detectors run on the rendered image:
 
 - ``opencv``: ``cv2.aruco.CharucoDetector.detectBoard``'s corners;
 - ``opencv+subpix``: those through ``cv2.cornerSubPix`` 11x11;
-- ``calib``: those corners refined by calib in their marker-free disc.
+- ``calib``: those corners refined by calib with the markers masked out
+  (:func:`calib.charuco.refine_charuco`).
 
 Printed per scenario: ids found, corner RMS error to the exact truth (px) over
 the ids each found, the CRLB (RMS over the corners of the bound, for the
-support disc the markers leave: ``sqrt(2) * (square - marker) / 2`` in
-pixels, :func:`calib.charuco.marker_free_radius` with no blur margin), and
+support the fit uses: a disc of half a square, :func:`calib.charuco.square_radius`,
+less the true markers, projected exactly, with the fit's clearance for the
+true blur, but never less than the marker-free disc: :func:`calib.charuco.marker_mask`), and
 the targets: calib <= 0.5x the best OpenCV baseline and <= 1.5x the bound,
 and calib finds at least OpenCV's ids.
 
@@ -35,14 +37,23 @@ def renoise(synthetic, seed: int) -> np.ndarray:
 
 
 def run_scenario(name: str, seeds: int) -> dict:
-    from calib.charuco import detect_charuco, marker_free_radius
+    from calib.charuco import (board_marker_quads, detect_charuco, marker_clearance, marker_free_radius, marker_mask,
+                               square_radius)
     from calib.crlb import crlb_for_synthetic
     from calib.synth.charuco import make_charuco_scenario
 
     synthetic, inside, board = make_charuco_scenario(name, seed=0)
     truth = synthetic.corners
-    radius = marker_free_radius(board, board.ids, truth, blur_margin_px=0.0)
-    bound = crlb_for_synthetic(synthetic, radius=radius)
+    radius = square_radius(board, board.ids, truth)
+    _, quads = board_marker_quads(board)
+    cam = synthetic.camera
+    q, _ = cv2.projectPoints(np.concatenate([quads.reshape(-1, 2), np.zeros((quads.size // 2, 1))], 1),
+                             np.asarray(synthetic.rvec, np.float64), np.asarray(synthetic.tvec, np.float64),
+                             np.asarray(cam.K, np.float64), None if cam.dist is None else np.asarray(cam.dist))
+    support = marker_mask(synthetic.image.shape[:2], q.reshape(-1, 4, 2),
+                          clearance_px=marker_clearance(synthetic.blur_sigma),
+                          discs=(truth, marker_free_radius(board, board.ids, truth)))
+    bound = crlb_for_synthetic(synthetic, radius=radius, support=support)
     errs: dict[str, list] = {"opencv": [], "opencv+subpix": [], "calib": []}
     ids_missing = 0
     n_ids = {"opencv": 0, "calib": 0}

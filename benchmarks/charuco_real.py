@@ -61,6 +61,45 @@ def holdout_errors(points, sigma, board, image_size, config):
                      for i in range(len(points))])
 
 
+def holdout_board_fit(points, board, image_size, config):
+    """(V,) hold-out RMS of each view with the board's geometry fitted to the training views, pixels.
+
+    A board shown on a screen, or printed, is not exactly its nominal
+    geometry.  Each fold first fits the board points to the training views
+    with the whole board in view (``cv2.calibrateCameraRO``, the point of
+    id ``cols - 1`` fixed, as OpenCV recommends), then calibrates every
+    training view, partial ones too, on that board (``cv2.calibrateCamera``
+    with the config's number of coefficients; no weights, no outlier
+    rejection), fits the held-out view's pose to the fitted board
+    (``cv2.solvePnP``) and returns its RMS reprojection error.  Nothing of the
+    held-out view enters the board or the camera.
+    """
+    import cv2
+
+    from calib.report.metrics import rms_px
+
+    flags = {4: 0, 5: 0, 8: cv2.CALIB_RATIONAL_MODEL, 12: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL}
+    flag = flags.get(int(config.coefficients or 5), 0) | (cv2.CALIB_FIX_K3 if config.coefficients == 4 else 0)
+    obj = board.object_points.astype(np.float32)
+    seen = np.isfinite(points).all(-1)
+    errors = []
+    for i in range(len(points)):
+        train = [j for j in range(len(points)) if j != i and seen[j].sum() >= 6]
+        full = [j for j in train if seen[j].all()]
+        n = len(full)
+        _, K, d, _, _, fitted = cv2.calibrateCameraRO([obj] * n, [points[j].astype(np.float32) for j in full],
+                                                      image_size, board.pattern[0] - 1, None, None, flags=flag)[:6]
+        fitted = np.asarray(fitted, np.float32).reshape(-1, 3)
+        _, K, d, _, _ = cv2.calibrateCamera([fitted[seen[j]] for j in train],
+                                            [points[j][seen[j]].astype(np.float32) for j in train],
+                                            image_size, K, d, flags=flag | cv2.CALIB_USE_INTRINSIC_GUESS)
+        m = seen[i]
+        ok, rvec, tvec = cv2.solvePnP(fitted[m], points[i][m], K, d, flags=cv2.SOLVEPNP_ITERATIVE)
+        proj, _ = cv2.projectPoints(fitted[m], rvec, tvec, K, d)
+        errors.append(rms_px(points[i][m] - proj.reshape(-1, 2)) if ok else np.nan)
+    return np.array(errors)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=Path, default=DEFAULT_IMAGES)
@@ -103,6 +142,16 @@ def main(argv=None) -> int:
     ref = np.nanmean(rows["opencv CharucoDetector"])
     for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)"):
         print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
+    print("  with the board's geometry fitted to the training views (holdout_board_fit):")
+    fitted = {}
+    for label, key in (("opencv CharucoDetector", "opencv"), ("calib", "calib"), ("calib, disc support", "calib-disc")):
+        err = holdout_board_fit(dets[key][0][both], board, image_size, config.calibration)
+        fitted[label] = err
+        print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
+              f"median {np.nanmedian(err):.4f} px")
+    ref = np.nanmean(fitted["opencv CharucoDetector"])
+    for label in ("calib", "calib, disc support"):
+        print(f"  ratio {label} / opencv, board fitted: {np.nanmean(fitted[label]) / ref:.3f} (target <= 0.8)")
     return 0
 
 

@@ -34,7 +34,10 @@ __all__ = [
     "charuco_board",
     "detect_charuco",
     "marker_free_radius",
+    "board_marker_quads",
+    "marker_clearance",
     "marker_mask",
+    "marker_quads",
     "refine_charuco",
     "square_radius",
     "suggest_charuco",
@@ -237,65 +240,107 @@ def detect_charuco(
                             result.reason.copy(), result.radius, marker_ids, markers, method, details=result)
 
 
-def marker_mask(shape: tuple[int, int], board: Board, ids: NDArray, corners: NDArray,
-                marker_corners: tuple = (), marker_ids: NDArray | None = None, *,
-                clearance_px: float = 3.0, undetected_px: float = 2.0) -> NDArray[np.bool_]:
+def board_marker_quads(board: Board) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Every marker of a ChArUco board: its id and its four corners in calib's board frame.
+
+    Returns
+    -------
+    ids : (K,) intp ndarray
+    quads : (K, 4, 2) float64 ndarray
+        (u, v) in the board's unit, corner id 0 of the chessboard at the
+        origin (:class:`calib.observations.Board`), in OpenCV's corner order.
+    """
+    cv = charuco_board(board)
+    offset = board.object_points[0, :2] - np.asarray(cv.getChessboardCorners(), np.float64)[0, :2]
+    quads = np.asarray(cv.getObjPoints(), np.float64)[:, :, :2] + offset
+    return np.asarray(cv.getIds(), dtype=np.intp).reshape(-1), quads
+
+
+def marker_quads(board: Board, ids: NDArray, corners: NDArray, marker_corners: tuple = (),
+                 marker_ids: NDArray | None = None) -> tuple[list[NDArray], list[NDArray]]:
+    """Image quadrilaterals of a ChArUco board's markers: detected, and predicted.
+
+    The detected markers at their detected corners; the others at their
+    board corners mapped by the homography fitted to the chessboard corners
+    found (less exact under lens distortion).
+
+    Parameters
+    ----------
+    board : Board
+    ids : (M,) int array_like
+        Chessboard-corner ids found.
+    corners : (M, 2) array_like
+        Their (x, y) pixels (coarse is enough).
+    marker_corners : tuple of (1, 4, 2) arrays
+        Detected markers' corners, as ``detectBoard`` returns them.
+    marker_ids : (K,) int array_like, optional
+        Their ids.
+
+    Returns
+    -------
+    detected, predicted : lists of (4, 2) float64 ndarrays, (x, y) pixels
+    """
+    board_ids, quads = board_marker_quads(board)
+    found = dict(zip(np.asarray(marker_ids if marker_ids is not None else [], dtype=int).reshape(-1).tolist(),
+                     [np.asarray(c, np.float64).reshape(4, 2) for c in marker_corners]))
+    ids = np.asarray(ids, dtype=np.intp).reshape(-1)
+    q = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    H = cv2.findHomography(board.object_points[ids, :2], q, 0)[0] if len(ids) >= 4 else None
+    detected = [found[m] for m in board_ids.tolist() if m in found]
+    missing = quads[[m not in found for m in board_ids.tolist()]]
+    predicted = list(cv2.perspectiveTransform(missing.reshape(1, -1, 2), H)[0].reshape(-1, 4, 2)) \
+        if H is not None and len(missing) else []
+    return detected, predicted
+
+
+def marker_mask(shape: tuple[int, int], quads, *, clearance_px: float = 3.0, predicted=(),
+                predicted_extra_px: float = 2.0, discs: tuple[NDArray, NDArray] | None = None) -> NDArray[np.bool_]:
     """Pixels of a ChArUco image that no marker reaches: True where the two-edge model holds.
 
-    Every marker of the board is drawn as its quadrilateral: the detected
-    markers at their detected corners, the others at their board corners
-    mapped by the homography fitted to the chessboard corners found (less
-    exact under lens distortion, so they keep `undetected_px` more).  A pixel
-    is kept when its centre is more than `clearance_px` from every marker
-    pixel: the blur of a marker's border reaches about 3 sigma + 1/2 px.
+    A pixel is kept when its centre is more than `clearance_px` from every
+    pixel whose centre lies in a marker quadrilateral (the blur of a marker's
+    border reaches about 3 sigma + 1/2 px), and `predicted_extra_px` more
+    from the `predicted` ones (:func:`marker_quads`).  Pixels in `discs`
+    are kept in any case: the marker-free disc of each corner
+    (:func:`marker_free_radius`), so that a corner whose markers come closer
+    than the clearance keeps at least the disc.
 
     Parameters
     ----------
     shape : (H, W)
         Image size, pixels.
-    board : Board
-        A ChArUco board.
-    ids : (M,) int array_like
-        Chessboard-corner ids found.
-    corners : (M, 2) array_like
-        Their (x, y) pixels (coarse is enough; integer values are pixel centres).
-    marker_corners : tuple of (1, 4, 2) arrays
-        Detected markers' corners, as ``detectBoard`` returns them.
-    marker_ids : (K,) int array_like, optional
-        Their ids.
-    clearance_px, undetected_px : float
-        Distance kept from a detected marker, and the extra for an undetected one, pixels.
+    quads : sequence of (4, 2) array_like
+        Marker corners, (x, y) pixels, integer values at pixel centres.
+    clearance_px, predicted_extra_px : float
+        Pixels.
+    predicted : sequence of (4, 2) array_like
+        Markers placed less exactly.
+    discs : ((M, 2), (M,)) array_likes, optional
+        Centres (x, y) and radii of discs always kept, pixels.
 
     Returns
     -------
     (H, W) bool ndarray
     """
     h, w = shape
-    cv = charuco_board(board)
-    offset = board.object_points[0, :2] - np.asarray(cv.getChessboardCorners(), np.float64)[0, :2]
-    obj = np.asarray(cv.getObjPoints(), np.float64)[:, :, :2] + offset  # (K, 4, 2) in calib's board frame
-    board_ids = np.asarray(cv.getIds()).reshape(-1)
-    found = dict(zip(np.asarray(marker_ids if marker_ids is not None else [], dtype=int).reshape(-1).tolist(),
-                     [np.asarray(c, np.float64).reshape(4, 2) for c in marker_corners]))
-    ids = np.asarray(ids, dtype=np.intp).reshape(-1)
-    q = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
-    H = cv2.findHomography(board.object_points[ids, :2], q, 0)[0] if len(ids) >= 4 else None
-    layers = [np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8)]  # detected, undetected
-    for k, mid in enumerate(board_ids.tolist()):
-        if mid in found:
-            quad, layer = found[mid], layers[0]
-        elif H is not None:
-            quad, layer = cv2.perspectiveTransform(obj[k][None], H)[0], layers[1]
-        else:
-            continue
-        if not np.isfinite(quad).all() or np.abs(quad).max() > 4 * (h + w):
-            continue
-        cv2.fillConvexPoly(layer, np.rint(quad * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
     keep = np.ones((h, w), dtype=bool)
-    for layer, extra in ((layers[0], 0.0), (layers[1], undetected_px)):
+    for group, extra in ((quads, 0.0), (predicted, predicted_extra_px)):
+        layer = np.zeros((h, w), np.uint8)
+        for quad in group:
+            quad = np.asarray(quad, np.float64).reshape(4, 2)
+            if np.isfinite(quad).all() and np.abs(quad).max() < 4 * (h + w):
+                cv2.fillConvexPoly(layer, np.rint(quad * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
         if layer.any():
-            dist = cv2.distanceTransform((1 - layer).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            dist = cv2.distanceTransform(1 - layer, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             keep &= dist > clearance_px + extra
+    if discs is not None:
+        centres = np.asarray(discs[0], np.float64).reshape(-1, 2)
+        radii = np.broadcast_to(np.asarray(discs[1], np.float64), (len(centres),))
+        layer = np.zeros((h, w), np.uint8)
+        for (x, y), r in zip(centres, radii):
+            if np.isfinite([x, y, r]).all() and abs(x) < 4 * (h + w) and abs(y) < 4 * (h + w):
+                cv2.circle(layer, (int(round(x * 16)), int(round(y * 16))), int(r * 16), 1, -1, cv2.LINE_8, 4)
+        keep |= layer.astype(bool)
     return keep
 
 
@@ -314,6 +359,11 @@ def square_radius(board: Board, ids: NDArray, corners: NDArray) -> NDArray[np.fl
 _CLEARANCE_SIGMAS = 3.0
 """Marker clearance in blur sigmas (plus half a pixel for the pixel area and
 one for the pixel-centre rounding of the marker's fill)."""
+
+
+def marker_clearance(blur_sigma: float) -> float:
+    """Pixels kept clear of the markers for a Gaussian blur of `blur_sigma` pixels: 1.5 + 3 sigma."""
+    return 1.5 + _CLEARANCE_SIGMAS * float(blur_sigma)
 
 
 def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, *, method: str = "subpixel-edge",
@@ -376,8 +426,9 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     big = np.maximum(big, first.radius)
     gray = as_gray_float(image).astype(np.float64, copy=True)
     blur = float(np.median(first.junction.sigma_blur[ok]))
-    gray[~marker_mask(gray.shape, board, ids, coarse, marker_corners, marker_ids,
-                      clearance_px=1.5 + _CLEARANCE_SIGMAS * blur)] = np.nan
+    detected, predicted = marker_quads(board, ids, coarse, marker_corners, marker_ids)
+    gray[~marker_mask(gray.shape, detected, predicted=predicted, clearance_px=marker_clearance(blur),
+                      discs=(coarse, radius))] = np.nan
     sel = np.flatnonzero(ok)
     start = first.junction.params[sel].copy()
     start[:, P_GRADIENTS] *= (big[sel] / first.radius[sel])[:, None]  # gradients are per window radius

@@ -187,6 +187,7 @@ def junction_fisher(
     quantization_step: ArrayLike = 1.0,
     pixel_model: PixelModel = "gaussian",
     subsamples: int = 4,
+    support: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Fisher information of the X-junction parameters over a disc of pixels.
 
@@ -248,6 +249,9 @@ def junction_fisher(
         axis=1,
     )
 
+    support_mask = None if support is None else np.asarray(support, dtype=bool)
+    if support_mask is not None and support_mask.ndim != 2:
+        raise ValueError(f"support must be an (H, W) bool image; got shape {support_mask.shape}")
     info = np.empty((n, 6, 6))
     half = int(math.ceil(radius.max())) + 1
     grid = np.arange(-half, half + 1, dtype=np.float64)
@@ -262,6 +266,8 @@ def junction_fisher(
             q_x = np.rint(corner[idx, 0, None]) + off_x[None]  # (n_chunk, M) pixel centres
             q_y = np.rint(corner[idx, 1, None]) + off_y[None]
             inside = np.hypot(q_x - corner[idx, 0, None], q_y - corner[idx, 1, None]) <= radius[idx, None]
+            if support_mask is not None:
+                inside &= _in_support(support_mask, q_x, q_y)
 
             def model(p, q_x=q_x, q_y=q_y):
                 return junction_intensity(
@@ -272,6 +278,14 @@ def junction_fisher(
                 model, params[idx], steps[idx], weights=inside, noise_variance=noise_variance[idx]
             )
     return info
+
+
+def _in_support(mask: NDArray[np.bool_], q_x: NDArray, q_y: NDArray) -> NDArray[np.bool_]:
+    """Whether the pixel centres (q_x, q_y) lie in the image and in `mask` (indexed ``mask[y, x]``)."""
+    h, w = mask.shape
+    ix, iy = q_x.astype(np.intp), q_y.astype(np.intp)
+    ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    return ok & mask[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)]
 
 
 def corner_crlb(
@@ -288,6 +302,7 @@ def corner_crlb(
     pixel_model: PixelModel = "gaussian",
     subsamples: int = 4,
     return_covariance: bool = False,
+    support: ArrayLike | None = None,
 ) -> float | NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Cramér–Rao lower bound of the RMS position error of X-junction corners.
 
@@ -320,6 +335,11 @@ def corner_crlb(
         Sub-samples per pixel side for ``pixel_model="area"``.
     return_covariance : bool
         Also return the (N, 2, 2) bound on the covariance of (c_x, c_y).
+    support : (H, W) bool array_like, optional
+        Image pixels the estimator may use (indexed ``[y, x]``, pixel
+        centres at integers), e.g. those the markers of a ChArUco board leave
+        (:func:`calib.charuco.marker_mask`); the disc is cut to it and to
+        the image.  Default: the whole disc.
 
     Returns
     -------
@@ -390,6 +410,7 @@ def corner_crlb(
         quantization_step=quantization_step,
         pixel_model=pixel_model,
         subsamples=subsamples,
+        support=support,
     )
     cov = np.linalg.inv(info)[:, :2, :2]
     bound = np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])
@@ -404,6 +425,7 @@ def crlb_for_synthetic(
     pixel_model: PixelModel = "gaussian",
     subsamples: int = 4,
     radius: ArrayLike | None = None,
+    support: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Cramér–Rao bound of every ground-truth corner of a synthetic image.
 
@@ -421,6 +443,9 @@ def crlb_for_synthetic(
         The support disc of each corner, pixels: by default half the
         smallest image distance to a grid neighbour; for a ChArUco board the
         disc its markers leave (:func:`calib.charuco.marker_free_radius`).
+    support : (H, W) bool array_like, optional
+        Pixels the estimator may use, as in :func:`corner_crlb` (e.g. a
+        ChArUco board's marker mask).
 
     Returns
     -------
@@ -496,6 +521,7 @@ def crlb_for_synthetic(
         quantization_step=q_step,
         pixel_model=pixel_model,
         subsamples=subsamples,
+        support=support,
     )
     return np.atleast_1d(np.asarray(bound, dtype=np.float64))
 
