@@ -13,7 +13,7 @@ Printed per scenario: ids found, corner RMS error to the exact truth (px) over
 the ids each found, the CRLB (RMS over the corners of the bound, for the
 support the fit uses: a disc of half a square, :func:`calib.charuco.square_radius`,
 less the true markers, projected exactly, with the fit's clearance for the
-true blur, but never less than the marker-free disc: :func:`calib.charuco.marker_mask`), and
+true blur, a disc of at least 3 px kept: :func:`calib.charuco.marker_mask`), and
 the targets: calib <= 0.5x the best OpenCV baseline and <= 1.5x the bound,
 and calib finds at least OpenCV's ids.
 
@@ -52,7 +52,8 @@ def run_scenario(name: str, seeds: int) -> dict:
                              np.asarray(cam.K, np.float64), None if cam.dist is None else np.asarray(cam.dist))
     support = marker_mask(synthetic.image.shape[:2], q.reshape(-1, 4, 2),
                           clearance_px=marker_clearance(synthetic.blur_sigma),
-                          discs=(truth, marker_free_radius(board, board.ids, truth)))
+                          discs=(truth, marker_free_radius(board, board.ids, truth,
+                                                           blur_margin_px=marker_clearance(synthetic.blur_sigma))))
     bound = crlb_for_synthetic(synthetic, radius=radius, support=support)
     errs: dict[str, list] = {"opencv": [], "opencv+subpix": [], "calib": []}
     ids_missing = 0

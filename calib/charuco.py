@@ -302,8 +302,8 @@ def marker_mask(shape: tuple[int, int], quads, *, clearance_px: float = 3.0, pre
     border reaches about 3 sigma + 1/2 px), and `predicted_extra_px` more
     from the `predicted` ones (:func:`marker_quads`).  Pixels in `discs`
     are kept in any case: the marker-free disc of each corner
-    (:func:`marker_free_radius`), so that a corner whose markers come closer
-    than the clearance keeps at least the disc.
+    (:func:`marker_free_radius` less the clearance, at least 3 px), so that a
+    corner whose markers come closer than the clearance keeps a few pixels.
 
     Parameters
     ----------
@@ -366,6 +366,31 @@ def marker_clearance(blur_sigma: float) -> float:
     return 1.5 + _CLEARANCE_SIGMAS * float(blur_sigma)
 
 
+def _edge_curvature(board: Board, ids: NDArray, first: RefineResult, ok: NDArray) -> tuple[NDArray, NDArray]:
+    """Curvature of each corner's two edges from the board's grid lines, and the larger of the two, 1/pixels.
+
+    The grid rows and columns through the corners placed by `first` (``ok``),
+    the board's other corners at their places under the homography of those
+    (left out of the fits), as :func:`calib.refine.curvature.grid_line_curvature`.
+    """
+    from calib.refine.curvature import curvature_per_edge, grid_line_curvature
+
+    n = len(ids)
+    if ok.sum() < 4 or first.junction is None:
+        return np.zeros((n, 2)), np.zeros(n)
+    H = cv2.findHomography(board.object_points[ids[ok], :2], first.corners[ok], 0)[0]
+    if H is None:
+        return np.zeros((n, 2)), np.zeros(n)
+    full = cv2.perspectiveTransform(board.object_points[None, :, :2].astype(np.float64), H)[0]
+    full[ids[ok]] = first.corners[ok]
+    valid = np.zeros(board.n_points, dtype=bool)
+    valid[ids[ok]] = True
+    kg, ng = grid_line_curvature(full, board.pattern, valid)
+    kappa = curvature_per_edge(kg[ids], ng[ids], first.junction.theta)
+    kappa = np.where(ok[:, None] & np.isfinite(kappa), kappa, 0.0)
+    return kappa, np.abs(kappa).max(axis=1)
+
+
 def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, *, method: str = "subpixel-edge",
                    half_window: float | None = None, marker_corners: tuple = (),
                    marker_ids: NDArray | None = None, support: str = "mask") -> RefineResult:
@@ -376,9 +401,12 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     ``method="subpixel-edge"``) the junction model is then fitted again from
     there in a window of half a square (:func:`square_radius`, the window of
     a chessboard corner) with the marker pixels masked out
+    and the edges' curvature from the board's grid lines (the window shrinks
+    where they bend, as for a chessboard), with the marker pixels masked out
     (:func:`marker_mask`, clearance 1.5 px + 3 sigma of the first fit's
-    blur): the edges' whole length up to half a square and the squares'
-    marker-free margins.  A corner whose second fit fails its checks keeps
+    blur, :func:`marker_clearance`; a disc of at least 3 px is kept): the
+    edges' whole length up to half a square and the squares' marker-free
+    margins.  A corner whose second fit fails its checks keeps
     the first.
 
     Parameters
@@ -405,7 +433,7 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     """
     from calib._image import as_gray_float
     from calib.refine import refine_corners
-    from calib.refine.corners import _junction_checks
+    from calib.refine.corners import _FIT_SAGITTA, _MAX_SAGITTA, _junction_checks
     from calib.refine.junction import P_GRADIENTS, fit_junctions
 
     if support not in ("mask", "disc"):
@@ -420,20 +448,25 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     ok = first.status == "ok"
     if not ok.any():
         return first
+    sel = np.flatnonzero(ok)
+    kappa, bend = _edge_curvature(board, np.asarray(ids, dtype=np.intp).reshape(-1), first, ok)
     big = square_radius(board, ids, coarse)
     if half_window is not None:
         big = np.minimum(big, float(half_window))
-    big = np.maximum(big, first.radius)
+    # as for a chessboard: the window shrinks where the grid lines bend more than the model's parabola is trusted
+    big = np.maximum(np.minimum(big, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), first.radius)
+    limit = _MAX_SAGITTA / big[:, None] ** 2
+    kappa = np.clip(kappa, -limit, limit)
     gray = as_gray_float(image).astype(np.float64, copy=True)
     blur = float(np.median(first.junction.sigma_blur[ok]))
     detected, predicted = marker_quads(board, ids, coarse, marker_corners, marker_ids)
-    gray[~marker_mask(gray.shape, detected, predicted=predicted, clearance_px=marker_clearance(blur),
-                      discs=(coarse, radius))] = np.nan
-    sel = np.flatnonzero(ok)
+    clearance = marker_clearance(blur)
+    gray[~marker_mask(gray.shape, detected, predicted=predicted, clearance_px=clearance,
+                      discs=(coarse, marker_free_radius(board, ids, coarse, blur_margin_px=clearance)))] = np.nan
     start = first.junction.params[sel].copy()
     start[:, P_GRADIENTS] *= (big[sel] / first.radius[sel])[:, None]  # gradients are per window radius
     fit = fit_junctions(gray, start[:, 0:2], start[:, 2:4], first.junction.sigma_blur[sel], big[sel], n_passes=2,
-                        start=start, noise=first.junction.residual_rms[sel])
+                        kappa=kappa[sel], start=start, noise=first.junction.residual_rms[sel])
     good, _ = _junction_checks(fit, coarse[sel], big[sel])
     good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
     take = sel[good]

@@ -346,7 +346,8 @@ def corner_crlb(
     float or (N,) float64 ndarray
         ``sqrt(trace(F^-1)[:2, :2])``: the smallest RMS radial error
         ``sqrt(E|c_hat - c|^2)``, in pixels, of any unbiased estimator that
-        uses those pixels; a float when `corner` has shape (2,).  With
+        uses those pixels (inf for a corner whose `support` is too small to pin all six parameters); a
+        float when `corner` has shape (2,).  With
         `return_covariance`, the tuple ``(bound (N,), covariance (N, 2, 2))``.
 
     Raises
@@ -412,7 +413,13 @@ def corner_crlb(
         subsamples=subsamples,
         support=support,
     )
-    cov = np.linalg.inv(info)[:, :2, :2]
+    # a corner whose support is too small to pin every parameter (e.g. outside the image) has no bound: inf
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.linalg.cond(info)
+    solvable = np.isfinite(cond) & (cond < 1e14)
+    cov = np.full((len(info), 2, 2), np.inf)
+    if solvable.any():
+        cov[solvable] = np.linalg.inv(info[solvable])[:, :2, :2]
     bound = np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])
     if return_covariance:
         return bound, cov
