@@ -298,7 +298,8 @@ def marker_mask(shape: tuple[int, int], quads, *, clearance_px: float = 3.0, pre
     """Pixels of a ChArUco image that no marker reaches: True where the two-edge model holds.
 
     A pixel is kept when its centre is more than `clearance_px` from every
-    pixel whose centre lies in a marker quadrilateral (the blur of a marker's
+    pixel of a marker quadrilateral, filled with its boundary rounded to the
+    nearest pixel (the blur of a marker's
     border reaches about 3 sigma + 1/2 px), and `predicted_extra_px` more
     from the `predicted` ones (:func:`marker_quads`).  Pixels in `discs`
     are kept in any case: the marker-free disc of each corner

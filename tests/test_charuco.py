@@ -12,7 +12,8 @@ import pytest
 
 import calib
 from calib.calibrate import calibrate
-from calib.charuco import charuco_board, detect_charuco, marker_free_radius, suggest_charuco
+from calib.charuco import (board_marker_quads, charuco_board, detect_charuco, marker_free_radius, marker_mask,
+                           suggest_charuco)
 from calib.config import CalibrationConfig, parse_config
 from calib.errors import ConfigError
 from calib.observations import Board, Observation, Observations
@@ -141,6 +142,40 @@ def test_marker_free_radius_is_sqrt2_margin_in_pixels():
     q = cv2.perspectiveTransform(BOARD.object_points[:, None, :2], H).reshape(-1, 2)
     r = marker_free_radius(BOARD, BOARD.ids, q)
     np.testing.assert_allclose(r, np.sqrt(2) * 40.0 - 1.0, rtol=1e-9)
+
+
+def test_marker_mask_keeps_pixels_clear_of_the_markers_only():
+    # frontal, 10 px per board unit: the markers' pixels and `clearance` px around them are masked
+    H = np.array([[10.0, 0, 400.3], [0, 10.0, 400.6], [0, 0, 1]])
+    _, quads = board_marker_quads(BOARD)
+    q = cv2.perspectiveTransform(quads.reshape(1, -1, 2), H).reshape(-1, 4, 2)
+    keep = marker_mask((2400, 3000), q, clearance_px=3.0)
+    x0, y0 = q[0].min(0)
+    x1, y1 = q[0].max(0)
+    assert not keep[int(np.ceil(y0)):int(y1) + 1, int(np.ceil(x0)):int(x1) + 1].any()
+    row = int(round(0.5 * (y0 + y1)))
+    first = int(round(x0))  # the first pixel of the filled marker (its boundary rounded to pixels)
+    assert not keep[row, first - 3] and keep[row, first - 4]
+    # the chessboard corners (4 units = 40 px from the markers' sides) are kept
+    corners = cv2.perspectiveTransform(BOARD.object_points[None, :, :2], H).reshape(-1, 2)
+    assert keep[np.rint(corners[:, 1]).astype(int), np.rint(corners[:, 0]).astype(int)].all()
+    assert np.isclose((~keep).sum(), len(q) * (220 + 2 * 3) ** 2, rtol=0.03)
+
+
+def test_marker_mask_support_lowers_the_bound_below_the_disc():
+    from calib.crlb import corner_crlb
+
+    args = dict(low=30.0, high=220.0, blur_sigma=1.0, noise_sigma=2.0, quantization_step=1.0)
+    c = np.array([[100.3, 100.6]])
+    keep = np.ones((200, 200), bool)
+    keep[:, :95] = False  # a mask that removes the left part of a 30 px disc
+    full = corner_crlb(c, 0.0, np.pi / 2, radius=30.0, **args)
+    cut = corner_crlb(c, 0.0, np.pi / 2, radius=30.0, support=keep, **args)
+    small = corner_crlb(c, 0.0, np.pi / 2, radius=5.0, **args)
+    assert full[0] < cut[0] < small[0]
+    # the horizontal edge loses 25 of its 60 px, on one side: its angle now pivots off the corner,
+    # which costs more than the sqrt(60 / 35) of the lost length alone (1.66x here)
+    assert 1.3 < cut[0] / full[0] < 2.0
 
 
 @pytest.mark.parametrize("tilt", [0.0, 35.0])
