@@ -221,6 +221,10 @@ def detect_charuco(
     if len(marker_ids) == 0:
         empty.reason = f"no marker of {board.dictionary} found"
         return empty
+    n_twice = len(marker_ids) - len(np.unique(marker_ids))
+    if n_twice:
+        empty.reason = f"{n_twice} marker ids found twice (two boards of the same markers in view?)"
+        return empty
     if len(np.unique(ids)) != n:
         empty.reason = "duplicated corner ids (two boards of the same markers in view?)"
         return empty

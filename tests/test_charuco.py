@@ -219,6 +219,14 @@ def test_too_few_or_collinear_corners_are_not_a_board():
     assert not _collinear(BOARD, np.array([0, 1, 6]))
 
 
+def test_two_boards_of_the_same_markers_are_not_a_board():
+    img, _ = render(BOARD, np.array([[1.4, 0, 20], [0, 1.4, 60], [0, 0, 1]]), size=(700, 360))
+    det = detect_charuco(np.hstack([img, img]), BOARD)
+    assert not det.found
+    assert re.fullmatch(r"\d+ marker ids found twice \(two boards of the same markers in view\?\)", det.reason)
+    assert int(det.reason.split()[0]) == len(det.marker_ids) // 2
+
+
 def test_wrong_dictionary_and_layout_are_suggested():
     legacy = Board.charuco((6, 6), 30.0, 22.0, "DICT_5X5_100", legacy_pattern=True)
     img, _ = render(legacy, tilted_homography(legacy, tilt_deg=10.0), blur=0.8, noise=1.0)
