@@ -34,7 +34,12 @@ __all__ = [
     "charuco_board",
     "detect_charuco",
     "marker_free_radius",
+    "board_marker_quads",
+    "marker_clearance",
+    "marker_mask",
+    "marker_quads",
     "refine_charuco",
+    "square_radius",
     "suggest_charuco",
 ]
 
@@ -171,6 +176,7 @@ def detect_charuco(
     method: str = "subpixel-edge",
     half_window: float | None = None,
     min_corners: int = MIN_CORNERS,
+    support: str = "mask",
 ) -> CharucoDetection:
     """Find a ChArUco board's corners in one image and refine them.
 
@@ -187,6 +193,8 @@ def detect_charuco(
         Caps the refinement radius, pixels (on top of the marker-free radius).
     min_corners : int
         Fewest corners for the view to count.
+    support : {"mask", "disc"}
+        The refiner's support (:func:`refine_charuco`).
 
     Returns
     -------
@@ -213,6 +221,10 @@ def detect_charuco(
     if len(marker_ids) == 0:
         empty.reason = f"no marker of {board.dictionary} found"
         return empty
+    n_twice = len(marker_ids) - len(np.unique(marker_ids))
+    if n_twice:
+        empty.reason = f"{n_twice} marker ids found twice (two boards of the same markers in view?)"
+        return empty
     if len(np.unique(ids)) != n:
         empty.reason = "duplicated corner ids (two boards of the same markers in view?)"
         return empty
@@ -226,14 +238,181 @@ def detect_charuco(
         return CharucoDetection(True, ids, coarse.copy(), coarse, np.full(n, np.nan),
                                 np.full(n, "ok", dtype=object), np.full(n, "", dtype=object),
                                 marker_free_radius(board, ids, coarse), marker_ids, markers, method)
-    result = refine_charuco(image, board, ids, coarse, method=method, half_window=half_window)
+    result = refine_charuco(image, board, ids, coarse, method=method, half_window=half_window,
+                            marker_corners=markers, marker_ids=marker_ids, support=support)
     return CharucoDetection(True, ids, result.corners, coarse, result.sigma_px, result.status.copy(),
                             result.reason.copy(), result.radius, marker_ids, markers, method, details=result)
 
 
+def board_marker_quads(board: Board) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Every marker of a ChArUco board: its id and its four corners in calib's board frame.
+
+    Returns
+    -------
+    ids : (K,) intp ndarray
+    quads : (K, 4, 2) float64 ndarray
+        (u, v) in the board's unit, corner id 0 of the chessboard at the
+        origin (:class:`calib.observations.Board`), in OpenCV's corner order.
+    """
+    cv = charuco_board(board)
+    offset = board.object_points[0, :2] - np.asarray(cv.getChessboardCorners(), np.float64)[0, :2]
+    quads = np.asarray(cv.getObjPoints(), np.float64)[:, :, :2] + offset
+    return np.asarray(cv.getIds(), dtype=np.intp).reshape(-1), quads
+
+
+def marker_quads(board: Board, ids: NDArray, corners: NDArray, marker_corners: tuple = (),
+                 marker_ids: NDArray | None = None) -> tuple[list[NDArray], list[NDArray]]:
+    """Image quadrilaterals of a ChArUco board's markers: detected, and predicted.
+
+    The detected markers at their detected corners; the others at their
+    board corners mapped by the homography fitted to the chessboard corners
+    found (less exact under lens distortion).
+
+    Parameters
+    ----------
+    board : Board
+    ids : (M,) int array_like
+        Chessboard-corner ids found.
+    corners : (M, 2) array_like
+        Their (x, y) pixels (coarse is enough).
+    marker_corners : tuple of (1, 4, 2) arrays
+        Detected markers' corners, as ``detectBoard`` returns them.
+    marker_ids : (K,) int array_like, optional
+        Their ids.
+
+    Returns
+    -------
+    detected, predicted : lists of (4, 2) float64 ndarrays, (x, y) pixels
+    """
+    board_ids, quads = board_marker_quads(board)
+    found = dict(zip(np.asarray(marker_ids if marker_ids is not None else [], dtype=int).reshape(-1).tolist(),
+                     [np.asarray(c, np.float64).reshape(4, 2) for c in marker_corners]))
+    ids = np.asarray(ids, dtype=np.intp).reshape(-1)
+    q = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    H = cv2.findHomography(board.object_points[ids, :2], q, 0)[0] if len(ids) >= 4 else None
+    detected = [found[m] for m in board_ids.tolist() if m in found]
+    missing = quads[[m not in found for m in board_ids.tolist()]]
+    predicted = list(cv2.perspectiveTransform(missing.reshape(1, -1, 2), H)[0].reshape(-1, 4, 2)) \
+        if H is not None and len(missing) else []
+    return detected, predicted
+
+
+def marker_mask(shape: tuple[int, int], quads, *, clearance_px: float = 3.0, predicted=(),
+                predicted_extra_px: float = 2.0, discs: tuple[NDArray, NDArray] | None = None) -> NDArray[np.bool_]:
+    """Pixels of a ChArUco image that no marker reaches: True where the two-edge model holds.
+
+    A pixel is kept when its centre is more than `clearance_px` from every
+    pixel of a marker quadrilateral, filled with its boundary rounded to the
+    nearest pixel (the blur of a marker's
+    border reaches about 3 sigma + 1/2 px), and `predicted_extra_px` more
+    from the `predicted` ones (:func:`marker_quads`).  Pixels in `discs`
+    are kept in any case: the marker-free disc of each corner
+    (:func:`marker_free_radius` less the clearance, at least 3 px), so that a
+    corner whose markers come closer than the clearance keeps a few pixels.
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Image size, pixels.
+    quads : sequence of (4, 2) array_like
+        Marker corners, (x, y) pixels, integer values at pixel centres.
+    clearance_px, predicted_extra_px : float
+        Pixels.
+    predicted : sequence of (4, 2) array_like
+        Markers placed less exactly.
+    discs : ((M, 2), (M,)) array_likes, optional
+        Centres (x, y) and radii of discs always kept, pixels.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
+    h, w = shape
+    keep = np.ones((h, w), dtype=bool)
+    for group, extra in ((quads, 0.0), (predicted, predicted_extra_px)):
+        layer = np.zeros((h, w), np.uint8)
+        for quad in group:
+            quad = np.asarray(quad, np.float64).reshape(4, 2)
+            if np.isfinite(quad).all() and np.abs(quad).max() < 4 * (h + w):
+                cv2.fillConvexPoly(layer, np.rint(quad * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+        if layer.any():
+            dist = cv2.distanceTransform(1 - layer, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            keep &= dist > clearance_px + extra
+    if discs is not None:
+        centres = np.asarray(discs[0], np.float64).reshape(-1, 2)
+        radii = np.broadcast_to(np.asarray(discs[1], np.float64), (len(centres),))
+        layer = np.zeros((h, w), np.uint8)
+        for (x, y), r in zip(centres, radii):
+            if np.isfinite([x, y, r]).all() and abs(x) < 4 * (h + w) and abs(y) < 4 * (h + w):
+                cv2.circle(layer, (int(round(x * 16)), int(round(y * 16))), int(r * 16), 1, -1, cv2.LINE_8, 4)
+        keep |= layer.astype(bool)
+    return keep
+
+
+def square_radius(board: Board, ids: NDArray, corners: NDArray) -> NDArray[np.float64]:
+    """Half the square size at each corner, pixels (the chessboard window, markers masked).
+
+    As :func:`marker_free_radius`, for a board-frame disc of half a square,
+    at least 3 px.
+    """
+    free = np.sqrt(2.0) * 0.5 * (board.square_size - float(board.marker_size or 0.0))
+    scale = (marker_free_radius(board, ids, corners, blur_margin_px=0.0) / free if free > 0
+             else np.full(len(np.atleast_1d(ids)), np.nan))
+    return np.maximum(0.5 * board.square_size * scale, 3.0)
+
+
+_CLEARANCE_SIGMAS = 3.0
+"""Marker clearance in blur sigmas (plus half a pixel for the pixel area and
+one for the pixel-centre rounding of the marker's fill)."""
+
+
+def marker_clearance(blur_sigma: float) -> float:
+    """Pixels kept clear of the markers for a Gaussian blur of `blur_sigma` pixels: 1.5 + 3 sigma."""
+    return 1.5 + _CLEARANCE_SIGMAS * float(blur_sigma)
+
+
+def _edge_curvature(board: Board, ids: NDArray, first: RefineResult, ok: NDArray) -> tuple[NDArray, NDArray]:
+    """Curvature of each corner's two edges from the board's grid lines, and the larger of the two, 1/pixels.
+
+    The grid rows and columns through the corners placed by `first` (``ok``),
+    the board's other corners at their places under the homography of those
+    (left out of the fits), as :func:`calib.refine.curvature.grid_line_curvature`.
+    """
+    from calib.refine.curvature import curvature_per_edge, grid_line_curvature
+
+    n = len(ids)
+    if ok.sum() < 4 or first.junction is None:
+        return np.zeros((n, 2)), np.zeros(n)
+    H = cv2.findHomography(board.object_points[ids[ok], :2], first.corners[ok], 0)[0]
+    if H is None:
+        return np.zeros((n, 2)), np.zeros(n)
+    full = cv2.perspectiveTransform(board.object_points[None, :, :2].astype(np.float64), H)[0]
+    full[ids[ok]] = first.corners[ok]
+    valid = np.zeros(board.n_points, dtype=bool)
+    valid[ids[ok]] = True
+    kg, ng = grid_line_curvature(full, board.pattern, valid)
+    kappa = curvature_per_edge(kg[ids], ng[ids], first.junction.theta)
+    kappa = np.where(ok[:, None] & np.isfinite(kappa), kappa, 0.0)
+    return kappa, np.abs(kappa).max(axis=1)
+
+
 def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, *, method: str = "subpixel-edge",
-                   half_window: float | None = None) -> RefineResult:
-    """Refine ChArUco corners, each in its marker-free disc (:func:`marker_free_radius`).
+                   half_window: float | None = None, marker_corners: tuple = (),
+                   marker_ids: NDArray | None = None, support: str = "mask") -> RefineResult:
+    """Refine ChArUco corners in the support the markers leave.
+
+    First every corner is refined in its marker-free disc
+    (:func:`marker_free_radius`).  With ``support="mask"`` (the default, for
+    ``method="subpixel-edge"``) the junction model is then fitted again from
+    there in a window of half a square (:func:`square_radius`, the window of
+    a chessboard corner) with the marker pixels masked out
+    and the edges' curvature from the board's grid lines (the window shrinks
+    where they bend, as for a chessboard), with the marker pixels masked out
+    (:func:`marker_mask`, clearance 1.5 px + 3 sigma of the first fit's
+    blur, :func:`marker_clearance`; a disc of at least 3 px is kept): the
+    edges' whole length up to half a square and the squares' marker-free
+    margins.  A corner whose second fit fails its checks keeps
+    the first.
 
     Parameters
     ----------
@@ -246,20 +425,63 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
         Their coarse (x, y) pixels.
     method : {"subpixel-edge", "paper"}
     half_window : float, optional
-        Caps the disc radius, pixels.
+        Caps the window radius, pixels.
+    marker_corners, marker_ids
+        The detected markers (``detectBoard``'s), for the mask.
+    support : {"mask", "disc"}
+        The marker mask and half-square window, or the marker-free disc alone.
 
     Returns
     -------
     RefineResult
         In the order of `ids`; NaN rows with a status for corners not refined.
     """
+    from calib._image import as_gray_float
     from calib.refine import refine_corners
+    from calib.refine.corners import _FIT_SAGITTA, _MAX_SAGITTA, _junction_checks
+    from calib.refine.junction import P_GRADIENTS, fit_junctions
 
+    if support not in ("mask", "disc"):
+        raise ValueError(f"support must be 'mask' or 'disc'; got {support!r}")
+    coarse = np.asarray(coarse, dtype=np.float64).reshape(-1, 2)
     radius = marker_free_radius(board, ids, coarse)
     if half_window is not None:
         radius = np.minimum(radius, float(half_window))
-    return refine_corners(image, np.asarray(coarse, dtype=np.float64).reshape(-1, 2),
-                          method=method, half_window=radius)  # type: ignore[arg-type]
+    first = refine_corners(image, coarse, method=method, half_window=radius)  # type: ignore[arg-type]
+    if support == "disc" or method != "subpixel-edge" or first.junction is None or len(ids) == 0:
+        return first
+    ok = first.status == "ok"
+    if not ok.any():
+        return first
+    sel = np.flatnonzero(ok)
+    kappa, bend = _edge_curvature(board, np.asarray(ids, dtype=np.intp).reshape(-1), first, ok)
+    big = square_radius(board, ids, coarse)
+    if half_window is not None:
+        big = np.minimum(big, float(half_window))
+    # as for a chessboard: the window shrinks where the grid lines bend more than the model's parabola is trusted
+    big = np.maximum(np.minimum(big, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), first.radius)
+    limit = _MAX_SAGITTA / big[:, None] ** 2
+    kappa = np.clip(kappa, -limit, limit)
+    gray = as_gray_float(image).astype(np.float64, copy=True)
+    blur = float(np.median(first.junction.sigma_blur[ok]))
+    detected, predicted = marker_quads(board, ids, coarse, marker_corners, marker_ids)
+    clearance = marker_clearance(blur)
+    gray[~marker_mask(gray.shape, detected, predicted=predicted, clearance_px=clearance,
+                      discs=(coarse, marker_free_radius(board, ids, coarse, blur_margin_px=clearance)))] = np.nan
+    start = first.junction.params[sel].copy()
+    start[:, P_GRADIENTS] *= (big[sel] / first.radius[sel])[:, None]  # gradients are per window radius
+    fit = fit_junctions(gray, start[:, 0:2], start[:, 2:4], first.junction.sigma_blur[sel], big[sel], n_passes=2,
+                        kappa=kappa[sel], start=start, noise=first.junction.residual_rms[sel])
+    good, _ = _junction_checks(fit, coarse[sel], big[sel])
+    good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
+    take = sel[good]
+    result = first
+    result.corners[take] = fit.corners[good]
+    result.covariance[take] = fit.covariance[good]
+    result.sigma_px[take] = np.sqrt(0.5 * (fit.covariance[good, 0, 0] + fit.covariance[good, 1, 1]))
+    result.residual_rms[take] = fit.residual_rms[good]
+    result.radius[take] = big[sel][good]
+    return result
 
 
 def suggest_charuco(images: list[NDArray], board: Board) -> list[str]:
