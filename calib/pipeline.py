@@ -50,6 +50,7 @@ from calib.observations import (
     Observations,
 )
 from calib.parallel import parallel_map
+from calib.refine.warm import ensure_kernels_compiled
 from calib.timelimit import IMAGE_TIME_LIMIT_S, TimeLimitExceeded
 
 if TYPE_CHECKING:
@@ -86,6 +87,18 @@ PER_IMAGE = "calib_per_image"
 """Set (True) on the log records of per-image problems, so that a caller that
 runs the same images again (the report's baselines) can keep them from being
 printed twice (:func:`quiet_per_image`)."""
+
+
+def _pool_map(fn, items: list, *, jobs: int, progress: bool, desc: str, unit: str) -> list:
+    """:func:`calib.parallel.parallel_map`; when a pool will run, the refiner's kernels are compiled here first.
+
+    On a cold numba cache each worker would otherwise compile the same
+    kernels at once (:mod:`calib.refine.warm`); with a warm cache this costs
+    one ``stat``.
+    """
+    if jobs > 1 and len(items) > 1:
+        ensure_kernels_compiled()
+    return parallel_map(fn, items, jobs=jobs, progress=progress, desc=desc, unit=unit)
 
 
 @contextlib.contextmanager
@@ -248,7 +261,7 @@ def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1,
     pattern = config.board.pattern
     todo = [i for i, r in enumerate(records) if r.coarse is not None and r.status != STATUS_SIZE]
     items = [(records[i].path, records[i].coarse, pattern, config.detector, camera) for i in todo]
-    refined = parallel_map(_refine_image_of, items, jobs=jobs, progress=progress, desc="refine", unit="image")
+    refined = _pool_map(_refine_image_of, items, jobs=jobs, progress=progress, desc="refine", unit="image")
     out = [ImageRecord(r.path, r.status if r.status in (STATUS_SIZE, STATUS_NO_BOARD, STATUS_UNREADABLE,
                                                            STATUS_ERROR) else STATUS_NO_BOARD,
                        reason=r.reason, image_size=r.image_size, method=config.detector.method)
@@ -350,7 +363,7 @@ def detect_images(
         Unreadable files are logged as warnings on the ``calib`` logger.
     """
     items = [(Path(p), tuple(pattern_size), detector, camera) for p in paths]
-    records = parallel_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
+    records = _pool_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
     for rec in records:
         if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
             log.warning("%s: %s (skipped)", rec.path, rec.reason, extra={PER_IMAGE: True})
@@ -689,7 +702,7 @@ def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress:
     t0 = time.perf_counter()
     if config.board.type == "charuco":
         items = [(Path(p), Board.from_config(config.board), config.detector, camera) for p in paths]
-        records = parallel_map(_detect_board_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
+        records = _pool_map(_detect_board_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
         for rec in records:
             if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
                 log.warning("%s: %s (skipped)", rec.path, rec.reason, extra={PER_IMAGE: True})

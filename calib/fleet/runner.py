@@ -45,6 +45,7 @@ from calib.config import Config, parse_config
 from calib.errors import CalibError, ConfigError, InputError
 from calib.fleet.manifest import CameraSpec, ImageRef, list_camera_images, list_rig_images
 from calib.fleet.tasks import FLEET_KEY, CameraJob, CameraOutcome, run_camera_job
+from calib.refine.warm import ensure_kernels_compiled
 
 __all__ = ["CameraState", "FleetProgress", "input_hash", "run_fleet", "publish_camera"]
 
@@ -184,6 +185,8 @@ def _make_client(scheduler: str | None, workers: int | None):
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
     if address:
         return Client(address), None
+    # the local workers share this machine's numba cache: compile the kernels once here, not in each of them
+    ensure_kernels_compiled()
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster), cluster
 

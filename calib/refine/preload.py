@@ -19,8 +19,10 @@ from __future__ import annotations
 from numba import njit
 
 import calib.refine.arctan_kernel  # noqa: F401 - loaded for the workers
+import calib.refine.edge_kernel  # noqa: F401
 import calib.refine.junction_kernel  # noqa: F401
 import calib.refine.junction_select_kernel  # noqa: F401
+import calib.refine.lines_kernel  # noqa: F401
 
 __all__: list[str] = []
 

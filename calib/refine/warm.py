@@ -1,0 +1,103 @@
+"""Compile the refiner's kernels once per machine, in one process, before a pool starts.
+
+The numba kernels (``calib/refine/*_kernel.py``) are compiled on their first
+call and cached on disk (``__pycache__`` beside them, or under
+``NUMBA_CACHE_DIR``).  On a machine whose cache is cold -- a fresh clone, a
+new numba, an edited kernel -- every worker of a process pool would compile
+the same kernels at the same time, each paying about 20 s of CPU.
+:func:`ensure_kernels_compiled` compiles them once in the calling process and
+leaves a marker beside the cache, so later calls cost one ``stat``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["ensure_kernels_compiled", "kernel_cache_marker", "warm_kernels"]
+
+_HERE = Path(__file__).resolve().parent
+
+
+def kernel_cache_marker() -> Path:
+    """The file that says the kernels of this source, numba and Python are compiled and cached.
+
+    Its name is a digest of the kernel modules' source, numba's version,
+    Python's version and ``NUMBA_CACHE_DIR``: any change of them (numba then
+    recompiles) gives another name.  It lies in ``NUMBA_CACHE_DIR`` when that
+    is set, else in this package's ``__pycache__`` (numba's default place).
+    """
+    digest = hashlib.sha256()
+    for source in sorted(_HERE.glob("*_kernel.py")):
+        digest.update(source.name.encode())
+        digest.update(source.read_bytes())
+    try:
+        numba_version = metadata.version("numba")
+    except metadata.PackageNotFoundError:  # pragma: no cover - numba is a dependency
+        numba_version = "none"
+    cache_dir = os.environ.get("NUMBA_CACHE_DIR", "")
+    digest.update(f"{numba_version}|{sys.version}|{cache_dir}".encode())
+    folder = Path(cache_dir) if cache_dir else _HERE / "__pycache__"
+    return folder / f"calib-kernels-{digest.hexdigest()[:16]}.compiled"
+
+
+def _checkerboard(squares=(5, 4), square_px=24, border_px=12, blur_px=1.0) -> tuple[np.ndarray, np.ndarray]:
+    """A small blurred 8-bit checkerboard and its inner corners (x, y pixels, OpenCV's grid order)."""
+    import cv2
+
+    cols, rows = squares
+    h, w = rows * square_px + 2 * border_px, cols * square_px + 2 * border_px
+    yy, xx = np.mgrid[0:h, 0:w]
+    board = ((xx - border_px) // square_px + (yy - border_px) // square_px) % 2 == 0
+    inside = (xx >= border_px) & (xx < w - border_px) & (yy >= border_px) & (yy < h - border_px)
+    image = np.where(inside & board, 40.0, 210.0)
+    image = cv2.GaussianBlur(image, (0, 0), blur_px)
+    # pixel (i, j) covers [i - 0.5, i + 0.5]: the square edges lie on half-integer coordinates
+    gx, gy = np.meshgrid(np.arange(1, cols) * square_px + border_px - 0.5, np.arange(1, rows) * square_px + border_px - 0.5)
+    return np.rint(image).astype(np.uint8), np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def warm_kernels() -> None:
+    """Refine a small rendered board as 8-bit grey and as colour: every kernel and image type compiles.
+
+    8-bit grey images are read in place (uint8 kernels), colour and float
+    images as float64 grey values: both specialisations are compiled.
+    """
+    import cv2
+
+    from calib.refine.corners import refine_corners
+
+    gray, corners = _checkerboard()
+    start = corners + np.array([0.3, -0.2])
+    pattern = (4, 3)
+    refine_corners(gray, start, pattern_size=pattern)
+    refine_corners(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), start, pattern_size=pattern)
+
+
+def ensure_kernels_compiled() -> bool:
+    """Compile and cache the kernels here unless this machine has done so already.
+
+    Call it before starting worker processes that refine corners, so the
+    workers load the kernels from the cache instead of each compiling them.
+
+    Returns
+    -------
+    bool
+        True if the kernels were compiled (or at least run) now, False if the
+        marker said they were cached already.
+    """
+    marker = kernel_cache_marker()
+    if marker.exists():
+        return False
+    warm_kernels()
+    try:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    except OSError:  # a read-only install: numba then caches elsewhere or not at all; warm again next time
+        pass
+    return True
