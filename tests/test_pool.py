@@ -22,3 +22,22 @@ def _worker_state(_: int) -> tuple[bool, bool, int]:
 def test_pool_workers_start_with_the_kernels_loaded():
     states = parallel_map(_worker_state, [(i,) for i in range(4)], jobs=2, progress=False, desc="", unit="")
     assert states == [(True, True, 1)] * 4
+
+
+def _compile_in_worker(offset: float) -> str:
+    """Compile a new numba function in a worker (what a cold kernel cache makes every worker do)."""
+    from numba import njit
+
+    @njit(cache=False)
+    def shifted(x):
+        return x + offset
+
+    try:
+        return f"{shifted(1.0):.1f}"
+    except RuntimeError as error:  # e.g. numba's thread count changed after its threads were launched
+        return str(error)
+
+
+def test_pool_workers_can_compile():
+    results = parallel_map(_compile_in_worker, [(1.0,), (2.0,), (3.0,)], jobs=2, progress=False, desc="", unit="")
+    assert results == ["2.0", "3.0", "4.0"]

@@ -16,7 +16,16 @@ call, which is what loads numba's registries.
 
 from __future__ import annotations
 
-from numba import njit
+import os
+
+# numba reads NUMBA_NUM_THREADS at import and again whenever it compiles; the
+# workers set it to 1 (calib.parallel._worker_init), so the server must import
+# numba with the same value, or a worker's first compilation (a cold cache)
+# fails with "Cannot set NUMBA_NUM_THREADS to a different value once the
+# threads have been launched".
+os.environ["NUMBA_NUM_THREADS"] = "1"
+
+from numba import njit  # noqa: E402 - after the thread count
 
 import calib.refine.arctan_kernel  # noqa: F401 - loaded for the workers
 import calib.refine.edge_kernel  # noqa: F401
