@@ -10,10 +10,15 @@ detectors run on the rendered image:
   (:func:`calib.charuco.refine_charuco`).
 
 Printed per scenario: ids found, corner RMS error to the exact truth (px) over
-the ids each found, the CRLB (RMS over the corners of the bound, for the
-support the fit uses: a disc of half a square, :func:`calib.charuco.square_radius`,
-less the true markers, projected exactly, with the fit's clearance for the
-true blur, a disc of at least 3 px kept: :func:`calib.charuco.marker_mask`), and
+the ids each found, the CRLB (RMS over the corners calib placed of the
+bound for exactly the pixels the junction fit selects,
+:func:`calib.refine.junction.junction_pixels`: at the true corner, edge
+angles and blur, in the radius each corner was fitted in (``radius_px``,
+per seed), the band pixels near the two edges and the plateau pixels out to
+1.5 radii, in the image, in the fit's own marker mask
+(:func:`calib.charuco.fit_support`: the detected and placed markers with
+the clearance for the first fit's blur); no outlier rejection, the pattern
+being exact), and
 the targets: calib <= 0.5x the best OpenCV baseline and <= 1.5x the bound,
 and calib finds at least OpenCV's ids.
 
@@ -37,24 +42,34 @@ def renoise(synthetic, seed: int) -> np.ndarray:
 
 
 def run_scenario(name: str, seeds: int) -> dict:
-    from calib.charuco import (board_marker_quads, detect_charuco, marker_clearance, marker_free_radius, marker_mask,
-                               square_radius)
-    from calib.crlb import crlb_for_synthetic
+    from calib.charuco import detect_charuco, fit_support, square_radius
+    from calib.crlb import crlb_for_synthetic, synthetic_edge_angles
+    from calib.refine.junction import junction_pixels
     from calib.synth.charuco import make_charuco_scenario
 
     synthetic, inside, board = make_charuco_scenario(name, seed=0)
     truth = synthetic.corners
     radius = square_radius(board, board.ids, truth)
-    _, quads = board_marker_quads(board)
-    cam = synthetic.camera
-    q, _ = cv2.projectPoints(np.concatenate([quads.reshape(-1, 2), np.zeros((quads.size // 2, 1))], 1),
-                             np.asarray(synthetic.rvec, np.float64), np.asarray(synthetic.tvec, np.float64),
-                             np.asarray(cam.K, np.float64), None if cam.dist is None else np.asarray(cam.dist))
-    support = marker_mask(synthetic.image.shape[:2], q.reshape(-1, 4, 2),
-                          clearance_px=marker_clearance(synthetic.blur_sigma),
-                          discs=(truth, marker_free_radius(board, board.ids, truth,
-                                                           blur_margin_px=marker_clearance(synthetic.blur_sigma))))
-    bound = crlb_for_synthetic(synthetic, radius=radius, support=support)
+    theta = synthetic_edge_angles(synthetic)
+
+    def fit_bound(found):
+        """The bound of the corners calib placed, for the pixels its junction fit selects."""
+        ok = np.isfinite(found.corners).all(1)
+        ids, fit_radius = found.ids[ok], found.radius_px[ok]
+        blur = float(np.median(found.details.junction.sigma_blur[found.status == "ok"]))
+        masked = np.asarray(synthetic.image_float, np.float64).copy()
+        masked[~fit_support(masked.shape, board, found.ids, found.coarse, found.marker_corners, found.marker_ids,
+                            blur)] = np.nan  # the fit's own marker mask
+        chosen = junction_pixels(masked, truth[ids], theta[ids], np.full(len(ids), float(synthetic.blur_sigma)),
+                                 fit_radius, linear=np.zeros((len(ids), 6)))
+        pixels = [np.zeros((0, 2), np.intp)] * len(truth)
+        for i, p in zip(ids, chosen):
+            pixels[i] = p
+        r = radius.copy()
+        r[ids] = fit_radius
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return crlb_for_synthetic(synthetic, radius=r, pixels=pixels)[ids]
+
     errs: dict[str, list] = {"opencv": [], "opencv+subpix": [], "calib": []}
     ids_missing = 0
     n_ids = {"opencv": 0, "calib": 0}
@@ -75,7 +90,7 @@ def run_scenario(name: str, seeds: int) -> dict:
         errs["opencv+subpix"].append(sub - truth[cv.ids])
         ok = np.isfinite(ours.corners).all(1)
         errs["calib"].append(ours.corners[ok] - truth[ours.ids[ok]])
-        crlb_sq.append(bound[ours.ids[ok]] ** 2)
+        crlb_sq.append(fit_bound(ours) ** 2)
     rms = {k: float(np.sqrt(np.mean(np.sum(np.concatenate(v) ** 2, 1)))) if v else float("nan")
            for k, v in errs.items()}
     crlb = float(np.sqrt(np.mean(np.concatenate(crlb_sq)))) if crlb_sq else float("nan")

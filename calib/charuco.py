@@ -33,6 +33,7 @@ __all__ = [
     "MIN_CORNERS",
     "charuco_board",
     "detect_charuco",
+    "fit_support",
     "marker_free_radius",
     "board_marker_quads",
     "marker_clearance",
@@ -297,6 +298,26 @@ def marker_quads(board: Board, ids: NDArray, corners: NDArray, marker_corners: t
     return detected, predicted
 
 
+def fit_support(shape: tuple[int, int], board: Board, ids: NDArray, coarse: NDArray, marker_corners: tuple,
+                marker_ids: NDArray | None, blur_sigma: float) -> NDArray[np.bool_]:
+    """The pixels the second fit of :func:`refine_charuco` may use: its marker mask.
+
+    The detected markers and those the board places (:func:`marker_quads`),
+    kept clear by :func:`marker_clearance` of `blur_sigma` (the first fit's
+    median blur, pixels), each corner's marker-free disc kept
+    (:func:`marker_mask`).
+
+    Returns
+    -------
+    (H, W) bool ndarray
+        True where the two-edge model holds.
+    """
+    detected, predicted = marker_quads(board, ids, coarse, marker_corners, marker_ids)
+    clearance = marker_clearance(blur_sigma)
+    return marker_mask(shape, detected, predicted=predicted, clearance_px=clearance,
+                       discs=(coarse, marker_free_radius(board, ids, coarse, blur_margin_px=clearance)))
+
+
 def marker_mask(shape: tuple[int, int], quads, *, clearance_px: float = 3.0, predicted=(),
                 predicted_extra_px: float = 2.0, discs: tuple[NDArray, NDArray] | None = None) -> NDArray[np.bool_]:
     """Pixels of a ChArUco image that no marker reaches: True where the two-edge model holds.
@@ -464,10 +485,7 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     kappa = np.clip(kappa, -limit, limit)
     gray = as_gray_float(image).astype(np.float64, copy=True)
     blur = float(np.median(first.junction.sigma_blur[ok]))
-    detected, predicted = marker_quads(board, ids, coarse, marker_corners, marker_ids)
-    clearance = marker_clearance(blur)
-    gray[~marker_mask(gray.shape, detected, predicted=predicted, clearance_px=clearance,
-                      discs=(coarse, marker_free_radius(board, ids, coarse, blur_margin_px=clearance)))] = np.nan
+    gray[~fit_support(gray.shape, board, ids, coarse, marker_corners, marker_ids, blur)] = np.nan
     start = first.junction.params[sel].copy()
     start[:, P_GRADIENTS] *= (big[sel] / first.radius[sel])[:, None]  # gradients are per window radius
     fit = fit_junctions(gray, start[:, 0:2], start[:, 2:4], first.junction.sigma_blur[sel], big[sel], n_passes=2,

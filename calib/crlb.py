@@ -31,7 +31,7 @@ convention, see ``docs/conventions.md``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
@@ -44,6 +44,7 @@ __all__ = [
     "fisher_information",
     "junction_fisher",
     "junction_intensity",
+    "synthetic_edge_angles",
 ]
 
 PixelModel = Literal["gaussian", "area"]
@@ -188,6 +189,7 @@ def junction_fisher(
     pixel_model: PixelModel = "gaussian",
     subsamples: int = 4,
     support: ArrayLike | None = None,
+    pixels: Sequence[ArrayLike] | None = None,
 ) -> NDArray[np.float64]:
     """Fisher information of the X-junction parameters over a disc of pixels.
 
@@ -254,6 +256,13 @@ def junction_fisher(
         raise ValueError(f"support must be an (H, W) bool image; got shape {support_mask.shape}")
     info = np.empty((n, 6, 6))
     half = int(math.ceil(radius.max())) + 1
+    centre_px = np.rint(corner).astype(np.intp)
+    if pixels is not None:
+        if len(pixels) != n:
+            raise ValueError(f"pixels must hold one (K, 2) array per corner; got {len(pixels)} for {n} corners")
+        pixels = [np.asarray(p, dtype=np.intp).reshape(-1, 2) for p in pixels]
+        reach = max((int(np.abs(p - c).max()) for p, c in zip(pixels, centre_px) if p.size), default=0)
+        half = max(half, reach)
     grid = np.arange(-half, half + 1, dtype=np.float64)
     off_y, off_x = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
     per_corner = off_x.size * (1 if pixel_model == "gaussian" else subsamples**2)
@@ -265,7 +274,10 @@ def junction_fisher(
             idx = idx_all[start : start + chunk]
             q_x = np.rint(corner[idx, 0, None]) + off_x[None]  # (n_chunk, M) pixel centres
             q_y = np.rint(corner[idx, 1, None]) + off_y[None]
-            inside = np.hypot(q_x - corner[idx, 0, None], q_y - corner[idx, 1, None]) <= radius[idx, None]
+            if pixels is None:
+                inside = np.hypot(q_x - corner[idx, 0, None], q_y - corner[idx, 1, None]) <= radius[idx, None]
+            else:
+                inside = _pixel_weights([pixels[i] for i in idx], centre_px[idx], half)
             if support_mask is not None:
                 inside &= _in_support(support_mask, q_x, q_y)
 
@@ -278,6 +290,17 @@ def junction_fisher(
                 model, params[idx], steps[idx], weights=inside, noise_variance=noise_variance[idx]
             )
     return info
+
+
+def _pixel_weights(pixels: list[NDArray], centre_px: NDArray, half: int) -> NDArray[np.bool_]:
+    """(n, (2 half + 1)^2) membership of the window pixels (rows along y) in each corner's pixel list."""
+    side = 2 * half + 1
+    out = np.zeros((len(pixels), side * side), dtype=bool)
+    for k, (p, c) in enumerate(zip(pixels, centre_px)):
+        local = p - c + half
+        ok = (local >= 0).all(axis=1) & (local < side).all(axis=1)
+        out[k, local[ok, 1] * side + local[ok, 0]] = True
+    return out
 
 
 def _in_support(mask: NDArray[np.bool_], q_x: NDArray, q_y: NDArray) -> NDArray[np.bool_]:
@@ -303,6 +326,7 @@ def corner_crlb(
     subsamples: int = 4,
     return_covariance: bool = False,
     support: ArrayLike | None = None,
+    pixels: Sequence[ArrayLike] | None = None,
 ) -> float | NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Cramér–Rao lower bound of the RMS position error of X-junction corners.
 
@@ -340,6 +364,11 @@ def corner_crlb(
         centres at integers), e.g. those the markers of a ChArUco board leave
         (:func:`calib.charuco.marker_mask`); the disc is cut to it and to
         the image.  Default: the whole disc.
+    pixels : sequence of N (K_i, 2) int array_like, optional
+        The exact pixels each corner's estimator uses, integer (x, y) pixel
+        centres (e.g. :func:`calib.refine.junction.junction_pixels`, the
+        junction fit's own selection): they replace the disc, which then
+        only scales the angle steps.  `support` still cuts them.
 
     Returns
     -------
@@ -412,6 +441,7 @@ def corner_crlb(
         pixel_model=pixel_model,
         subsamples=subsamples,
         support=support,
+        pixels=pixels,
     )
     # a corner whose support is too small to pin every parameter (e.g. outside the image) has no bound: inf
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -433,6 +463,7 @@ def crlb_for_synthetic(
     subsamples: int = 4,
     radius: ArrayLike | None = None,
     support: ArrayLike | None = None,
+    pixels: Sequence[ArrayLike] | None = None,
 ) -> NDArray[np.float64]:
     """Cramér–Rao bound of every ground-truth corner of a synthetic image.
 
@@ -453,6 +484,8 @@ def crlb_for_synthetic(
     support : (H, W) bool array_like, optional
         Pixels the estimator may use, as in :func:`corner_crlb` (e.g. a
         ChArUco board's marker mask).
+    pixels : sequence of N (K_i, 2) int array_like, optional
+        The exact pixels of each corner, as in :func:`corner_crlb`.
 
     Returns
     -------
@@ -475,8 +508,6 @@ def crlb_for_synthetic(
     - the quantisation step is 1 grey level for 8-bit images and 1/257
       (in 8-bit units) for 16-bit ones.
     """
-    import cv2
-
     corners = np.asarray(synthetic.corners, dtype=np.float64).reshape(-1, 2)
     p_board = np.asarray(synthetic.object_points, dtype=np.float64).reshape(-1, 3)
     if len(p_board) != len(corners):
@@ -484,11 +515,6 @@ def crlb_for_synthetic(
             f"synthetic.object_points must have one point per corner; got {len(p_board)} for {len(corners)} corners"
         )
     n = len(corners)
-    camera = synthetic.camera
-    k_mat = np.asarray(camera.K, dtype=np.float64)
-    dist = np.asarray(camera.dist, dtype=np.float64).ravel() if camera.dist is not None else np.zeros(5)
-    rvec = np.asarray(synthetic.rvec, dtype=np.float64).reshape(3, 1)
-    tvec = np.asarray(synthetic.tvec, dtype=np.float64).reshape(3, 1)
 
     # Grid neighbours in the board frame: points one square apart.
     d_board = np.linalg.norm(p_board[:, None, :] - p_board[None, :, :], axis=-1)
@@ -501,15 +527,7 @@ def crlb_for_synthetic(
     else:
         radius = np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,))
 
-    eps = 1e-3 * square
-    shifts = np.array([[eps, 0, 0], [-eps, 0, 0], [0, eps, 0], [0, -eps, 0]])
-    p_shifted = (p_board[:, None, :] + shifts[None]).reshape(-1, 3)
-    q_shifted, _ = cv2.projectPoints(p_shifted, rvec, tvec, k_mat, dist)
-    q_shifted = q_shifted.reshape(n, 4, 2)
-    v_x = q_shifted[:, 0] - q_shifted[:, 1]
-    v_y = q_shifted[:, 2] - q_shifted[:, 3]
-    theta1 = np.arctan2(v_x[:, 1], v_x[:, 0])
-    theta2 = np.arctan2(v_y[:, 1], v_y[:, 0])
+    theta1, theta2 = synthetic_edge_angles(synthetic).T
 
     gain = _illumination_gain(synthetic, corners)
     low = float(synthetic.black) * gain
@@ -529,8 +547,42 @@ def crlb_for_synthetic(
         pixel_model=pixel_model,
         subsamples=subsamples,
         support=support,
+        pixels=pixels,
     )
     return np.atleast_1d(np.asarray(bound, dtype=np.float64))
+
+
+def synthetic_edge_angles(synthetic) -> NDArray[np.float64]:
+    """True edge directions at every corner of a synthetic image, radians.
+
+    The tangents of the projected board lines, ``atan2`` of ``project(P +
+    eps e) - project(P - eps e)`` for ``e`` the board's x and y axes
+    (``cv2.projectPoints``, distortion included; ``eps`` a thousandth of a
+    square).
+
+    Returns
+    -------
+    (N, 2) float64 ndarray
+        ``(theta_1, theta_2)`` per corner, in the order of ``synthetic.corners``.
+    """
+    import cv2
+
+    p_board = np.asarray(synthetic.object_points, dtype=np.float64).reshape(-1, 3)
+    n = len(p_board)
+    camera = synthetic.camera
+    dist = np.asarray(camera.dist, dtype=np.float64).ravel() if camera.dist is not None else np.zeros(5)
+    d_board = np.linalg.norm(p_board[:, None, :] - p_board[None, :, :], axis=-1)
+    np.fill_diagonal(d_board, np.inf)
+    eps = 1e-3 * float(d_board.min())
+    shifts = np.array([[eps, 0, 0], [-eps, 0, 0], [0, eps, 0], [0, -eps, 0]])
+    p_shifted = (p_board[:, None, :] + shifts[None]).reshape(-1, 3)
+    q_shifted, _ = cv2.projectPoints(p_shifted, np.asarray(synthetic.rvec, dtype=np.float64).reshape(3, 1),
+                                     np.asarray(synthetic.tvec, dtype=np.float64).reshape(3, 1),
+                                     np.asarray(camera.K, dtype=np.float64), dist)
+    q_shifted = q_shifted.reshape(n, 4, 2)
+    v_x = q_shifted[:, 0] - q_shifted[:, 1]
+    v_y = q_shifted[:, 2] - q_shifted[:, 3]
+    return np.stack([np.arctan2(v_x[:, 1], v_x[:, 0]), np.arctan2(v_y[:, 1], v_y[:, 0])], axis=1)
 
 
 def _illumination_gain(synthetic, corners: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -178,6 +178,60 @@ def test_marker_mask_support_lowers_the_bound_below_the_disc():
     assert 1.3 < cut[0] / full[0] < 2.0
 
 
+def _x_junction_image(corner, theta, *, low=30.0, high=220.0, blur=1.0, size=(120, 120)):
+    """A blurred X-junction (straight edges) rendered by calib.crlb.junction_intensity, float grey levels."""
+    from calib.crlb import junction_intensity
+
+    ys, xs = np.mgrid[0 : size[1], 0 : size[0]].astype(np.float64)
+    params = np.array([[corner[0], corner[1], theta[0], theta[1], 0.5 * (low + high), high - low]])
+    return junction_intensity(xs.reshape(1, -1), ys.reshape(1, -1), params, blur_sigma=blur).reshape(size[1], size[0])
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_junction_pixels_are_the_pixels_the_selection_takes(backend):
+    from calib.refine.junction import junction_pixels, select_junction_pixels
+
+    centre = np.array([[60.3, 59.6], [8.2, 60.4]])  # the second is cut by the left image border
+    theta = np.array([[0.1, 0.1 + np.pi / 2], [-0.2, 1.3]])
+    gray = _x_junction_image(centre[0], theta[0])
+    gray[:, 70:] = np.nan  # a masked block (markers)
+    sigma, radius, linear = np.array([1.0, 1.0]), np.array([12.0, 12.0]), np.zeros((2, 6))
+    pixels = junction_pixels(gray, centre, theta, sigma, radius, linear=linear)
+    s = select_junction_pixels(gray, centre, theta, sigma, radius, linear=linear, backend=backend)
+    n_band = s.w.sum(axis=1)
+    for i, p in enumerate(pixels):
+        assert len(p) == n_band[i] + s.n_plateau[i]
+        assert len(np.unique(p, axis=0)) == len(p)
+        assert (p >= 0).all() and (p[:, 0] < 70).all()  # inside the image, never a NaN pixel
+        d = np.hypot(*(p - centre[i]).T)
+        assert d[: int(n_band[i])].max() <= radius[i] + 1e-9  # band: in the disc
+        assert 1.3 * radius[i] < d.max() <= 1.5 * radius[i] + 1e-9  # plateau: out to 1.5 radii
+
+
+def test_bound_for_the_fits_pixels_lies_between_its_disc_and_the_plateaus_disc():
+    """The bound of benchmarks/accuracy_charuco.py is for the pixels the fit selects, not a disc."""
+    from calib.crlb import corner_crlb
+    from calib.refine.junction import junction_pixels
+
+    c, theta, r = np.array([[60.3, 59.6]]), np.array([[0.1, 0.1 + np.pi / 2]]), np.array([12.0])
+    args = dict(low=30.0, high=220.0, blur_sigma=1.0, noise_sigma=2.0, quantization_step=1.0)
+    gray = _x_junction_image(c[0], theta[0])
+    fit = junction_pixels(gray, c, theta, np.ones(1), r, linear=np.zeros((1, 6)))
+    disc = corner_crlb(c, theta[0, 0], theta[0, 1], radius=12.0, **args)
+    wide = corner_crlb(c, theta[0, 0], theta[0, 1], radius=18.0, **args)
+    ours = corner_crlb(c, theta[0, 0], theta[0, 1], radius=12.0, pixels=fit, **args)
+    # the fit's pixels hold the 12 px disc (band + plateau) and lie in the 18 px one
+    assert wide[0] < ours[0] < disc[0]
+    # the plateau pins grey levels, not the corner: it buys almost nothing (5e-6 relative here)
+    assert ours[0] > 0.999 * disc[0]
+    # the pixel path gives the disc's bound back for the disc's own pixels
+    ys, xs = np.mgrid[40:80, 40:80]
+    in_disc = np.hypot(xs - c[0, 0], ys - c[0, 1]) <= 12.0
+    same = corner_crlb(c, theta[0, 0], theta[0, 1], radius=12.0, pixels=[np.stack([xs[in_disc], ys[in_disc]], 1)],
+                       **args)
+    assert same[0] == pytest.approx(disc[0], rel=1e-12)
+
+
 @pytest.mark.parametrize("tilt", [0.0, 35.0])
 def test_refined_corners_beat_opencvs_on_a_rendered_board(tilt):
     img, truth = render(BOARD, tilted_homography(BOARD, tilt_deg=tilt), blur=1.0, noise=1.5)

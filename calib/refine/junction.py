@@ -68,7 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["BACKEND", "PIXEL_MODEL", "Backend", "JunctionFit", "PixelModel", "fit_junctions",
-           "select_junction_pixels"]
+           "junction_pixels", "select_junction_pixels"]
 
 Backend = Literal["numba", "numpy"]
 
@@ -281,13 +281,61 @@ def select_junction_pixels(
         The compiled selection (:mod:`calib.refine.junction_select_kernel`)
         or this numpy reference; the same pixels.  Default :data:`BACKEND`.
     """
-    h, w = gray.shape
     n = len(centre)
-    r = radius[:, None]
     band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
     if (BACKEND if backend is None else backend) == "numba" and n:
         return _select_compiled(gray, centre, theta, band[:, 0], radius, plateau_extent, linear, noise,
                                 outlier_sigmas)
+    return _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas)[0]
+
+
+def junction_pixels(
+    gray: NDArray,
+    centre: NDArray,
+    theta: NDArray,
+    sigma: NDArray,
+    radius: NDArray,
+    *,
+    band_sigmas: float = 2.5,
+    band_min: float = 1.5,
+    plateau_extent: float = 1.5,
+    linear: NDArray | None = None,
+    noise: NDArray | None = None,
+    outlier_sigmas: float = 4.0,
+) -> list[NDArray[np.intp]]:
+    """The pixels :func:`select_junction_pixels` takes for each corner, as coordinates.
+
+    The same selection (the numpy reference, which the compiled kernel
+    matches): the band pixels near the two edges within `radius`, and the
+    plateau pixels, within `plateau_extent` * `radius` when `linear` is
+    given, on the plateau's grid of stride ``radius // 12`` (1 below 24 px),
+    inside the four squares, inside the image, NaN pixels skipped.
+    Parameters are those of :func:`select_junction_pixels`.
+
+    Returns
+    -------
+    list of N (K_i, 2) intp ndarrays
+        Integer (x, y) pixel coordinates of each corner's pixels (pixel
+        centres, OpenCV convention), band pixels first, then plateau ones.
+    """
+    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear,
+                                                    noise, outlier_sigmas)
+    out = []
+    for i in range(len(centre)):
+        used = samples.w[i] > 0
+        band_xy = np.stack([samples.x[i, used], samples.y[i, used]], axis=1)
+        rows, cols = np.nonzero(plateau[i])
+        plateau_xy = np.stack([x0[i] + p_off[cols], y0[i] + p_off[rows]], axis=1)
+        out.append(np.rint(np.concatenate([band_xy, plateau_xy])).astype(np.intp))
+    return out
+
+
+def _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas):
+    """The numpy reference of :func:`select_junction_pixels`; also the plateau mask (N, W, W) and its grid."""
+    h, w = gray.shape
+    n = len(centre)
+    r = radius[:, None]
     n1 = np.stack([-np.sin(theta[:, 0]), np.cos(theta[:, 0])], axis=1)
     n2 = np.stack([-np.sin(theta[:, 1]), np.cos(theta[:, 1])], axis=1)
 
@@ -385,10 +433,11 @@ def select_junction_pixels(
     # Padding slots sit at the window centre with weight 0.
     bx = np.where(bw > 0, bx, centre[:, 0:1])
     by = np.where(bw > 0, by, centre[:, 1:2])
-    return _Samples(
+    samples = _Samples(
         bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r,
         hp, bp, vvp, n_plateau,
     )
+    return samples, plateau, p_off, x0, y0
 
 
 def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas) -> _Samples:
