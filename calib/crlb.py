@@ -260,8 +260,8 @@ def junction_fisher(
     if pixels is not None:
         if len(pixels) != n:
             raise ValueError(f"pixels must hold one (K, 2) array per corner; got {len(pixels)} for {n} corners")
-        pixels = [np.asarray(p, dtype=np.intp).reshape(-1, 2) for p in pixels]
-        reach = max((int(np.abs(p - c).max()) for p, c in zip(pixels, centre_px) if p.size), default=0)
+        pixel_lists = [np.asarray(p, dtype=np.intp).reshape(-1, 2) for p in pixels]
+        reach = max((int(np.abs(p - c).max()) for p, c in zip(pixel_lists, centre_px) if p.size), default=0)
         half = max(half, reach)
     grid = np.arange(-half, half + 1, dtype=np.float64)
     off_y, off_x = (g.ravel() for g in np.meshgrid(grid, grid, indexing="ij"))
@@ -277,7 +277,7 @@ def junction_fisher(
             if pixels is None:
                 inside = np.hypot(q_x - corner[idx, 0, None], q_y - corner[idx, 1, None]) <= radius[idx, None]
             else:
-                inside = _pixel_weights([pixels[i] for i in idx], centre_px[idx], half)
+                inside = _pixel_weights([pixel_lists[i] for i in idx], centre_px[idx], half)
             if support_mask is not None:
                 inside &= _in_support(support_mask, q_x, q_y)
 

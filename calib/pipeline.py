@@ -112,18 +112,23 @@ OUTPUT_NAMES = {
 # --------------------------------------------------------------------------- per image
 
 
-def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: DetectorConfig, *,
+def detect_image(path: str | Path, board: Board | tuple[int, int], detector: DetectorConfig, *,
                  camera: str = CAMERA) -> ImageRecord:
-    """Read one image and detect its corners; never raises for a bad image.
+    """Read one image and detect its corners, for a board of either kind; never raises for a bad image.
 
     Parameters
     ----------
     path : str or Path
         The image file.
-    pattern_size : (int, int)
-        Inner corners per row, per column.
+    board : Board or (int, int)
+        The board: a chessboard (or its inner corners per row, per column)
+        is found by :func:`calib.detect.detect_corners`, a ChArUco board by
+        :func:`calib.charuco.detect_charuco`, where the observation holds
+        the ids found, any subset of the board (a view with fewer than 6
+        corners, or all on one line, is ``no board`` with the reason).
     detector : DetectorConfig
-        Method and options for :func:`calib.detect.detect_corners`.
+        Method and options (for ChArUco, ``method`` and ``half_window``:
+        ``coarse`` and ``flags`` are the chessboard finder's).
     camera : str
         The camera's name in the observation.
 
@@ -131,38 +136,84 @@ def detect_image(path: str | Path, pattern_size: tuple[int, int], detector: Dete
     -------
     ImageRecord
     """
-    from calib.detect import cb_flags, detect_corners
     from calib.io.images import read_image
 
     path = Path(path)
+    charuco = isinstance(board, Board) and board.kind == "charuco"
+    method = (detector.method if not charuco or detector.method in ("subpixel-edge", "paper", "opencv")
+              else "subpixel-edge")
     t0 = time.perf_counter()
     try:
         image = read_image(path)
     except InputError as exc:
         return ImageRecord(path, STATUS_UNREADABLE, reason=str(exc).removeprefix(f"{path}: "),
-                           method=detector.method, seconds=time.perf_counter() - t0)
+                           method=method, seconds=time.perf_counter() - t0)
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
-        det = detect_corners(image, pattern_size, method=detector.method, coarse=cast("CoarseName", detector.coarse),
-                             flags=cb_flags(detector.flags), half_window=detector.half_window,
-                             time_limit=IMAGE_TIME_LIMIT_S)
+        found = (_find_charuco(image, cast("Board", board), detector, method) if charuco
+                 else _find_chessboard(image, board.pattern if isinstance(board, Board) else board, detector))
     except TimeLimitExceeded as exc:
         return ImageRecord(path, STATUS_ERROR, reason=f"detection stopped: {exc} (the time limit per image)",
-                           image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
+                           image_size=size, method=method, seconds=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
-                           image_size=size, method=detector.method, seconds=time.perf_counter() - t0)
+                           image_size=size, method=method, seconds=time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
+    if found.corners is None:
+        return ImageRecord(path, STATUS_NO_BOARD, reason=found.reason or "board not found", image_size=size,
+                           method=method, seconds=seconds)
+    if found.ids is None:
+        observation = Observation.full_view(camera, path.name, found.corners, sigma_px=found.sigma_px,
+                                            status=found.status, path=path, image_size=size, method=method,
+                                            reason=found.corner_reason)
+    else:
+        observation = Observation(camera, path.name, found.ids, found.corners, cast("NDArray", found.sigma_px),
+                                  cast("NDArray", found.status), path=path, image_size=size, method=method,
+                                  reason=cast("NDArray", found.corner_reason))
+    return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=method,
+                       seconds=seconds, coarse=found.coarse)
+
+
+@dataclass(frozen=True)
+class _Found:
+    """The corners of one image, from the step that differs by board kind.
+
+    ``corners`` is None when no board was found (then ``reason`` says why);
+    ``ids`` is None for a full chessboard view.
+    """
+
+    corners: NDArray | None
+    reason: str = ""
+    ids: NDArray | None = None
+    sigma_px: NDArray | None = None
+    status: NDArray | None = None
+    corner_reason: NDArray | None = None
+    coarse: NDArray | None = None
+
+
+def _find_chessboard(image: NDArray, pattern_size: tuple[int, int], detector: DetectorConfig) -> _Found:
+    """Coarse detection and refinement of a chessboard (:func:`calib.detect.detect_corners`)."""
+    from calib.detect import cb_flags, detect_corners
+
+    det = detect_corners(image, pattern_size, method=detector.method, coarse=cast("CoarseName", detector.coarse),
+                         flags=cb_flags(detector.flags), half_window=detector.half_window,
+                         time_limit=IMAGE_TIME_LIMIT_S)
     if not det.found or det.corners is None:
-        return ImageRecord(path, STATUS_NO_BOARD, reason=det.reason or "board not found", image_size=size,
-                           method=detector.method, seconds=seconds)
+        return _Found(None, det.reason)
     n = len(det.corners)
-    sigma = det.sigma_px if det.sigma_px is not None else np.full(n, np.nan)
-    status = det.status if det.status is not None else np.full(n, "ok", dtype=object)
-    observation = Observation.full_view(camera, path.name, det.corners, sigma_px=sigma, status=status, path=path,
-                                        image_size=size, method=detector.method, reason=det.corner_reason)
-    return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=detector.method,
-                       seconds=seconds, coarse=det.coarse)
+    return _Found(det.corners, "", None, det.sigma_px if det.sigma_px is not None else np.full(n, np.nan),
+                  det.status if det.status is not None else np.full(n, "ok", dtype=object), det.corner_reason,
+                  det.coarse)
+
+
+def _find_charuco(image: NDArray, board: Board, detector: DetectorConfig, method: str) -> _Found:
+    """Coarse detection and refinement of a ChArUco board (:func:`calib.charuco.detect_charuco`)."""
+    from calib.charuco import detect_charuco
+
+    det = detect_charuco(image, board, method=method, half_window=detector.half_window)
+    if not det.found:
+        return _Found(None, det.reason)
+    return _Found(det.corners, "", det.ids, det.sigma_px, det.status, det.corner_reason)
 
 
 def refine_image(path: str | Path, coarse: NDArray, pattern_size: tuple[int, int], detector: DetectorConfig, *,
@@ -260,70 +311,15 @@ def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1,
     return out
 
 
-def _detect_image_of(path: Path, pattern_size: tuple[int, int], detector: DetectorConfig, camera: str
+def _detect_image_of(path: Path, board: Board | tuple[int, int], detector: DetectorConfig, camera: str
                      ) -> ImageRecord:
     """:func:`detect_image` with the camera positional (:func:`calib.parallel.parallel_map` passes ``*item``)."""
-    return detect_image(path, pattern_size, detector, camera=camera)
-
-
-def detect_charuco_image(path: str | Path, board: Board, detector: DetectorConfig, *,
-                         camera: str = CAMERA) -> ImageRecord:
-    """Read one image and detect a ChArUco board's corners (:func:`calib.charuco.detect_charuco`).
-
-    Never raises for a bad image.  The observation holds the ids found, any
-    subset of the board; a view with fewer than 6 corners, or all on one
-    line, is ``no board`` with the reason.
-
-    Parameters
-    ----------
-    path : str or Path
-    board : Board
-        A ChArUco board.
-    detector : DetectorConfig
-        ``method`` and ``half_window`` (``coarse`` and ``flags`` are the chessboard finder's).
-    camera : str
-
-    Returns
-    -------
-    ImageRecord
-    """
-    from calib.charuco import detect_charuco
-    from calib.io.images import read_image
-
-    path = Path(path)
-    method = detector.method if detector.method in ("subpixel-edge", "paper", "opencv") else "subpixel-edge"
-    t0 = time.perf_counter()
-    try:
-        image = read_image(path)
-    except InputError as exc:
-        return ImageRecord(path, STATUS_UNREADABLE, reason=str(exc).removeprefix(f"{path}: "),
-                           method=method, seconds=time.perf_counter() - t0)
-    size = (int(image.shape[1]), int(image.shape[0]))
-    try:
-        det = detect_charuco(image, board, method=method, half_window=detector.half_window)
-    except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
-        return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
-                           image_size=size, method=method, seconds=time.perf_counter() - t0)
-    seconds = time.perf_counter() - t0
-    if not det.found:
-        return ImageRecord(path, STATUS_NO_BOARD, reason=det.reason or "board not found", image_size=size,
-                           method=method, seconds=seconds)
-    observation = Observation(camera, path.name, det.ids, det.corners, det.sigma_px, det.status, path=path,
-                              image_size=size, method=method, reason=det.corner_reason)
-    return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=method,
-                       seconds=seconds)
-
-
-def _detect_board_image(path: Path, board: Board, detector: DetectorConfig, camera: str = CAMERA) -> ImageRecord:
-    """:func:`detect_image` or :func:`detect_charuco_image`, by the board's kind."""
-    if board.kind == "charuco":
-        return detect_charuco_image(path, board, detector, camera=camera)
-    return detect_image(path, board.pattern, detector, camera=camera)
+    return detect_image(path, board, detector, camera=camera)
 
 
 def detect_images(
     paths: list[Path],
-    pattern_size: tuple[int, int],
+    board: Board | tuple[int, int],
     detector: DetectorConfig,
     *,
     jobs: int = 1,
@@ -335,7 +331,8 @@ def detect_images(
     Parameters
     ----------
     paths : list of Path
-    pattern_size : (int, int)
+    board : Board or (int, int)
+        A board of either kind, or a chessboard's inner corners (:func:`detect_image`).
     detector : DetectorConfig
     jobs : int
         Worker processes (1 = in this process).
@@ -349,7 +346,8 @@ def detect_images(
     list of ImageRecord
         Unreadable files are logged as warnings on the ``calib`` logger.
     """
-    items = [(Path(p), tuple(pattern_size), detector, camera) for p in paths]
+    board = board if isinstance(board, Board) else (int(board[0]), int(board[1]))
+    items = [(Path(p), board, detector, camera) for p in paths]
     records = parallel_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
     for rec in records:
         if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
@@ -687,15 +685,8 @@ def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress:
     folder = Path(image_dir)
     paths = list_images(folder, recursive=config.images.recursive, pattern=config.images.glob)
     t0 = time.perf_counter()
-    if config.board.type == "charuco":
-        items = [(Path(p), Board.from_config(config.board), config.detector, camera) for p in paths]
-        records = parallel_map(_detect_board_image, items, jobs=jobs, progress=progress, desc="detect", unit="image")
-        for rec in records:
-            if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
-                log.warning("%s: %s (skipped)", rec.path, rec.reason, extra={PER_IMAGE: True})
-    else:
-        records = detect_images(paths, config.board.pattern, config.detector, jobs=jobs, progress=progress,
-                                camera=camera)
+    board = Board.from_config(config.board) if config.board.type == "charuco" else config.board.pattern
+    records = detect_images(paths, board, config.detector, jobs=jobs, progress=progress, camera=camera)
     t_detect = time.perf_counter() - t0
     for rec in records:  # images in subfolders are named by their path below the folder
         rec.named(image_name(rec.path, folder))
