@@ -113,6 +113,10 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
         cameras = [(cameras[0][0], video.folder)]
     # the whole run -- camera files, run.json, the report -- is built aside and published at once, so that
     # an error or Ctrl-C leaves --out as it was, and no file of an earlier run stays beside this one's
+    if "report" in config.formats:
+        from calib.report.build import start_plotting_warm_up
+
+        start_plotting_warm_up()  # matplotlib's import and first text layout, while the workers detect
     result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"])
     if video is not None:
         result.video = video.to_dict()

@@ -44,6 +44,7 @@ __all__ = [
     "build_report_or_reason",
     "compare_detectors",
     "compute_report",
+    "start_plotting_warm_up",
 ]
 
 log = logging.getLogger("calib")
@@ -133,7 +134,7 @@ def build_report(
 
     t_start = time.perf_counter()
     # matplotlib takes a second to import; do it while the baselines and the hold-out fits run
-    threading.Thread(target=_preload_plotting, name="calib-report-preload", daemon=True).start()
+    start_plotting_warm_up()
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: no such folder")
@@ -198,11 +199,31 @@ def build_report_or_reason(run_dir: str | Path, **options) -> str:
     return ""
 
 
-def _preload_plotting() -> None:
+_WARM_UP: list[threading.Thread] = []
+_WARM_UP_LOCK = threading.Lock()
+
+
+def start_plotting_warm_up() -> threading.Thread:
+    """Start :func:`calib.report.plots.warm_up` in a daemon thread, once per process; return that thread.
+
+    ``calib run`` calls it before the detection, whose work runs in worker processes, so that
+    matplotlib's import and first text layout (about 1.5 s of CPU) are done by the time the report
+    draws; :func:`build_report` calls it too, and a second call returns the first thread.
+    """
+    with _WARM_UP_LOCK:
+        if not _WARM_UP:
+            thread = threading.Thread(target=_warm_up_plotting, name="calib-report-preload", daemon=True)
+            thread.start()
+            _WARM_UP.append(thread)
+        return _WARM_UP[0]
+
+
+def _warm_up_plotting() -> None:
     try:
-        import matplotlib.backends.backend_agg  # noqa: F401
-        import matplotlib.figure  # noqa: F401
-    except Exception:  # pragma: no cover - the figures report their own failure
+        from calib.report import plots
+
+        plots.warm_up()
+    except Exception:  # noqa: BLE001 - pragma: no cover - the figures report their own failure
         pass
 
 

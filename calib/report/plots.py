@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "warm_up",
     "plot_board_error",
     "plot_coverage",
     "plot_projection_uncertainty",
@@ -43,6 +44,24 @@ def _figure(width_in: float, height_in: float, *, left_in: float = 0.8, right_in
     fig.subplots_adjust(left=left_in / width_in, right=1.0 - right_in / width_in, bottom=bottom_in / height_in,
                         top=1.0 - top_in / height_in, hspace=hspace, wspace=wspace)
     return fig
+
+
+def warm_up() -> None:
+    """Import matplotlib's figure and Agg modules and lay out text once; returns nothing.
+
+    The first figure of a process pays for the import of :mod:`matplotlib.figure`
+    (with the 3D projection it registers) and for loading the font and laying out
+    its first glyphs: about 1.5 s of CPU in all.  Drawing one small axes with a
+    tick label and a title here pays it up front, so that a caller can do it in a
+    background thread while other work runs (``calib run`` does it during the
+    detection).  It changes no setting: the report's figures are the same bytes
+    with or without it.
+    """
+    fig = _figure(1.5, 1.0)
+    ax = fig.subplots()
+    ax.set_title("x", fontsize=8)
+    ax.tick_params(labelsize=7)
+    _png(fig)
 
 
 def _png(fig) -> bytes:
