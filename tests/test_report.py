@@ -663,3 +663,34 @@ def test_first_section_is_the_verdict_on_the_calibration(synthetic_run):
     assert f"**{head}:** {rest}" in md
     for advice in u["coverage"]["advice"]:
         assert f"- {advice}" in md
+
+
+_COVERAGE_PNG = """
+import hashlib, sys
+import numpy as np
+from calib.report import plots
+if sys.argv[1] == "warm":
+    plots.warm_up()
+rng = np.random.default_rng(3)
+corners = rng.uniform(0, 639, size=(4, 54, 2)).reshape(4, 54, 2) * [1.0, 0.75]
+print(hashlib.sha256(plots.plot_coverage(corners, (9, 6), (640, 480))).hexdigest())
+"""
+
+
+def test_plotting_warm_up_leaves_the_figures_the_same():
+    """calib run warms matplotlib up in a thread during the detection; the figures must not change by a byte."""
+    import sys
+
+    digests = {mode: subprocess.run([sys.executable, "-c", _COVERAGE_PNG, mode], capture_output=True, text=True,
+                                    check=True).stdout.strip() for mode in ("cold", "warm")}
+    assert len(digests["cold"]) == 64
+    assert digests["warm"] == digests["cold"]
+
+
+def test_plotting_warm_up_starts_one_thread_per_process():
+    from calib.report.build import start_plotting_warm_up
+
+    first = start_plotting_warm_up()
+    assert start_plotting_warm_up() is first
+    first.join(timeout=60)
+    assert not first.is_alive()
