@@ -30,9 +30,13 @@ def default_jobs() -> int:
 def _worker_init() -> None:
     # Ctrl-C goes to the whole process group; the parent handles it and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba loads: the pool is the parallelism
     numba = sys.modules.get("numba")
-    if numba is not None:  # loaded already by the fork server (calib.refine.preload)
+    if numba is None:
+        os.environ["NUMBA_NUM_THREADS"] = "1"  # before numba loads: the pool is the parallelism
+    else:  # loaded already by the fork server (calib.refine.preload), with the CPU count as its pool size
+        # numba re-reads NUMBA_NUM_THREADS on every compilation and raises if it differs from the size of a
+        # pool already launched, so it stays as loaded; one thread of the pool is used
+        os.environ["NUMBA_NUM_THREADS"] = str(numba.config.NUMBA_NUM_THREADS)
         numba.set_num_threads(1)
     import cv2
 

@@ -16,14 +16,7 @@ call, which is what loads numba's registries.
 
 from __future__ import annotations
 
-import os
-
-# The workers run numba with one thread each; numba reads this when it loads here and again on every
-# compilation, so the server must load it as 1 as well: with the default (the CPU count) each compilation
-# in a worker after set_num_threads(1) raised "Cannot set NUMBA_NUM_THREADS ..." (a cold cache, -j 2).
-os.environ["NUMBA_NUM_THREADS"] = "1"
-
-from numba import njit  # noqa: E402 - after the thread count
+from numba import njit
 
 import calib.refine.arctan_kernel  # noqa: F401 - loaded for the workers
 import calib.refine.junction_kernel  # noqa: F401
