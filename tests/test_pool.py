@@ -24,20 +24,17 @@ def test_pool_workers_start_with_the_kernels_loaded():
     assert states == [(True, True, 1)] * 4
 
 
-def _compile_in_worker(offset: float) -> str:
-    """Compile a new numba function in a worker (what a cold kernel cache makes every worker do)."""
-    from numba import njit
+def _compile_in_worker(x: float) -> tuple[float, int]:
+    """Compile a new function in a worker, as a cold numba cache does on the first corner fit."""
+    import numba
 
-    @njit(cache=False)
-    def shifted(x):
-        return x + offset
-
-    try:
-        return f"{shifted(1.0):.1f}"
-    except RuntimeError as error:  # e.g. numba's thread count changed after its threads were launched
-        return str(error)
+    return numba.njit(lambda v: v * 2.0)(x), numba.get_num_threads()
 
 
-def test_pool_workers_can_compile():
-    results = parallel_map(_compile_in_worker, [(1.0,), (2.0,), (3.0,)], jobs=2, progress=False, desc="", unit="")
-    assert results == ["2.0", "3.0", "4.0"]
+@pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(), reason="needs the forkserver")
+def test_pool_workers_can_compile_after_setting_one_thread():
+    # numba re-reads NUMBA_NUM_THREADS on every compilation; a worker must keep the value the fork server
+    # loaded numba with, else each compile in a worker raised "Cannot set NUMBA_NUM_THREADS ..." and a run
+    # with a cold cache lost every image at -j 2
+    out = parallel_map(_compile_in_worker, [(float(i),) for i in range(4)], jobs=2, progress=False, desc="", unit="")
+    assert out == [(0.0, 1), (2.0, 1), (4.0, 1), (6.0, 1)]

@@ -117,14 +117,16 @@ def one_core() -> None:
     Without it a single worker's OpenCV would use every core, and N workers
     would oversubscribe the machine N times.
     """
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # read when numba loads
+    numba = sys.modules.get("numba")
+    # read when numba loads, and again on each compilation: once loaded, it must keep the loaded value
+    os.environ["NUMBA_NUM_THREADS"] = "1" if numba is None else str(numba.config.NUMBA_NUM_THREADS)
     import cv2
     from threadpoolctl import threadpool_limits
 
     cv2.setNumThreads(1)
     threadpool_limits(1)
-    if "numba" in sys.modules:
-        sys.modules["numba"].set_num_threads(1)
+    if numba is not None:
+        numba.set_num_threads(1)
 
 
 def helper_pids() -> list[int]:
