@@ -32,7 +32,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 import calib  # noqa: E402
 import calib.refine.corners as corners_module  # noqa: E402
-from calib._image import as_gray, as_gray_float  # noqa: E402
+from calib._image import as_gray_float, gray_in_place  # noqa: E402
 from calib.refine.edge_method import IMPROVED, refine_by_edges  # noqa: E402
 from calib.refine.grid import window_radius  # noqa: E402
 
@@ -83,17 +83,17 @@ def main() -> int:
 
         def refine(convert):
             def run():
-                corners_module.as_gray = convert
+                corners_module.gray_in_place = convert
                 try:
                     calib.refine_corners(image, c, pattern_size=speed.PATTERN)
                 finally:
-                    corners_module.as_gray = as_gray
+                    corners_module.gray_in_place = gray_in_place
             return run
 
         t = medians({
             "edge numba": lambda: refine_by_edges(image, c, seed_radius, IMPROVED, backend="numba"),
             "edge numpy": lambda: refine_by_edges(image, c, seed_radius, IMPROVED, backend="numpy"),
-            "refine": refine(as_gray),
+            "refine": refine(gray_in_place),
             "refine float64": refine(as_gray_float),
         }, args.repeats)
         corners_module.fit_junctions = timed_fit

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ImageTypeError", "ImageValueError", "as_gray", "as_gray_float", "as_gray_uint8", "check_image", "fill_gray_float"]
+__all__ = ["ImageTypeError", "ImageValueError", "as_gray_float", "as_gray_uint8", "check_image", "fill_gray_float", "gray_in_place"]
 
 
 class ImageValueError(ValueError, cv2.error):
@@ -121,21 +121,22 @@ def fill_gray_float(gray: NDArray[np.float64], image: NDArray, points: NDArray, 
     _write_gray(gray[y0:y1, x0:x1], np.asarray(image)[y0:y1, x0:x1])
 
 
-def as_gray(image: NDArray) -> NDArray:
-    """Return `image` as one channel in its own grey units, without copying where possible.
+def gray_in_place(image: NDArray) -> NDArray | None:
+    """`image` itself as one channel if it is 8- or 16-bit grey, else None.
 
-    A single-channel uint8 or uint16 image is returned as it is (a view, not
-    a copy: the caller must not write to it); float images become float64
-    and colour images the float64 luma of :func:`as_gray_float`.  For code
-    that reads a few pixels around each corner, this saves converting the
-    whole image (70 ms for 13 MP).
+    A single-channel uint8 or uint16 image (``(H, W)`` or ``(H, W, 1)``) is
+    returned as it is, a view and not a copy (the caller must not write to
+    it): code that reads a few pixels around each corner reads it in its own
+    grey units without converting the whole image (70 ms for 13 MP).  Any
+    other image (colour, float) gives None: convert what is needed of it,
+    e.g. with :func:`fill_gray_float`.
     """
     image = check_image(image)
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[..., 0]
     if image.ndim == 2 and image.dtype in (np.uint8, np.uint16):
         return image
-    return as_gray_float(image)
+    return None
 
 
 def as_gray_uint8(image: NDArray) -> NDArray[np.uint8]:

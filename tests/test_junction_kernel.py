@@ -115,11 +115,12 @@ def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
 def test_integer_image_read_in_place_gives_the_float_result(scenes, backend, monkeypatch):
     """uint8 / uint16 images are read where they are (no float64 copy of the whole image): same corners."""
-    from calib._image import as_gray
+    from calib._image import gray_in_place
 
     scene, coarse = scenes["barrel"]
     assert scene.image.dtype == np.uint8
-    assert as_gray(scene.image) is scene.image
+    assert gray_in_place(scene.image) is scene.image
+    assert gray_in_place(scene.image.astype(np.float64)) is None
     monkeypatch.setattr(junction, "BACKEND", backend)
     results = [calib.refine_corners(image, coarse, pattern_size=(9, 6))
                for image in (scene.image, scene.image.astype(np.float64), scene.image.astype(np.uint16))]

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from calib.refine.warm import _checkerboard, kernel_cache_marker
+from calib.refine.warm import _warm_up_view, kernel_cache_marker
 
 _ENSURE = "from calib.refine.warm import ensure_kernels_compiled; print(ensure_kernels_compiled())"
 _LOAD = """
@@ -39,10 +39,10 @@ def _run(code: str, cache_dir) -> str:
 def test_the_warm_up_board_is_refined_to_its_true_corners():
     from calib.refine import refine_corners
 
-    gray, corners = _checkerboard()
-    result = refine_corners(gray, corners + np.array([0.3, -0.2]), pattern_size=(4, 3))
+    view = _warm_up_view()
+    result = refine_corners(view.image, view.corners + np.array([0.3, -0.2]), pattern_size=(4, 3))
     assert list(result.status) == ["ok"] * 12
-    np.testing.assert_allclose(result.corners, corners, atol=1e-5, rtol=0)  # noise-free and symmetric: 6e-8 px measured
+    np.testing.assert_allclose(result.corners, view.corners, atol=1e-5, rtol=0)  # noise-free and symmetric: 1.1e-7 px measured
 
 
 def test_kernels_compile_once_then_every_process_loads_them_from_the_cache(tmp_path):

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from calib._image import as_gray, check_image, fill_gray_float
+from calib._image import check_image, fill_gray_float, gray_in_place
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
 from calib.refine.grid import check_corners, window_radius
@@ -208,7 +208,7 @@ def _grey_near_corners(image, corners, pattern_size, half_window):
     -------
     gray : (H, W) ndarray
         A single-channel uint8 or uint16 image as it is (a view,
-        :func:`calib._image.as_gray`: the kernels read these types directly);
+        :func:`calib._image.gray_in_place`: the kernels read these types directly);
         any other image as float64 grey values (the image's units) filled
         near the corners only (:func:`calib._image.fill_gray_float`), zero
         elsewhere.
@@ -216,9 +216,9 @@ def _grey_near_corners(image, corners, pattern_size, half_window):
         The image to fill more of `gray` from when corners are re-located,
         or None when `gray` already holds every pixel.
     """
-    single = image.ndim == 2 or image.shape[2] == 1
-    if single and image.dtype in (np.uint8, np.uint16):
-        return as_gray(image), None
+    gray = gray_in_place(image)
+    if gray is not None:
+        return gray, None
     gray = np.zeros(image.shape[:2])
     radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
     fill_gray_float(gray, image, corners, _read_margin(radius))
@@ -351,10 +351,10 @@ def _relocate_and_refit(gray, source, corners, result: RefineResult, pattern_siz
         result.grid_distance = distance
         return result, redo, corners
     start = np.where(np.isfinite(predicted).all(axis=1)[:, None], predicted, corners)
-    # the radii before any shrinking for curvature: the refit below starts from them again
-    margin = _read_margin(np.maximum(result.radius, window_radius(corners, pattern_size=pattern_size,
-                                                                 half_window=half_window)))
     if source is not None:
+        # the radii before any shrinking for curvature: the refit below starts from them again
+        margin = _read_margin(np.maximum(result.radius, window_radius(corners, pattern_size=pattern_size,
+                                                                     half_window=half_window)))
         for point in start[search]:  # each corner's own neighbourhood (a box over all could be the whole board)
             fill_gray_float(gray, source, point[None], margin)
     searched, _ = corner_subpix_by_square(gray, start[search], square[search])

@@ -46,20 +46,13 @@ def kernel_cache_marker() -> Path:
     return folder / f"calib-kernels-{digest.hexdigest()[:16]}.compiled"
 
 
-def _checkerboard(squares=(5, 4), square_px=24, border_px=12, blur_px=1.0) -> tuple[np.ndarray, np.ndarray]:
-    """A small blurred 8-bit checkerboard and its inner corners (x, y pixels, OpenCV's grid order)."""
-    import cv2
+def _warm_up_view():
+    """A small noise-free frontal 4x3 board (200x160 px, 24-px squares) from :func:`calib.synth.render_board`."""
+    from calib.synth import Board, Camera, render_board
 
-    cols, rows = squares
-    h, w = rows * square_px + 2 * border_px, cols * square_px + 2 * border_px
-    yy, xx = np.mgrid[0:h, 0:w]
-    board = ((xx - border_px) // square_px + (yy - border_px) // square_px) % 2 == 0
-    inside = (xx >= border_px) & (xx < w - border_px) & (yy >= border_px) & (yy < h - border_px)
-    image = np.where(inside & board, 40.0, 210.0)
-    image = cv2.GaussianBlur(image, (0, 0), blur_px)
-    # pixel (i, j) covers [i - 0.5, i + 0.5]: the square edges lie on half-integer coordinates
-    gx, gy = np.meshgrid(np.arange(1, cols) * square_px + border_px - 0.5, np.arange(1, rows) * square_px + border_px - 0.5)
-    return np.rint(image).astype(np.uint8), np.stack([gx.ravel(), gy.ravel()], axis=1)
+    camera = Camera(K=[[400.0, 0.0, 99.5], [0.0, 400.0, 79.5], [0.0, 0.0, 1.0]], dist=[], image_size=(200, 160))
+    return render_board(camera, np.zeros(3), np.array([-36.0, -24.0, 400.0]), Board((4, 3), 24.0, margin=0.5),
+                        blur_sigma=1.0, noise_sigma=0.0)
 
 
 def warm_kernels() -> None:
@@ -72,11 +65,10 @@ def warm_kernels() -> None:
 
     from calib.refine.corners import refine_corners
 
-    gray, corners = _checkerboard()
-    start = corners + np.array([0.3, -0.2])
-    pattern = (4, 3)
-    refine_corners(gray, start, pattern_size=pattern)
-    refine_corners(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), start, pattern_size=pattern)
+    view = _warm_up_view()
+    start = view.corners + np.array([0.3, -0.2])
+    refine_corners(view.image, start, pattern_size=view.pattern_size)
+    refine_corners(cv2.cvtColor(view.image, cv2.COLOR_GRAY2BGR), start, pattern_size=view.pattern_size)
 
 
 def ensure_kernels_compiled() -> bool:
