@@ -204,7 +204,7 @@ _WARM_UP_LOCK = threading.Lock()
 
 
 def start_plotting_warm_up() -> threading.Thread:
-    """Start :func:`calib.report.plots.warm_up` in a daemon thread, once per process; return that thread.
+    """Start :func:`calib.report.plots.warm_up` in a thread, once per process; return that thread.
 
     ``calib run`` calls it before the detection, whose work runs in worker processes, so that
     matplotlib's import and first text layout (about 1.5 s of CPU) are done by the time the report
@@ -212,7 +212,9 @@ def start_plotting_warm_up() -> threading.Thread:
     """
     with _WARM_UP_LOCK:
         if not _WARM_UP:
-            thread = threading.Thread(target=_warm_up_plotting, name="calib-report-preload", daemon=True)
+            # not a daemon: the interpreter waits for it at exit (after a Ctrl-C too) instead of tearing down
+            # under a thread inside matplotlib's C code, which crashed the process (SIGSEGV) half the time
+            thread = threading.Thread(target=_warm_up_plotting, name="calib-report-preload")
             thread.start()
             _WARM_UP.append(thread)
         return _WARM_UP[0]
@@ -773,7 +775,7 @@ class _Prerender(threading.Thread):
     """Draws :func:`_data_figure_calls` in the background; :meth:`result` waits for them."""
 
     def __init__(self, methods: list[MethodData]):
-        super().__init__(name="calib-report-figures", daemon=True)
+        super().__init__(name="calib-report-figures")  # not a daemon, as start_plotting_warm_up's thread
         self._methods = methods
         self._out: dict[str, Any] = {}
 
