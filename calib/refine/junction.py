@@ -460,19 +460,12 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
     scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
     select: Any = select_pixels  # a numba dispatcher
-    bx, by, bv, count, hp, bp, vvp, n_plateau = select(
+    bx, by, v, bw, ux, uy, _, hp, bp, vvp, n_plateau = select(
         _kernel_image(gray), np.ascontiguousarray(centre, dtype=f64),
         np.ascontiguousarray(theta, dtype=f64), np.ascontiguousarray(band, dtype=f64),
         np.ascontiguousarray(radius, dtype=f64), max_band, half_p, stride, float(extent), linear is not None, lin,
         scale, float(outlier_sigmas))
-    p = int(count.max())
-    slots = np.arange(p)[None, :] < count[:, None]
-    bw = slots.astype(f64)
-    bx = np.where(slots, bx[:, :p], centre[:, 0:1])
-    by = np.where(slots, by[:, :p], centre[:, 1:2])
-    v = np.where(slots, bv[:, :p], 0.0)
-    r = radius[:, None]
-    return _Samples(bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r, hp, bp, vvp, n_plateau)
+    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau)
 
 
 def _kernel_image(gray: NDArray) -> NDArray:

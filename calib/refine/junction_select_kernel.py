@@ -148,7 +148,7 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
 @njit(cache=True, fastmath=False, parallel=True)
 def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, extent, has_linear, linear,
                   scale, outlier_sigmas):
-    """Band pixels and plateau sums of every corner (in parallel).
+    """Band pixels and plateau sums of every corner (in parallel), packed as the fit reads them.
 
     Parameters
     ----------
@@ -158,7 +158,7 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
         Corner (x, y) pixels, edge angles (radians), band half width and
         disc radius (pixels).
     max_band : int
-        Slots per corner (an upper bound of the band pixels).
+        Slots per corner of the scan (an upper bound of the band pixels).
     half_p, stride : int
         Plateau grid: offsets ``-half_p, -half_p + stride, ...`` from the
         rounded centre.
@@ -171,15 +171,18 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
 
     Returns
     -------
-    bx, by, bv : (N, max_band) float64 ndarrays
-        Band pixels, the first ``count[i]`` slots of row i.
+    bx, by, bv, bw, ux, uy : (N, P) float64 ndarrays
+        Band pixels, P the largest count: row i holds ``count[i]`` pixels
+        (x, y, grey value, weight 1, ``(x - cx) / R``, ``(y - cy) / R``),
+        then padding (the centre, value 0, weight 0, offsets 0).
     count : (N,) int64 ndarray
     hp, bp, vvp, n_plateau : (N, 6, 6), (N, 6), (N,), (N,) float64 ndarrays
     """
     n = centre.shape[0]
-    bx = np.zeros((n, max_band))
-    by = np.zeros((n, max_band))
-    bv = np.zeros((n, max_band))
+    # scratch rows: only the slots a corner fills are written and read (no memset of N x max_band)
+    sx = np.empty((n, max_band))
+    sy = np.empty((n, max_band))
+    sv = np.empty((n, max_band))
     count = np.zeros(n, dtype=np.int64)
     hp = np.zeros((n, 6, 6))
     bp = np.zeros((n, 6))
@@ -187,9 +190,33 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
     n_plateau = np.zeros(n)
     for i in prange(n):
         count[i] = _band_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
-                             bx[i], by[i], bv[i])
+                             sx[i], sy[i], sv[i])
         vv, npl = _plateau_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
                                half_p, stride, extent, has_linear, linear[i], scale[i], outlier_sigmas, hp[i], bp[i])
         vvp[i] = vv
         n_plateau[i] = npl
-    return bx, by, bv, count, hp, bp, vvp, n_plateau
+    p = 0
+    for i in range(n):
+        p = max(p, count[i])
+    bx = np.empty((n, p))
+    by = np.empty((n, p))
+    bv = np.empty((n, p))
+    bw = np.empty((n, p))
+    ux = np.empty((n, p))
+    uy = np.empty((n, p))
+    for i in prange(n):
+        cx, cy, r = centre[i, 0], centre[i, 1], radius[i]
+        for j in range(p):
+            if j < count[i]:
+                x, y = sx[i, j], sy[i, j]
+                bv[i, j] = sv[i, j]
+                bw[i, j] = 1.0
+            else:
+                x, y = cx, cy
+                bv[i, j] = 0.0
+                bw[i, j] = 0.0
+            bx[i, j] = x
+            by[i, j] = y
+            ux[i, j] = (x - cx) / r
+            uy[i, j] = (y - cy) / r
+    return bx, by, bv, bw, ux, uy, count, hp, bp, vvp, n_plateau
