@@ -72,23 +72,31 @@ def _line_predictions(points: NDArray, valid: NDArray) -> tuple[NDArray[np.float
     tangent : (L, M, 2) float64 ndarray
         Unit tangent of that polynomial at the corner.
     """
-    n_lines, m, _ = points.shape
+    m = points.shape[1]
     idx = np.arange(m, dtype=np.float64)
     offset = idx[None, :] - idx[:, None]  # (M target, M source)
     near = (np.abs(offset) <= _HALF_SPAN) & (offset != 0)
     weight = near[None] & valid[:, None, :]  # (L, M, M)
     count = weight.sum(axis=2)
+    enough = count >= 3
     degree = np.clip(count - 2, 1, _DEGREE)  # (L, M): one spare corner at least, against noise
     powers = np.arange(_DEGREE + 1)
-    vander = offset[..., None] ** powers  # (M, M, D+1)
-    used = powers[None, None, :] <= degree[..., None]  # (L, M, D+1)
-    a = vander[None] * weight[..., None] * used[:, :, None, :]  # (L, M, M, D+1)
-    b = np.where(weight[..., None], points[:, None, :, :], 0.0)  # (L, M, M, 2)
-    coef = np.matmul(np.linalg.pinv(a), b)  # (L, M, D+1, 2); row 0 is the value at offset 0
-    pred = np.where((count >= 3)[..., None], coef[:, :, 0, :], np.nan)
+    # the index offset over _HALF_SPAN (within [-1, 1]) keeps the normal equations well conditioned; the
+    # value (coefficient 0) is the same and the slope (coefficient 1) only scales, which the tangent's
+    # normalisation removes
+    vander = (offset / _HALF_SPAN)[..., None] ** powers  # (M, M, D+1)
+    used = (powers[None, None, :] <= degree[..., None]) & enough[..., None]  # (L, M, D+1)
+    a = vander[None] * weight[..., None]  # (L, M, M, D+1)
+    at = a.swapaxes(-1, -2)
+    outer = used[..., :, None] & used[..., None, :]
+    # least squares over the used powers: the normal equations, the unused powers' rows set to identity
+    gram = np.where(outer, at @ a, 0.0) + (~used)[..., None] * np.eye(_DEGREE + 1)
+    rhs = np.where(used[..., None], at @ np.where(weight[..., None], points[:, None, :, :], 0.0), 0.0)
+    coef = np.linalg.solve(gram, rhs)  # (L, M, D+1, 2); row 0 is the value at offset 0
+    pred = np.where(enough[..., None], coef[:, :, 0, :], np.nan)
     tangent = coef[:, :, 1, :]
     tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-12)
-    return pred, np.where((count >= 3)[..., None], tangent, np.nan)
+    return pred, np.where(enough[..., None], tangent, np.nan)
 
 
 def grid_predictions(
