@@ -106,11 +106,22 @@ COARSE_MAX_SIDE = 1600
 A larger image is searched on a copy downscaled by the smallest integer
 factor that brings it within this size, with ``CALIB_CB_FAST_CHECK`` added,
 and the corners found there are brought back to full resolution by
-``cv2.cornerSubPix`` (window 0.4 square) before the fine refinement.  This
+``cv2.cornerSubPix`` before the fine refinement (half-window 0.4 square, at
+most `COARSE_SUBPIX_HALF_PER_FACTOR` pixels per downscale step).  This
 bounds the time OpenCV's classic search takes on large images whatever
 their content (opencv#23558: more than 120 s on a 24-MP noise image; see
 ``benchmarks/dropin.py``).  A board too small to be found at the reduced
 size is not found."""
+
+
+COARSE_SUBPIX_HALF_PER_FACTOR = 6
+"""Half-window of the full-resolution ``cv2.cornerSubPix`` after a downscaled
+search, pixels per downscale step (12 px at 1/2, 18 px at 1/3).  A corner
+found on the copy is within about one of its pixels, ``factor`` full-size
+pixels, of the true corner (0.2-0.3 px measured on the 5 and 13 MP images of
+``benchmarks/speed.py``); this window reaches 6 times that.  The 0.4-square
+window of a re-location (40 px there) cost 4 ms per image and gave seeds
+within 0.05 px of these."""
 
 
 def _search(gray8: NDArray, pattern_size, coarse: str, flags: int | None, *, fast: bool):
@@ -163,7 +174,8 @@ def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic
     shape = corners.shape
     full = factor * (corners.reshape(-1, 2).astype(np.float64) + 0.5) - 0.5  # pixel centres map to centres
     cols, rows = (int(v) for v in pattern_size)
-    full, _ = corner_subpix_by_square(gray8, full, local_square_size(full, (cols, rows)))
+    full, _ = corner_subpix_by_square(gray8, full, local_square_size(full, (cols, rows)),
+                                      max_half=COARSE_SUBPIX_HALF_PER_FACTOR * factor)
     return True, full.astype(np.float32).reshape(shape)
 
 

@@ -56,7 +56,13 @@ def local_square_size(corners: NDArray, pattern_size: tuple[int, int]) -> NDArra
     if rows > 1:
         dr = np.linalg.norm(np.diff(g, axis=0), axis=2)
         steps[1:, :, 2], steps[:-1, :, 3] = dr, dr
-    return np.nanmedian(steps, axis=2).reshape(-1)
+    # the median of the finite steps (np.nanmedian's value; it takes 1 ms through masked arrays): NaN sorts last
+    steps = np.sort(steps.reshape(-1, 4), axis=1)
+    k = np.isfinite(steps).sum(axis=1)
+    rows_ = np.arange(len(steps))
+    lo = steps[rows_, np.maximum(k - 1, 0) // 2]
+    hi = steps[rows_, k // 2 - (k == 0)]  # k = 0: any column, NaN
+    return np.where(k > 0, (lo + hi) / 2, np.nan)
 
 
 def search_half_window(square_px: NDArray) -> NDArray[np.intp]:
@@ -66,7 +72,7 @@ def search_half_window(square_px: NDArray) -> NDArray[np.intp]:
 
 
 def corner_subpix_by_square(
-    gray8: NDArray[np.uint8], start: NDArray, square_px: NDArray
+    gray8: NDArray[np.uint8], start: NDArray, square_px: NDArray, *, max_half: int | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
     """``cv2.cornerSubPix`` from `start` with a window from each square size.
 
@@ -79,6 +85,9 @@ def corner_subpix_by_square(
         Starting points (x, y), pixels.
     square_px : (N,) ndarray
         Local square size at each point, pixels.
+    max_half : int, optional
+        Upper bound of the half-window, pixels, for starting points known to
+        be close (the window need only reach a few times their error).
 
     Returns
     -------
@@ -94,6 +103,8 @@ def corner_subpix_by_square(
     """
     start = np.asarray(start, dtype=np.float64).reshape(-1, 2)
     half = search_half_window(square_px)
+    if max_half is not None:
+        half = np.minimum(half, max(int(max_half), _MIN_HALF))
     out = start.copy()
     image, offset = gray8, np.zeros(2)
     if gray8.dtype not in (np.uint8, np.float32) and len(start):

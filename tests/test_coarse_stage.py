@@ -1,0 +1,58 @@
+"""The coarse stage on large images and the grid helpers it shares with the re-location."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from calib.detect import COARSE_SUBPIX_HALF_PER_FACTOR, find_board
+from calib.refine.relocate import corner_subpix_by_square, local_square_size
+from calib.synth import make_scenario
+
+
+def _nanmedian_steps(corners: np.ndarray, pattern_size) -> np.ndarray:
+    """Reference: np.nanmedian of each corner's distances to its row and column neighbours."""
+    cols, rows = pattern_size
+    g = corners.reshape(rows, cols, 2)
+    out = np.full(rows * cols, np.nan)
+    for r in range(rows):
+        for c in range(cols):
+            steps = [np.linalg.norm(g[r, c] - g[r + dr, c + dc])
+                     for dr, dc in ((0, -1), (0, 1), (-1, 0), (1, 0))
+                     if 0 <= r + dr < rows and 0 <= c + dc < cols]
+            steps = [s for s in steps if np.isfinite(s)]
+            if steps:
+                out[r * cols + c] = np.median(steps)
+    return out
+
+
+def test_local_square_size_is_the_median_of_the_finite_neighbour_steps():
+    rng = np.random.default_rng(0)
+    for cols, rows in ((9, 6), (2, 5), (1, 4), (7, 1)):
+        corners = rng.normal(0.0, 40.0, (cols * rows, 2))
+        corners[rng.random(len(corners)) < 0.3] = np.nan  # some corners unknown, some with no finite step
+        # the same NaNs; the values to rounding (the reference takes each norm on its own)
+        np.testing.assert_allclose(local_square_size(corners, (cols, rows)), _nanmedian_steps(corners, (cols, rows)),
+                                   rtol=1e-14, atol=0)
+
+
+def test_corner_subpix_half_window_is_bounded_by_max_half():
+    s = make_scenario("frontal", seed=0)
+    gray = s.image if s.image.ndim == 2 else cv2.cvtColor(s.image, cv2.COLOR_BGR2GRAY)
+    square = local_square_size(s.corners, s.pattern_size)
+    start = s.corners + 0.7
+    _, half = corner_subpix_by_square(gray, start, square)
+    assert half.max() > 6  # 0.4 square: the bound below is what limits it
+    refined, half6 = corner_subpix_by_square(gray, start, square, max_half=6)
+    np.testing.assert_array_equal(half6, np.minimum(half, 6))
+    assert np.linalg.norm(refined - s.corners, axis=1).max() < 0.2
+
+
+def test_large_image_search_brings_corners_to_full_resolution():
+    # 2592x1944: searched at 1/2, then cornerSubPix at full size with half-window 2 * 6 px
+    s = make_scenario("5mp", seed=0)
+    assert COARSE_SUBPIX_HALF_PER_FACTOR * 2 < 0.4 * np.median(local_square_size(s.corners, s.pattern_size))
+    found, corners = find_board(s.image, tuple(s.pattern_size))
+    assert found
+    err = np.linalg.norm(corners.reshape(-1, 2) - s.corners, axis=1)
+    assert err.max() < 0.1  # measured 0.053 px (0.037 px with the 0.4-square window)
