@@ -65,12 +65,20 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
     wv = valid.astype(np.float64)
     n_valid = valid.sum(axis=1)
     degree = min(degree, max(int(n_valid.min()) - 1, 2))
-    vander = t[..., None] ** np.arange(degree + 1)  # (L, M, degree+1)
-    weighted = vander * wv[..., None]
-    coef = np.matmul(np.linalg.pinv(weighted), (h * wv)[..., None])[..., 0]  # (L, degree+1)
     k = np.arange(degree + 1)
-    d1 = (coef[:, None, 1:] * k[1:] * t[..., None] ** (k[1:] - 1)).sum(-1)
-    d2 = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * t[..., None] ** (k[2:] - 2)).sum(-1)
+    if int(n_valid.min()) > degree:  # every line's least squares has a unique solution: the normal equations,
+        # in c = 2 t - 1 (within about [-1, 1], well conditioned); dh/dt = 2 dh/dc, d2h/dt2 = 4 d2h/dc2
+        tc = 2.0 * t - 1.0
+        weighted = tc[..., None] ** k * wv[..., None]  # (L, M, degree+1)
+        wt = weighted.swapaxes(-1, -2)
+        coef = np.linalg.solve(wt @ weighted, wt @ (h * wv)[..., None])[..., 0]  # (L, degree+1)
+        d1 = 2.0 * (coef[:, None, 1:] * k[1:] * tc[..., None] ** (k[1:] - 1)).sum(-1)
+        d2 = 4.0 * (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * tc[..., None] ** (k[2:] - 2)).sum(-1)
+    else:  # some line has too few corners (its kappa is 0 below): pinv's minimum-norm fit gives its normal
+        weighted = t[..., None] ** k * wv[..., None]
+        coef = np.matmul(np.linalg.pinv(weighted), (h * wv)[..., None])[..., 0]
+        d1 = (coef[:, None, 1:] * k[1:] * t[..., None] ** (k[1:] - 1)).sum(-1)
+        d2 = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * t[..., None] ** (k[2:] - 2)).sum(-1)
     slope = 1.0 + d1 * d1
     kappa = d2 / (2.0 * slope**1.5) / scale  # back to 1/pixels
     kappa = np.where((n_valid >= 3)[:, None], kappa, 0.0)
