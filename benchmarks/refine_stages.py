@@ -8,7 +8,12 @@ On the images of ``benchmarks/speed.py`` (0.7, 5 and 13 MP, cached in
   seed the junction fit) by the compiled kernels and by the numpy reference;
 - ``refine_corners`` reading the uint8 image in place and, as before, from a
   float64 copy of the whole image;
-- the junction fit's share (``fit_junctions``, pixel selection included).
+- the shares of ``refine_corners`` (wrapped timers, the same calls): the
+  junction fit (``fit_junctions``, pixel selection included), of which the
+  junction pixel selection; the edge stage; the grid line curvature and the
+  grid checks (``grid_line_curvature``, ``curvature_per_edge``,
+  ``grid_disagreement``, ``local_square_size``); the rest (the re-location's
+  ``cornerSubPix``, the checks, the result, Python overhead).
 
 Usage::
 
@@ -32,6 +37,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 import calib  # noqa: E402
 import calib.refine.corners as corners_module  # noqa: E402
+import calib.refine.junction as junction_module  # noqa: E402
 from calib._image import as_gray_float, gray_in_place  # noqa: E402
 from calib.refine.edge_method import IMPROVED, refine_by_edges  # noqa: E402
 from calib.refine.grid import window_radius  # noqa: E402
@@ -53,6 +59,47 @@ def medians(fns: dict[str, Callable], repeats: int) -> dict[str, float]:
     return {k: statistics.median(t) for k, t in times.items()}
 
 
+# (module, function name, stage): the functions refine_corners calls, wrapped by a CPU timer in stage_shares
+_STAGES = [
+    (corners_module, "fit_junctions", "junction"),
+    (junction_module, "_select_compiled", "selection"),
+    (corners_module, "refine_by_edges", "edge"),
+    (corners_module, "grid_line_curvature", "grid"),
+    (corners_module, "curvature_per_edge", "grid"),
+    (corners_module, "grid_disagreement", "grid"),
+    (corners_module, "local_square_size", "grid"),
+]
+
+
+def stage_shares(run: Callable, k: int) -> dict[str, float]:
+    """Fractions of the CPU time of `k` calls of `run` spent in each stage of `_STAGES` (and the rest)."""
+    spent = {stage: 0.0 for _, _, stage in _STAGES}
+    originals = [(module, name, getattr(module, name)) for module, name, _ in _STAGES]
+
+    def timed(f, stage):
+        def wrapper(*a, **kw):
+            t0 = time.process_time()
+            try:
+                return f(*a, **kw)
+            finally:
+                spent[stage] += time.process_time() - t0
+        return wrapper
+
+    for (module, name, f), (_, _, stage) in zip(originals, _STAGES):
+        setattr(module, name, timed(f, stage))
+    try:
+        t0 = time.process_time()
+        for _ in range(k):
+            run()
+        total = time.process_time() - t0
+    finally:
+        for module, name, f in originals:
+            setattr(module, name, f)
+    share = {stage: v / total for stage, v in spent.items()}
+    share["rest"] = 1.0 - share["junction"] - share["edge"] - share["grid"]  # selection is inside the junction fit
+    return share
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", nargs="+", default=list(speed.SIZES), choices=list(speed.SIZES))
@@ -61,25 +108,19 @@ def main() -> int:
     threadpool_limits(1)
     cv2.setNumThreads(1)
     print("| image | edge stage numba (us/corner) | edge stage numpy (us/corner) | numpy / numba | "
-          "refine_corners (us/corner) | with a float64 copy (us/corner) | junction fit (us/corner) |")
-    print("|---|---|---|---|---|---|---|")
+          "refine_corners (us/corner) | with a float64 copy (us/corner) | junction fit (us/corner) | "
+          "of which pixel selection (us/corner) | edge stage (us/corner) | curvature + grid checks (us/corner) | "
+          "rest (us/corner) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for label in args.sizes:
         image = speed.load_image(label)
         found, coarse = cv2.findChessboardCorners(image, speed.PATTERN)
         if not found:
-            print(f"| {label} | board not found | | | | | |")
+            print(f"| {label} | board not found | | | | | | | | | |")
             continue
         c = coarse.reshape(-1, 2).astype(np.float64)
         n = len(c)
         seed_radius = np.minimum(window_radius(c, pattern_size=speed.PATTERN), 10.0)
-        junction_s = [0.0]
-        fit = corners_module.fit_junctions
-
-        def timed_fit(*a, **k):
-            t0 = time.process_time()
-            out = fit(*a, **k)
-            junction_s[0] += time.process_time() - t0
-            return out
 
         def refine(convert):
             def run():
@@ -96,18 +137,13 @@ def main() -> int:
             "refine": refine(gray_in_place),
             "refine float64": refine(as_gray_float),
         }, args.repeats)
-        corners_module.fit_junctions = timed_fit
-        try:
-            k = max(1, args.repeats // 2)
-            t0 = time.process_time()
-            for _ in range(k):
-                calib.refine_corners(image, c, pattern_size=speed.PATTERN)
-            share = junction_s[0] / (time.process_time() - t0)
-        finally:
-            corners_module.fit_junctions = fit
+        share = stage_shares(lambda: calib.refine_corners(image, c, pattern_size=speed.PATTERN),
+                             max(1, args.repeats // 2))
         us = {key: 1e6 * v / n for key, v in t.items()}
+        part = {key: f"{v * us['refine']:.0f} ({100 * v:.0f} %)" for key, v in share.items()}
         print(f"| {label} | {us['edge numba']:.0f} | {us['edge numpy']:.0f} | {us['edge numpy'] / us['edge numba']:.1f} | "
-              f"{us['refine']:.0f} | {us['refine float64']:.0f} | {share * us['refine']:.0f} ({100 * share:.0f} %) |")
+              f"{us['refine']:.0f} | {us['refine float64']:.0f} | {part['junction']} | {part['selection']} | "
+              f"{part['edge']} | {part['grid']} | {part['rest']} |")
     print(f"\nLoad average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}.")
     return 0
 

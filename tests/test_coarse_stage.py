@@ -56,3 +56,28 @@ def test_large_image_search_brings_corners_to_full_resolution():
     assert found
     err = np.linalg.norm(corners.reshape(-1, 2) - s.corners, axis=1)
     assert err.max() < 0.1  # measured 0.053 px (0.037 px with the 0.4-square window)
+
+
+def test_grid_predictions_are_exact_on_polynomial_lines():
+    # rows and columns along cubics in the grid index: the leave-one-out polynomial (degree up to 4, at least
+    # one spare neighbour) reproduces every corner that has 5 or more valid neighbours, and its tangent
+    from calib.refine.grid_check import grid_predictions
+
+    cols, rows = 11, 8
+    i, j = np.meshgrid(np.arange(cols, dtype=float), np.arange(rows, dtype=float))
+    x = 100.0 + 40.0 * i + 0.3 * j**2 + 0.02 * i**3
+    y = 80.0 + 35.0 * j + 0.5 * i**2 - 0.01 * j**3
+    corners = np.stack([x, y], axis=-1).reshape(-1, 2)
+    valid = np.ones(len(corners), bool)
+    valid[[5, 27, 40]] = False
+    prediction, tangent = grid_predictions(corners, (cols, rows), valid)
+    row_slope = np.stack([40.0 + 0.06 * i**2, i], axis=-1).reshape(-1, 2)  # d(x, y)/di along a row
+    row_slope /= np.linalg.norm(row_slope, axis=1, keepdims=True)
+    g = valid.reshape(rows, cols)
+    # valid neighbours within 5 steps along the row, the corner itself left out
+    n_row = np.array([[sum(g[r, k] for k in range(max(0, c - 5), min(cols, c + 6)) if k != c)
+                       for c in range(cols)] for r in range(rows)]).reshape(-1)
+    enough = n_row >= 5
+    assert enough.sum() > 60
+    np.testing.assert_allclose(prediction[enough, 0], corners[enough], atol=1e-8)
+    np.testing.assert_allclose(tangent[enough, 0], row_slope[enough], atol=1e-10)
