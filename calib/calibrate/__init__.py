@@ -156,6 +156,8 @@ def calibrate(
     n_views, n_corners = image_points.shape[:2]
     valid = np.isfinite(image_points).all(axis=-1)
     weights = corner_weights(sigma_px, (n_views, n_corners))
+    # A ChArUco view counts with any subset of its ids (the board cut off by the image border)
+    partial_views = board.kind == "charuco"
 
     fit: BackendFit
     if config.backend == "opencv":
@@ -164,7 +166,7 @@ def calibrate(
         solve = functools.partial(solve_opencv, image_points, object_points, image_size, config=config,
                                   guess=guess)
         solution, view_used, reasons, outlier, iterations = reject_outliers(
-            solve, valid, weights, config=config.outliers, min_views=config.min_views
+            solve, valid, weights, config=config.outliers, min_views=config.min_views, partial_views=partial_views
         )
         fit = finish_opencv(solution, image_points, object_points, image_size, config=config,
                             uncertainty=uncertainty)
@@ -173,7 +175,8 @@ def calibrate(
 
         solve = functools.partial(solve_mrcal, image_points, board, image_size, weights=weights, config=config)
         solution, view_used, reasons, outlier, iterations = reject_outliers(
-            solve, valid, weights, config=config.outliers, min_views=config.min_views, reject_corners=False
+            solve, valid, weights, config=config.outliers, min_views=config.min_views, reject_corners=False,
+            partial_views=partial_views,
         )
         fit = finish_mrcal(solution, image_points, board, image_size, config=config, uncertainty=uncertainty)
     else:

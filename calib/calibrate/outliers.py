@@ -82,6 +82,7 @@ def reject_outliers(
     config: OutlierConfig,
     min_views: int,
     reject_corners: bool = True,
+    partial_views: bool = False,
 ) -> tuple[Solution, NDArray[np.bool_], list[str], NDArray[np.bool_], int]:
     """Solve, reject, and solve again until nothing more is rejected.
 
@@ -101,6 +102,14 @@ def reject_outliers(
         Fewest views to calibrate from; views are never rejected below it.
     reject_corners : bool
         Whether this loop rejects corners (False when the backend does).
+    partial_views : bool
+        Whether a view may hold any subset of the board's corners (a ChArUco
+        board, whose every corner carries its id).  A view then needs only
+        ``MIN_CORNERS_PER_VIEW`` located corners; otherwise (a chessboard,
+        found whole or not at all) it needs ``config.min_corner_fraction`` of
+        the board's, as a view with most of its corners lost is suspect.  In
+        both cases a view is rejected once more than ``1 -
+        min_corner_fraction`` of its *located* corners are outliers.
 
     Returns
     -------
@@ -124,7 +133,7 @@ def reject_outliers(
     reasons = [""] * n_views
     counts = valid.sum(axis=1)
     need = MIN_CORNERS_PER_VIEW
-    if config.enabled:
+    if config.enabled and not partial_views:
         need = max(need, math.ceil(config.min_corner_fraction * n_corners))
     view_used = counts >= need
     for i in map(int, np.flatnonzero(~view_used)):
