@@ -40,8 +40,9 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
     Notes
     -----
     In the frame of the chord (first to last corner), the line is
-    ``h(t)``, fitted by a polynomial of degree ``min(4, M - 1)`` (exact
-    through 3 to 5 corners, least squares beyond).  At each corner the
+    ``h(t)``, fitted by a polynomial of degree ``min(4, n - 1)`` with n the
+    line's own valid corners (exact through 3 to 5 corners, least squares
+    beyond).  At each corner the
     tangent angle is ``atan h'`` and the curve deviates from its tangent by
     ``kappa t^2`` with ``kappa = h'' / (2 (1 + h'^2)^(3/2))``.  The local
     second derivative, rather than the secant parabola through the two
@@ -61,16 +62,22 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
     t = (d * u).sum(-1) / scale
     h = (d * v).sum(-1) / scale
     m = points.shape[1]
-    degree = min(4, m - 1)
     wv = valid.astype(np.float64)
     n_valid = valid.sum(axis=1)
-    degree = min(degree, max(int(n_valid.min()) - 1, 2))
-    vander = t[..., None] ** np.arange(degree + 1)  # (L, M, degree+1)
-    weighted = vander * wv[..., None]
-    coef = np.matmul(np.linalg.pinv(weighted), (h * wv)[..., None])[..., 0]  # (L, degree+1)
-    k = np.arange(degree + 1)
-    d1 = (coef[:, None, 1:] * k[1:] * t[..., None] ** (k[1:] - 1)).sum(-1)
-    d2 = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * t[..., None] ** (k[2:] - 2)).sum(-1)
+    # Each line's own degree: a line of a board cut off by the image border
+    # with 3 corners found must not bring every other line down to a parabola.
+    degrees = np.clip(n_valid - 1, 2, min(4, m - 1))
+    d1 = np.zeros(t.shape)
+    d2 = np.zeros(t.shape)
+    for degree in np.unique(degrees).tolist():
+        rows = degrees == degree
+        tl = t[rows]
+        vander = tl[..., None] ** np.arange(degree + 1)  # (l, M, degree+1)
+        weighted = vander * wv[rows][..., None]
+        coef = np.matmul(np.linalg.pinv(weighted), (h[rows] * wv[rows])[..., None])[..., 0]  # (l, degree+1)
+        k = np.arange(degree + 1)
+        d1[rows] = (coef[:, None, 1:] * k[1:] * tl[..., None] ** (k[1:] - 1)).sum(-1)
+        d2[rows] = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * tl[..., None] ** (k[2:] - 2)).sum(-1)
     slope = 1.0 + d1 * d1
     kappa = d2 / (2.0 * slope**1.5) / scale  # back to 1/pixels
     kappa = np.where((n_valid >= 3)[:, None], kappa, 0.0)
@@ -107,8 +114,9 @@ def grid_line_curvature(
 
     Notes
     -----
-    See :func:`_line_curvature`.  Lines of fewer than 3 corners get zero
-    curvature.
+    See :func:`_line_curvature`.  The valid corners of a line of fewer than 3
+    valid corners take the curvature of the nearest line of 3 or more, at most
+    :data:`BORROW_LINES` lines away (:func:`_borrow_short_lines`), or zero.
     """
     cols, rows = pattern_size
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
@@ -118,11 +126,50 @@ def grid_line_curvature(
     kappa = np.zeros((rows, cols, 2))
     normal = np.full((rows, cols, 2, 2), np.nan)
     if cols >= 3:
-        kappa[..., 0], normal[..., 0, :] = _line_curvature(grid, ok)
+        kappa[..., 0], normal[..., 0, :] = _borrow_short_lines(*_line_curvature(grid, ok), ok)
     if rows >= 3:
-        k, v = _line_curvature(grid.transpose(1, 0, 2), ok.T)
+        k, v = _borrow_short_lines(*_line_curvature(grid.transpose(1, 0, 2), ok.T), ok.T)
         kappa[..., 1], normal[..., 1, :] = k.T, v.transpose(1, 0, 2)
     return kappa.reshape(-1, 2), normal.reshape(-1, 2, 2)
+
+
+BORROW_LINES = 2
+"""How many grid lines away a line of fewer than 3 valid corners takes its curvature from."""
+
+
+def _borrow_short_lines(kappa: NDArray, normal: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
+    """Curvature for the valid corners of lines too short to measure, from the nearest parallel line.
+
+    A line with fewer than 3 valid corners has no curvature of its own (a
+    board cut off by the image border, where the lines bend most).  Each of
+    its valid corners takes the curvature and normal of the nearest line, at
+    most :data:`BORROW_LINES` lines away, that has at least 3 valid corners
+    including the one at the same place along it: a line's curvature changes
+    little from one line to the next.
+
+    Parameters
+    ----------
+    kappa, normal : (L, M) and (L, M, 2) ndarrays
+        From :func:`_line_curvature`, L parallel lines in order.
+    valid : (L, M) bool ndarray
+
+    Returns
+    -------
+    kappa, normal : copies, with the short lines' valid corners filled where a measured line is near.
+    """
+    measured = valid.sum(axis=1) >= 3
+    donor_ok = measured[:, None] & valid
+    kappa, normal = kappa.copy(), normal.copy()
+    for line in np.flatnonzero(~measured).tolist():
+        todo = valid[line].copy()
+        for step in range(1, BORROW_LINES + 1):
+            for donor in (line - step, line + step):
+                if 0 <= donor < len(measured):
+                    take = todo & donor_ok[donor]
+                    kappa[line, take] = kappa[donor, take]
+                    normal[line, take] = normal[donor, take]
+                    todo &= ~take
+    return kappa, normal
 
 
 def curvature_per_edge(
