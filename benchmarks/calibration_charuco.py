@@ -8,15 +8,24 @@ centre 170-250 px and 120-180 px from the image centre towards one of the
 image corners in turn (one in eight towards an edge's middle instead), so
 that part of the board is cut off where the distortion is largest.  Each detector
 (OpenCV's ``CharucoDetector`` corners; calib's) feeds the same solve
-(``calibrate``, OpenCV backend, 5 coefficients, outlier rejection on).
-Printed: the projection error vs the true camera, RMS over a 33 x 25 grid of
-pixels over the whole image (each pixel's true ray projected by the estimate;
-also after the best rotation of the rays, as mrcal's projection difference),
-for calib's and OpenCV's corners, and for calib's with the full-board views
-only.  Targets: calib <= 0.5x OpenCV; calib with partial views < calib with
-full views alone.
+(``calibrate``, OpenCV backend, 5 coefficients, outlier rejection on; a
+ChArUco view counts with any subset of its corners).
+Printed per seed: the projection error vs the true camera, RMS over a 33 x 25
+grid of pixels over the whole image (each pixel's true ray projected by the
+estimate), also after the best rotation of the rays (as mrcal's projection
+difference) and over the grid points inside the convex hull of calib's
+corners (the observed region), for calib's and OpenCV's corners, for calib's
+with the full-board views only, and for the truth of calib's corners plus
+i.i.d. Gaussian noise of calib's corner RMS (the floor of corners as accurate
+as calib's with no systematic part).  Then the mean over the seeds.
 
-    uv run python benchmarks/calibration_charuco.py --views 20
+One set of 20 views is one draw: the projection error of the same corner
+noise varies 4x from draw to draw (the principal point against the poses'
+rotation is weakly fixed by these views), so the targets are read on the
+means over ``--seeds`` sets.  Targets: calib <= 0.5x OpenCV; calib with
+partial views < calib with full views alone.
+
+    uv run python benchmarks/calibration_charuco.py --views 20 --seeds 3
 """
 
 from __future__ import annotations
@@ -26,10 +35,15 @@ import sys
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 
-def projection_error(lens, camera, *, align: bool = False) -> float:
+def projection_error(lens, camera, *, align: bool = False, region=None) -> float:
     """RMS over a pixel grid of |estimate(true ray) - pixel|, pixels.
+
+    The grid is 33 x 25 pixels over the whole image, or its points inside
+    `region` (a convex polygon, (K, 1, 2) float32 as ``cv2.convexHull``
+    returns) when given.
 
     With `align`, the rays are first turned by the rotation that fits the
     estimate best (least squares over the grid, as mrcal's projection
@@ -42,6 +56,8 @@ def projection_error(lens, camera, *, align: bool = False) -> float:
     q = np.stack([gx.ravel(), gy.ravel()], 1)
     from calib.synth import undistort_points_exact
 
+    if region is not None:
+        q = q[[cv2.pointPolygonTest(region, (float(x), float(y)), False) >= 0 for x, y in q]]
     rays, ok = undistort_points_exact(q, camera)
     q, rays = q[ok], rays[ok]
     p3 = np.column_stack([rays, np.ones(len(rays))])
@@ -58,7 +74,14 @@ def projection_error(lens, camera, *, align: bool = False) -> float:
     return float(np.sqrt(np.mean(residual(rvec).reshape(-1, 2) ** 2) * 2))
 
 
-def main(argv=None) -> int:
+def observed_region(views) -> NDArray[np.bool_] | None:
+    """The convex hull of every corner of `views`, as a test for the metric's grid (None: no corners)."""
+    pts = np.concatenate([o.points[np.isfinite(o.points).all(1)] for o in views]) if views else None
+    return None if pts is None or len(pts) < 3 else cv2.convexHull(pts.astype(np.float32))
+
+
+def run_seed(seed: int, n_views: int, coefficients: int) -> dict:
+    """Render `n_views` views with `seed`, detect, calibrate; the projection errors of each corner set, pixels."""
     from calib.calibrate import calibrate
     from calib.charuco import detect_charuco
     from calib.config import CalibrationConfig
@@ -67,20 +90,16 @@ def main(argv=None) -> int:
     from calib.synth import Camera, pose_looking_at
     from calib.synth.charuco import render_charuco
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--views", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--coefficients", type=int, default=5, help="distortion coefficients of the solve")
-    args = ap.parse_args(argv)
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
     board = Board.charuco((10, 8), 25.0, 18.75, "DICT_5X5_100")
     camera = Camera.from_fov((640, 480), 80.0, dist=(-0.25, 0.06, 0.0, 0.0), principal_offset=(3.7, -2.6))
     chess = ChessBoard(board.pattern, board.square_size, margin=0.0)
     views: dict[str, list] = {"opencv": [], "calib": []}
+    truth: list[tuple] = []
     errors: dict[str, list] = {"opencv": [], "calib": []}
     full: list[tuple[str, bool]] = []
     v = -1
-    while len(full) < args.views and v < 3 * args.views:
+    while len(full) < n_views and v < 3 * n_views:
         v += 1
         cut = v % 2 == 1
         if cut:  # the board's centre near an image corner (each in turn) or, one view in four, an edge's middle
@@ -97,7 +116,7 @@ def main(argv=None) -> int:
         try:
             synthetic, inside = render_charuco(camera, rvec, tvec, board, blur_sigma=1.0, noise_sigma=2.0, rng=v)
         except ValueError as exc:  # a pose the renderer cannot draw exactly (the board folds beyond the lens)
-            print(f"view {v}: skipped ({exc})")
+            print(f"seed {seed} view {v}: skipped ({exc})")
             continue
         for key, method in (("opencv", "opencv"), ("calib", "subpixel-edge")):
             det = detect_charuco(synthetic.image, board, method=method)
@@ -106,38 +125,70 @@ def main(argv=None) -> int:
                 errors[key].append(det.corners[placed] - synthetic.corners[det.ids[placed]])
                 views[key].append(Observation("camera", f"v{v}", det.ids, det.corners, det.sigma_px, det.status,
                                               image_size=camera.image_size))
+                if key == "calib":  # the truth of the same corners, for the noise floor below
+                    truth.append((f"v{v}", det.ids, np.where(placed[:, None], synthetic.corners[det.ids], np.nan),
+                                  det.status))
         full.append((f"v{v}", bool(inside.all())))
         err = {k: np.sqrt(np.mean(np.sum(e[-1] ** 2, 1))) if e else np.nan for k, e in errors.items()}
-        print(f"view {v}: {int(inside.sum())} of {board.n_points} corners in the image; corner RMS vs truth "
-              f"OpenCV {err['opencv']:.4f} px, calib {err['calib']:.4f} px", flush=True)
-    config = CalibrationConfig(backend="opencv", coefficients=args.coefficients)
-    res = {}
-    res_aligned = {}
-    for key in ("opencv", "calib"):
-        lens = calibrate(Observations(board, views[key]), config=config).lens
-        res[key] = projection_error(lens, camera)
-        res_aligned[key] = projection_error(lens, camera, align=True)
+        print(f"seed {seed} view {v}: {int(inside.sum())} of {board.n_points} corners in the image; corner RMS "
+              f"vs truth OpenCV {err['opencv']:.4f} px, calib {err['calib']:.4f} px", flush=True)
+    corner_rms = {k: float(np.sqrt(np.mean(np.sum(np.concatenate(e) ** 2, 1)))) for k, e in errors.items()}
+    # The truth of calib's corners plus i.i.d. Gaussian noise of calib's corner RMS: what the solve gives
+    # corners as accurate as calib's but without any systematic part.
+    noise = np.random.default_rng(10_000 + seed)
+    views["truth + noise"] = [
+        Observation("camera", frame, ids, q + noise.normal(0.0, corner_rms["calib"] / np.sqrt(2), q.shape),
+                    np.full(len(ids), np.nan), status, image_size=camera.image_size)
+        for frame, ids, q, status in truth]
     full_names = {name for name, whole in full if whole}
-    only_full = [o for o in views["calib"] if o.frame in full_names]
-    lens_full = calibrate(Observations(board, only_full), config=config).lens if len(only_full) >= 3 else None
-    res["calib, full views only"] = projection_error(lens_full, camera) if lens_full else float("nan")
-    res_aligned["calib, full views only"] = projection_error(lens_full, camera, align=True) if lens_full else float("nan")
-    print(f"views: {len(views['opencv'])} found by OpenCV, {len(views['calib'])} by calib, "
-          f"{len(only_full)} with the whole board in the image, {len(full) - len(full_names)} cut off by the border; "
-          f"corners found: OpenCV "
-          f"{sum(len(o.ids) for o in views['opencv'])}, calib {sum(len(o.ids) for o in views['calib'])}")
-    for key in ("opencv", "calib"):
-        e = np.concatenate(errors[key])
-        print(f"  corner RMS vs truth, {key:28s}: {np.sqrt(np.mean(np.sum(e ** 2, 1))):.4f} px "
-              f"(max {np.max(np.linalg.norm(e, axis=1)):.3f} px)")
-    for key, err in res.items():
-        print(f"  projection error vs truth, {key:24s}: {err:.4f} px")
-    print(f"  calib / opencv: {res['calib'] / res['opencv']:.3f} (target <= 0.5); partial views help: "
-          f"{'yes' if res['calib'] < res['calib, full views only'] else 'NO'}")
-    for key, err in res_aligned.items():
-        print(f"  projection error vs truth, best rotation, {key:24s}: {err:.4f} px")
-    print(f"  best rotation: calib / opencv: {res_aligned['calib'] / res_aligned['opencv']:.3f} (target <= 0.5); "
-          f"partial views help: {'yes' if res_aligned['calib'] < res_aligned['calib, full views only'] else 'NO'}")
+    views["calib, full views only"] = [o for o in views["calib"] if o.frame in full_names]
+    config = CalibrationConfig(backend="opencv", coefficients=coefficients)
+    region = observed_region(views["calib"])
+    out: dict = {"corner_rms": corner_rms, "n_views": {k: len(o) for k, o in views.items()},
+                 "n_cut": len(full) - len(full_names), "n_corners": {k: sum(len(x.ids) for x in o)
+                                                                     for k, o in views.items()}}
+    for key in ("opencv", "calib", "calib, full views only", "truth + noise"):
+        if len(views[key]) < 3:
+            out[key] = (float("nan"),) * 3 + (0,)
+            continue
+        result = calibrate(Observations(board, views[key]), config=config)
+        lens = result.lens
+        out[key] = (projection_error(lens, camera), projection_error(lens, camera, align=True),
+                    projection_error(lens, camera, region=region), int(result.view_used.sum()))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--views", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0, help="first seed")
+    ap.add_argument("--seeds", type=int, default=1, help="number of seeds (independent sets of views)")
+    ap.add_argument("--coefficients", type=int, default=5, help="distortion coefficients of the solve")
+    args = ap.parse_args(argv)
+    keys = ("opencv", "calib", "calib, full views only", "truth + noise")
+    per_seed = []
+    for seed in range(args.seed, args.seed + args.seeds):
+        r = run_seed(seed, args.views, args.coefficients)
+        per_seed.append(r)
+        print(f"seed {seed}: views used (of found) "
+              + ", ".join(f"{k} {r[k][3]} of {r['n_views'][k]}" for k in keys)
+              + f"; {r['n_cut']} views cut off by the border; corners found: OpenCV {r['n_corners']['opencv']}, "
+              f"calib {r['n_corners']['calib']}; corner RMS vs truth: OpenCV {r['corner_rms']['opencv']:.4f} px, "
+              f"calib {r['corner_rms']['calib']:.4f} px")
+        for k in keys:
+            print(f"  projection error vs truth, {k:24s}: {r[k][0]:.4f} px; best rotation {r[k][1]:.4f} px; "
+                  f"over the observed region {r[k][2]:.4f} px")
+    mean = {k: np.mean([r[k][:3] for r in per_seed], axis=0) for k in keys}
+    print(f"mean over {len(per_seed)} seed(s) ({args.seed}..{args.seed + len(per_seed) - 1}), {args.views} views each:")
+    for k in keys:
+        print(f"  {k:24s}: projection error {mean[k][0]:.4f} px; best rotation {mean[k][1]:.4f} px; "
+              f"observed region {mean[k][2]:.4f} px")
+    for i, label in enumerate(("projection error", "best rotation", "observed region")):
+        ratios = [r["calib"][i] / r["opencv"][i] for r in per_seed]
+        helps = ("n/a" if not np.isfinite(mean["calib, full views only"][i])
+                 else "yes" if mean["calib"][i] < mean["calib, full views only"][i] else "NO")
+        print(f"  {label:16s}: calib / opencv of the means {mean['calib'][i] / mean['opencv'][i]:.3f} (target <= 0.5; "
+              f"per seed {', '.join(f'{x:.2f}' for x in ratios)}); partial views help: {helps}")
     return 0
 
 
