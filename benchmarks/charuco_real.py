@@ -53,12 +53,45 @@ def detect_all(paths, board):
     return {k: (np.array(v[0]), np.array(v[1])) for k, v in out.items()}
 
 
-def holdout_errors(points, sigma, board, image_size, config):
-    """(V,) hold-out RMS of each view, pixels."""
+def holdout_errors(points, sigma, board, image_size, config, *, residuals: bool = False):
+    """(V,) hold-out RMS of each view, pixels; with `residuals`, also the (V, N, 2) hold-out residuals."""
     from calib.report.metrics import holdout_view
 
-    return np.array([holdout_view(points, board, image_size, i, config=config, sigma_px=sigma).rms_px
-                     for i in range(len(points))])
+    folds = [holdout_view(points, board, image_size, i, config=config, sigma_px=sigma) for i in range(len(points))]
+    rms = np.array([f.rms_px for f in folds])
+    return (rms, np.array([f.residuals_px for f in folds])) if residuals else rms
+
+
+def per_corner_report(res_opencv, res_calib, points_opencv, points_calib, sigma_calib) -> None:
+    """Print where calib's hold-out residuals exceed OpenCV's, and whether calib's own sigma marks those corners.
+
+    `res_*` are (V, N, 2) hold-out residuals (pixels) of the same solve; the
+    floor line is the hold-out RMS that perfect corners would leave if calib's
+    corners erred by their own median sigma, independent of the rest.
+    """
+    eo = np.linalg.norm(res_opencv, axis=-1)
+    ec = np.linalg.norm(res_calib, axis=-1)
+    both = np.isfinite(eo) & np.isfinite(ec)
+    eo, ec, sig = eo[both], ec[both], sigma_calib[both]
+    rms_o, rms_c = np.sqrt(np.mean(eo**2)), np.sqrt(np.mean(ec**2))
+    offset = np.linalg.norm(points_calib - points_opencv, axis=-1)[both]
+    print(f"  per corner ({int(both.sum())} corners, unweighted solve): hold-out |r| RMS OpenCV {rms_o:.4f} px, "
+          f"calib {rms_c:.4f} px; calib's larger at {np.mean(ec > eo):.0%} of the corners; "
+          f"|calib - OpenCV| corner RMS {np.sqrt(np.mean(offset**2)):.4f} px")
+    excess = ec**2 - eo**2
+    order = np.argsort(-excess)
+    for k in (10, 50):
+        kept = np.ones(len(ec), bool)
+        kept[order[:k]] = False
+        print(f"    without the {k} corners where calib's excess is largest (an oracle, not a rule): "
+              f"calib {np.sqrt(np.mean(ec[kept]**2)):.4f} px, OpenCV {np.sqrt(np.mean(eo[kept]**2)):.4f} px")
+    high = sig > np.nanpercentile(sig, 95)
+    print(f"    the 5 % of corners with calib's largest sigma (> {np.nanpercentile(sig, 95):.4f} px): "
+          f"hold-out |r| RMS calib {np.sqrt(np.mean(ec[high]**2)):.4f} px, OpenCV {np.sqrt(np.mean(eo[high]**2)):.4f} px")
+    s = float(np.nanmedian(sig))
+    floor = np.sqrt(max(rms_c**2 - 2 * s**2, 0.0))
+    print(f"    calib's median sigma {s:.4f} px per coordinate: perfect corners would leave >= {floor:.4f} px, "
+          f"{floor / rms_o:.3f}x OpenCV's (the floor of this solve on this board)")
 
 
 def holdout_board_fit(points, board, image_size, config):
@@ -130,18 +163,22 @@ def main(argv=None) -> int:
           f"by calib in {int(ids_calib.any(-1).sum())}; corners OpenCV {int(ids_opencv.sum())}, "
           f"calib {int(ids_calib.sum())}, OpenCV's not placed by calib {int((ids_opencv & ~ids_calib).sum())}")
     rows = {}
+    residuals = {}
     for label, key, use_sigma in (("opencv CharucoDetector", "opencv", False),
                                   ("calib (weighted by sigma)", "calib", True),
                                   ("calib (unweighted)", "calib", False),
                                   ("calib, disc support (weighted)", "calib-disc", True)):
         pts, sig = dets[key]
-        err = holdout_errors(pts[both], sig[both] if use_sigma else None, board, image_size, config.calibration)
+        err, residuals[label] = holdout_errors(pts[both], sig[both] if use_sigma else None, board, image_size,
+                                               config.calibration, residuals=True)
         rows[label] = err
         print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
               f"median {np.nanmedian(err):.4f} px")
     ref = np.nanmean(rows["opencv CharucoDetector"])
     for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)"):
         print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
+    per_corner_report(residuals["opencv CharucoDetector"], residuals["calib (unweighted)"], dets["opencv"][0][both],
+                      dets["calib"][0][both], dets["calib"][1][both])
     print("  with the board's geometry fitted to the training views (holdout_board_fit):")
     fitted = {}
     for label, key in (("opencv CharucoDetector", "opencv"), ("calib", "calib"), ("calib, disc support", "calib-disc")):
