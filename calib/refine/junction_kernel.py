@@ -113,38 +113,23 @@ def _box_erf(sk, inv, sig):
     return e, ea - eb, (_SQRT_2_OVER_PI * sig) * (xa - xb)
 
 
-@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
-def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area):
-    """Sum of squared band residuals; fills ``h = J^T J`` (full) and ``g = J^T r``.
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod):
+    """The geometric part of the model at ``p``: per band pixel, the edge product and its derivatives.
 
-    ``p`` (11,) parameters; band pixels ``0..npix-1`` with weight ``w``;
-    `area`: the pixel-area edge profile (else the point-sampled erf, see
-    :mod:`calib.refine.junction`).  The 66 sums of ``h`` and 11 of ``g`` are scalar accumulators (written
-    out below, generated), which keeps them in registers: a loop over a
-    (11, 11) array costs three times the model itself.
+    Fills ``prod[k] = E1 E2`` and the rows ``f[0..4, k]``: the weighted
+    derivatives of ``E1 E2`` by (cx, cy, th1, th2, log sigma), so that the
+    Jacobian row i < 5 is ``gain * f[i]`` (``gain = C + D . u``).  They do not
+    depend on the six grey-level parameters: the linear start and the pass
+    after it share them.  Only this loop calls ``erf`` and ``exp``.
     """
     cx, cy, th1, th2 = p[0], p[1], p[2], p[3]
     sig = math.exp(p[4])
-    a, bx, by, c, ex, ey = p[5], p[6], p[7], p[8], p[9], p[10]
     inv = 1.0 / (_SQRT2 * sig)
     c1, s1 = math.cos(th1), math.sin(th1)
     c2, s2 = math.cos(th2), math.sin(th2)
     scale0 = _SQRT_2_OVER_PI / sig
-    cost = 0.0
-    h0_0 = h0_1 = h0_2 = h0_3 = h0_4 = h0_5 = h0_6 = h0_7 = 0.0
-    h0_8 = h0_9 = h0_10 = h1_1 = h1_2 = h1_3 = h1_4 = h1_5 = 0.0
-    h1_6 = h1_7 = h1_8 = h1_9 = h1_10 = h2_2 = h2_3 = h2_4 = 0.0
-    h2_5 = h2_6 = h2_7 = h2_8 = h2_9 = h2_10 = h3_3 = h3_4 = 0.0
-    h3_5 = h3_6 = h3_7 = h3_8 = h3_9 = h3_10 = h4_4 = h4_5 = 0.0
-    h4_6 = h4_7 = h4_8 = h4_9 = h4_10 = h5_5 = h5_6 = h5_7 = 0.0
-    h5_8 = h5_9 = h5_10 = h6_6 = h6_7 = h6_8 = h6_9 = h6_10 = 0.0
-    h7_7 = h7_8 = h7_9 = h7_10 = h8_8 = h8_9 = h8_10 = h9_9 = 0.0
-    h9_10 = h10_10 = g0 = g1 = g2 = g3 = g4 = g5 = 0.0
-    g6 = g7 = g8 = g9 = g10 = 0.0
     for k in range(npix):
-        wk = w[k]
-        if wk == 0.0:
-            continue
         dx = x[k] - cx
         dy = y[k] - cy
         al1 = c1 * dx + s1 * dy
@@ -159,183 +144,96 @@ def _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area):
         else:
             e1, q1, l1 = _point_erf(sk1, inv, scale0)
             e2, q2, l2 = _point_erf(sk2, inv, scale0)
-        prod = e1 * e2
-        uxk, uyk = ux[k], uy[k]
-        gain = c + ex * uxk + ey * uyk
-        model = a + bx * uxk + by * uyk + gain * prod
-        r = (model - v[k]) * wk
-        cost += r * r
-        scale = gain * wk
-        d1 = scale * e2 * q1
-        d2 = scale * e1 * q2
+        prod[k] = e1 * e2
+        wk = w[k]
+        d1 = wk * e2 * q1
+        d2 = wk * e1 * q2
         k1 = 2.0 * kap0 * al1
         k2 = 2.0 * kap1 * al2
-        j0 = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
-        j1 = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
-        j2 = -d1 * (al1 + k1 * ac1)
-        j3 = -d2 * (al2 + k2 * ac2)
-        j4 = scale * (e2 * l1 + e1 * l2)
-        j5 = wk
-        j6 = uxk * wk
-        j7 = uyk * wk
-        pw = prod * wk
-        j8 = pw
-        j9 = uxk * pw
-        j10 = uyk * pw
-        g0 += j0 * r
-        g1 += j1 * r
-        g2 += j2 * r
-        g3 += j3 * r
-        g4 += j4 * r
-        g5 += j5 * r
-        g6 += j6 * r
-        g7 += j7 * r
-        g8 += j8 * r
-        g9 += j9 * r
-        g10 += j10 * r
-        h0_0 += j0 * j0
-        h0_1 += j0 * j1
-        h0_2 += j0 * j2
-        h0_3 += j0 * j3
-        h0_4 += j0 * j4
-        h0_5 += j0 * j5
-        h0_6 += j0 * j6
-        h0_7 += j0 * j7
-        h0_8 += j0 * j8
-        h0_9 += j0 * j9
-        h0_10 += j0 * j10
-        h1_1 += j1 * j1
-        h1_2 += j1 * j2
-        h1_3 += j1 * j3
-        h1_4 += j1 * j4
-        h1_5 += j1 * j5
-        h1_6 += j1 * j6
-        h1_7 += j1 * j7
-        h1_8 += j1 * j8
-        h1_9 += j1 * j9
-        h1_10 += j1 * j10
-        h2_2 += j2 * j2
-        h2_3 += j2 * j3
-        h2_4 += j2 * j4
-        h2_5 += j2 * j5
-        h2_6 += j2 * j6
-        h2_7 += j2 * j7
-        h2_8 += j2 * j8
-        h2_9 += j2 * j9
-        h2_10 += j2 * j10
-        h3_3 += j3 * j3
-        h3_4 += j3 * j4
-        h3_5 += j3 * j5
-        h3_6 += j3 * j6
-        h3_7 += j3 * j7
-        h3_8 += j3 * j8
-        h3_9 += j3 * j9
-        h3_10 += j3 * j10
-        h4_4 += j4 * j4
-        h4_5 += j4 * j5
-        h4_6 += j4 * j6
-        h4_7 += j4 * j7
-        h4_8 += j4 * j8
-        h4_9 += j4 * j9
-        h4_10 += j4 * j10
-        h5_5 += j5 * j5
-        h5_6 += j5 * j6
-        h5_7 += j5 * j7
-        h5_8 += j5 * j8
-        h5_9 += j5 * j9
-        h5_10 += j5 * j10
-        h6_6 += j6 * j6
-        h6_7 += j6 * j7
-        h6_8 += j6 * j8
-        h6_9 += j6 * j9
-        h6_10 += j6 * j10
-        h7_7 += j7 * j7
-        h7_8 += j7 * j8
-        h7_9 += j7 * j9
-        h7_10 += j7 * j10
-        h8_8 += j8 * j8
-        h8_9 += j8 * j9
-        h8_10 += j8 * j10
-        h9_9 += j9 * j9
-        h9_10 += j9 * j10
-        h10_10 += j10 * j10
-    g[0] = g0
-    g[1] = g1
-    g[2] = g2
-    g[3] = g3
-    g[4] = g4
-    g[5] = g5
-    g[6] = g6
-    g[7] = g7
-    g[8] = g8
-    g[9] = g9
-    g[10] = g10
-    h[0, 0] = h0_0
-    h[0, 1] = h[1, 0] = h0_1
-    h[0, 2] = h[2, 0] = h0_2
-    h[0, 3] = h[3, 0] = h0_3
-    h[0, 4] = h[4, 0] = h0_4
-    h[0, 5] = h[5, 0] = h0_5
-    h[0, 6] = h[6, 0] = h0_6
-    h[0, 7] = h[7, 0] = h0_7
-    h[0, 8] = h[8, 0] = h0_8
-    h[0, 9] = h[9, 0] = h0_9
-    h[0, 10] = h[10, 0] = h0_10
-    h[1, 1] = h1_1
-    h[1, 2] = h[2, 1] = h1_2
-    h[1, 3] = h[3, 1] = h1_3
-    h[1, 4] = h[4, 1] = h1_4
-    h[1, 5] = h[5, 1] = h1_5
-    h[1, 6] = h[6, 1] = h1_6
-    h[1, 7] = h[7, 1] = h1_7
-    h[1, 8] = h[8, 1] = h1_8
-    h[1, 9] = h[9, 1] = h1_9
-    h[1, 10] = h[10, 1] = h1_10
-    h[2, 2] = h2_2
-    h[2, 3] = h[3, 2] = h2_3
-    h[2, 4] = h[4, 2] = h2_4
-    h[2, 5] = h[5, 2] = h2_5
-    h[2, 6] = h[6, 2] = h2_6
-    h[2, 7] = h[7, 2] = h2_7
-    h[2, 8] = h[8, 2] = h2_8
-    h[2, 9] = h[9, 2] = h2_9
-    h[2, 10] = h[10, 2] = h2_10
-    h[3, 3] = h3_3
-    h[3, 4] = h[4, 3] = h3_4
-    h[3, 5] = h[5, 3] = h3_5
-    h[3, 6] = h[6, 3] = h3_6
-    h[3, 7] = h[7, 3] = h3_7
-    h[3, 8] = h[8, 3] = h3_8
-    h[3, 9] = h[9, 3] = h3_9
-    h[3, 10] = h[10, 3] = h3_10
-    h[4, 4] = h4_4
-    h[4, 5] = h[5, 4] = h4_5
-    h[4, 6] = h[6, 4] = h4_6
-    h[4, 7] = h[7, 4] = h4_7
-    h[4, 8] = h[8, 4] = h4_8
-    h[4, 9] = h[9, 4] = h4_9
-    h[4, 10] = h[10, 4] = h4_10
-    h[5, 5] = h5_5
-    h[5, 6] = h[6, 5] = h5_6
-    h[5, 7] = h[7, 5] = h5_7
-    h[5, 8] = h[8, 5] = h5_8
-    h[5, 9] = h[9, 5] = h5_9
-    h[5, 10] = h[10, 5] = h5_10
-    h[6, 6] = h6_6
-    h[6, 7] = h[7, 6] = h6_7
-    h[6, 8] = h[8, 6] = h6_8
-    h[6, 9] = h[9, 6] = h6_9
-    h[6, 10] = h[10, 6] = h6_10
-    h[7, 7] = h7_7
-    h[7, 8] = h[8, 7] = h7_8
-    h[7, 9] = h[9, 7] = h7_9
-    h[7, 10] = h[10, 7] = h7_10
-    h[8, 8] = h8_8
-    h[8, 9] = h[9, 8] = h8_9
-    h[8, 10] = h[10, 8] = h8_10
-    h[9, 9] = h9_9
-    h[9, 10] = h[10, 9] = h9_10
-    h[10, 10] = h10_10
+        f[0, k] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
+        f[1, k] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
+        f[2, k] = -d1 * (al1 + k1 * ac1)
+        f[3, k] = -d2 * (al2 + k2 * ac2)
+        f[4, k] = wk * (e2 * l1 + e1 * l2)
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _dot(a, b, n):
+    """``sum(a[:n] * b[:n])`` (reassociated: vectorised)."""
+    acc = 0.0
+    for k in range(n):
+        acc += a[k] * b[k]
+    return acc
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r):
+    """The weighted Jacobian rows (``jac``, (11, P)) and residuals ``r`` from `_profiles`' output.
+
+    Rows 5..7 (``w, ux w, uy w``) do not depend on ``p`` and are set once
+    per corner (`_constant_rows`); rows 0..4 and 8..10 are written here.
+    Returns the sum of squared residuals.
+    """
+    a, bx, by, c, ex, ey = p[5], p[6], p[7], p[8], p[9], p[10]
+    cost = 0.0
+    for k in range(npix):
+        uxk, uyk = ux[k], uy[k]
+        gain = c + ex * uxk + ey * uyk
+        pk = prod[k]
+        wk = w[k]
+        rk = (a + bx * uxk + by * uyk + gain * pk - v[k]) * wk
+        r[k] = rk
+        cost += rk * rk
+        for i in range(5):
+            jac[i, k] = gain * f[i, k]
+        pw = pk * wk
+        jac[8, k] = pw
+        jac[9, k] = uxk * pw
+        jac[10, k] = uyk * pw
+    return cost
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _constant_rows(ux, uy, w, npix, jac, h_const):
+    """Jacobian rows 5..7 (the level's basis ``w, ux w, uy w``) and their 3x3 block of ``J J^T``."""
+    for k in range(npix):
+        jac[5, k] = w[k]
+        jac[6, k] = ux[k] * w[k]
+        jac[7, k] = uy[k] * w[k]
+    for i in range(5, 8):
+        for j in range(i, 8):
+            h_const[i - 5, j - 5] = _dot(jac[i], jac[j], npix)
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _normal_sums(jac, r, npix, h_const, h, g, lo):
+    """``h = J J^T`` (full) and ``g = J r`` from rows ``lo..10`` of `jac` (``h``, ``g`` from ``lo`` on).
+
+    The 3x3 block of rows 5..7 is `h_const`; three sums of the level basis
+    times the contrast basis are duplicates (``w . ux P w = ux w . P w``, ...).
+    """
+    for i in range(_NP - 1, lo - 1, -1):  # rows 6, 7 before 5: the duplicates
+        g[i] = _dot(jac[i], r, npix)
+        for j in range(i, _NP):
+            if i >= 5 and j < 8:
+                hij = h_const[i - 5, j - 5]
+            elif i == 5 and j == 9:
+                hij = h[6, 8]
+            elif i == 5 and j == 10:
+                hij = h[7, 8]
+            elif i == 6 and j == 10:
+                hij = h[7, 9]
+            else:
+                hij = _dot(jac[i], jac[j], npix)
+            h[i, j] = h[j, i] = hij
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _evaluate(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, f, prod, jac, r, h_const, h, g):
+    """Sum of squared band residuals at ``p``; fills ``h = J^T J`` (full) and ``g = J^T r``."""
+    _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod)
+    cost = _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r)
+    _normal_sums(jac, r, npix, h_const, h, g, 0)
     return cost
 
 
@@ -360,22 +258,32 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     Returns (data cost, converged); ``h_out`` receives the final normal matrix
     (data and prior), as the reference's.
     """
-    h = np.empty((_NP, _NP))
-    g = np.empty(_NP)
+    # Per-pixel work arrays (shared by every evaluation), and the normal
+    # equations of the accepted point (h, g) and of the trial (swapped on acceptance).
+    f = np.empty((5, npix))
+    prod = np.empty(npix)
+    jac = np.empty((_NP, npix))
+    r = np.empty(npix)
+    h, h_t = np.empty((_NP, _NP)), np.empty((_NP, _NP))
+    g, g_t = np.empty(_NP), np.empty(_NP)
+    h_const = np.empty((3, 3))
+    _constant_rows(ux, uy, w, npix, jac, h_const)
     grad_p = np.empty(6)
+    _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod)
     if linear_start:
-        # Basis (1, ux, uy, prod, ux prod, uy prod): the Jacobian rows 5..10.
-        _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area)
-        # g holds J^T r = J^T (model - v); we need B^T v = B^T model - g, and
-        # B^T model = (B^T B) lin for the model's own linear part.
+        # The grey-level parameters for the start geometry: least squares on
+        # the basis (1, ux, uy, prod, ux prod, uy prod) = the Jacobian rows
+        # 5..10, band and plateau.  The geometry stays, so the profiles do.
+        _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r)
+        _normal_sums(jac, r, npix, h_const, h, g, 5)  # rows 5..10 only; g is unused
+        for k in range(npix):
+            r[k] = v[k] * w[k]
         a6 = np.empty((6, 6))
         b6 = np.empty(6)
         for i in range(6):
-            acc = 0.0
             for j in range(6):
                 a6[i, j] = h[5 + i, 5 + j] + hp[i, j] + (1e-9 if i == j else 0.0)
-                acc += h[5 + i, 5 + j] * p[5 + j]
-            b6[i] = acc - g[5 + i] + bp[i]
+            b6[i] = _dot(jac[5 + i], r, npix) + bp[i]
         lin = np.empty(6)
         _solve(a6, b6, lin)
         for i in range(6):
@@ -384,7 +292,9 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     for k in range(npix):
         npix_used += w[k]
     n_data = npix_used + n_plateau
-    data_cost = _pass(p, kap0, kap1, x, y, v, w, ux, uy, npix, h, g, area) + _plateau(p, hp, bp, vvp, grad_p)
+    data_cost = _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r)
+    _normal_sums(jac, r, npix, h_const, h, g, 0)
+    data_cost += _plateau(p, hp, bp, vvp, grad_p)
     noise_var = data_cost / max(n_data - _NP, 1.0)
     prior = np.zeros(_NP)
     level = abs(p[5]) + abs(p[8])
@@ -402,8 +312,6 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     rhs = np.empty(_NP)
     step = np.empty(_NP)
     trial = np.empty(_NP)
-    h_t = np.empty((_NP, _NP))
-    g_t = np.empty(_NP)
     grad_t = np.empty(6)
     full = np.empty((_NP, _NP))
     grad_full = np.empty(_NP)
@@ -452,7 +360,8 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             last_move = move
             converged = True
             break
-        c_trial = (_pass(trial, kap0, kap1, x, y, v, w, ux, uy, npix, h_t, g_t, area)
+        c_trial = (_evaluate(trial, kap0, kap1, x, y, v, w, ux, uy, npix, area, f, prod, jac, r,
+                             h_const, h_t, g_t)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
             c_trial += prior[i] * trial[i] * trial[i]
@@ -462,9 +371,8 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
         if better:
             for i in range(_NP):
                 p[i] = trial[i]
-                g[i] = g_t[i]
-                for j in range(_NP):
-                    h[i, j] = h_t[i, j]
+            h, h_t = h_t, h
+            g, g_t = g_t, g
             for i in range(6):
                 grad_p[i] = grad_t[i]
             cost = c_trial
