@@ -130,3 +130,29 @@ def test_integer_image_read_in_place_gives_the_float_result(scenes, backend, mon
         assert list(other.status) == list(results[1].status)
         np.testing.assert_array_equal(other.corners, results[1].corners)
         np.testing.assert_array_equal(other.sigma_px, results[1].sigma_px)
+
+
+def test_erf_and_gauss_are_erf_and_exp_to_rounding():
+    """The model's polynomial erf (both backends) against scipy's erf and numpy's exp, |z| <= 8."""
+    from scipy.special import erf
+
+    z = np.linspace(-8.0, 8.0, 1_600_001)
+    e, g = junction.erf_and_gauss(z)
+    assert np.abs(e - erf(z)).max() <= 3.4e-16
+    assert np.abs(g - np.exp(-z * z)).max() <= 5.6e-16
+    assert (e[z >= junction.ERF_FAR] == 1.0).all() and (g[np.abs(z) >= junction.ERF_FAR] == 0.0).all()
+    e_neg, g_neg = junction.erf_and_gauss(-z)
+    nonzero = z != 0.0  # erf(0) is 1.4e-17 (the series about 1/16), for both signs of zero
+    np.testing.assert_array_equal(e_neg[nonzero], -e[nonzero])  # odd
+    np.testing.assert_array_equal(g_neg, g)  # even
+
+
+def test_kernel_erf_is_the_reference_formula():
+    from calib.refine.junction_kernel import _erf_gauss
+
+    table = junction.erf_table()
+    z = np.random.default_rng(5).uniform(-7.0, 7.0, 3000)
+    got = np.array([_erf_gauss(zi, table) for zi in z])
+    e, g = junction.erf_and_gauss(z)
+    np.testing.assert_allclose(got[:, 0], e, rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(got[:, 1], g, rtol=0, atol=2.3e-16)

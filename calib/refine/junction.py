@@ -61,6 +61,8 @@ solved by Levenberg-Marquardt batched over all corners of an image.
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -511,12 +513,74 @@ def _gradient_prior(params, radius, noise_var):
     return prec
 
 
+ERF_STEP = 0.125
+"""Width of the intervals of ``|z|`` on which :func:`erf_and_gauss` is one polynomial."""
+ERF_DEGREE = 11
+"""Degree of those polynomials (Taylor series of erf about each interval's centre)."""
+ERF_FAR = 6.0
+"""Beyond ``|z| = 6``, erf(z) = +-1 and exp(-z^2) = 0 (both within 2.3e-16)."""
+
+
+@functools.cache
+def erf_table() -> NDArray[np.float64]:
+    """Taylor coefficients of erf about the centres of the intervals of [0, `ERF_FAR`].
+
+    Row i holds ``a_n = erf^(n)(c_i) / n!`` for n = 0 .. `ERF_DEGREE`, about
+    ``c_i = (i + 1/2) ERF_STEP``, with ``erf^(n)(c) = 2/sqrt(pi) (-1)^(n-1)
+    H_(n-1)(c) exp(-c^2)`` (physicists' Hermite polynomials, by their
+    recurrence).  On ``|z - c_i| <= ERF_STEP / 2`` the truncated series is
+    within 3.4e-16 of erf and its derivative, times sqrt(pi) / 2, within
+    5.6e-16 of exp(-z^2) (``tests/test_junction_kernel.py``): both to the
+    rounding of doubles near 1.
+
+    Returns
+    -------
+    (48, 12) float64 ndarray
+        Read-only; shared by both backends (the kernel takes it as an argument).
+    """
+    n_int = int(round(ERF_FAR / ERF_STEP))
+    c = (np.arange(n_int) + 0.5) * ERF_STEP
+    hermite = np.empty((ERF_DEGREE, n_int))
+    hermite[0] = 1.0
+    hermite[1] = 2.0 * c
+    for n in range(1, ERF_DEGREE - 1):
+        hermite[n + 1] = 2.0 * c * hermite[n] - 2.0 * n * hermite[n - 1]
+    table = np.empty((n_int, ERF_DEGREE + 1))
+    table[:, 0] = [math.erf(ci) for ci in c]
+    gauss = (2.0 / math.sqrt(math.pi)) * np.exp(-c * c)
+    for n in range(1, ERF_DEGREE + 1):
+        table[:, n] = gauss * (-1.0) ** (n - 1) * hermite[n - 1] / math.factorial(n)
+    table.flags.writeable = False
+    return table
+
+
+def erf_and_gauss(z: NDArray) -> tuple[NDArray, NDArray]:
+    """``erf(z)`` and ``exp(-z^2)`` from one polynomial per interval (:func:`erf_table`).
+
+    The model's edge profiles need both at the same points; the polynomial
+    and its derivative give both for about the cost of ``exp`` alone (the
+    compiled kernel's ``_erf_gauss`` is the same formula, term by term).
+    Beyond ``|z| >= ERF_FAR`` they are +-1 and 0.
+    """
+    table = erf_table()
+    az = np.abs(z)
+    i = np.minimum((az * (1.0 / ERF_STEP)).astype(np.intp), len(table) - 1)
+    u = az - (i + 0.5) * ERF_STEP
+    p = table[i, ERF_DEGREE]
+    d = np.zeros_like(u)
+    for n in range(ERF_DEGREE - 1, -1, -1):
+        d = d * u + p
+        p = p * u + table[i, n]
+    far = az >= ERF_FAR
+    e = np.where(far, 1.0, p)
+    return np.where(z < 0, -e, e), np.where(far, 0.0, (0.5 * _SQRT_PI) * d)
+
+
 def _model(params, kappa, s: _Samples, with_jacobian: bool, pixel_model: PixelModel = "area"):
     """Model grey values (N, P) and, optionally, the weighted Jacobian (N, 11, P).
 
     The Jacobian rows of unused pixels (weight 0) are zero.
     """
-    from scipy.special import erf  # here, so that ``import calib`` stays fast
     cx, cy, th1, th2, log_sig = (params[:, i : i + 1] for i in range(5))
     a, bx, by, c, ex, ey = (params[:, i : i + 1] for i in range(5, 11))
     sig = np.exp(log_sig)
@@ -532,17 +596,16 @@ def _model(params, kappa, s: _Samples, with_jacobian: bool, pixel_model: PixelMo
         if pixel_model == "area":
             # The erf averaged over a unit box along the normal (module docstring, eq. B1-B3).
             za, zb = (sk + 0.5) * inv, (sk - 0.5) * inv
-            ea, eb = erf(za), erf(zb)
-            xa, xb = np.exp(-za * za), np.exp(-zb * zb)
+            (ea, xa), (eb, xb) = erf_and_gauss(za), erf_and_gauss(zb)
             E.append((_SQRT2 * sig) * (za * ea - zb * eb + (xa - xb) / _SQRT_PI))
             if with_jacobian:
                 D.append(ea - eb)
                 L.append((_SQRT_2_OVER_PI * sig) * (xa - xb))
         else:
-            z = sk * inv
-            E.append(erf(z))
+            ez, xz = erf_and_gauss(sk * inv)
+            E.append(ez)
             if with_jacobian:
-                dk = (_SQRT_2_OVER_PI / sig) * np.exp(-z * z)
+                dk = (_SQRT_2_OVER_PI / sig) * xz
                 D.append(dk)
                 L.append(-sk * dk)
         if with_jacobian:
@@ -702,12 +765,15 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
     arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
     npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
     lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
+    table = erf_table()
+    if table.shape != (48, 12):  # the kernel's unrolled polynomial
+        raise ValueError(f"junction kernel: erf table of shape (48, 12) expected, got {table.shape}")
     fit: Any = lm_fit  # a numba dispatcher
     return fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
                np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
                np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
                np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi,
-               pixel_model == "area", FAST_STOP)
+               pixel_model == "area", STEP_TOL if FAST_STOP else 0.0, table)
 
 
 def _subset(s: _Samples, idx) -> _Samples:

@@ -1,21 +1,30 @@
 """Compiled (numba) Levenberg-Marquardt of the blurred X-junction model.
 
 The same estimator as the numpy reference in :mod:`calib.refine.junction`
-(``_linear_start`` followed by ``_levenberg_marquardt``), written as one
-loop per corner: a single pass over the corner's band pixels evaluates the
-model, its 11 Jacobian entries and accumulates the normal equations
-``H = J^T J`` (upper triangle, 66 sums) and ``g = J^T r`` together, so that
-no (N, 11, P) array is ever formed; the plateau enters through its sums
+(``_linear_start`` followed by ``_levenberg_marquardt``), written per
+corner.  One evaluation of the model at a point is two loops over the
+corner's band pixels, with no (N, 11, P) array ever formed:
+
+1. `_model_rows`: the edge profiles, the residuals and the weighted
+   Jacobian rows, one (11, P) array per corner (the only loop with ``erf``
+   and ``exp``, both from one polynomial per interval,
+   :func:`calib.refine.junction.erf_table`);
+2. `_normal_sums`: ``H = J^T J`` and ``g = J^T r`` as dot products of those
+   rows, which vectorise; the six sums of the level basis alone are taken
+   once per corner and three duplicate sums are copied.
+
+Every evaluation fills the normal equations at once, so an accepted step
+needs no second pass; the linear start reuses the start point's profiles
+(the geometry does not change there).  The plateau enters through its sums
 ``hp, bp, vvp`` exactly as in the reference.  Corners run in parallel
 (``numba.prange``) and each stops as soon as it has converged.  The 11x11
 (and 6x6) systems are solved by Gaussian elimination with partial pivoting.
 
-The arithmetic is the reference's, term by term, up to summation order and
-the last bit of ``erf``/``exp``; ``tests/test_junction_kernel.py`` checks the
-corners agree to 1e-9 px (measured: 6e-14 px).  fastmath is off except for
-FMA contraction and reassociation of the pixel sums in ``_pass`` (relative
-changes of about 1e-15; 86 -> 55 ns per pixel); the other fastmath flags
-(no NaN/inf, approximate functions) are not used.
+The arithmetic is the reference's, term by term, up to summation order;
+``tests/test_junction_kernel.py`` checks the corners agree to 1e-9 px.
+fastmath is off except for FMA contraction and the reassociation of the
+pixel sums in `_dot` (relative changes of about 1e-15); the
+other fastmath flags (no NaN/inf, approximate functions) are not used.
 
 numba is imported here only: :mod:`calib.refine.junction` imports this
 module on the first fit, so ``import calib`` and ``calib --help`` do not pay
@@ -48,9 +57,13 @@ _INV_SQRT_PI = 1.0 / math.sqrt(math.pi)
 _FAR = 6.0
 """Beyond |z| = 6 (6 sqrt 2 sigma from the edge) erf is +-1 to the last bit and
 exp(-z^2) < 3e-16: the edge term is a constant and its derivatives are
-dropped (a change of 1e-16 relative, against the reference's full sums), which
-skips the transcendental functions for most band pixels of the other edge."""
+dropped (as in the reference, :data:`calib.refine.junction.ERF_FAR`), which
+skips the polynomials for most band pixels of the other edge."""
 _NP = 11
+_ERF_STEP = 0.125  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 11 (the erf table's intervals, degree)
+_ERF_LAST = 47  # its last interval
+_ERF_INV_STEP = 1.0 / _ERF_STEP
+_HALF_SQRT_PI = 0.5 * math.sqrt(math.pi)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -86,18 +99,59 @@ def _solve(a, b, out):
         out[r] = acc / a[r, r]
 
 
-@njit(cache=True, fastmath=False, nogil=True, inline="always")
-def _point_erf(sk, inv, scale0):
+@njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
+def _erf_gauss(z, table):
+    """``erf(z)`` and ``exp(-z^2)``: :func:`calib.refine.junction.erf_and_gauss`, term by term.
+
+    `table` is :func:`calib.refine.junction.erf_table` (48 intervals, degree
+    11); Horner's scheme for the polynomial and its derivative, unrolled (a
+    loop over the degree takes 1.7x as long).
+    """
+    az = abs(z)
+    if az >= _FAR:
+        return (1.0 if z > 0 else -1.0), 0.0
+    i = min(int(az * _ERF_INV_STEP), _ERF_LAST)
+    u = az - (i + 0.5) * _ERF_STEP
+    t = table[i]
+    p = t[11]
+    d = p
+    p = p * u + t[10]
+    d = d * u + p
+    p = p * u + t[9]
+    d = d * u + p
+    p = p * u + t[8]
+    d = d * u + p
+    p = p * u + t[7]
+    d = d * u + p
+    p = p * u + t[6]
+    d = d * u + p
+    p = p * u + t[5]
+    d = d * u + p
+    p = p * u + t[4]
+    d = d * u + p
+    p = p * u + t[3]
+    d = d * u + p
+    p = p * u + t[2]
+    d = d * u + p
+    p = p * u + t[1]
+    d = d * u + p
+    p = p * u + t[0]
+    return (p if z >= 0 else -p), _HALF_SQRT_PI * d
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
+def _point_erf(sk, inv, scale0, table):
     """Point-sampled edge: E = erf(s / (sqrt 2 sigma)), dE/ds, dE/dlog(sigma)."""
     z = sk * inv
     if abs(z) > _FAR:
         return (1.0 if z > 0 else -1.0), 0.0, 0.0
-    d = scale0 * math.exp(-z * z)
-    return math.erf(z), d, -sk * d
+    e, x = _erf_gauss(z, table)
+    d = scale0 * x
+    return e, d, -sk * d
 
 
-@njit(cache=True, fastmath=False, nogil=True, inline="always")
-def _box_erf(sk, inv, sig):
+@njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
+def _box_erf(sk, inv, sig, table):
     """Pixel-area edge (unit box along the normal): E, dE/ds, dE/dlog(sigma); eqs. (B1)-(B3)."""
     za = (sk + 0.5) * inv
     zb = (sk - 0.5) * inv
@@ -105,30 +159,28 @@ def _box_erf(sk, inv, sig):
         return 1.0, 0.0, 0.0
     if za < -_FAR:
         return -1.0, 0.0, 0.0
-    ea = math.erf(za)
-    eb = math.erf(zb)
-    xa = math.exp(-za * za)
-    xb = math.exp(-zb * zb)
+    ea, xa = _erf_gauss(za, table)
+    eb, xb = _erf_gauss(zb, table)
     e = (_SQRT2 * sig) * (za * ea - zb * eb + (xa - xb) * _INV_SQRT_PI)
     return e, ea - eb, (_SQRT_2_OVER_PI * sig) * (xa - xb)
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True)
-def _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod):
-    """The geometric part of the model at ``p``: per band pixel, the edge product and its derivatives.
+def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r):
+    """The model at ``p``: residuals ``r`` and the weighted Jacobian rows 0..4 and 8..10 of `jac` (11, P).
 
-    Fills ``prod[k] = E1 E2`` and the rows ``f[0..4, k]``: the weighted
-    derivatives of ``E1 E2`` by (cx, cy, th1, th2, log sigma), so that the
-    Jacobian row i < 5 is ``gain * f[i]`` (``gain = C + D . u``).  They do not
-    depend on the six grey-level parameters: the linear start and the pass
-    after it share them.  Only this loop calls ``erf`` and ``exp``.
+    Rows 5..7 (``w, ux w, uy w``) do not depend on ``p`` and are set once
+    per corner (`_constant_rows`).  Returns the sum of squared residuals.
+    The only loop with the edge profiles (``erf``, ``exp``).
     """
     cx, cy, th1, th2 = p[0], p[1], p[2], p[3]
     sig = math.exp(p[4])
+    a, bx, by, c, ex, ey = p[5], p[6], p[7], p[8], p[9], p[10]
     inv = 1.0 / (_SQRT2 * sig)
     c1, s1 = math.cos(th1), math.sin(th1)
     c2, s2 = math.cos(th2), math.sin(th2)
     scale0 = _SQRT_2_OVER_PI / sig
+    cost = 0.0
     for k in range(npix):
         dx = x[k] - cx
         dy = y[k] - cy
@@ -139,22 +191,33 @@ def _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod):
         ac2 = -s2 * dx + c2 * dy
         sk2 = ac2 - kap1 * al2 * al2
         if area:
-            e1, q1, l1 = _box_erf(sk1, inv, sig)
-            e2, q2, l2 = _box_erf(sk2, inv, sig)
+            e1, q1, l1 = _box_erf(sk1, inv, sig, table)
+            e2, q2, l2 = _box_erf(sk2, inv, sig, table)
         else:
-            e1, q1, l1 = _point_erf(sk1, inv, scale0)
-            e2, q2, l2 = _point_erf(sk2, inv, scale0)
-        prod[k] = e1 * e2
+            e1, q1, l1 = _point_erf(sk1, inv, scale0, table)
+            e2, q2, l2 = _point_erf(sk2, inv, scale0, table)
+        prod = e1 * e2
+        uxk, uyk = ux[k], uy[k]
         wk = w[k]
-        d1 = wk * e2 * q1
-        d2 = wk * e1 * q2
+        gain = c + ex * uxk + ey * uyk
+        rk = (a + bx * uxk + by * uyk + gain * prod - v[k]) * wk
+        r[k] = rk
+        cost += rk * rk
+        scale = gain * wk
+        d1 = scale * e2 * q1
+        d2 = scale * e1 * q2
         k1 = 2.0 * kap0 * al1
         k2 = 2.0 * kap1 * al2
-        f[0, k] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
-        f[1, k] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
-        f[2, k] = -d1 * (al1 + k1 * ac1)
-        f[3, k] = -d2 * (al2 + k2 * ac2)
-        f[4, k] = wk * (e2 * l1 + e1 * l2)
+        jac[0, k] = d1 * (s1 + k1 * c1) + d2 * (s2 + k2 * c2)
+        jac[1, k] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
+        jac[2, k] = -d1 * (al1 + k1 * ac1)
+        jac[3, k] = -d2 * (al2 + k2 * ac2)
+        jac[4, k] = scale * (e2 * l1 + e1 * l2)
+        pw = prod * wk
+        jac[8, k] = pw
+        jac[9, k] = uxk * pw
+        jac[10, k] = uyk * pw
+    return cost
 
 
 @njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
@@ -166,30 +229,24 @@ def _dot(a, b, n):
     return acc
 
 
-@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
-def _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r):
-    """The weighted Jacobian rows (``jac``, (11, P)) and residuals ``r`` from `_profiles`' output.
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _regain(p, ux, uy, v, w, npix, jac, r):
+    """Rows 0..4 of `jac`, computed at unit gain (``C = 1``, ``A = B = D = 0``), and ``r`` for the grey levels of ``p``.
 
-    Rows 5..7 (``w, ux w, uy w``) do not depend on ``p`` and are set once
-    per corner (`_constant_rows`); rows 0..4 and 8..10 are written here.
-    Returns the sum of squared residuals.
+    The geometric rows are ``gain * (their value at unit gain)``; the
+    residual is ``(A + B . u - v) w + gain * (row 8)``.  Returns the sum of
+    squared residuals.
     """
     a, bx, by, c, ex, ey = p[5], p[6], p[7], p[8], p[9], p[10]
     cost = 0.0
     for k in range(npix):
         uxk, uyk = ux[k], uy[k]
         gain = c + ex * uxk + ey * uyk
-        pk = prod[k]
-        wk = w[k]
-        rk = (a + bx * uxk + by * uyk + gain * pk - v[k]) * wk
+        rk = (a + bx * uxk + by * uyk - v[k]) * w[k] + gain * jac[8, k]
         r[k] = rk
         cost += rk * rk
         for i in range(5):
-            jac[i, k] = gain * f[i, k]
-        pw = pk * wk
-        jac[8, k] = pw
-        jac[9, k] = uxk * pw
-        jac[10, k] = uyk * pw
+            jac[i, k] *= gain
     return cost
 
 
@@ -229,10 +286,9 @@ def _normal_sums(jac, r, npix, h_const, h, g, lo):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _evaluate(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, f, prod, jac, r, h_const, h, g):
+def _evaluate(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r, h_const, h, g):
     """Sum of squared band residuals at ``p``; fills ``h = J^T J`` (full) and ``g = J^T r``."""
-    _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod)
-    cost = _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r)
+    cost = _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r)
     _normal_sums(jac, r, npix, h_const, h, g, 0)
     return cost
 
@@ -252,7 +308,7 @@ def _plateau(p, hp, bp, vvp, grad):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
-             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_stop):
+             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_tol, table):
     """Linear start (optional) and Levenberg-Marquardt of one corner, in place on ``p``.
 
     Returns (data cost, converged); ``h_out`` receives the final normal matrix
@@ -260,8 +316,6 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     """
     # Per-pixel work arrays (shared by every evaluation), and the normal
     # equations of the accepted point (h, g) and of the trial (swapped on acceptance).
-    f = np.empty((5, npix))
-    prod = np.empty(npix)
     jac = np.empty((_NP, npix))
     r = np.empty(npix)
     h, h_t = np.empty((_NP, _NP)), np.empty((_NP, _NP))
@@ -269,12 +323,15 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     h_const = np.empty((3, 3))
     _constant_rows(ux, uy, w, npix, jac, h_const)
     grad_p = np.empty(6)
-    _profiles(p, kap0, kap1, x, y, w, npix, area, f, prod)
     if linear_start:
         # The grey-level parameters for the start geometry: least squares on
         # the basis (1, ux, uy, prod, ux prod, uy prod) = the Jacobian rows
-        # 5..10, band and plateau.  The geometry stays, so the profiles do.
-        _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r)
+        # 5..10, band and plateau.  The geometry stays, so the profiles,
+        # taken at unit gain, only need the new gain after the solve.
+        for i in range(5, _NP):
+            p[i] = 0.0
+        p[8] = 1.0
+        _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r)
         _normal_sums(jac, r, npix, h_const, h, g, 5)  # rows 5..10 only; g is unused
         for k in range(npix):
             r[k] = v[k] * w[k]
@@ -292,7 +349,10 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     for k in range(npix):
         npix_used += w[k]
     n_data = npix_used + n_plateau
-    data_cost = _jacobian(p, f, prod, ux, uy, v, w, npix, jac, r)
+    if linear_start:
+        data_cost = _regain(p, ux, uy, v, w, npix, jac, r)
+    else:
+        data_cost = _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r)
     _normal_sums(jac, r, npix, h_const, h, g, 0)
     data_cost += _plateau(p, hp, bp, vvp, grad_p)
     noise_var = data_cost / max(n_data - _NP, 1.0)
@@ -343,7 +403,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             trial[i] = p[i] + step[i]
         trial[4] = min(max(trial[4], ls_lo), ls_hi)
         move = math.hypot(step[0], step[1])
-        if fast_stop and move < step_tol:
+        if move < fast_tol:
             # The last Gauss-Newton step, taken without evaluating the model
             # there: the corner is where the confirmed step would put it, the
             # cost is the quadratic model's prediction, h stays that of the
@@ -360,7 +420,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             last_move = move
             converged = True
             break
-        c_trial = (_evaluate(trial, kap0, kap1, x, y, v, w, ux, uy, npix, area, f, prod, jac, r,
+        c_trial = (_evaluate(trial, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r,
                              h_const, h_t, g_t)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
@@ -400,7 +460,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
 
 @njit(cache=True, fastmath=False, parallel=True)
 def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
-           linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_stop):
+           linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_tol, erf_table):
     """Fit every corner (in parallel); see :func:`calib.refine.junction._levenberg_marquardt`.
 
     Parameters
@@ -425,8 +485,11 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
         Bounds of log sigma.
     area : bool
         Pixel-area edge profile (else the point-sampled erf).
-    fast_stop : bool
-        Take a step below `step_tol` without evaluating the model there.
+    fast_tol : float
+        Pixels: a corner step below it is the last, taken without evaluating
+        the model there (0: every step is evaluated).
+    erf_table : (48, 12) float64 ndarray
+        :func:`calib.refine.junction.erf_table`.
 
     Returns
     -------
@@ -445,7 +508,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     for i in prange(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
                          hp[i], bp[i], vvp[i], n_plateau[i], radius[i], linear_start, max_iter, step_tol,
-                         ls_lo, ls_hi, h[i], area, fast_stop)
+                         ls_lo, ls_hi, h[i], area, fast_tol, erf_table)
         cost[i] = c
         conv[i] = ok
     return out, cost, h, conv
