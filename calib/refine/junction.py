@@ -51,7 +51,9 @@ the area profile takes to 2e-6 px (``tests/test_sharp_focus.py``).  With
 Implementations (``backend``).  :mod:`calib.refine.junction_kernel` and
 :mod:`calib.refine.junction_select_kernel` are the default, compiled with
 numba: per corner, one pass over its band pixels evaluates the model and the
-Jacobian and sums the normal equations, and the corners run in parallel.
+Jacobian and a second sums the normal equations, and the corners run in
+parallel.  Both backends take erf and exp(-z^2) from the same polynomials
+(:func:`erf_and_gauss`).
 The numpy code of this module is the reference (``backend="numpy"``); the
 two agree to 1e-9 px (``tests/test_junction_kernel.py``).
 
