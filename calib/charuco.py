@@ -39,6 +39,7 @@ __all__ = [
     "marker_clearance",
     "marker_mask",
     "marker_quads",
+    "markers_in_image",
     "refine_charuco",
     "square_radius",
     "suggest_charuco",
@@ -500,6 +501,37 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     result.residual_rms[take] = fit.residual_rms[good]
     result.radius[take] = big[sel][good]
     return result
+
+
+_PROBE_DICTIONARIES = ("DICT_4X4_1000", "DICT_5X5_1000", "DICT_6X6_1000", "DICT_7X7_1000", "DICT_ARUCO_ORIGINAL",
+                       "DICT_APRILTAG_36h11")
+"""The dictionaries :func:`markers_in_image` looks for: each ``_1000`` one holds
+the markers of its smaller namesakes (``DICT_4X4_50`` are the first 50 of
+``DICT_4X4_1000``)."""
+
+
+def markers_in_image(gray: NDArray, *, min_markers: int = 4) -> tuple[str, int] | None:
+    """Which ArUco dictionary's markers an image shows, if any: is this a marker board?
+
+    Parameters
+    ----------
+    gray : (H, W) uint8 ndarray
+        The image (downscaled is enough: markers of 20 px or more are found).
+    min_markers : int
+        Fewest markers of one dictionary that count.
+
+    Returns
+    -------
+    (dictionary, count) or None
+        The first of :data:`_PROBE_DICTIONARIES` with at least `min_markers`
+        markers found, and how many; None when none has.
+    """
+    for name in _PROBE_DICTIONARIES:
+        detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)))
+        _, ids, _ = detector.detectMarkers(gray)
+        if ids is not None and len(ids) >= min_markers:
+            return name, len(ids)
+    return None
 
 
 def suggest_charuco(images: list[NDArray], board: Board) -> list[str]:

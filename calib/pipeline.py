@@ -72,6 +72,7 @@ __all__ = [
     "refine_records",
     "run_calibration",
     "run_detection",
+    "mark_other_board_type",
     "suggest_pattern",
     "weights_by_image",
     "write_camera_files",
@@ -658,7 +659,73 @@ def _no_charuco_error(image_dir: Path, records: list[ImageRecord], config: Confi
     return ConfigError(message)
 
 
+_MAX_KIND_CHECKS = 8
+"""Most images without the board that :func:`mark_other_board_type` looks at (about 0.06-0.2 s each)."""
+OTHER_BOARD_TYPE = "the other board type: "
+"""How the reason of an image that shows the other board type starts."""
+
+
+def mark_other_board_type(records: list[ImageRecord], config: Config) -> list[ImageRecord]:
+    """Find the images without the board that show a board of the other type, and say so.
+
+    For ``board.type: chessboard``, ArUco markers in the image
+    (:func:`calib.charuco.markers_in_image`) mean a ChArUco board; for
+    ``charuco``, an image without any marker of the board's dictionary that
+    holds a chessboard (``findChessboardCornersSB``, as :func:`suggest_pattern`)
+    is a plain chessboard.  Up to :data:`_MAX_KIND_CHECKS` such images are
+    looked at, downscaled to 1000 pixels.  Their reason is rewritten (it
+    starts with :data:`OTHER_BOARD_TYPE`) and one warning names them; they
+    stay ``no board`` and the run goes on with the others.
+
+    Returns
+    -------
+    list of ImageRecord
+        The records marked.
+    """
+    from calib.charuco import markers_in_image
+
+    charuco = config.board.type == "charuco"
+    candidates = [r for r in records if r.status == STATUS_NO_BOARD
+                  and (not charuco or r.reason.startswith("no marker of"))][:_MAX_KIND_CHECKS]
+    marked = []
+    for rec in candidates:
+        gray = _small_gray(rec.path)
+        if gray is None:
+            continue
+        if charuco:  # no marker of any dictionary (else the dictionary is wrong, not the board type)
+            sizes = [] if markers_in_image(gray) is not None else [
+                s for s in (_board_size_sb(gray, seed) for seed in ((5, 4), (3, 3))) if s is not None]
+            if sizes:
+                cols, rows = _oriented(max(sizes, key=lambda s: (s[0] * s[1], s)), config.board.pattern)
+                rec.reason = (f"{OTHER_BOARD_TYPE}a chessboard of [{cols}, {rows}] inner corners and no marker "
+                              f"of {config.board.dictionary}, but board.type is charuco")
+                marked.append(rec)
+        elif (hit := markers_in_image(gray)) is not None:
+            rec.reason = (f"{OTHER_BOARD_TYPE}{hit[1]} ArUco markers of {hit[0]} (a ChArUco board?), "
+                          f"but board.type is chessboard")
+            marked.append(rec)
+    if marked:
+        log.warning("board.type: %d image(s) show a board of the other type and are skipped: %s (one board type a "
+                    "run)", len(marked), ", ".join(r.name for r in marked))
+    return marked
+
+
+def _other_type_text(records: list[ImageRecord], config: Config) -> str:
+    """"; board.type: ..." naming the images that show the other board type, or ""."""
+    other = [r for r in records if r.status == STATUS_NO_BOARD and r.reason.startswith(OTHER_BOARD_TYPE)]
+    if not other:
+        return ""
+    names = ", ".join(r.name for r in other[:3]) + (", ..." if len(other) > 3 else "")
+    return (f"; board.type: {len(other)} image(s) show "
+            f"{other[0].reason.removeprefix(OTHER_BOARD_TYPE)} ({names}): one board type a run")
+
+
 def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config) -> ConfigError:
+    other = _other_type_text(records, config)
+    if other:
+        where = f"{config.source}: " if config.source else ""
+        return ConfigError(f"{where}board.type: no image in {image_dir} shows the board of board.type "
+                           f"{config.board.type} ({_breakdown(records)}):{other.removeprefix('; board.type:')}")
     if config.board.type == "charuco":
         return _no_charuco_error(image_dir, records, config)
     cols, rows = config.board.pattern
@@ -792,6 +859,7 @@ def run_detection(
     """
     jobs = check_jobs(jobs)
     folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    mark_other_board_type(records, config)
     out = None if out_dir is None else Path(out_dir)
     run = RunResult(config, folder, out, records, image_size=size, timings_s={"detect": t_detect})
     if out is not None:
@@ -910,6 +978,8 @@ def run_calibration(
     jobs = check_jobs(jobs)
     folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
     timings = {"detect": t_detect}
+    if check_pattern:
+        mark_other_board_type(records, config)
     check_found(folder, records, config, check_pattern=check_pattern)
     t0 = time.perf_counter()
     found, result = calibrate_records(folder, records, config)
