@@ -22,6 +22,17 @@ being exact), and
 the targets: calib <= 0.5x the best OpenCV baseline and <= 1.5x the bound,
 and calib finds at least OpenCV's ids.
 
+A scenario with occluders (``charuco-occluded``,
+:data:`calib.synth.charuco.CHARUCO_OCCLUDERS`) measures every detector on
+the corners no occluder reaches (:func:`calib.synth.charuco.occluded_corners`),
+the bound for the fit's pixels farther than ``3 blur + 1`` px from an
+occluder, and counts the occluded corners each returns.  Its extra target:
+calib returns no occluded corner whose error exceeds 3x its own sigma, and
+places every id OpenCV finds that is not occluded.
+
+:func:`run_scenario` and :func:`markdown_rows` are also
+``benchmarks/accuracy.py``'s ChArUco rows.
+
     uv run python benchmarks/accuracy_charuco.py --seeds 3
 """
 
@@ -42,24 +53,41 @@ def renoise(synthetic, seed: int) -> np.ndarray:
 
 
 def run_scenario(name: str, seeds: int) -> dict:
+    """One scenario over `seeds` noise seeds: ids found, RMS errors, the bound, the occluded corners returned.
+
+    Returns
+    -------
+    dict
+        ``rms`` (px, per detector, over the corners no occluder reaches),
+        ``crlb`` (px), ``ids`` (corners placed, per detector), ``missing``
+        (OpenCV's ids not occluded that calib did not place), ``occluded``
+        (corners in view an occluder reaches), ``occluded_returned`` (per
+        detector), ``occluded_unflagged`` (calib's occluded corners off by
+        more than 3x their sigma), ``inside``, ``n``, ``radius``.
+    """
     from calib.charuco import detect_charuco, fit_support, square_radius
     from calib.crlb import crlb_for_synthetic, synthetic_edge_angles
     from calib.refine.junction import junction_pixels
-    from calib.synth.charuco import make_charuco_scenario
+    from calib.synth.charuco import CHARUCO_OCCLUDERS, make_charuco_scenario, occluded_corners, occluder_distance
 
     synthetic, inside, board = make_charuco_scenario(name, seed=0)
     truth = synthetic.corners
     radius = square_radius(board, board.ids, truth)
     theta = synthetic_edge_angles(synthetic)
+    occluders = CHARUCO_OCCLUDERS.get(name, ())
+    occluded = occluded_corners(truth, occluders, synthetic.blur_sigma)
+    # pixels an occluder reaches (3 blur + 1 px) carry nothing of the junction
+    clear = occluder_distance(synthetic.image_float.shape, occluders) > 3.0 * synthetic.blur_sigma + 1.0
 
     def fit_bound(found):
         """The bound of the corners calib placed, for the pixels its junction fit selects."""
-        ok = np.isfinite(found.corners).all(1)
+        ok = np.isfinite(found.corners).all(1) & ~occluded[found.ids]
         ids, fit_radius = found.ids[ok], found.radius_px[ok]
         blur = float(np.median(found.details.junction.sigma_blur[found.status == "ok"]))
         masked = np.asarray(synthetic.image_float, np.float64).copy()
         masked[~fit_support(masked.shape, board, found.ids, found.coarse, found.marker_corners, found.marker_ids,
                             blur)] = np.nan  # the fit's own marker mask
+        masked[~clear] = np.nan
         chosen = junction_pixels(masked, truth[ids], theta[ids], np.full(len(ids), float(synthetic.blur_sigma)),
                                  fit_radius, linear=np.zeros((len(ids), 6)))
         pixels = [np.zeros((0, 2), np.intp)] * len(truth)
@@ -73,29 +101,76 @@ def run_scenario(name: str, seeds: int) -> dict:
     errs: dict[str, list] = {"opencv": [], "opencv+subpix": [], "calib": []}
     ids_missing = 0
     n_ids = {"opencv": 0, "calib": 0}
+    returned = {"opencv": 0, "calib": 0}
+    unflagged = 0
     crlb_sq = []
     for seed in range(seeds):
         image = renoise(synthetic, seed)
         cv = detect_charuco(image, board, method="opencv")
         ours = detect_charuco(image, board)
+        placed = np.isfinite(ours.corners).all(1)
         n_ids["opencv"] += len(cv.ids)
-        n_ids["calib"] += int(np.isfinite(ours.corners).all(1).sum())
-        placed = ours.ids[np.isfinite(ours.corners).all(1)]
-        ids_missing += len(set(cv.ids) - set(placed))
+        n_ids["calib"] += int(placed.sum())
+        ids_missing += len(set(cv.ids[~occluded[cv.ids]]) - set(ours.ids[placed]))
+        returned["opencv"] += int(occluded[cv.ids].sum())
+        hidden = placed & occluded[ours.ids]
+        returned["calib"] += int(hidden.sum())
+        miss = np.linalg.norm(ours.corners[hidden] - truth[ours.ids[hidden]], axis=1)
+        unflagged += int(np.sum(~(miss <= 3.0 * ours.sigma_px[hidden])))
         if not cv.found:
             continue
         sub = cv2.cornerSubPix(image, cv.coarse.astype(np.float32).reshape(-1, 1, 2), (5, 5), (-1, -1),
                                (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)).reshape(-1, 2)
-        errs["opencv"].append(cv.corners - truth[cv.ids])
-        errs["opencv+subpix"].append(sub - truth[cv.ids])
-        ok = np.isfinite(ours.corners).all(1)
+        seen = ~occluded[cv.ids]
+        errs["opencv"].append(cv.corners[seen] - truth[cv.ids[seen]])
+        errs["opencv+subpix"].append(sub[seen] - truth[cv.ids[seen]])
+        ok = placed & ~occluded[ours.ids]
         errs["calib"].append(ours.corners[ok] - truth[ours.ids[ok]])
         crlb_sq.append(fit_bound(ours) ** 2)
     rms = {k: float(np.sqrt(np.mean(np.sum(np.concatenate(v) ** 2, 1)))) if v else float("nan")
            for k, v in errs.items()}
     crlb = float(np.sqrt(np.mean(np.concatenate(crlb_sq)))) if crlb_sq else float("nan")
     return dict(name=name, rms=rms, crlb=crlb, ids=n_ids, missing=ids_missing, inside=int(inside.sum()),
-                n=board.n_points, radius=float(np.median(radius[inside])))
+                n=board.n_points, radius=float(np.median(radius[inside])), occluded=int((occluded & inside).sum()),
+                occluded_returned=returned, occluded_unflagged=unflagged)
+
+
+TARGET_VS_OPENCV = 0.5
+"""calib's corner RMS <= this times the best OpenCV baseline's."""
+TARGET_VS_CRLB = 1.5
+"""calib's corner RMS <= this times the bound for its support."""
+
+
+def verdict(r: dict) -> tuple[float, float, bool]:
+    """(calib / best OpenCV baseline, calib / bound, every target met) of one :func:`run_scenario` result."""
+    best = min(r["rms"]["opencv"], r["rms"]["opencv+subpix"])
+    a, b = r["rms"]["calib"] / best, r["rms"]["calib"] / r["crlb"]
+    return a, b, bool(a <= TARGET_VS_OPENCV and b <= TARGET_VS_CRLB and r["missing"] == 0
+                      and r["occluded_unflagged"] == 0)
+
+
+def markdown_rows(results: list[dict], seeds: int) -> str:
+    """The ChArUco rows of ``benchmarks/accuracy.py``: one markdown table of :func:`run_scenario` results."""
+    lines = [
+        f"Targets: calib RMS <= {TARGET_VS_OPENCV} x the best OpenCV baseline (CharucoDetector corners, alone "
+        f"and through cornerSubPix 11x11), <= {TARGET_VS_CRLB} x the CRLB for the pixels the fit uses (the "
+        "support the markers leave), every id OpenCV finds that no occluder reaches placed by calib, and no "
+        "occluded corner returned by calib off by more than 3x its sigma.  "
+        f"Seeds 0..{seeds - 1}; `uv run python benchmarks/accuracy_charuco.py --seeds {seeds}` prints the same.",
+        "",
+        "| scenario | ids OpenCV / calib | OpenCV (px) | +cornerSubPix (px) | calib (px) | CRLB (px) | "
+        "calib / OpenCV | calib / CRLB | occluded: returned OpenCV / calib (off > 3 sigma) | targets |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        a, b, ok = verdict(r)
+        hidden = (f"{r['occluded']}: {r['occluded_returned']['opencv']} / {r['occluded_returned']['calib']} "
+                  f"({r['occluded_unflagged']})" if r["occluded"] else "")
+        lines.append(f"| {r['name']} | {r['ids']['opencv']} / {r['ids']['calib']} | {r['rms']['opencv']:.4f} | "
+                     f"{r['rms']['opencv+subpix']:.4f} | {r['rms']['calib']:.4f} | {r['crlb']:.4f} | {a:.2f} | "
+                     f"{b:.2f} | {hidden} | {'PASS' if ok else 'FAIL'}"
+                     + (f" ({r['missing']} of OpenCV's ids not placed)" if r["missing"] else "") + " |")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -110,14 +185,15 @@ def main(argv=None) -> int:
     all_ok = True
     for name in args.scenarios:
         r = run_scenario(name, args.seeds)
-        best = min(r["rms"]["opencv"], r["rms"]["opencv+subpix"])
-        a, b = r["rms"]["calib"] / best, r["rms"]["calib"] / r["crlb"]
-        ok = a <= 0.5 and b <= 1.5 and r["missing"] == 0
+        a, b, ok = verdict(r)
         all_ok &= ok
         print(f"{name:16s} {r['ids']['opencv']:6d}/{r['ids']['calib']:<6d} {r['inside']:6d} {r['radius']:5.1f} "
               f"{r['rms']['opencv']:7.4f} {r['rms']['opencv+subpix']:7.4f} {r['rms']['calib']:7.4f} "
               f"{r['crlb']:7.4f} {a:6.2f} {b:6.2f}  {'met' if ok else 'NOT MET'}"
-              + (f" ({r['missing']} of OpenCV's ids not placed)" if r["missing"] else ""))
+              + (f" ({r['missing']} of OpenCV's ids not placed)" if r["missing"] else "")
+              + (f" (occluded {r['occluded']}: returned by OpenCV {r['occluded_returned']['opencv']}, by calib "
+                 f"{r['occluded_returned']['calib']}, {r['occluded_unflagged']} of those off by > 3 sigma)"
+                 if r["occluded"] else ""))
     print(f"all ChArUco targets met: {'yes' if all_ok else 'NO'}")
     return 0
 

@@ -388,6 +388,13 @@ _CLEARANCE_SIGMAS = 3.0
 one for the pixel-centre rounding of the marker's fill)."""
 
 
+_MAX_RESIDUAL_GROWTH = 1.5
+"""Largest ratio of the second fit's residual RMS to the first's that
+:func:`refine_charuco` takes: on the 749 corners of the real ChArUco photos
+the ratio is at most 1.22 (99 % below 1.08); an occluder 18 px from a corner,
+inside its half-square window, makes it 2.8-3.8."""
+
+
 def marker_clearance(blur_sigma: float) -> float:
     """Pixels kept clear of the markers for a Gaussian blur of `blur_sigma` pixels: 1.5 + 3 sigma."""
     return 1.5 + _CLEARANCE_SIGMAS * float(blur_sigma)
@@ -433,8 +440,10 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     (:func:`marker_mask`, clearance 1.5 px + 3 sigma of the first fit's
     blur, :func:`marker_clearance`; a disc of at least 3 px is kept): the
     edges' whole length up to half a square and the squares' marker-free
-    margins.  A corner whose second fit fails its checks keeps
-    the first.
+    margins.  A corner whose second fit fails its checks, moves more than
+    half the first radius, or leaves a residual RMS more than
+    :data:`_MAX_RESIDUAL_GROWTH` times the first's (something the model does
+    not hold in the larger window, e.g. an occluder) keeps the first.
 
     Parameters
     ----------
@@ -493,6 +502,8 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
                         kappa=kappa[sel], start=start, noise=first.junction.residual_rms[sel])
     good, _ = _junction_checks(fit, coarse[sel], big[sel])
     good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
+    # something the two-edge model does not hold (an occluder, a marker placed wrong) in the larger window
+    good &= fit.residual_rms <= _MAX_RESIDUAL_GROWTH * first.residual_rms[sel]
     take = sel[good]
     result = first
     result.corners[take] = fit.corners[good]
