@@ -15,13 +15,18 @@ where the corners' truth does not depend on it: the truth of every corner is
 the chessboard's, ``cv2.projectPoints`` of the board points.
 
 Occluders (:class:`Occluder`: opaque polygons of one grey, in front of the
-board, in image pixels) are drawn on the same sub-samples: the scene radiance
-under a polygon is its grey instead of the board's (OpenCV's drawing of the
-board, chessboard and markers), and the difference is blurred and averaged
-over the pixel with the marker layer.  The occluder's edges snap to the
-sub-sample grid like the markers' (up to 1/8 px); the truth of a corner does
-not depend on them unless :func:`occluded_corners` flags it (within
-``3 blur sigma + 1 px`` of a polygon).
+board, in image pixels) are a third layer, by the same linearity: under a
+polygon the scene radiance is its grey instead of the board's (OpenCV's
+drawing of the board, chessboard and markers), and that difference is
+point-sampled at 16 x 16 sub-samples per pixel over the polygon's bounding
+box (the markers under it are taken out of the marker layer on that layer's
+own sub-samples), blurred with the same Gaussian and averaged over the
+pixel.  The polygon's edges snap to the sub-sample grid (its area to 0.01 %), and
+the chessboard's edges under it leave a trace of the exact layer less its
+sub-sampled copy: at most 0.31 grey levels of a contrast of 190 inside the
+occluders of :data:`CHARUCO_OCCLUDERS`.  Farther than ``3 blur sigma + 1 px``
+from every polygon the image is the board's (to 0.04 levels), and
+:func:`occluded_corners` flags the corners nearer than that.
 
 Board frame: calib's (:class:`calib.observations.Board`): corner id 0 at the
 origin, ``u`` along the squares' x, in the board's unit.
@@ -47,6 +52,8 @@ _TEXTURE_PX_PER_SQUARE = 240
 """Pixels per square of OpenCV's drawing of the board (its markers' bits snap to these)."""
 _SUB = 4
 """Sub-samples per pixel side of the marker layer."""
+_KERNEL_SIGMAS = 4.0
+"""Reach of the blur around an occluder, sigmas (OpenCV's Gaussian kernel is cut at about 3)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,13 +87,25 @@ class Occluder:
 
 
 def _fill(shape: tuple[int, int], occluders, sub: int) -> NDArray[np.bool_]:
-    """(H sub, W sub) bool: the sub-samples (centres at ``(i + 0.5) / sub - 0.5`` pixels) inside an occluder."""
-    layer = np.zeros((shape[0] * sub, shape[1] * sub), np.uint8)
+    """(H sub, W sub) bool: the sub-samples (centres at ``(i + 0.5) / sub - 0.5`` pixels) inside an occluder.
+
+    Even-odd rule on each row of sub-sample centres, the crossings of the
+    polygon's edges half-open in y (a centre exactly on an edge counts on one
+    side only, so the count is unbiased).
+    """
+    h, w = shape
+    xs = (np.arange(w * sub) + 0.5) / sub - 0.5
+    ys = (np.arange(h * sub) + 0.5) / sub - 0.5
+    out = np.zeros((h * sub, w * sub), dtype=bool)
     for occ in occluders:
-        # pixel x -> sub-sample index (x + 0.5) sub - 0.5, in 1/16 of a sub-sample
-        q = np.rint(((occ.vertices + 0.5) * sub - 0.5) * 16).astype(np.int32)
-        cv2.fillPoly(layer, [q], 1, lineType=cv2.LINE_8, shift=4)
-    return layer.astype(bool)
+        v = occ.vertices
+        x0, y0 = v[:, 0], v[:, 1]
+        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+        rows = (y0 <= ys[:, None]) != (y1 <= ys[:, None])  # (rows, edges): the edge crosses the row
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = np.where(rows, x0 + (ys[:, None] - y0) / (y1 - y0) * (x1 - x0), np.inf)
+        out |= (np.sum(xc[:, None, :] < xs[None, :, None], axis=2) % 2).astype(bool)
+    return out
 
 
 def occluder_distance(shape: tuple[int, int], occluders) -> NDArray[np.float64]:
@@ -156,6 +175,48 @@ def _texture(board: BoardSpec) -> tuple[NDArray[np.float64], NDArray[np.float64]
     return tex, tex - chess, n / board.square_size
 
 
+_SUB_OCCLUDER = 16
+"""Sub-samples per pixel side of an occluder's layer (on its bounding box only)."""
+
+
+def _add_occluder(layer: NDArray[np.float64], occ: Occluder, front, camera: Camera, rvec, tvec, board: BoardSpec,
+                  chess: NDArray[np.float64], scale: float, blur_sigma: float, black: float, white: float) -> None:
+    """Add one occluder's (occluder - chessboard) radiance, blurred and pixel-averaged, to `layer` (grey levels).
+
+    On :data:`_SUB_OCCLUDER` sub-samples per pixel side over the polygon's
+    bounding box and the blur's reach: the chessboard's radiance there is
+    `chess` (0 black, 1 white, in OpenCV's drawing's frame; white paper
+    around it), point-sampled through the exact inverse map; the markers
+    under the polygon are taken out of the marker layer on its own
+    sub-samples.  The sub-samples under an occluder of `front` are left to it.
+    """
+    h, w = layer.shape
+    sub = _SUB_OCCLUDER
+    reach = int(np.ceil(_KERNEL_SIGMAS * blur_sigma)) + 2
+    lo = np.maximum(np.floor(occ.vertices.min(axis=0)).astype(int) - reach, 0)
+    hi = np.minimum(np.ceil(occ.vertices.max(axis=0)).astype(int) + reach + 1, (w, h))
+    if np.any(hi <= lo):
+        return
+    bw, bh = hi - lo
+    off = (np.arange(sub) + 0.5) / sub - 0.5
+    xs = (lo[0] + np.arange(bw)[:, None] + off[None, :]).reshape(-1)
+    ys = (lo[1] + np.arange(bh)[:, None] + off[None, :]).reshape(-1)
+    p, ok = unproject_to_board(np.stack(np.meshgrid(xs, ys), axis=-1), camera, rvec, tvec)
+    iu = np.rint(np.where(ok, (p[..., 0] + board.square_size) * scale - 0.5, -1)).astype(np.int64)
+    iv = np.rint(np.where(ok, (p[..., 1] + board.square_size) * scale - 0.5, -1)).astype(np.int64)
+    on_board = ok & (iu >= 0) & (iv >= 0) & (iu < chess.shape[1]) & (iv < chess.shape[0])
+    radiance = np.ones(on_board.shape)  # contrast units: 0 black, 1 white (the paper)
+    radiance[on_board] = chess[iv[on_board], iu[on_board]]
+    shifted = [dataclasses.replace(o, polygon=tuple(map(tuple, o.vertices - lo))) for o in (occ, *front)]
+    mask = _fill((int(bh), int(bw)), shifted[:1], sub)
+    if len(shifted) > 1:
+        mask &= ~_fill((int(bh), int(bw)), shifted[1:], sub)
+    diff = np.where(mask, (occ.grey - black) / (white - black) - radiance, 0.0)
+    if blur_sigma > 0:
+        diff = cv2.GaussianBlur(diff, (0, 0), blur_sigma * sub, borderType=cv2.BORDER_CONSTANT)
+    layer[lo[1]:hi[1], lo[0]:hi[0]] += diff.reshape(bh, sub, bw, sub).mean(axis=(1, 3)) * (white - black)
+
+
 def render_charuco(
     camera: Camera,
     rvec,
@@ -218,19 +279,14 @@ def render_charuco(
     inside_tex = ok & (iu >= 0) & (iv >= 0) & (iu < diff.shape[1]) & (iv < diff.shape[0])
     layer = np.zeros(q.shape[:2])
     layer[inside_tex] = diff[iv[inside_tex], iu[inside_tex]]
-    if len(occluders):  # (occluder - board) radiance, in units of the contrast, where a polygon covers the board
-        radiance = np.ones(q.shape[:2])  # the white paper around the board
-        radiance[inside_tex] = tex[iv[inside_tex], iu[inside_tex]]
-        grey = np.zeros(q.shape[:2])
-        covered = np.zeros(q.shape[:2], dtype=bool)
-        for occ in occluders:
-            mask = _fill((h, w), (occ,), _SUB)
-            grey[mask] = (occ.grey - black) / (white - black)
-            covered |= mask
-        layer[covered] += grey[covered] - radiance[covered]
+    if len(occluders):  # no marker under an occluder, on the same sub-samples (the chessboard: _add_occluder)
+        layer[_fill((h, w), occluders, _SUB)] = 0.0
     if blur_sigma > 0:
         layer = np.asarray(cv2.GaussianBlur(layer, (0, 0), blur_sigma * _SUB), dtype=np.float64)
     layer = layer.reshape(h, _SUB, w, _SUB).mean(axis=(1, 3)) * (white - black)
+    for k, occ in enumerate(occluders):  # the later occluders in front of the earlier ones
+        _add_occluder(layer, occ, occluders[k + 1:], camera, rvec, tvec, board, tex - diff, scale, blur_sigma,
+                      black, white)
     scale_out = 257.0 if base.bit_depth == 16 else 1.0
     image_float = base.image_float + layer * scale_out
     noisy = image_float + rng.normal(0.0, noise_sigma * scale_out, image_float.shape)
