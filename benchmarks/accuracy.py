@@ -8,6 +8,13 @@ targets: calib's RMS at most half the best OpenCV baseline's and at most twice
 the bound, and calib finding every board that ``cv2.findChessboardCorners``
 finds, in the same corner order.
 
+The ChArUco scenarios (:data:`calib.synth.charuco.CHARUCO_SCENARIOS`) follow
+in their own section, from ``benchmarks/accuracy_charuco.py`` (its
+``run_scenario`` and ``markdown_rows``): OpenCV's ``CharucoDetector`` corners,
+those through ``cv2.cornerSubPix`` 11x11, and calib's, against the bound for
+the pixels the fit uses in the support the markers leave
+(``--charuco none`` leaves them out).
+
 Usage::
 
     uv run python benchmarks/accuracy.py                       # all scenarios, 3 seeds
@@ -349,7 +356,24 @@ def _git_describe() -> str:
         return "unknown"
 
 
-def report(results: list[ScenarioResult], seeds: list[int], pixel_model: str, seconds: float) -> tuple[str, bool]:
+def charuco_section(names: list[str], seeds: int, progress: tqdm) -> tuple[str, bool]:
+    """The ChArUco rows: ``benchmarks/accuracy_charuco.py``'s scenarios, as one markdown section."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import accuracy_charuco  # benchmarks/accuracy_charuco.py, the one implementation
+
+    results = []
+    for name in names:
+        progress.set_postfix_str(f"{name}: {seeds} seeds")
+        results.append(accuracy_charuco.run_scenario(name, seeds))
+        progress.update(seeds)
+    ok = all(accuracy_charuco.verdict(r)[2] for r in results)
+    text = "\n".join(["## ChArUco", "", accuracy_charuco.markdown_rows(results, seeds), "",
+                      f"ChArUco overall: **{'PASS' if ok else 'FAIL'}**"])
+    return text, ok
+
+
+def report(results: list[ScenarioResult], seeds: list[int], pixel_model: str, seconds: float,
+           charuco: str = "") -> tuple[str, bool]:
     text_summary, ok = summary(results)
     head = [
         "# Corner accuracy on synthetic boards",
@@ -367,7 +391,8 @@ def report(results: list[ScenarioResult], seeds: list[int], pixel_model: str, se
         "## Per scenario",
         "",
     ]
-    return "\n".join(head) + "\n" + "\n\n".join(scenario_table(r) for r in results) + "\n", ok
+    tail = f"\n\n{charuco}\n" if charuco else "\n"
+    return "\n".join(head) + "\n" + "\n\n".join(scenario_table(r) for r in results) + tail, ok
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -387,6 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=3, help="noise seeds per scenario, 0..N-1 (default 3)")
     parser.add_argument("--out", nargs="?", const=DEFAULT_OUT, type=Path, default=None,
                         help=f"also write the markdown here (default when given without a value: {DEFAULT_OUT})")
+    parser.add_argument("--charuco", nargs="+", default=None, metavar="NAME",
+                        help="ChArUco scenarios to run after the chessboard ones (default: all of "
+                             "calib.synth.charuco.CHARUCO_SCENARIOS; 'none' for none)")
     parser.add_argument("--crlb-pixel-model", choices=("gaussian", "area"), default="gaussian",
                         help="pixel model of the bound (see calib.crlb.corner_crlb)")
     parser.add_argument("--check-renoise", action="store_true",
@@ -403,13 +431,21 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
         return 0
 
+    from calib.synth.charuco import CHARUCO_SCENARIOS
+
+    charuco_names = list(CHARUCO_SCENARIOS) if args.charuco is None else [n for n in args.charuco if n != "none"]
+    unknown = sorted(set(charuco_names) - set(CHARUCO_SCENARIOS))
+    if unknown:
+        parser.error(f"--charuco: unknown scenario {unknown[0]!r}; one of {', '.join(CHARUCO_SCENARIOS)} or none")
     seeds = list(range(args.seeds))
     t0 = time.perf_counter()
     results = []
-    with tqdm(total=len(args.scenarios) * len(seeds), file=sys.stderr, unit="image") as progress:
+    total = (len(args.scenarios) + len(charuco_names)) * len(seeds)
+    with tqdm(total=total, file=sys.stderr, unit="image") as progress:
         for name in args.scenarios:
             results.append(run_scenario(name, seeds, progress, pixel_model=args.crlb_pixel_model))
-    text, ok = report(results, seeds, args.crlb_pixel_model, time.perf_counter() - t0)
+        charuco = charuco_section(charuco_names, args.seeds, progress)[0] if charuco_names else ""
+    text, ok = report(results, seeds, args.crlb_pixel_model, time.perf_counter() - t0, charuco)
     print(text)
     if args.out is not None:
         write_atomic(args.out, text)
