@@ -39,6 +39,7 @@ __all__ = [
     "marker_clearance",
     "marker_mask",
     "marker_quads",
+    "markers_in_image",
     "refine_charuco",
     "square_radius",
     "suggest_charuco",
@@ -387,6 +388,13 @@ _CLEARANCE_SIGMAS = 3.0
 one for the pixel-centre rounding of the marker's fill)."""
 
 
+_MAX_RESIDUAL_GROWTH = 1.5
+"""Largest ratio of the second fit's residual RMS to the first's that
+:func:`refine_charuco` takes: on the 749 corners of the real ChArUco photos
+the ratio is at most 1.22 (99 % below 1.08); an occluder 18 px from a corner,
+inside its half-square window, makes it 2.8-3.8."""
+
+
 def marker_clearance(blur_sigma: float) -> float:
     """Pixels kept clear of the markers for a Gaussian blur of `blur_sigma` pixels: 1.5 + 3 sigma."""
     return 1.5 + _CLEARANCE_SIGMAS * float(blur_sigma)
@@ -432,8 +440,10 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     (:func:`marker_mask`, clearance 1.5 px + 3 sigma of the first fit's
     blur, :func:`marker_clearance`; a disc of at least 3 px is kept): the
     edges' whole length up to half a square and the squares' marker-free
-    margins.  A corner whose second fit fails its checks keeps
-    the first.
+    margins.  A corner whose second fit fails its checks, moves more than
+    half the first radius, or leaves a residual RMS more than
+    :data:`_MAX_RESIDUAL_GROWTH` times the first's (something the model does
+    not hold in the larger window, e.g. an occluder) keeps the first.
 
     Parameters
     ----------
@@ -492,6 +502,8 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
                         kappa=kappa[sel], start=start, noise=first.junction.residual_rms[sel])
     good, _ = _junction_checks(fit, coarse[sel], big[sel])
     good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
+    # something the two-edge model does not hold (an occluder, a marker placed wrong) in the larger window
+    good &= fit.residual_rms <= _MAX_RESIDUAL_GROWTH * first.residual_rms[sel]
     take = sel[good]
     result = first
     result.corners[take] = fit.corners[good]
@@ -500,6 +512,37 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     result.residual_rms[take] = fit.residual_rms[good]
     result.radius[take] = big[sel][good]
     return result
+
+
+_PROBE_DICTIONARIES = ("DICT_4X4_1000", "DICT_5X5_1000", "DICT_6X6_1000", "DICT_7X7_1000", "DICT_ARUCO_ORIGINAL",
+                       "DICT_APRILTAG_36h11")
+"""The dictionaries :func:`markers_in_image` looks for: each ``_1000`` one holds
+the markers of its smaller namesakes (``DICT_4X4_50`` are the first 50 of
+``DICT_4X4_1000``)."""
+
+
+def markers_in_image(gray: NDArray, *, min_markers: int = 4) -> tuple[str, int] | None:
+    """Which ArUco dictionary's markers an image shows, if any: is this a marker board?
+
+    Parameters
+    ----------
+    gray : (H, W) uint8 ndarray
+        The image (downscaled is enough: markers of 20 px or more are found).
+    min_markers : int
+        Fewest markers of one dictionary that count.
+
+    Returns
+    -------
+    (dictionary, count) or None
+        The first of :data:`_PROBE_DICTIONARIES` with at least `min_markers`
+        markers found, and how many; None when none has.
+    """
+    for name in _PROBE_DICTIONARIES:
+        detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)))
+        _, ids, _ = detector.detectMarkers(gray)
+        if ids is not None and len(ids) >= min_markers:
+            return name, len(ids)
+    return None
 
 
 def suggest_charuco(images: list[NDArray], board: Board) -> list[str]:

@@ -14,6 +14,20 @@ edges snap to the sub-sample grid, up to 1/8 px), but it lies at least
 where the corners' truth does not depend on it: the truth of every corner is
 the chessboard's, ``cv2.projectPoints`` of the board points.
 
+Occluders (:class:`Occluder`: opaque polygons of one grey, in front of the
+board, in image pixels) are a third layer, by the same linearity: under a
+polygon the scene radiance is its grey instead of the board's (OpenCV's
+drawing of the board, chessboard and markers), and that difference is
+point-sampled at 16 x 16 sub-samples per pixel over the polygon's bounding
+box (the markers under it are taken out of the marker layer on that layer's
+own sub-samples), blurred with the same Gaussian and averaged over the
+pixel.  The polygon's edges snap to the sub-sample grid (its area to 0.01 %), and
+the chessboard's edges under it leave a trace of the exact layer less its
+sub-sampled copy: at most 0.31 grey levels of a contrast of 190 inside the
+occluders of :data:`CHARUCO_OCCLUDERS`.  Farther than ``3 blur sigma + 1 px``
+from every polygon the image is the board's (to 0.04 levels), and
+:func:`occluded_corners` flags the corners nearer than that.
+
 Board frame: calib's (:class:`calib.observations.Board`): corner id 0 at the
 origin, ``u`` along the squares' x, in the board's unit.
 """
@@ -31,16 +45,121 @@ from calib.synth.board import Board
 from calib.synth.camera import Camera, unproject_to_board
 from calib.synth.renderer import SyntheticImage, render_board
 
-__all__ = ["CHARUCO_SCENARIOS", "make_charuco_scenario", "render_charuco"]
+__all__ = ["CHARUCO_OCCLUDERS", "CHARUCO_SCENARIOS", "Occluder", "make_charuco_scenario", "occluded_corners",
+           "occluder_distance", "render_charuco"]
 
 _TEXTURE_PX_PER_SQUARE = 240
 """Pixels per square of OpenCV's drawing of the board (its markers' bits snap to these)."""
 _SUB = 4
 """Sub-samples per pixel side of the marker layer."""
+_KERNEL_SIGMAS = 4.0
+"""Reach of the blur around an occluder, sigmas (OpenCV's Gaussian kernel is cut at about 3)."""
 
 
-def _texture(board: BoardSpec) -> tuple[NDArray[np.float64], float]:
-    """(marker - chessboard) difference in [-1, 0] on the board's squares, and pixels per board unit."""
+@dataclasses.dataclass(frozen=True)
+class Occluder:
+    """An opaque polygon of one grey in front of the board.
+
+    Parameters
+    ----------
+    polygon : (K, 2) array_like
+        Its vertices, (x, y) image pixels, integer values at pixel centres;
+        K >= 3, any simple polygon.
+    grey : float
+        Its radiance, 8-bit grey levels (before the camera's blur).
+    """
+
+    polygon: tuple[tuple[float, float], ...]
+    grey: float = 128.0
+
+    def __post_init__(self) -> None:
+        poly = np.asarray(self.polygon, dtype=np.float64)
+        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.isfinite(poly).all():
+            raise ValueError(f"polygon must be K >= 3 finite (x, y) vertices; got {self.polygon!r}")
+        if not (np.isfinite(self.grey) and 0.0 <= self.grey <= 255.0):
+            raise ValueError(f"grey must be a level in [0, 255]; got {self.grey!r}")
+        object.__setattr__(self, "polygon", tuple((float(x), float(y)) for x, y in poly))
+
+    @property
+    def vertices(self) -> NDArray[np.float64]:
+        """(K, 2) float64 vertices, (x, y) pixels."""
+        return np.asarray(self.polygon, dtype=np.float64)
+
+
+def _fill(shape: tuple[int, int], occluders, sub: int) -> NDArray[np.bool_]:
+    """(H sub, W sub) bool: the sub-samples (centres at ``(i + 0.5) / sub - 0.5`` pixels) inside an occluder.
+
+    Even-odd rule on each row of sub-sample centres, the crossings of the
+    polygon's edges half-open in y (a centre exactly on an edge counts on one
+    side only, so the count is unbiased).
+    """
+    h, w = shape
+    xs = (np.arange(w * sub) + 0.5) / sub - 0.5
+    ys = (np.arange(h * sub) + 0.5) / sub - 0.5
+    out = np.zeros((h * sub, w * sub), dtype=bool)
+    for occ in occluders:
+        v = occ.vertices
+        x0, y0 = v[:, 0], v[:, 1]
+        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+        rows = (y0 <= ys[:, None]) != (y1 <= ys[:, None])  # (rows, edges): the edge crosses the row
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = np.where(rows, x0 + (ys[:, None] - y0) / (y1 - y0) * (x1 - x0), np.inf)
+        out |= (np.sum(xc[:, None, :] < xs[None, :, None], axis=2) % 2).astype(bool)
+    return out
+
+
+def occluder_distance(shape: tuple[int, int], occluders) -> NDArray[np.float64]:
+    """Distance of each pixel centre to the nearest occluder, pixels (0 inside one; inf without occluders).
+
+    Parameters
+    ----------
+    shape : (H, W)
+    occluders : sequence of Occluder
+
+    Returns
+    -------
+    (H, W) float64 ndarray
+    """
+    if not len(occluders):
+        return np.full(shape, np.inf)
+    inside = _fill(shape, occluders, 1)
+    return np.asarray(cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE),
+                      dtype=np.float64)
+
+
+def occluded_corners(corners, occluders, blur_sigma: float) -> NDArray[np.bool_]:
+    """Which corners an occluder covers or comes near: within ``3 blur_sigma + 1`` px of a polygon.
+
+    Farther, the blurred occluder changes the corner's neighbourhood by less
+    than 0.2 % of its grey difference to the board, and the corner is a
+    plain X-junction.
+
+    Parameters
+    ----------
+    corners : (N, 2) array_like
+        (x, y) pixels.
+    occluders : sequence of Occluder
+    blur_sigma : float
+        The image's Gaussian blur, pixels.
+
+    Returns
+    -------
+    (N,) bool ndarray
+    """
+    q = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    reach = 3.0 * float(blur_sigma) + 1.0
+    out = np.zeros(len(q), dtype=bool)
+    for occ in occluders:
+        contour = occ.vertices.astype(np.float32).reshape(-1, 1, 2)
+        # pointPolygonTest: > 0 inside, < 0 outside, |value| the distance to the polygon's boundary
+        d = np.array([cv2.pointPolygonTest(contour, (float(x), float(y)), True) for x, y in q])
+        out |= d > -reach
+    return out
+
+
+def _texture(board: BoardSpec) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """OpenCV's drawing of the board in [0, 1], its (marker - chessboard) difference in [-1, 0] on the board's
+    squares, and pixels per board unit."""
     sx, sy = board.squares
     n = _TEXTURE_PX_PER_SQUARE
     # OpenCV's board, as calib.charuco.charuco_board makes it (the renderer sits below that layer)
@@ -53,7 +172,49 @@ def _texture(board: BoardSpec) -> tuple[NDArray[np.float64], float]:
     j, i = np.mgrid[0:sy * n, 0:sx * n] // n
     top_left_black = float(tex[n // 2, 2]) < 0.5 if not board.legacy_pattern else float(tex[2, 2]) < 0.5
     chess = ((i + j) % 2 == (1 if top_left_black else 0)).astype(np.float64)
-    return tex - chess, n / board.square_size
+    return tex, tex - chess, n / board.square_size
+
+
+_SUB_OCCLUDER = 16
+"""Sub-samples per pixel side of an occluder's layer (on its bounding box only)."""
+
+
+def _add_occluder(layer: NDArray[np.float64], occ: Occluder, front, camera: Camera, rvec, tvec, board: BoardSpec,
+                  chess: NDArray[np.float64], scale: float, blur_sigma: float, black: float, white: float) -> None:
+    """Add one occluder's (occluder - chessboard) radiance, blurred and pixel-averaged, to `layer` (grey levels).
+
+    On :data:`_SUB_OCCLUDER` sub-samples per pixel side over the polygon's
+    bounding box and the blur's reach: the chessboard's radiance there is
+    `chess` (0 black, 1 white, in OpenCV's drawing's frame; white paper
+    around it), point-sampled through the exact inverse map; the markers
+    under the polygon are taken out of the marker layer on its own
+    sub-samples.  The sub-samples under an occluder of `front` are left to it.
+    """
+    h, w = layer.shape
+    sub = _SUB_OCCLUDER
+    reach = int(np.ceil(_KERNEL_SIGMAS * blur_sigma)) + 2
+    lo = np.maximum(np.floor(occ.vertices.min(axis=0)).astype(int) - reach, 0)
+    hi = np.minimum(np.ceil(occ.vertices.max(axis=0)).astype(int) + reach + 1, (w, h))
+    if np.any(hi <= lo):
+        return
+    bw, bh = hi - lo
+    off = (np.arange(sub) + 0.5) / sub - 0.5
+    xs = (lo[0] + np.arange(bw)[:, None] + off[None, :]).reshape(-1)
+    ys = (lo[1] + np.arange(bh)[:, None] + off[None, :]).reshape(-1)
+    p, ok = unproject_to_board(np.stack(np.meshgrid(xs, ys), axis=-1), camera, rvec, tvec)
+    iu = np.rint(np.where(ok, (p[..., 0] + board.square_size) * scale - 0.5, -1)).astype(np.int64)
+    iv = np.rint(np.where(ok, (p[..., 1] + board.square_size) * scale - 0.5, -1)).astype(np.int64)
+    on_board = ok & (iu >= 0) & (iv >= 0) & (iu < chess.shape[1]) & (iv < chess.shape[0])
+    radiance = np.ones(on_board.shape)  # contrast units: 0 black, 1 white (the paper)
+    radiance[on_board] = chess[iv[on_board], iu[on_board]]
+    shifted = [dataclasses.replace(o, polygon=tuple(map(tuple, o.vertices - lo))) for o in (occ, *front)]
+    mask = _fill((int(bh), int(bw)), shifted[:1], sub)
+    if len(shifted) > 1:
+        mask &= ~_fill((int(bh), int(bw)), shifted[1:], sub)
+    diff = np.where(mask, (occ.grey - black) / (white - black) - radiance, 0.0)
+    if blur_sigma > 0:
+        diff = cv2.GaussianBlur(diff, (0, 0), blur_sigma * sub, borderType=cv2.BORDER_CONSTANT)
+    layer[lo[1]:hi[1], lo[0]:hi[0]] += diff.reshape(bh, sub, bw, sub).mean(axis=(1, 3)) * (white - black)
 
 
 def render_charuco(
@@ -68,6 +229,7 @@ def render_charuco(
     white: float = 220.0,
     rng: int | np.random.Generator | None = None,
     name: str = "",
+    occluders=(),
 ) -> tuple[SyntheticImage, NDArray[np.bool_]]:
     """Render a ChArUco board photo with exact truth for every chessboard corner.
 
@@ -80,6 +242,9 @@ def render_charuco(
         A ChArUco board (``Board.charuco``); the paper around it is white.
     blur_sigma, noise_sigma, black, white, rng, name
         As :func:`calib.synth.render_board` (no illumination gradient).
+    occluders : sequence of Occluder
+        Opaque polygons in front of the board (:func:`occluded_corners`
+        says which corners they reach).
 
     Returns
     -------
@@ -99,7 +264,7 @@ def render_charuco(
     base = render_board(camera, rvec, tvec, chess, blur_sigma=blur_sigma, noise_sigma=0.0, black=lo, white=hi,
                         background=white, rng=0, name=name)
     # The markers: OpenCV's drawing minus the chessboard, on the board plane
-    diff, scale = _texture(board)
+    tex, diff, scale = _texture(board)
     w, h = camera.image_size
     off = (np.arange(_SUB) + 0.5) / _SUB - 0.5
     ys = (np.arange(h)[:, None] + off[None, :]).reshape(-1)
@@ -114,9 +279,14 @@ def render_charuco(
     inside_tex = ok & (iu >= 0) & (iv >= 0) & (iu < diff.shape[1]) & (iv < diff.shape[0])
     layer = np.zeros(q.shape[:2])
     layer[inside_tex] = diff[iv[inside_tex], iu[inside_tex]]
+    if len(occluders):  # no marker under an occluder, on the same sub-samples (the chessboard: _add_occluder)
+        layer[_fill((h, w), occluders, _SUB)] = 0.0
     if blur_sigma > 0:
         layer = np.asarray(cv2.GaussianBlur(layer, (0, 0), blur_sigma * _SUB), dtype=np.float64)
     layer = layer.reshape(h, _SUB, w, _SUB).mean(axis=(1, 3)) * (white - black)
+    for k, occ in enumerate(occluders):  # the later occluders in front of the earlier ones
+        _add_occluder(layer, occ, occluders[k + 1:], camera, rvec, tvec, board, tex - diff, scale, blur_sigma,
+                      black, white)
     scale_out = 257.0 if base.bit_depth == 16 else 1.0
     image_float = base.image_float + layer * scale_out
     noisy = image_float + rng.normal(0.0, noise_sigma * scale_out, image_float.shape)
@@ -137,16 +307,30 @@ CHARUCO_SCENARIOS = {
     "charuco-small": ((12, 9), 0.78, False, 24.0, 15.0, 0.8, 2.0, (0.0, 0.0)),
     "charuco-cut": ((8, 6), 0.75, False, 55.0, 15.0, 1.0, 2.0, (-260.0, 40.0)),
     "charuco-legacy": ((6, 6), 0.75, True, 45.0, 20.0, 1.0, 2.0, (0.0, 0.0)),
+    "charuco-occluded": ((8, 6), 0.75, False, 45.0, 8.0, 1.0, 2.0, (0.0, 0.0)),
 }
 """ChArUco benchmark scenarios, 640x480, hfov 60 deg, k1 = -0.05, k2 = 0.01, DICT_5X5_100, 25 mm squares.
 
 ``charuco-small``: markers at 78 % of 24 px squares; ``charuco-cut``: the
 board's left part is beyond the image border; ``charuco-legacy``: the pre-4.6
-layout of a 6 x 6 board."""
+layout of a 6 x 6 board; ``charuco-occluded``: the frontal view behind the
+two :data:`CHARUCO_OCCLUDERS`."""
+
+CHARUCO_OCCLUDERS = {
+    "charuco-occluded": (
+        Occluder(((250.0, 150.0), (335.0, 170.0), (325.0, 262.0), (240.0, 240.0)), 120.0),  # a grey card
+        Occluder(((380.0, 292.0), (555.0, 232.0), (562.0, 252.0), (387.0, 312.0)), 70.0),  # a dark bar
+    ),
+}
+"""The occluders of a scenario, image pixels: the card covers four corners and
+three markers, the bar two corners and parts of three markers."""
 
 
 def make_charuco_scenario(name: str, *, seed: int = 0) -> tuple[SyntheticImage, NDArray[np.bool_], BoardSpec]:
-    """Render one of :data:`CHARUCO_SCENARIOS`: (image with truth, corners inside the image, the board)."""
+    """Render one of :data:`CHARUCO_SCENARIOS`: (image with truth, corners inside the image, the board).
+
+    The scenario's occluders, if any, are :data:`CHARUCO_OCCLUDERS` ``[name]``.
+    """
     from calib.synth.poses import pose_looking_at
 
     if name not in CHARUCO_SCENARIOS:
@@ -159,5 +343,5 @@ def make_charuco_scenario(name: str, *, seed: int = 0) -> tuple[SyntheticImage, 
     rvec, tvec = pose_looking_at(chess, camera, distance=distance, tilt_deg=tilt, tilt_axis_deg=30.0,
                                  roll_deg=4.0, shift_px=shift)
     synthetic, inside = render_charuco(camera, rvec, tvec, board, blur_sigma=blur, noise_sigma=noise, rng=seed,
-                                       name=name)
+                                       name=name, occluders=CHARUCO_OCCLUDERS.get(name, ()))
     return synthetic, inside, board
