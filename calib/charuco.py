@@ -419,7 +419,7 @@ def _edge_curvature(board: Board, ids: NDArray, first: RefineResult, ok: NDArray
     full[ids[ok]] = first.corners[ok]
     valid = np.zeros(board.n_points, dtype=bool)
     valid[ids[ok]] = True
-    kg, ng = grid_line_curvature(full, board.pattern, valid)
+    kg, ng = grid_line_curvature(full, board.pattern, valid, partial_board=True)
     kappa = curvature_per_edge(kg[ids], ng[ids], first.junction.theta)
     kappa = np.where(ok[:, None] & np.isfinite(kappa), kappa, 0.0)
     return kappa, np.abs(kappa).max(axis=1)

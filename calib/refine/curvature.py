@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 __all__ = ["grid_line_curvature", "curvature_per_edge"]
 
 
-def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
+def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False) -> tuple[NDArray, NDArray]:
     """Local curvature along polylines of grid corners, by polynomial fits.
 
     Parameters
@@ -28,6 +28,10 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
         Corners to fit; the others (whose positions need only be roughly
         right) get the fitted curve's curvature at their place.  Lines with
         fewer than 3 valid corners get zero curvature.
+    per_line : bool
+        Each line's polynomial takes the degree its own valid corners allow
+        (a board cut off by the image border).  Otherwise every line takes
+        the degree the line of fewest valid corners allows (at least 2).
 
     Returns
     -------
@@ -40,9 +44,15 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
     Notes
     -----
     In the frame of the chord (first to last corner), the line is
-    ``h(t)``, fitted by a polynomial of degree ``min(4, n - 1)`` with n the
-    line's own valid corners (exact through 3 to 5 corners, least squares
-    beyond).  At each corner the
+    ``h(t)``, fitted by a polynomial of degree ``min(4, n - 1)``, with n the
+    line's own valid corners (`per_line`) or the fewest of any line of the
+    view (exact through 3 to 5 corners, least squares beyond).  One degree
+    for the view is the smoother choice where corners only failed here and
+    there: on random scenes 13 and 15 of ``benchmarks/random_scenes.py``,
+    whose lines of 5 corners have 4 or 5 valid ones, per-line degrees (an
+    interpolating quartic through 5 noisy corners) made the corner RMS 4.5 %
+    and 1.5 % worse.  On a board cut off by the border, one line of 3 corners
+    would bring every line down to a parabola, hence `per_line` there.  At each corner the
     tangent angle is ``atan h'`` and the curve deviates from its tangent by
     ``kappa t^2`` with ``kappa = h'' / (2 (1 + h'^2)^(3/2))``.  The local
     second derivative, rather than the secant parabola through the two
@@ -66,7 +76,10 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
     n_valid = valid.sum(axis=1)
     # Each line's own degree: a line of a board cut off by the image border
     # with 3 corners found must not bring every other line down to a parabola.
-    degrees = np.clip(n_valid - 1, 2, min(4, m - 1))
+    if per_line:
+        degrees = np.clip(n_valid - 1, 2, min(4, m - 1))
+    else:
+        degrees = np.full(len(n_valid), min(4, m - 1, max(int(n_valid.min()) - 1, 2)))
     d1 = np.zeros(t.shape)
     d2 = np.zeros(t.shape)
     for degree in np.unique(degrees).tolist():
@@ -98,7 +111,7 @@ def _line_curvature(points: NDArray, valid: NDArray) -> tuple[NDArray, NDArray]:
 
 
 def grid_line_curvature(
-    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray | None = None
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray | None = None, *, partial_board: bool = False
 ) -> tuple[NDArray, NDArray]:
     """Curvature of the grid row and column through every corner.
 
@@ -112,6 +125,12 @@ def grid_line_curvature(
         Corners to trust; the others (e.g. failed refinements, given at
         their coarse positions) are left out of the line fits.  Default: the
         finite ones.
+    partial_board : bool
+        The board is partly out of view (ChArUco): each line's polynomial
+        takes its own degree, and the valid corners of lines of fewer than 3
+        take the curvature of a nearby line.  Default: one degree for the
+        view, and such lines get zero curvature (a whole chessboard whose
+        refinement failed at a few corners).
 
     Returns
     -------
@@ -124,9 +143,10 @@ def grid_line_curvature(
 
     Notes
     -----
-    See :func:`_line_curvature`.  The valid corners of a line of fewer than 3
-    valid corners take the curvature of the nearest line of 3 or more, at most
-    :data:`BORROW_LINES` lines away (:func:`_borrow_short_lines`), or zero.
+    See :func:`_line_curvature`.  With `partial_board`, the valid corners of a
+    line of fewer than 3 valid corners take the curvature of the nearest line
+    of 3 or more, at most :data:`BORROW_LINES` lines away
+    (:func:`_borrow_short_lines`), or zero.
     """
     cols, rows = pattern_size
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
@@ -136,11 +156,17 @@ def grid_line_curvature(
     kappa = np.zeros((rows, cols, 2))
     normal = np.full((rows, cols, 2, 2), np.nan)
     if cols >= 3:
-        kappa[..., 0], normal[..., 0, :] = _borrow_short_lines(*_line_curvature(grid, ok), ok)
+        kappa[..., 0], normal[..., 0, :] = _lines(grid, ok, partial_board)
     if rows >= 3:
-        k, v = _borrow_short_lines(*_line_curvature(grid.transpose(1, 0, 2), ok.T), ok.T)
+        k, v = _lines(grid.transpose(1, 0, 2), ok.T, partial_board)
         kappa[..., 1], normal[..., 1, :] = k.T, v.transpose(1, 0, 2)
     return kappa.reshape(-1, 2), normal.reshape(-1, 2, 2)
+
+
+def _lines(points: NDArray, valid: NDArray, partial_board: bool) -> tuple[NDArray, NDArray]:
+    """:func:`_line_curvature` of parallel lines, short lines filled in on a partial board."""
+    kappa, normal = _line_curvature(points, valid, per_line=partial_board)
+    return _borrow_short_lines(kappa, normal, valid) if partial_board else (kappa, normal)
 
 
 BORROW_LINES = 2
