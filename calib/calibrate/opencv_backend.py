@@ -26,7 +26,15 @@ from calib.calibrate.result import BackendFit, pinhole_param_names, uncertainty_
 from calib.config import CalibrationConfig
 from calib.errors import CalibrationError
 
-__all__ = ["opencv_flags", "solve_opencv", "finish_opencv", "intrinsics_covariance", "projection_uncertainty"]
+__all__ = [
+    "finish_opencv",
+    "free_parameter_map",
+    "intrinsics_covariance",
+    "opencv_flags",
+    "project_with_jacobian",
+    "projection_uncertainty",
+    "solve_opencv",
+]
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 
@@ -79,7 +87,7 @@ def opencv_flags(config: CalibrationConfig) -> int:
     return int(flags)
 
 
-def _free_parameter_map(config: CalibrationConfig, n_dist: int, K: NDArray) -> NDArray[np.float64]:
+def free_parameter_map(config: CalibrationConfig, n_dist: int, K: NDArray) -> NDArray[np.float64]:
     """Matrix M with d(intrinsics) = M d(free parameters), intrinsics in OpenCV order.
 
     Fixed parameters get a zero row; with a fixed aspect ratio fx = a fy, so
@@ -118,7 +126,7 @@ def _free_parameter_map(config: CalibrationConfig, n_dist: int, K: NDArray) -> N
     return np.stack(columns, axis=1)
 
 
-def _project_with_jacobian(model: str, obj: NDArray, rvec, tvec, K, dist) -> tuple[NDArray, NDArray, NDArray]:
+def project_with_jacobian(model: str, obj: NDArray, rvec, tvec, K, dist) -> tuple[NDArray, NDArray, NDArray]:
     """Projected points (n, 2), d q / d intrinsics (2n, 4 + n_dist) and d q / d pose (2n, 6)."""
     if model == "fisheye":
         q, jac = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, K, dist)
@@ -178,7 +186,7 @@ def intrinsics_covariance(
         the map from free to all intrinsics.
     """
     n_dist = len(dist)
-    M = _free_parameter_map(config, n_dist, K)
+    M = free_parameter_map(config, n_dist, K)
     n_free = M.shape[1]
     n_views = len(rvecs)
     n_rows = 2 * sum(len(o) for o in object_points)
@@ -187,7 +195,7 @@ def intrinsics_covariance(
     r = np.zeros(n_rows)
     row = 0
     for v in range(n_views):
-        q, j_int, j_pose = _project_with_jacobian(config.model, object_points[v], rvecs[v], tvecs[v], K, dist)
+        q, j_int, j_pose = project_with_jacobian(config.model, object_points[v], rvecs[v], tvecs[v], K, dist)
         m = 2 * len(q)
         J[row : row + m, :n_free] = j_int @ M
         J[row : row + m, n_free + 6 * v : n_free + 6 * v + 6] = j_pose
@@ -241,7 +249,7 @@ def projection_uncertainty(
     rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
     n_rays = len(rays)
     # dq / d(intrinsics) and dq / dp_cam (= dq / dt at a zero pose)
-    _, j_int, j_pose = _project_with_jacobian(model, rays, np.zeros(3), np.zeros(3), K, dist)
+    _, j_int, j_pose = project_with_jacobian(model, rays, np.zeros(3), np.zeros(3), K, dist)
     M, cov = covariance["M"], covariance["cov_full"]
     n_free = M.shape[1]
     n_views = len(rvecs)

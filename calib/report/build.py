@@ -297,6 +297,26 @@ def _thread_map(fn, items: list[tuple[str, tuple]], *, jobs: int) -> list:
             return list(pool.map(lambda item: fn(*item), items))
 
 
+def _gauss_newton_holdouts(m: MethodData, object_points: NDArray, image_size: tuple[int, int], train_mask: NDArray,
+                           config, seconds: collections.Counter[str]) -> list:
+    """:func:`calib.report.holdout.gauss_newton_holdouts` for an OpenCV calibration: per view
+    ``(rms_px, residuals_px)`` or None (to be re-solved); all None for another backend or no config.
+    Adds its wall seconds to ``seconds[m.method]``."""
+    from calib.report.holdout import gauss_newton_holdouts
+
+    if (config is None or getattr(config, "backend", "opencv") != "opencv" or m.lens is None or m.lens.K is None
+            or m.lens.model not in ("pinhole", "fisheye") or getattr(config, "model", None) != m.lens.model):
+        return [None] * len(m.views)
+    t0 = time.perf_counter()
+    try:
+        out = gauss_newton_holdouts(m.corners, object_points, image_size, m.lens, m.rvecs, m.tvecs, train_mask,
+                                    config)
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+        out = [None] * len(m.views)
+    seconds[m.method] += time.perf_counter() - t0
+    return out
+
+
 def _finite(v) -> float | None:
     v = float(v)
     return v if math.isfinite(v) else None
@@ -377,11 +397,19 @@ def compute_report(
             calibration_config, outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
     items: list[tuple[str, tuple]] = []
     keys: list[tuple[str, Any]] = []
+    holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
+    holdout_cpu: collections.Counter[str] = collections.Counter()
+    t0 = time.perf_counter()
     for m in methods:
         if m.lens is None or len(m.views) < 2:
             continue
         train_mask = (m.corner_status == "inlier") & m.used[:, None]
+        # OpenCV's optimum without each view, by Gauss-Newton from the full one; what it cannot do is re-solved
+        fast = _gauss_newton_holdouts(m, object_points, image_size, train_mask, holdout_config, holdout_cpu)
         for i in range(len(m.views)):
+            if fast[i] is not None:
+                holdout[m.method][i] = metrics.Holdout(*fast[i])
+                continue
             items.append(("holdout", (m.corners, board, image_size, i, holdout_config, m.sigma_px,
                                       train_mask, m.lens)))
             keys.append((m.method, i))
@@ -389,14 +417,13 @@ def compute_report(
     for name in truth_views:
         items.append(("crlb", (truth.synthetic_view(name),)))
         keys.append(("crlb", name))
-    t0 = time.perf_counter()
-    if _threads_suffice(items, calibration_config):
+    if not items:
+        results = []
+    elif _threads_suffice(items, calibration_config):
         results = _thread_map(_task, items, jobs=jobs)
     else:
         results = parallel_map(_task, items, jobs=jobs, progress=progress, desc="report", unit="fit")
     timings["holdout"] = time.perf_counter() - t0
-    holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
-    holdout_cpu: collections.Counter[str] = collections.Counter()
     crlb: dict[str, NDArray] = {}
     for key, res in zip(keys, results):
         if key[0] == "crlb":
