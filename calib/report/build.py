@@ -304,8 +304,9 @@ def _gauss_newton_holdouts(m: MethodData, object_points: NDArray, image_size: tu
     Adds its wall seconds to ``seconds[m.method]``."""
     from calib.report.holdout import gauss_newton_holdouts
 
+    # pinhole only: a fisheye lens's pose fit (Lens.fit_pose) fails, and its re-solve says so
     if (config is None or getattr(config, "backend", "opencv") != "opencv" or m.lens is None or m.lens.K is None
-            or m.lens.model not in ("pinhole", "fisheye") or getattr(config, "model", None) != m.lens.model):
+            or m.lens.model != "pinhole" or getattr(config, "model", None) != "pinhole"):
         return [None] * len(m.views)
     t0 = time.perf_counter()
     try:

@@ -14,8 +14,9 @@ fitted with the new intrinsics fixed, exactly as in the re-solve.
 
 The result is the same optimum as the re-solve: the iterations stop when a
 step moves the training corners' projections by less than `tol_px` RMS.  A fit
-that does not get there, or whose normal equations are singular, is returned
-as None so that the caller re-solves it the old way.
+that does not get there, or whose normal equations are singular or
+ill-conditioned (:data:`MAX_CONDITION`), is returned as None so that the caller
+re-solves it the old way.
 """
 
 from __future__ import annotations
@@ -31,13 +32,20 @@ from calib.calibrate.outliers import MIN_CORNERS_PER_VIEW
 from calib.calibrate.opencv_backend import free_parameter_map, project_with_jacobian
 from calib.calibrate.residuals import rms_px
 
-__all__ = ["TOL_PX", "MAX_ITERATIONS", "gauss_newton_holdouts"]
+__all__ = ["MAX_CONDITION", "MAX_ITERATIONS", "TOL_PX", "gauss_newton_holdouts"]
 
 TOL_PX = 1e-7
 """Stop when a step moves the training corners' projections by less than this RMS, pixels."""
 
 MAX_ITERATIONS = 30
 """Gauss-Newton iterations per left-out view before it is handed back (None) for a re-solve."""
+
+MAX_CONDITION = 1e8
+"""A fit whose reduced normal matrix, scaled to a unit diagonal, has a larger condition number is handed back.
+
+Such a fit has a valley of nearly equal solutions (an 8-coefficient rational model on a few
+views: 1e11 to 1e12, where the real sets' 5-coefficient fits give 1e2 to 2e3), in which
+Gauss-Newton and OpenCV's Levenberg-Marquardt stop at different places."""
 
 
 @dataclass
@@ -100,7 +108,7 @@ def gauss_newton_holdouts(
     image_size : (int, int)
         (width, height), pixels.
     lens : Lens
-        The full calibration (a pinhole or fisheye OpenCV lens), the optimum
+        The full calibration (an OpenCV pinhole lens), the optimum
         of the views' `train_mask` corners.
     rvecs, tvecs : (V, 3) array_like
         Each view's pose under `lens` (``rt_cam_board``, Rodrigues vector and
@@ -122,8 +130,8 @@ def gauss_newton_holdouts(
         Per view, ``(rms_px, residuals_px)`` with residuals (N, 2) = observed
         minus projected over the view's located corners (NaN elsewhere), the
         pose fitted with the hold-out intrinsics; or None where the fit did not
-        converge, the normal equations were singular or the pose fit failed
-        (the caller re-solves those).
+        converge, its normal equations were singular or worse conditioned than
+        :data:`MAX_CONDITION`, or the pose fit failed (the caller re-solves those).
 
     Notes
     -----
@@ -176,6 +184,9 @@ def _fit_without(i, others, at_full, S_full, g_full, p_full, M, rvecs, tvecs, li
         S, g = S_full - at_full[i].S, g_full - at_full[i].g
     else:
         S, g = S_full, g_full
+    scale = np.sqrt(np.abs(np.diag(S)))
+    if not (scale > 0).all() or np.linalg.cond(S / np.outer(scale, scale)) > MAX_CONDITION:
+        return None
     lins = {k: at_full[k] for k in others}
     p = p_full.copy()
     rv = {k: np.asarray(rvecs[k], dtype=np.float64).copy() for k in others}
