@@ -128,7 +128,23 @@ def build_report(
     InputError
         The folder holds no run (no run.json or compare/index.json), or its
         files cannot be read.
+
+    Notes
+    -----
+    numpy's BLAS runs one thread meanwhile: the report's matrices are small (a
+    calibration's covariance, the hold-out fits' normal equations), and a
+    multi-threaded OpenBLAS spins its threads on them, which doubled the
+    baseline calibration's CPU time (0.35 s against 0.16 s on southeastleo).
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return _build_report(run_dir, baselines=baselines, detect=detect, jobs=jobs, progress=progress,
+                             baseline_set=baseline_set, folder=folder)
+
+
+def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: int | None, progress: bool,
+                  baseline_set: str, folder: str | Path | None) -> ReportResult:
     from calib.io.run_json import read_run_json
     from calib.report.render import write_report
 
