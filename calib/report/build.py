@@ -13,6 +13,7 @@ import collections
 import dataclasses
 import logging
 import math
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -33,11 +34,13 @@ from calib.report.compare import (
     compared_methods,
     config_from_dict,
     load_methods,
+    method_data,
     run_comparison,
 )
 
 __all__ = [
     "FRONTAL_TILT_DEG",
+    "PER_VIEW_FIGURES_FROM",
     "REPORT_FILES",
     "ReportResult",
     "build_report",
@@ -52,6 +55,11 @@ log = logging.getLogger("calib")
 FRONTAL_TILT_DEG = 15.0
 """Views whose board normal is within this angle of the optical axis count as
 near-frontal, where the image form of eq. (11) is meaningful."""
+
+PER_VIEW_FIGURES_FROM = 3
+"""The per-view bar charts (hold-out and eq. 11 per view and method) are drawn when at least this many methods
+are compared (``--baselines all``, ``calib compare``).  With fewer, the two per-view tables give the same numbers,
+and the charts were the report's two most expensive figures (0.35-0.5 s of CPU of a default run's 1.5-2.2 s)."""
 
 REPORT_FILES = ("report.html", "report.md", "report.json")
 REPORT_VERSION = 1
@@ -157,38 +165,51 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
     jobs = default_jobs() if jobs is None else int(jobs)
     timings: dict[str, float] = {}
     run_json = run_dir / RUN_JSON
-    if baselines and detect and run_json.exists():
-        payload = read_run_json(run_json)
-        if payload.get("calibration") is not None:
-            config = config_from_dict(payload["config"])
-            image_dir = Path(payload["image_folder"])
-            if not image_dir.is_dir():
-                raise InputError(f"{image_dir}: the run's image folder is gone; use calib report to rebuild "
-                                 f"from the stored corners")
-            t0 = time.perf_counter()
-            run_comparison(image_dir, config, run_dir, methods=baseline_methods(config.detector.method, baseline_set),
-                           for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress)
-            timings["baselines"] = time.perf_counter() - t0
-    methods, notes = load_methods(run_dir, baselines=baselines)
-    if baselines and len(methods) == 1:
-        notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report or "
-                     f"--baselines none), so the detectors are not compared; calib run with the report on compares "
-                     f"with OpenCV's corners (--baselines all adds SB and Harris), and so does calib compare")
-    config = config_from_dict(methods[0].payload["config"])
-    truth = None
-    truth_path = run_dir / "truth.json"
-    if truth_path.exists():
-        from calib.report.truth import read_truth
-
-        truth = read_truth(truth_path)
-    # the figures drawn from the arrays alone are drawn while the hold-out fits run in the workers
-    prerender = _Prerender(methods)
+    # the figures that need no report numbers are drawn in a thread meanwhile: the run's own as soon as its
+    # run.json is read (while the baselines refine and calibrate, in OpenCV code that releases the GIL), the
+    # comparison's once every method is loaded (while the hold-out fits run)
+    prerender = _Prerender()
     prerender.start()
-    report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
-                                    progress=progress, notes=notes, timings=timings)
-    report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
-    t0 = time.perf_counter()
-    figures = _figures(methods, report, arrays, run_dir, prerender.result())
+    try:
+        early = None
+        if baselines and detect and run_json.exists():
+            payload = read_run_json(run_json)
+            if payload.get("calibration") is not None:
+                config = config_from_dict(payload["config"])
+                image_dir = Path(payload["image_folder"])
+                if not image_dir.is_dir():
+                    raise InputError(f"{image_dir}: the run's image folder is gone; use calib report to rebuild "
+                                     f"from the stored corners")
+                early = method_data(payload, RUN_JSON)
+                prerender.submit(_own_figure_calls(early))
+                t0 = time.perf_counter()
+                run_comparison(image_dir, config, run_dir,
+                               methods=baseline_methods(config.detector.method, baseline_set),
+                               for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress)
+                timings["baselines"] = time.perf_counter() - t0
+        methods, notes = load_methods(run_dir, baselines=baselines)
+        if early is None or methods[0].source != early.source:
+            prerender.submit(_own_figure_calls(methods[0]))
+        prerender.submit(_comparison_figure_calls(methods))
+        if baselines and len(methods) == 1:
+            notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report "
+                         f"or --baselines none), so the detectors are not compared; calib run with the report on "
+                         f"compares with OpenCV's corners (--baselines all adds SB and Harris), and so does calib "
+                         f"compare")
+        config = config_from_dict(methods[0].payload["config"])
+        truth = None
+        truth_path = run_dir / "truth.json"
+        if truth_path.exists():
+            from calib.report.truth import read_truth
+
+            truth = read_truth(truth_path)
+        report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
+                                        progress=progress, notes=notes, timings=timings)
+        report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
+        t0 = time.perf_counter()
+        figures = _figures(methods, report, arrays, run_dir, prerender.result())
+    finally:
+        prerender.close()
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start  # all but writing the files (milliseconds)
     report["timings_s"]["report"] = dict(timings)
@@ -767,45 +788,60 @@ def _num(v) -> float:
 # --------------------------------------------------------------------------- figures
 
 
-def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple, dict]]:
-    """The figures drawn from the methods' arrays alone, as name -> (function, args, kwargs).
-
-    They need none of the report's numbers, so :func:`build_report` draws them in a thread while
-    the hold-out calibrations run in the worker processes.
-    """
+def _own_figure_calls(m: MethodData) -> dict[str, tuple[Any, tuple, dict]]:
+    """The figures of the run's own method drawn from its arrays alone, as name -> (function, args, kwargs):
+    the coverage, the uncertainty map and the undistorted preview (the first section's)."""
     from calib.calibrate.valid_region import VALID_REGION_LEVEL_PX
     from calib.report import plots
 
-    primary = methods[0]
-    p = primary.payload
+    p = m.payload
     image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
     pattern = (int(p["pattern_size"][0]), int(p["pattern_size"][1]))
-    calibrated = [m for m in methods if m.lens is not None]
-    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
-    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
     calls: dict[str, tuple[Any, tuple, dict]] = {
-        "residual_vectors": (plots.plot_residual_vectors,
-                             ({m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated},
-                              image_size), {}),
-        "residual_histogram": (plots.plot_residual_histogram,
-                               ({m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1)
-                                 for m in calibrated},), {}),
-        "coverage": (plots.plot_coverage, (primary.corners, pattern, image_size), {}),
-        "board_error": (plots.plot_board_error,
-                        ({m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern), {}),
+        "coverage": (plots.plot_coverage, (m.corners, pattern, image_size), {}),
     }
-    cal = primary.calibration or {}
+    cal = m.calibration or {}
     if cal.get("projection_uncertainty_grid"):
         region = cal.get("valid_region") or {}
         polygon = region.get("polygon_px")
         calls["uncertainty_map"] = (plots.plot_uncertainty_map, (cal["projection_uncertainty_grid"], image_size),
                                     {"level_px": float(region.get("level_px") or VALID_REGION_LEVEL_PX),
                                      "region_px": None if polygon is None else np.asarray(polygon, dtype=np.float64)})
+    calls["undistorted"] = (_preview_figure, (m, image_size), {})
     return calls
 
 
+def _comparison_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple, dict]]:
+    """The figures of every calibrated method drawn from their arrays alone (residuals), as
+    :func:`_own_figure_calls`; they need none of the report's numbers."""
+    from calib.report import plots
+
+    p = methods[0].payload
+    image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
+    pattern = (int(p["pattern_size"][0]), int(p["pattern_size"][1]))
+    calibrated = [m for m in methods if m.lens is not None]
+    # the corners each calibration kept: inliers and outliers of its used views (rejected views left out)
+    status = {m.method: np.where(m.used[:, None], m.corner_status, "rejected view") for m in calibrated}
+    return {
+        "residual_vectors": (plots.plot_residual_vectors,
+                             ({m.method: (m.corners, m.residuals_px, status[m.method]) for m in calibrated},
+                              image_size), {}),
+        "residual_histogram": (plots.plot_residual_histogram,
+                               ({m.method: np.linalg.norm(m.residuals_px[status[m.method] == "inlier"], axis=-1)
+                                 for m in calibrated},), {}),
+        "board_error": (plots.plot_board_error,
+                        ({m.method: (m.residuals_px, status[m.method]) for m in calibrated}, pattern), {}),
+    }
+
+
+def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple, dict]]:
+    """Every figure drawn from the methods' arrays alone: :func:`_own_figure_calls` of the first method and
+    :func:`_comparison_figure_calls`."""
+    return {**_own_figure_calls(methods[0]), **_comparison_figure_calls(methods)}
+
+
 def _draw_all(calls: dict[str, tuple[Any, tuple, dict]]) -> dict[str, Any]:
-    """Draw each figure; name -> PNG bytes, None, or the exception it raised."""
+    """Draw each figure; name -> PNG bytes (or the preview's dict), None, or the exception it raised."""
     out: dict[str, Any] = {}
     for name, (fn, args, kwargs) in calls.items():
         try:
@@ -816,21 +852,35 @@ def _draw_all(calls: dict[str, tuple[Any, tuple, dict]]) -> dict[str, Any]:
 
 
 class _Prerender(threading.Thread):
-    """Draws :func:`_data_figure_calls` in the background; :meth:`result` waits for them."""
+    """Draws the figure calls given to :meth:`submit`, in order, in the background; :meth:`result` waits for them.
 
-    def __init__(self, methods: list[MethodData]):
+    One thread draws them all, one after the other (matplotlib's font cache is not shared safely between
+    threads); :meth:`close` must follow, as :meth:`result` does, or the thread waits for more forever.
+    """
+
+    def __init__(self) -> None:
         super().__init__(name="calib-report-figures")  # not a daemon, as start_plotting_warm_up's thread
-        self._methods = methods
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._out: dict[str, Any] = {}
 
+    def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
+        self._queue.put(calls)
+
     def run(self) -> None:
-        try:
-            self._out = _draw_all(_data_figure_calls(self._methods))
-        except Exception:  # noqa: BLE001 - _figures draws them again in the foreground
-            self._out = {}
+        while (calls := self._queue.get()) is not None:
+            try:
+                self._out.update(_draw_all(calls))
+            except Exception:  # noqa: BLE001 - pragma: no cover - _figures draws what is missing in the foreground
+                pass
+
+    def close(self) -> None:
+        """Stop after what was submitted, and wait for it (again: returns at once)."""
+        if self.is_alive():
+            self._queue.put(None)
+            self.join()
 
     def result(self) -> dict[str, Any]:
-        self.join()
+        self.close()
         return self._out
 
 
@@ -867,16 +917,17 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
                     for m in report["methods"]}
     per_view_ho = {m: [report["views"][j]["methods"].get(m, {}).get("holdout_rms_px") for j in range(len(views))]
                    for m in report["methods"]}
-    add("view_errors", "Per-view error for each method",
-        "Top: RMS reprojection error of each view in the calibration (inlier corners). Bottom: hold-out error "
-        "(intrinsics from the other views, pose refitted). Pixels; a missing bar means no board or no calibration.",
-        plots.plot_view_errors, views, per_view_rms, per_view_ho)
-    per_view_eq = {m: [report["views"][j]["methods"].get(m, {}).get("eq11_board_unit2") for j in range(len(views))]
-                   for m in report["methods"]}
-    add("eq11_views", "Eq. (11) corner-distance variance per view",
-        f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent corners "
-        f"mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
-        ylabel=f"eq. (11), {rep_run['unit']}\u00b2", log=True)
+    if len(report["methods"]) >= PER_VIEW_FIGURES_FROM:
+        add("view_errors", "Per-view error for each method",
+            "Top: RMS reprojection error of each view in the calibration (inlier corners). Bottom: hold-out error "
+            "(intrinsics from the other views, pose refitted). Pixels; a missing bar means no board or no "
+            "calibration.", plots.plot_view_errors, views, per_view_rms, per_view_ho)
+        per_view_eq = {m: [report["views"][j]["methods"].get(m, {}).get("eq11_board_unit2")
+                           for j in range(len(views))] for m in report["methods"]}
+        add("eq11_views", "Eq. (11) corner-distance variance per view",
+            f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent "
+            f"corners mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
+            ylabel=f"eq. (11), {rep_run['unit']}\u00b2", log=True)
     add("residual_vectors", "Residual vectors over the image",
         "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
         "and scaled per panel as its key says; outlier corners in red; rejected views are left out.")
@@ -907,8 +958,11 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
             "Worst-direction 1-sigma of the projection of a far-away point, from the calibration's sampling "
             "uncertainty (mrcal's projection_uncertainty, at infinity), pixels. It does not include lens-model "
             "error.", plots.plot_projection_uncertainty, run_dir / "camera.cameramodel")
-    preview = _preview_figure(primary, image_size)
-    if preview is not None:
+    preview = prerendered["undistorted"] if "undistorted" in prerendered else _preview_figure(primary, image_size)
+    if isinstance(preview, Exception):
+        log.warning("report figure undistorted failed: %s: %s", type(preview).__name__, preview)
+        report["notes"].append(f"figure undistorted could not be drawn ({type(preview).__name__}: {preview})")
+    elif preview is not None:
         figs.append(preview)
     return figs
 

@@ -46,6 +46,7 @@ __all__ = [
     "compared_methods",
     "config_from_dict",
     "load_methods",
+    "method_data",
     "run_comparison",
 ]
 

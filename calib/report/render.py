@@ -410,6 +410,8 @@ def render_markdown(report: dict[str, Any], figures: list[dict[str, Any]], figur
 def write_report(run_dir: str | Path, report: dict[str, Any], figures: list[dict[str, Any]]) -> dict[str, Path]:
     """Write the figures, report.json, report.md and report.html (each atomically).
 
+    Figure files in ``report-figures/`` that this report does not draw (an earlier report's) are removed.
+
     Returns
     -------
     dict
@@ -426,6 +428,11 @@ def write_report(run_dir: str | Path, report: dict[str, Any], figures: list[dict
     for f in figures:
         with atomic_open(fig_dir / _file_name(f), "wb") as fh:
             fh.write(f["png"])
+    # the folder is the report's: a figure an earlier report drew and this one does not is stale
+    written = {_file_name(f) for f in figures}
+    for old in fig_dir.iterdir():
+        if old.suffix in (".png", ".jpg") and old.name not in written and old.is_file():
+            old.unlink()
     files = {"json": write_run_json(run_dir / "report.json", report)}
     with atomic_open(run_dir / "report.md") as fh:
         fh.write(render_markdown(report, figures, fig_dir.name))
