@@ -830,9 +830,12 @@ def check_found(folder: Path, records: list[ImageRecord], config: Config, *, che
         )
 
 
-def calibrate_records(folder: Path, records: list[ImageRecord], config: Config
+def calibrate_records(folder: Path, records: list[ImageRecord], config: Config, *, guess=None
                       ) -> tuple[list[ImageRecord], Any]:
     """Calibrate one camera from its records' observations and mark each record used or rejected.
+
+    `guess` (a :class:`calib.calibrate.Lens`) starts the OpenCV solver from a calibration of the same
+    views (:func:`calib.calibrate.calibrate`): the report's baseline starts from the run's own.
 
     Returns
     -------
@@ -851,7 +854,7 @@ def calibrate_records(folder: Path, records: list[ImageRecord], config: Config
     observations = Observations(Board.from_config(config.board),
                                 [r.observation for r in found if r.observation is not None])
     try:
-        result = calibrate(observations, config=config.calibration)
+        result = calibrate(observations, config=config.calibration, guess=guess)
     except CalibrationError as exc:
         raise CalibrationError(f"{folder}: {exc}") from None
     mark_records(found, result)
