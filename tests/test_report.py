@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from calib.errors import InputError
 from calib.report import metrics
 
 K_TRUE = np.array([[520.0, 0.0, 323.1], [0.0, 514.0, 236.4], [0.0, 0.0, 1.0]])  # fx != fy, cx, cy off centre
@@ -490,6 +491,39 @@ def test_cli_report_rebuilds_without_detecting(synthetic_run, tmp_path, monkeypa
     assert alone["methods"] == ["subpixel-edge"]
     assert alone["summary"]["subpixel-edge"]["holdout_rms_px"] == pytest.approx(
         before["summary"]["subpixel-edge"]["holdout_rms_px"], rel=1e-9)
+
+
+def test_per_view_charts_need_three_methods_and_stale_figures_go(synthetic_run, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images"))
+    figures = run_dir / "report-figures"
+    assert {"view_errors.png", "eq11_views.png"} <= {p.name for p in figures.iterdir()}  # 4 methods compared
+    result = invoke("report", run_dir, "--no-baselines", "--jobs", 1)
+    assert result.exit_code == 0, result.output
+    report = _load(run_dir / "report.json")
+    names = [f["name"] for f in report["figures"]]
+    assert "view_errors" not in names and "eq11_views" not in names
+    assert {"residual_vectors", "coverage", "board_error"} <= set(names)
+    # the folder holds this report's figures only, and every one it names
+    assert sorted(p.name for p in figures.iterdir()) == sorted(Path(f["file"]).name for f in report["figures"])
+    # the per-view tables keep the numbers the charts drew
+    tables, _ = md_tables(run_dir / "report.md")
+    assert len(tables["views-error"]) == 1 + len(report["views"])
+
+
+def test_a_failed_report_stops_its_figure_thread(synthetic_run, tmp_path):
+    import threading
+
+    from calib.report import build_report
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images"))
+    payload = _load(run_dir / "run.json")
+    payload["image_folder"] = str(tmp_path / "gone")
+    (run_dir / "run.json").write_text(json.dumps(payload))
+    with pytest.raises(InputError, match="image folder is gone"):
+        build_report(run_dir, jobs=1)
+    assert not [t for t in threading.enumerate() if t.name == "calib-report-figures"]
 
 
 def test_cli_report_errors(tmp_path):
