@@ -867,6 +867,7 @@ class _Prerender(threading.Thread):
         self._queue.put(calls)
 
     def run(self) -> None:
+        start_plotting_warm_up().join()  # matplotlib's first import and text layout, in one thread at a time
         while (calls := self._queue.get()) is not None:
             try:
                 self._out.update(_draw_all(calls))
