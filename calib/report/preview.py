@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from calib.calibrate.lens import Lens
 
-__all__ = ["choose_views", "pinhole_for", "preview_jpeg", "undistort_thumbnail"]
+__all__ = ["choose_views", "pinhole_for", "preview_jpeg", "thumbnail_map", "undistort_thumbnail"]
 
 THUMB_WIDTH = 320
 """Width of each thumbnail, pixels."""
@@ -43,13 +43,16 @@ def pinhole_for(lens: Lens) -> NDArray[np.float64]:
     return np.array([[fx, 0.0, c[0]], [0.0, fy, c[1]], [0.0, 0.0, 1.0]])
 
 
-def undistort_thumbnail(image: NDArray, lens: Lens, K_new: NDArray, width: int = THUMB_WIDTH
+def undistort_thumbnail(image: NDArray, lens: Lens, K_new: NDArray, width: int = THUMB_WIDTH, *,
+                        table: tuple[float, NDArray[np.float32]] | None = None
                         ) -> tuple[NDArray[np.uint8], NDArray[np.uint8], float]:
     """The photo and its undistorted version, both `width` pixels wide.
 
     The map is computed at thumbnail resolution only (each thumbnail pixel's
     ray through `K_new`, projected by the lens), and samples the photo
     downscaled to the same width, so the cost does not grow with the photo.
+    `table` is :func:`thumbnail_map` for this lens, photo size and width, when
+    the caller has it already (views of one camera share it).
 
     Returns
     -------
@@ -66,17 +69,35 @@ def undistort_thumbnail(image: NDArray, lens: Lens, K_new: NDArray, width: int =
     elif img.shape[2] == 4:
         img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
     h, w = img.shape[:2]
+    s, map_xy = thumbnail_map(lens, K_new, (w, h), width) if table is None else table
+    th, tw = map_xy.shape[:2]
+    small = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
+    after = cv2.remap(small, map_xy[..., 0], map_xy[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=(0, 0, 0))
+    return np.asarray(small, dtype=np.uint8), np.asarray(after, dtype=np.uint8), s
+
+
+def thumbnail_map(lens: Lens, K_new: NDArray, photo_size: tuple[int, int], width: int = THUMB_WIDTH
+                  ) -> tuple[float, NDArray[np.float32]]:
+    """Scale and remap table of a thumbnail `width` pixels wide of a photo of `photo_size` (width, height).
+
+    Returns
+    -------
+    scale : float
+        Thumbnail pixels per photo pixel.
+    map_xy : (th, tw, 2) float32 ndarray
+        For each thumbnail pixel of the undistorted view, where to sample the
+        photo downscaled to the same width (its pixels): the pixel's ray
+        through `K_new`, projected by the lens.
+    """
+    w, h = photo_size
     s = width / float(w)
     tw, th = width, max(1, round(h * s))
-    small = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
     # thumbnail pixel centre (i, j) <-> photo pixel ((i + 0.5) / s - 0.5, ...)
     u, v = np.meshgrid((np.arange(tw) + 0.5) / s - 0.5, (np.arange(th) + 0.5) / s - 0.5)
     rays = np.stack([(u - K_new[0, 2]) / K_new[0, 0], (v - K_new[1, 2]) / K_new[1, 1], np.ones_like(u)], axis=-1)
     q = lens.project(rays)                                    # photo pixels
-    map_xy = ((q + 0.5) * s - 0.5).astype(np.float32)         # thumbnail pixels of the downscaled photo
-    after = cv2.remap(small, map_xy[..., 0], map_xy[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                      borderValue=(0, 0, 0))
-    return np.asarray(small, dtype=np.uint8), np.asarray(after, dtype=np.uint8), s
+    return s, ((q + 0.5) * s - 0.5).astype(np.float32)        # thumbnail pixels of the downscaled photo
 
 
 def _grid_lines(img: NDArray[np.uint8], q: NDArray, pattern: tuple[int, int], colour) -> None:
@@ -112,8 +133,12 @@ def preview_jpeg(views: list[tuple[str, NDArray, NDArray]], lens: Lens, pattern:
     """
     K_new = pinhole_for(lens)
     rows = []
+    tables: dict[tuple[int, int], tuple[float, NDArray[np.float32]]] = {}  # one per photo size
     for name, image, corners in views:
-        before, after, s = undistort_thumbnail(image, lens, K_new, width)
+        size = (int(image.shape[1]), int(image.shape[0]))
+        if size not in tables:
+            tables[size] = thumbnail_map(lens, K_new, size, width)
+        before, after, s = undistort_thumbnail(image, lens, K_new, width, table=tables[size])
         corners = np.asarray(corners, dtype=np.float64)
         _grid_lines(before, _to_thumb(corners, s), pattern, _BEFORE)
         rays = lens.unproject(corners)
