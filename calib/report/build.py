@@ -335,7 +335,7 @@ def _thread_map(fn, items: list[tuple[str, tuple]], *, jobs: int) -> list:
 
 
 def _gauss_newton_holdouts(m: MethodData, object_points: NDArray, image_size: tuple[int, int], train_mask: NDArray,
-                           config, seconds: collections.Counter[str]) -> list:
+                           config, seconds: dict[str, float]) -> list:
     """:func:`calib.report.holdout.gauss_newton_holdouts` for an OpenCV calibration: per view
     ``(rms_px, residuals_px)`` or None (to be re-solved); all None for another backend or no config.
     Adds its wall seconds to ``seconds[m.method]``."""
@@ -436,7 +436,7 @@ def compute_report(
     items: list[tuple[str, tuple]] = []
     keys: list[tuple[str, Any]] = []
     holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
-    holdout_cpu: collections.Counter[str] = collections.Counter()
+    holdout_cpu: collections.defaultdict[str, float] = collections.defaultdict(float)
     t0 = time.perf_counter()
     for m in methods:
         if m.lens is None or len(m.views) < 2:
