@@ -177,7 +177,9 @@ class Lens:
         from scipy.optimize import least_squares
 
         v = self.unproject(q[ok])
-        good, rvec, tvec = cv2.solvePnP(obj[ok], v[:, :2], np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+        # solvePnP takes contiguous (N, 2) points only: a column slice fails its point count check
+        good, rvec, tvec = cv2.solvePnP(obj[ok], np.ascontiguousarray(v[:, :2]), np.eye(3), None,
+                                        flags=cv2.SOLVEPNP_ITERATIVE)
         if not good:
             return None
 
