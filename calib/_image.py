@@ -149,8 +149,11 @@ def as_gray_uint8(image: NDArray) -> NDArray[np.uint8]:
     if image.dtype == np.uint8:
         if image.ndim == 2:
             return image
-        gray = as_gray_float(image)
-        return np.clip(np.rint(gray), 0, 255).astype(np.uint8)
+        if image.shape[2] == 1:
+            return image[..., 0]
+        from calib._gray_kernel import gray8_from_colour8
+
+        return gray8_from_colour8(image)
     gray = as_gray_float(image)
     if image.dtype == np.uint16:
         gray = gray / 257.0
