@@ -728,3 +728,26 @@ def test_plotting_warm_up_starts_one_thread_per_process():
     assert start_plotting_warm_up() is first
     first.join(timeout=60)
     assert not first.is_alive()
+
+
+def test_report_notes_a_preview_left_out_when_the_photos_are_gone(synthetic_run, tmp_path):
+    """``calib report`` after the image folder was moved: the numbers are there, and a note says why no preview."""
+    import shutil
+
+    from calib.config import parse_config
+    from calib.pipeline import run_calibration
+    from calib.report import build_report_or_reason
+
+    images = tmp_path / "photos"
+    shutil.copytree(synthetic_run.out_dir / "images", images)
+    out = tmp_path / "run"
+    config = parse_config({"board": {"pattern": list(PATTERN), "square_size": "25 mm"}})
+    run_calibration(images, config, out_dir=out, jobs=1)
+    shutil.rmtree(images)
+    assert build_report_or_reason(out, baselines=False, jobs=1) == ""
+    report = _load(out / "report.json")
+    assert "undistorted" not in {f["name"] for f in report["figures"]}
+    notes = [n for n in report["notes"] if "undistorted preview" in n]
+    assert notes == [f"the undistorted preview is left out: the run's image folder {images} is not found"]
+    page = (out / "report.html").read_text()
+    assert notes[0] in page or html.escape(notes[0]) in page

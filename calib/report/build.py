@@ -963,23 +963,33 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
     if isinstance(preview, Exception):
         log.warning("report figure undistorted failed: %s: %s", type(preview).__name__, preview)
         report["notes"].append(f"figure undistorted could not be drawn ({type(preview).__name__}: {preview})")
+    elif isinstance(preview, str):
+        report["notes"].append(f"the undistorted preview is left out: {preview}")
     elif preview is not None:
         figs.append(preview)
     return figs
 
 
-def _preview_figure(m: MethodData, image_size) -> dict[str, Any] | None:
-    """The undistorted preview (:mod:`calib.report.preview`) of up to 3 used views; None without images."""
+def _preview_figure(m: MethodData, image_size) -> dict[str, Any] | str | None:
+    """The undistorted preview (:mod:`calib.report.preview`) of up to 3 used views.
+
+    None when there is nothing to preview (no lens, no views, no image folder
+    recorded, e.g. ``calib compare``); a one-line reason, for the report's
+    notes, when the run's photos cannot be read any more (the folder was moved
+    or deleted before ``calib report``).
+    """
     from calib.report.preview import choose_views, preview_jpeg, read_views
 
     folder = m.payload.get("image_folder")
-    if m.lens is None or not folder or not Path(folder).is_dir() or not len(m.views):
+    if m.lens is None or not folder or not len(m.views):
         return None
+    if not Path(folder).is_dir():
+        return f"the run's image folder {folder} is not found"
     chosen = choose_views(m.corners, m.used, tuple(image_size))
     images = read_views(Path(folder), [m.views[i] for i in chosen])
     views = [(m.views[i], img, m.corners[i]) for i, img in zip(chosen, images) if img is not None]
     if not views:
-        return None
+        return f"none of the chosen views ({', '.join(m.views[i] for i in chosen)}) can be read in {folder}"
     p = m.payload
     try:
         data = preview_jpeg(views, m.lens, (int(p["pattern_size"][0]), int(p["pattern_size"][1])))
