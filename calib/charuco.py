@@ -425,6 +425,56 @@ def _edge_curvature(board: Board, ids: NDArray, first: RefineResult, ok: NDArray
     return kappa, np.abs(kappa).max(axis=1)
 
 
+CHARUCO_GRADIENT_PRIOR = 0.1
+"""Prior scale of the illumination gradients in the second ChArUco fit, in
+units of :data:`calib.refine.junction.ILLUMINATION_SLOPE`."""
+
+FIELD_MIN_CORNERS = 12
+"""Fewest corners of the second fit for :func:`illumination_field`."""
+
+
+def illumination_field(fit, radius: NDArray, good: NDArray) -> NDArray | None:
+    """The board's illumination gradients at every corner, from all corners' fits.
+
+    Each fit's relative gradients (``Bx / A``, ``By / A`` of the level,
+    ``Dx / C``, ``Dy / C`` of the contrast, per pixel: divided by the window
+    radius) are noisy where the markers leave little plateau, but the
+    illumination is smooth over the board: a plane in the image position
+    (the gradient of a quadratic gain: a linear light fall-off plus
+    vignetting), fitted by least squares to the `good` corners, gives each
+    corner's gradients from all of them.  (A quadratic field of the gradients
+    fitted to one view's 35 corners is noisier: 0.00636 against 0.00622 px on
+    ``charuco-frontal``, 3 seeds.)
+
+    Parameters
+    ----------
+    fit : JunctionFit
+        The corners' fits.
+    radius : (N,) ndarray
+        Their window radii, pixels.
+    good : (N,) bool ndarray
+        The fits to use.
+
+    Returns
+    -------
+    (N, 4) ndarray or None
+        ``Bx, By, Dx, Dy`` at every corner, grey levels over its radius
+        (:data:`calib.refine.junction.P_GRADIENTS`); None below
+        :data:`FIELD_MIN_CORNERS` good fits.
+    """
+    if np.count_nonzero(good) < FIELD_MIN_CORNERS:
+        return None
+    p = fit.params
+    level = np.stack([p[:, 5], p[:, 5], p[:, 8], p[:, 8]], axis=1)
+    rel = p[:, [6, 7, 9, 10]] / (level * radius[:, None])
+    xy = fit.corners
+    lo, span = xy[good].min(axis=0), np.maximum(np.ptp(xy[good], axis=0), 1.0)
+    x, y = ((xy - lo) / span).T
+    basis = np.stack([np.ones_like(x), x, y], axis=1)
+    coef = np.linalg.lstsq(basis[good], rel[good], rcond=None)[0]
+    return (basis @ coef) * level * radius[:, None]
+
+
 def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, *, method: str = "subpixel-edge",
                    half_window: float | None = None, marker_corners: tuple = (),
                    marker_ids: NDArray | None = None, support: str = "mask") -> RefineResult:
@@ -500,10 +550,23 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     start[:, P_GRADIENTS] *= (big[sel] / first.radius[sel])[:, None]  # gradients are per window radius
     fit = fit_junctions(gray, start[:, 0:2], start[:, 2:4], first.junction.sigma_blur[sel], big[sel], n_passes=2,
                         kappa=kappa[sel], start=start, noise=first.junction.residual_rms[sel])
-    good, _ = _junction_checks(fit, coarse[sel], big[sel])
-    good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
-    # something the two-edge model does not hold (an occluder, a marker placed wrong) in the larger window
-    good &= fit.residual_rms <= _MAX_RESIDUAL_GROWTH * first.residual_rms[sel]
+
+    def checks(fit):
+        good, _ = _junction_checks(fit, coarse[sel], big[sel])
+        good &= np.linalg.norm(fit.corners - first.corners[sel], axis=1) <= 0.5 * first.radius[sel]
+        # something the two-edge model does not hold (an occluder, a marker placed wrong) in the larger window
+        return good & (fit.residual_rms <= _MAX_RESIDUAL_GROWTH * first.residual_rms[sel])
+
+    good = checks(fit)
+    mean = illumination_field(fit, big[sel], good)
+    if mean is not None:
+        # again, the gradients pinned to the board's illumination field
+        again = np.where(good[:, None], fit.params, start)
+        fit = fit_junctions(gray, again[:, 0:2], again[:, 2:4], np.exp(again[:, 4]), big[sel], n_passes=1,
+                            kappa=kappa[sel], start=again, noise=np.where(good, fit.residual_rms,
+                                                                          first.junction.residual_rms[sel]),
+                            gradient_prior_scale=np.full(len(sel), CHARUCO_GRADIENT_PRIOR), gradient_prior_mean=mean)
+        good = checks(fit)
     take = sel[good]
     result = first
     result.corners[take] = fit.corners[good]

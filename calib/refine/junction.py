@@ -494,14 +494,15 @@ gradient parameters (MAP estimate) keeps them physical there and is
 negligible where the plateau pins them down."""
 
 
-def _gradient_prior(params, radius, noise_var):
+def _gradient_prior(params, radius, noise_var, scale):
     """Diagonal prior precision (N, 11) for the gradient parameters, in the
     least-squares cost's units: ``noise_var / sd^2`` with ``sd`` the prior
-    standard deviation of a gradient over the window radius, grey levels."""
+    standard deviation of a gradient over the window radius, grey levels
+    (`scale` (N,) times :data:`ILLUMINATION_SLOPE` per pixel)."""
     prec = np.zeros(params.shape)
     level = np.abs(params[:, P_LEVEL]) + np.abs(params[:, P_CONTRAST])
-    sd_level = np.maximum(ILLUMINATION_SLOPE * radius * level, 1e-3)
-    sd_contrast = np.maximum(ILLUMINATION_SLOPE * radius * np.abs(params[:, P_CONTRAST]), 1e-3)
+    sd_level = np.maximum(ILLUMINATION_SLOPE * radius * level * scale, 1e-3)
+    sd_contrast = np.maximum(ILLUMINATION_SLOPE * radius * np.abs(params[:, P_CONTRAST]) * scale, 1e-3)
     bx, by, dx, dy = P_GRADIENTS
     prec[:, bx] = prec[:, by] = noise_var / sd_level**2
     prec[:, dx] = prec[:, dy] = noise_var / sd_contrast**2
@@ -660,6 +661,8 @@ def fit_junctions(
     noise: NDArray | None = None,
     backend: Backend | None = None,
     pixel_model: PixelModel | None = None,
+    gradient_prior_scale: NDArray | None = None,
+    gradient_prior_mean: NDArray | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -698,6 +701,17 @@ def fit_junctions(
         :data:`PIXEL_MODEL`.  With ``"area"`` the fitted blur is the optical
         blur alone, and `seed_sigma` (a blur of the pixel values, e.g. the
         edge stage's) loses the pixel box's variance 1/12 px^2 first.
+    gradient_prior_scale : (N,) ndarray, optional
+        Per corner, the prior standard deviation of the four illumination
+        gradients in units of :data:`ILLUMINATION_SLOPE` (dimensionless,
+        > 0); 1 (the default) for every corner when None.  A value below 1
+        pins the gradients harder where the data leave them loose (e.g. a
+        ChArUco window whose white plateau is masked, see
+        :func:`calib.charuco.refine_charuco`).
+    gradient_prior_mean : (N, 4) ndarray, optional
+        Per corner, the prior mean of ``Bx, By, Dx, Dy`` (:data:`P_GRADIENTS`,
+        grey levels over the window radius), e.g. an illumination field
+        fitted over a whole board; zero (the default) when None.
     """
     backend = BACKEND if backend is None else backend
     pixel_model = PIXEL_MODEL if pixel_model is None else pixel_model
@@ -707,6 +721,18 @@ def fit_junctions(
         raise ValueError(f"backend must be 'numba' or 'numpy'; got {backend!r}")
     n = len(seed_corners)
     kappa = np.zeros((n, 2)) if kappa is None else np.asarray(kappa, dtype=np.float64)
+    if gradient_prior_scale is None:
+        prior_scale = np.ones(n)
+    else:
+        prior_scale = np.asarray(gradient_prior_scale, dtype=np.float64).reshape(-1)
+        if prior_scale.shape != (n,) or not np.all(prior_scale > 0):
+            raise ValueError(f"gradient_prior_scale must be {n} positive numbers; got shape {prior_scale.shape}")
+    prior_mean = np.zeros((n, N_PARAMS))
+    if gradient_prior_mean is not None:
+        mean4 = np.asarray(gradient_prior_mean, dtype=np.float64)
+        if mean4.shape != (n, 4) or not np.isfinite(mean4).all():
+            raise ValueError(f"gradient_prior_mean must be ({n}, 4) finite numbers; got shape {mean4.shape}")
+        prior_mean[:, P_GRADIENTS] = mean4
     params = np.zeros((n, N_PARAMS))
     params[:, P_CORNER] = seed_corners
     params[:, P_THETA] = seed_theta
@@ -723,12 +749,14 @@ def fit_junctions(
                                    radius, linear=linear, noise=noise, backend=backend)
         linear_start = i_pass == 0 and start is None
         if backend == "numba":
-            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model)
+            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model,
+                                                       prior_scale, prior_mean)
         else:
             if linear_start:
                 params = _linear_start(params, kappa, s, pixel_model)
             params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius,
-                                                              pixel_model=pixel_model, fast_stop=FAST_STOP)
+                                                              pixel_model=pixel_model, fast_stop=FAST_STOP,
+                                                              prior_scale=prior_scale, prior_mean=prior_mean)
         noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
     n_used = s.w.sum(axis=1) + s.n_plateau
     dof = np.maximum(n_used - N_PARAMS, 1.0)
@@ -752,7 +780,8 @@ def fit_junctions(
     )
 
 
-def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area"):
+def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area",
+                 prior_scale=None, prior_mean=None):
     """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
     from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
 
@@ -767,8 +796,11 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
     return fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
                np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
                np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
-               np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi,
-               pixel_model == "area", STEP_TOL if FAST_STOP else 0.0, table)
+               np.ascontiguousarray(radius, dtype=f64),
+               np.ones(len(params)) if prior_scale is None else np.ascontiguousarray(prior_scale, dtype=f64),
+               np.zeros(params.shape) if prior_mean is None else np.ascontiguousarray(prior_mean, dtype=f64),
+               linear_start, int(max_iter), STEP_TOL, lo, hi, pixel_model == "area", STEP_TOL if FAST_STOP else 0.0,
+               table)
 
 
 def _subset(s: _Samples, idx) -> _Samples:
@@ -799,7 +831,8 @@ least the box's 0.29 px) to 12 px."""
 
 
 def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_tol=STEP_TOL,
-                         log_sigma_bounds=None, pixel_model: PixelModel = "area", fast_stop: bool = True):
+                         log_sigma_bounds=None, pixel_model: PixelModel = "area", fast_stop: bool = True,
+                         prior_scale=None, prior_mean=None):
     """Batched Levenberg-Marquardt; corners leave the batch once converged.
 
     A corner has converged when an accepted step moves it by less than
@@ -828,8 +861,11 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     res = (model - s.v) * s.w
     data_cost = np.einsum("np,np->n", res, res) + _plateau_terms(params, s)[0]
     n_data = s.w.sum(axis=1) + s.n_plateau
-    prior = _gradient_prior(params, radius, data_cost / np.maximum(n_data - N_PARAMS, 1.0))
-    cost = data_cost + np.einsum("ni,ni,ni->n", prior, params, params)
+    prior_scale = np.ones(n) if prior_scale is None else prior_scale
+    prior = _gradient_prior(params, radius, data_cost / np.maximum(n_data - N_PARAMS, 1.0), prior_scale)
+    prior_mean = np.zeros(params.shape) if prior_mean is None else prior_mean
+    off = params - prior_mean
+    cost = data_cost + np.einsum("ni,ni,ni->n", prior, off, off)
     active = np.arange(n)
     sa, ka, res_a, jac_a = s, kappa, res, jac
     for _ in range(max_iter):
@@ -841,7 +877,7 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         g[:, 5:] += _plateau_terms(params[active], sa)[1]
         pa = prior[active]
         h += pa[:, :, None] * eye
-        g += pa * params[active]
+        g += pa * (params[active] - prior_mean[active])
         diag = np.einsum("nii->ni", h)
         damped = h + lam[active, None, None] * (diag[:, :, None] * eye) + 1e-12 * eye
         step = -np.linalg.solve(damped, g[..., None])[..., 0]
@@ -856,8 +892,9 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
         small = (np.hypot(step[:, 0], step[:, 1]) < step_tol) if fast_stop else np.zeros(len(active), dtype=bool)
         m_trial, j_trial = _model(trial, ka, sa, True, pixel_model)
         r_trial = (m_trial - sa.v) * sa.w
+        off = trial - prior_mean[active]
         c_trial = (np.einsum("np,np->n", r_trial, r_trial) + _plateau_terms(trial, sa)[0]
-                   + np.einsum("ni,ni,ni->n", prior[active], trial, trial))
+                   + np.einsum("ni,ni,ni->n", prior[active], off, off))
         better = (c_trial <= cost[active]) & ~small
         # taken unevaluated: the quadratic model's cost, the previous residuals and Jacobian
         params[active[small]] = trial[small]
@@ -890,5 +927,6 @@ def _levenberg_marquardt(params, kappa, s: _Samples, max_iter, radius, *, step_t
     h = np.matmul(jac, jac.transpose(0, 2, 1))
     h[:, 5:, 5:] += s.hp
     h += prior[:, :, None] * eye
-    cost = cost - np.einsum("ni,ni,ni->n", prior, params, params)  # data part only
+    off = params - prior_mean
+    cost = cost - np.einsum("ni,ni,ni->n", prior, off, off)  # data part only
     return params, cost, h, converged

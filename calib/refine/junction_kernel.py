@@ -307,7 +307,7 @@ def _plateau(p, hp, bp, vvp, grad):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
+def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius, prior_scale, pm,
              linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_tol, table):
     """Linear start (optional) and Levenberg-Marquardt of one corner, in place on ``p``.
 
@@ -358,13 +358,13 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     noise_var = data_cost / max(n_data - _NP, 1.0)
     prior = np.zeros(_NP)
     level = abs(p[5]) + abs(p[8])
-    sd_level = max(1e-3 * radius * level, 1e-3)
-    sd_contrast = max(1e-3 * radius * abs(p[8]), 1e-3)
+    sd_level = max(1e-3 * radius * level * prior_scale, 1e-3)
+    sd_contrast = max(1e-3 * radius * abs(p[8]) * prior_scale, 1e-3)
     prior[6] = prior[7] = noise_var / sd_level**2
     prior[9] = prior[10] = noise_var / sd_contrast**2
     cost = data_cost
     for i in range(_NP):
-        cost += prior[i] * p[i] * p[i]
+        cost += prior[i] * (p[i] - pm[i]) * (p[i] - pm[i])
     lam = 1e-3
     last_move = np.inf
     converged = False
@@ -380,7 +380,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
         for i in range(_NP):
             for j in range(_NP):
                 full[i, j] = h[i, j]
-            rhs[i] = g[i] + prior[i] * p[i]
+            rhs[i] = g[i] + prior[i] * (p[i] - pm[i])
         for i in range(6):
             rhs[5 + i] += grad_p[i]
             for j in range(6):
@@ -424,7 +424,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
                              h_const, h_t, g_t)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
-            c_trial += prior[i] * trial[i] * trial[i]
+            c_trial += prior[i] * (trial[i] - pm[i]) * (trial[i] - pm[i])
         better = c_trial <= cost
         tiny_gain = better and (cost - c_trial <= 1e-9 * cost)
         move = math.hypot(step[0], step[1])
@@ -454,12 +454,12 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
         for j in range(6):
             h_out[5 + i, 5 + j] += hp[i, j]
     for i in range(_NP):
-        cost -= prior[i] * p[i] * p[i]
+        cost -= prior[i] * (p[i] - pm[i]) * (p[i] - pm[i])
     return cost, converged
 
 
 @njit(cache=True, fastmath=False, parallel=True)
-def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
+def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius, prior_scale, prior_mean,
            linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_tol, erf_table):
     """Fit every corner (in parallel); see :func:`calib.refine.junction._levenberg_marquardt`.
 
@@ -476,6 +476,11 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
         Plateau sums.
     radius : (N,) float64 ndarray
         Window radius, pixels (for the gradient prior).
+    prior_scale : (N,) float64 ndarray
+        Prior standard deviation of the gradients in units of
+        ``junction.ILLUMINATION_SLOPE`` (1: the default prior).
+    prior_mean : (N, 11) float64 ndarray
+        Prior mean of every parameter (only the gradients' have a prior; 0: the default).
     linear_start : bool
         Solve the six grey-level parameters for the start geometry first.
     max_iter : int
@@ -507,7 +512,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     conv = np.zeros(n, dtype=np.bool_)
     for i in prange(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
-                         hp[i], bp[i], vvp[i], n_plateau[i], radius[i], linear_start, max_iter, step_tol,
+                         hp[i], bp[i], vvp[i], n_plateau[i], radius[i], prior_scale[i], prior_mean[i], linear_start, max_iter, step_tol,
                          ls_lo, ls_hi, h[i], area, fast_tol, erf_table)
         cost[i] = c
         conv[i] = ok
