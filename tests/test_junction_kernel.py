@@ -57,6 +57,35 @@ def test_fit_junctions_backends_agree_from_offset_seeds(scenes):
     assert np.abs(fits[1].corners - seed).max() > 0.2
 
 
+def test_fit_junctions_backends_agree_with_a_gradient_prior(scenes):
+    """Per-corner prior scale and mean of the gradients: both backends to 1e-9 px, and the prior acts."""
+    scene, coarse = scenes["barrel"]
+    ref = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    gray = scene.image.astype(np.float64)
+    rng = np.random.default_rng(5)
+    scale = rng.uniform(0.002, 1.0, 54)
+    mean = ref.junction.params[:, junction.P_GRADIENTS] + rng.normal(0.0, 2.0, (54, 4))
+    fits = [junction.fit_junctions(gray, ref.corners, ref.junction.theta, ref.junction.sigma_blur, ref.radius,
+                                   start=ref.junction.params, gradient_prior_scale=scale,
+                                   gradient_prior_mean=mean, backend=b) for b in ("numpy", "numba")]
+    np.testing.assert_allclose(fits[1].corners, fits[0].corners, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fits[1].params, fits[0].params, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(fits[1].covariance, fits[0].covariance, rtol=1e-6)
+    # the tightest priors hold the gradients at their means, the loosest leave them near the data's
+    grad = fits[1].params[:, junction.P_GRADIENTS]
+    pull = np.abs(grad - mean).max(axis=1) / np.abs(ref.junction.params[:, junction.P_GRADIENTS] - mean).max(axis=1)
+    assert pull[scale < 0.01].max() < 0.2
+    assert np.median(pull[scale > 0.5]) > 0.9
+
+
+def test_gradient_prior_arguments_are_checked():
+    args = (np.zeros((10, 10)), np.zeros((2, 2)), np.zeros((2, 2)), np.ones(2), np.full(2, 3.0))
+    with pytest.raises(ValueError, match="gradient_prior_scale"):
+        junction.fit_junctions(*args, gradient_prior_scale=np.array([1.0, 0.0]))
+    with pytest.raises(ValueError, match="gradient_prior_mean"):
+        junction.fit_junctions(*args, gradient_prior_mean=np.zeros((2, 3)))
+
+
 def test_backend_is_checked():
     with pytest.raises(ValueError, match="backend"):
         junction.fit_junctions(np.zeros((10, 10)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
