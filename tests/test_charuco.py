@@ -248,6 +248,35 @@ def test_refined_corners_beat_opencvs_on_a_rendered_board(tilt):
     assert 0.5 < err_ours / (np.sqrt(2) * np.median(ours.sigma_px)) < 2.0
 
 
+def test_illumination_field_is_the_plane_through_the_corners_gradients():
+    """Relative gradients on a plane in the image plus fit noise: the plane back at every corner, bad fits ignored."""
+    from types import SimpleNamespace
+
+    from calib.charuco import illumination_field
+
+    rng = np.random.default_rng(2)
+    n = 40
+    corners = rng.uniform([100, 80], [500, 400], (n, 2))
+    radius = rng.uniform(15, 25, n)
+    params = np.zeros((n, 11))
+    params[:, 5] = rng.uniform(100, 140, n)
+    params[:, 8] = rng.choice([-1.0, 1.0], n) * rng.uniform(60, 90, n)  # either polarity
+    x, y = corners[:, 0] / 640, corners[:, 1] / 480
+    plane = np.stack([1e-3 + 2e-3 * x, -5e-4 + 1e-3 * y, 8e-4 - 1e-3 * x, 3e-4 * y - 2e-4 * x], axis=1)  # per pixel
+    level = params[:, [5, 5, 8, 8]] * radius[:, None]
+    params[:, [6, 7, 9, 10]] = plane * level + rng.normal(0, 1e-4, (n, 4)) * level
+    good = np.ones(n, dtype=bool)
+    good[:3] = False
+    params[:3, [6, 7, 9, 10]] = 50.0  # failed fits: far off the plane
+    mean = illumination_field(SimpleNamespace(params=params, corners=corners), radius, good)
+    assert mean.shape == (n, 4)
+    # the noise of the plane from 37 corners: about 1e-4 sqrt(3 / 37) = 2.8e-5 per pixel
+    assert np.abs(mean / level - plane).max() < 1e-4
+    assert np.sqrt(np.mean((mean / level - plane) ** 2)) < 4e-5
+    good[12:] = False
+    assert illumination_field(SimpleNamespace(params=params, corners=corners), radius, good) is None
+
+
 def test_board_cut_off_by_the_border_gives_a_partial_view():
     img, truth = render(BOARD, tilted_homography(BOARD, tilt_deg=15.0, shift=(-200, 0)), blur=0.8, noise=1.0)
     inside = (truth >= 0).all(1) & (truth[:, 0] < img.shape[1]) & (truth[:, 1] < img.shape[0])
