@@ -426,14 +426,29 @@ def _edge_curvature(board: Board, ids: NDArray, first: RefineResult, ok: NDArray
 
 
 CHARUCO_GRADIENT_PRIOR = 0.1
-"""Prior scale of the illumination gradients in the second ChArUco fit, in
-units of :data:`calib.refine.junction.ILLUMINATION_SLOPE`."""
+"""Prior standard deviation of each corner's illumination gradients about the
+board's plane of gradients (:func:`illumination_field`) in the last ChArUco
+fit, in units of :data:`calib.refine.junction.ILLUMINATION_SLOPE`: 1e-4 of
+the grey level per pixel, 0.2 % over half a square of 22 px.
+
+Why: light fall-off, vignetting (a quadratic gain, whose gradient is a
+plane) and a screen's or print's unevenness vary over the board, not over a
+square, so a corner's gradients differ from the plane fitted through all the
+corners' by little; a corner's own fit cannot pin them where the markers
+mask the white squares' plateau, and there a free gradient trades against the
+corner position (``charuco-frontal``: 0.0070 px with the default prior about
+0, 0.0062 px here, 3 seeds).  Measured: the plateau-pinned gradients of real
+chessboard photos scatter about their view's plane by 0.05-0.07 %/px, fit
+noise and model error included (``notes/s3/s11c-notes.md``); a rendered gain
+of up to +-30 % over the board leaves no larger noise-free corner error than
+the second fit alone, and 0.3 instead of 0.1 changes the real photos'
+hold-out ratio by 0.002."""
 
 FIELD_MIN_CORNERS = 12
 """Fewest corners of the second fit for :func:`illumination_field`."""
 
 
-def illumination_field(fit, radius: NDArray, good: NDArray) -> NDArray | None:
+def illumination_field(params: NDArray, radius: NDArray, good: NDArray) -> NDArray | None:
     """The board's illumination gradients at every corner, from all corners' fits.
 
     Each fit's relative gradients (``Bx / A``, ``By / A`` of the level,
@@ -448,12 +463,14 @@ def illumination_field(fit, radius: NDArray, good: NDArray) -> NDArray | None:
 
     Parameters
     ----------
-    fit : JunctionFit
-        The corners' fits.
+    params : (N, 11) ndarray
+        The corners' junction parameters
+        (:class:`calib.refine.junction.JunctionFit` ``params``; the corner
+        (x, y) in pixels first).
     radius : (N,) ndarray
         Their window radii, pixels.
     good : (N,) bool ndarray
-        The fits to use.
+        The fits to use (the others get the plane at their position).
 
     Returns
     -------
@@ -464,10 +481,10 @@ def illumination_field(fit, radius: NDArray, good: NDArray) -> NDArray | None:
     """
     if np.count_nonzero(good) < FIELD_MIN_CORNERS:
         return None
-    p = fit.params
+    p = np.asarray(params, dtype=np.float64)
     level = np.stack([p[:, 5], p[:, 5], p[:, 8], p[:, 8]], axis=1)
     rel = p[:, [6, 7, 9, 10]] / (level * radius[:, None])
-    xy = fit.corners
+    xy = p[:, 0:2]
     lo, span = xy[good].min(axis=0), np.maximum(np.ptp(xy[good], axis=0), 1.0)
     x, y = ((xy - lo) / span).T
     basis = np.stack([np.ones_like(x), x, y], axis=1)
@@ -493,7 +510,13 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
     margins.  A corner whose second fit fails its checks, moves more than
     half the first radius, or leaves a residual RMS more than
     :data:`_MAX_RESIDUAL_GROWTH` times the first's (something the model does
-    not hold in the larger window, e.g. an occluder) keeps the first.
+    not hold in the larger window, e.g. an occluder) keeps the first.  When
+    at least :data:`FIELD_MIN_CORNERS` second fits pass, the illumination
+    gradients of all of them give a plane over the image
+    (:func:`illumination_field`), and every corner is fitted once more (one
+    pass, from its second fit) with its gradients held near that plane
+    (:data:`CHARUCO_GRADIENT_PRIOR`); the same checks then choose between
+    that fit and the first.
 
     Parameters
     ----------
@@ -558,10 +581,10 @@ def refine_charuco(image: NDArray, board: Board, ids: NDArray, coarse: NDArray, 
         return good & (fit.residual_rms <= _MAX_RESIDUAL_GROWTH * first.residual_rms[sel])
 
     good = checks(fit)
-    mean = illumination_field(fit, big[sel], good)
+    again = np.where(good[:, None], fit.params, start)  # the failed second fits from the first again
+    mean = illumination_field(again, big[sel], good)
     if mean is not None:
-        # again, the gradients pinned to the board's illumination field
-        again = np.where(good[:, None], fit.params, start)
+        # once more, the gradients held near the board's plane of gradients
         fit = fit_junctions(gray, again[:, 0:2], again[:, 2:4], np.exp(again[:, 4]), big[sel], n_passes=1,
                             kappa=kappa[sel], start=again, noise=np.where(good, fit.residual_rms,
                                                                           first.junction.residual_rms[sel]),

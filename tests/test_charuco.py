@@ -250,8 +250,6 @@ def test_refined_corners_beat_opencvs_on_a_rendered_board(tilt):
 
 def test_illumination_field_is_the_plane_through_the_corners_gradients():
     """Relative gradients on a plane in the image plus fit noise: the plane back at every corner, bad fits ignored."""
-    from types import SimpleNamespace
-
     from calib.charuco import illumination_field
 
     rng = np.random.default_rng(2)
@@ -259,6 +257,7 @@ def test_illumination_field_is_the_plane_through_the_corners_gradients():
     corners = rng.uniform([100, 80], [500, 400], (n, 2))
     radius = rng.uniform(15, 25, n)
     params = np.zeros((n, 11))
+    params[:, 0:2] = corners
     params[:, 5] = rng.uniform(100, 140, n)
     params[:, 8] = rng.choice([-1.0, 1.0], n) * rng.uniform(60, 90, n)  # either polarity
     x, y = corners[:, 0] / 640, corners[:, 1] / 480
@@ -268,13 +267,13 @@ def test_illumination_field_is_the_plane_through_the_corners_gradients():
     good = np.ones(n, dtype=bool)
     good[:3] = False
     params[:3, [6, 7, 9, 10]] = 50.0  # failed fits: far off the plane
-    mean = illumination_field(SimpleNamespace(params=params, corners=corners), radius, good)
+    mean = illumination_field(params, radius, good)
     assert mean.shape == (n, 4)
     # the noise of the plane from 37 corners: about 1e-4 sqrt(3 / 37) = 2.8e-5 per pixel
     assert np.abs(mean / level - plane).max() < 1e-4
     assert np.sqrt(np.mean((mean / level - plane) ** 2)) < 4e-5
     good[12:] = False
-    assert illumination_field(SimpleNamespace(params=params, corners=corners), radius, good) is None
+    assert illumination_field(params, radius, good) is None
 
 
 def test_board_cut_off_by_the_border_gives_a_partial_view():

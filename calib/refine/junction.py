@@ -491,7 +491,9 @@ edges a brightness ramp looks much like a corner shift (both are odd about
 the corner), so in windows with few plateau pixels the data alone cannot
 tell them apart; a zero-mean Gaussian prior of this scale on the four
 gradient parameters (MAP estimate) keeps them physical there and is
-negligible where the plateau pins them down."""
+negligible where the plateau pins them down.  :func:`fit_junctions` can scale
+it and move its mean per corner (``gradient_prior_scale``,
+``gradient_prior_mean``; the ChArUco fit: :func:`calib.charuco.refine_charuco`)."""
 
 
 def _gradient_prior(params, radius, noise_var, scale):
