@@ -440,9 +440,9 @@ corner position (``charuco-frontal``: 0.0070 px with the default prior about
 0, 0.0062 px here, 3 seeds).  Measured: the plateau-pinned gradients of real
 chessboard photos scatter about their view's plane by 0.05-0.07 %/px, fit
 noise and model error included (``notes/s3/s11c-notes.md``); a rendered gain
-of up to +-30 % over the board leaves no larger noise-free corner error than
-the second fit alone, and 0.3 instead of 0.1 changes the real photos'
-hold-out ratio by 0.002."""
+of 0.6-1.23 over the board moves the noise-free corner error by at most
++0.00006 px from the second fit alone's (0.0019 px), and 0.3 instead of 0.1
+changes the real photos' hold-out ratio by 0.002."""
 
 FIELD_MIN_CORNERS = 12
 """Fewest corners of the second fit for :func:`illumination_field`."""
