@@ -34,6 +34,7 @@ __all__ = [
     "charuco_board",
     "detect_charuco",
     "fit_support",
+    "illumination_field",
     "marker_free_radius",
     "board_marker_quads",
     "marker_clearance",
