@@ -113,9 +113,12 @@ def fit_arctan_profiles(
     if backend == "numba" and len(y):
         from calib.refine.arctan_kernel import arctan_lm  # here: numba loads on the first fit only
 
+        from calib.refine.chunks import in_chunks
+
         fit: Any = arctan_lm  # a numba dispatcher
-        params, cost, converged = fit(np.ascontiguousarray(params), np.ascontiguousarray(x), np.ascontiguousarray(y),
-                                      int(max_iter), float(edge_tol))
+        start, xs, ys = np.ascontiguousarray(params), np.ascontiguousarray(x), np.ascontiguousarray(y)
+        params, cost, converged = in_chunks(
+            lambda lo, hi: fit(start[lo:hi], xs, ys[lo:hi], int(max_iter), float(edge_tol)), len(y), min_rows=128)
         rms = np.sqrt(cost / n)
         ok = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
         return params, rms, ok

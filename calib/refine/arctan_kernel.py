@@ -2,7 +2,8 @@
 
 The same iteration as :func:`calib.refine.arctan.fit_arctan_profiles`'s
 numpy reference (start values, damping schedule, stopping rule), one profile
-per loop iteration, profiles in parallel; the 4x4 systems are solved by
+per loop iteration, serial and free of the GIL (the caller splits the profiles
+over threads: :mod:`calib.refine.chunks`); the 4x4 systems are solved by
 elimination with partial pivoting.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from calib.refine.junction_kernel import _solve  # also sets the threading layer
 
@@ -60,7 +61,7 @@ def _cost_grad(p, x, y, h, g):
     return cost
 
 
-@njit(cache=True, fastmath=False, parallel=True)
+@njit(cache=True, fastmath=False, nogil=True)
 def arctan_lm(start, x, y, max_iter, edge_tol):
     """Fit every profile from its start values.
 
@@ -85,7 +86,7 @@ def arctan_lm(start, x, y, max_iter, edge_tol):
     cost = np.zeros(m)
     conv = np.zeros(m, dtype=np.bool_)
     chunk = 64  # profiles per task: the work arrays are allocated once per chunk
-    for i_chunk in prange((m + chunk - 1) // chunk):
+    for i_chunk in range((m + chunk - 1) // chunk):
         h = np.empty((4, 4))
         g = np.empty(4)
         ht = np.empty((4, 4))

@@ -1,7 +1,8 @@
 """Compiled (numba) steps 1-3 of the edge stage: the paper's method, fused per corner.
 
 The same arithmetic as the numpy reference, step by step, one corner (or
-one edge pixel) per loop iteration and corners in parallel (``prange``):
+one edge pixel) per loop iteration, serial and free of the GIL (the callers split
+the corners over threads: :mod:`calib.refine.chunks`):
 
 - :func:`edge_windows`: the corner's window (:func:`calib.refine.windows.gather_windows`),
   its central-difference gradients, the two edge angles from the
@@ -26,7 +27,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from calib.refine import junction_kernel as _junction_kernel  # noqa: F401  (sets the threading layer)
 
@@ -136,7 +137,7 @@ def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
     return min(max(sigma, 0.5), 8.0)
 
 
-@njit(cache=True, fastmath=False, parallel=True)
+@njit(cache=True, fastmath=False, nogil=True)
 def edge_windows(gray, centres, radius, half, min_separation_deg):
     """Windows, gradients, edge angles and blur of every corner.
 
@@ -174,7 +175,7 @@ def edge_windows(gray, centres, radius, half, min_separation_deg):
     theta = np.empty((n, 2))
     blur = np.empty(n)
     sep = int(math.ceil(min_separation_deg / 180.0 * _N_BINS))
-    for i in prange(n):
+    for i in range(n):
         ox, oy = _window_one(gray, centres[i, 0], centres[i, 1], half, values[i], inside[i], gx[i], gy[i])
         origin[i, 0] = ox
         origin[i, 1] = oy
@@ -184,7 +185,7 @@ def edge_windows(gray, centres, radius, half, min_separation_deg):
     return values, gx, gy, inside, origin, theta, blur
 
 
-@njit(cache=True, fastmath=False, parallel=True)
+@njit(cache=True, fastmath=False, nogil=True)
 def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold):
     """Step 1: thin edge pixels of both edges of every corner (see `find_edge_pixels`).
 
@@ -207,7 +208,7 @@ def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold):
     n, size, _ = gx.shape
     half = size // 2
     maps = np.zeros((n, 2, size, size), dtype=np.bool_)
-    for i in prange(n):
+    for i in range(n):
         mag = np.empty((size, size))
         near = np.empty((size, size), dtype=np.bool_)
         r2 = radius[i] ** 2
@@ -243,7 +244,7 @@ def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold):
     return maps
 
 
-@njit(cache=True, fastmath=False, parallel=True)
+@njit(cache=True, fastmath=False, nogil=True)
 def normals_and_profiles(gray, maps, gx, gy, origin, theta, corner, edge, row, col, n_samples, step):
     """Steps 2 and 3 for every edge pixel: its 5x5 normal and its profile of virtual pixels.
 
@@ -281,7 +282,7 @@ def normals_and_profiles(gray, maps, gx, gy, origin, theta, corner, edge, row, c
     gradient = np.empty(m)
     normals = np.empty((m, 2))
     profiles = np.empty((m, n_samples))
-    for j in prange(m):
+    for j in range(m):
         i, e, r, c = corner[j], edge[j], row[j], col[j]
         refx = -math.sin(theta[i, e])
         refy = math.cos(theta[i, e])

@@ -180,18 +180,23 @@ def _steps_1_to_3(gray, corners, radius, half, options):
 def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
+    from calib.refine.chunks import in_chunks
     from calib.refine.junction import _kernel_image
 
     image = _kernel_image(gray)
     kernels: Any = edge_kernel  # numba dispatchers
-    _, gx, gy, inside, origin, theta0, blur = kernels.edge_windows(
-        image, np.ascontiguousarray(corners), np.ascontiguousarray(radius), half, 20.0)
+    centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)
+    _, gx, gy, inside, origin, theta0, blur = in_chunks(
+        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0), len(centres), min_rows=8)
     min_distance_px = _min_distance(options, blur)
-    maps = kernels.edge_maps(gx, gy, inside, theta0, radius, 2.5, float(min_distance_px.min()), 0.25)
+    d_min = float(min_distance_px.min())
+    maps = in_chunks(lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi],
+                                                      2.5, d_min, 0.25), len(centres), min_rows=64)
     c, e, row, col = (a.astype(np.intp) for a in np.nonzero(maps))
     n_samples = _n_samples(options, blur)
-    xy, _, normals, prof = kernels.normals_and_profiles(image, maps, gx, gy, origin, theta0, c, e, row, col,
-                                                        n_samples, 1.0)
+    xy, _, normals, prof = in_chunks(
+        lambda lo, hi: kernels.normals_and_profiles(image, maps, gx, gy, origin, theta0, c[lo:hi], e[lo:hi],
+                                                    row[lo:hi], col[lo:hi], n_samples, 1.0), len(c), min_rows=1024)
     return theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof
 
 

@@ -451,6 +451,7 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     compiled version each, read as float64 values): converting a whole
     13-MP image to float64 costs more than the fit of its 54 corners.
     """
+    from calib.refine.chunks import map_chunks
     from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
 
     f64 = np.float64
@@ -464,12 +465,36 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
     scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
     select: Any = select_pixels  # a numba dispatcher
-    bx, by, v, bw, ux, uy, _, hp, bp, vvp, n_plateau = select(
-        _kernel_image(gray), np.ascontiguousarray(centre, dtype=f64),
-        np.ascontiguousarray(theta, dtype=f64), np.ascontiguousarray(band, dtype=f64),
-        np.ascontiguousarray(radius, dtype=f64), max_band, half_p, stride, float(extent), linear is not None, lin,
-        scale, float(outlier_sigmas))
-    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau)
+    image = _kernel_image(gray)
+    c, t, b, r = (np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, radius))
+    parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], r[lo:hi], max_band, half_p, stride,
+                                             float(extent), linear is not None, lin[lo:hi], scale[lo:hi],
+                                             float(outlier_sigmas)), n, min_rows=12)
+    slots = _pad_slots([part[:6] for part in parts], c)
+    hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (7, 8, 9, 10))
+    return _Samples(*slots, hp, bp, vvp, n_plateau)
+
+
+def _pad_slots(parts: list, centre: NDArray) -> tuple:
+    """The band-pixel rows of chunks of corners (``bx, by, bv, bw, ux, uy``), as (N, P) arrays.
+
+    A chunk has as many slots as its fullest corner; the narrower chunks are
+    padded as the kernel pads: the corner's centre, grey value 0, weight 0,
+    offsets 0.
+    """
+    if len(parts) == 1:
+        return tuple(parts[0])
+    p = max(part[0].shape[1] for part in parts)
+    out = tuple(np.zeros((len(centre), p)) for _ in range(6))
+    out[0][:] = centre[:, :1]
+    out[1][:] = centre[:, 1:2]
+    lo = 0
+    for part in parts:
+        hi = lo + len(part[0])
+        for full, rows in zip(out, part):
+            full[lo:hi, : rows.shape[1]] = rows
+        lo = hi
+    return out
 
 
 def _kernel_image(gray: NDArray) -> NDArray:
@@ -754,6 +779,7 @@ def fit_junctions(
 
 def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area"):
     """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
+    from calib.refine.chunks import in_chunks
     from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
 
     f64 = np.float64
@@ -764,11 +790,12 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
     if table.shape != (48, 12):  # the kernel's unrolled polynomial
         raise ValueError(f"junction kernel: erf table of shape (48, 12) expected, got {table.shape}")
     fit: Any = lm_fit  # a numba dispatcher
-    return fit(np.ascontiguousarray(params, dtype=f64), np.ascontiguousarray(kappa, dtype=f64), *arrays, npix,
-               np.ascontiguousarray(s.hp, dtype=f64), np.ascontiguousarray(s.bp, dtype=f64),
-               np.ascontiguousarray(s.vvp, dtype=f64), np.ascontiguousarray(s.n_plateau, dtype=f64),
-               np.ascontiguousarray(radius, dtype=f64), linear_start, int(max_iter), STEP_TOL, lo, hi,
-               pixel_model == "area", STEP_TOL if FAST_STOP else 0.0, table)
+    rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
+        np.ascontiguousarray(a, dtype=f64) for a in (s.hp, s.bp, s.vvp, s.n_plateau, radius)]
+    # corners in chunks over threads (calib.refine.chunks): each corner's fit is the same whatever its chunk
+    return in_chunks(lambda r0, r1: fit(*(a[r0:r1] for a in rows), linear_start, int(max_iter), STEP_TOL, lo, hi,
+                                        pixel_model == "area", STEP_TOL if FAST_STOP else 0.0, table),
+                     len(params), min_rows=4)
 
 
 def _subset(s: _Samples, idx) -> _Samples:

@@ -16,8 +16,9 @@ corner's band pixels, with no (N, 11, P) array ever formed:
 Every evaluation fills the normal equations at once, so an accepted step
 needs no second pass; the linear start reuses the start point's profiles
 (the geometry does not change there).  The plateau enters through its sums
-``hp, bp, vvp`` exactly as in the reference.  Corners run in parallel
-(``numba.prange``) and each stops as soon as it has converged.  The 11x11
+``hp, bp, vvp`` exactly as in the reference.  Each call is serial and
+free of the GIL (the caller splits the corners over threads:
+:mod:`calib.refine.chunks`); each corner stops as soon as it has converged.  The 11x11
 (and 6x6) systems are solved by Gaussian elimination with partial pivoting.
 
 The arithmetic is the reference's, term by term, up to summation order;
@@ -42,7 +43,7 @@ import math
 import os
 
 import numpy as np
-from numba import config, njit, prange
+from numba import config, njit
 
 __all__ = ["lm_fit"]
 
@@ -458,10 +459,10 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     return cost, converged
 
 
-@njit(cache=True, fastmath=False, parallel=True)
+@njit(cache=True, fastmath=False, nogil=True)
 def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius,
            linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_tol, erf_table):
-    """Fit every corner (in parallel); see :func:`calib.refine.junction._levenberg_marquardt`.
+    """Fit every corner (serially, without the GIL); see :func:`calib.refine.junction._levenberg_marquardt`.
 
     Parameters
     ----------
@@ -505,7 +506,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     cost = np.zeros(n)
     h = np.zeros((n, _NP, _NP))
     conv = np.zeros(n, dtype=np.bool_)
-    for i in prange(n):
+    for i in range(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
                          hp[i], bp[i], vvp[i], n_plateau[i], radius[i], linear_start, max_iter, step_tol,
                          ls_lo, ls_hi, h[i], area, fast_tol, erf_table)

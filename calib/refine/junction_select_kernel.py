@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from calib.refine import junction_kernel as _junction_kernel  # noqa: F401  (sets the threading layer)
 
@@ -145,10 +145,10 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
     return vv, mom[0, 0, 0] + mom[1, 0, 0]
 
 
-@njit(cache=True, fastmath=False, parallel=True)
+@njit(cache=True, fastmath=False, nogil=True)
 def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, extent, has_linear, linear,
                   scale, outlier_sigmas):
-    """Band pixels and plateau sums of every corner (in parallel), packed as the fit reads them.
+    """Band pixels and plateau sums of every corner (serially, without the GIL), packed as the fit reads them.
 
     Parameters
     ----------
@@ -188,7 +188,7 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
     bp = np.zeros((n, 6))
     vvp = np.zeros(n)
     n_plateau = np.zeros(n)
-    for i in prange(n):
+    for i in range(n):
         count[i] = _band_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
                              sx[i], sy[i], sv[i])
         vv, npl = _plateau_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
@@ -204,7 +204,7 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
     bw = np.empty((n, p))
     ux = np.empty((n, p))
     uy = np.empty((n, p))
-    for i in prange(n):
+    for i in range(n):
         cx, cy, r = centre[i, 0], centre[i, 1], radius[i]
         for j in range(p):
             if j < count[i]:

@@ -1,0 +1,113 @@
+"""Corners in chunks over a small thread pool, for the serial compiled kernels.
+
+The kernels of :mod:`calib.refine` are compiled serially with ``nogil=True``:
+while one runs, the GIL is free, so a second Python thread can run the same
+kernel on other corners.  :func:`in_chunks` splits the rows (corners, edge
+pixels or profiles) of one kernel call into a few contiguous chunks, and the
+calling thread and the pool's threads take them one at a time until none is
+left.  A thread that the operating system holds back (the other core busy)
+simply takes fewer chunks, and a waiting thread sleeps rather than spins.
+This replaced numba's ``parallel=True`` loops, which on this 2-core machine
+gained nothing with the work-queue layer and were 10x slower than one thread
+with OpenMP on a busy core (issue 9).
+
+Every row is computed by the same compiled code whatever the chunk it lies
+in, so the results do not depend on the thread count.  The thread count is
+numba's (:func:`numba.get_num_threads`): 1 in the workers of
+:func:`calib.parallel.parallel_map`, which are the parallelism there.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["in_chunks", "map_chunks", "thread_count"]
+
+CHUNKS_PER_THREAD = 2
+"""Chunks per thread: more than one, so that a thread held back takes fewer."""
+
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+_pool_lock = threading.Lock()
+
+
+def thread_count() -> int:
+    """Threads a kernel call may use: numba's thread count of the calling thread."""
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def _executor(size: int) -> ThreadPoolExecutor:
+    """The process's pool with at least `size` threads (made on first use: none before a fork)."""
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is None or _pool_size < size:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool = ThreadPoolExecutor(max_workers=size, thread_name_prefix="calib-kernel")
+            _pool_size = size
+        return _pool
+
+
+def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> list:
+    """``[call(lo, hi) for each chunk]``: rows ``0:n`` in contiguous chunks, computed in threads.
+
+    Parameters
+    ----------
+    call : callable
+        ``call(lo, hi)`` runs a kernel on rows ``lo:hi``.
+    n : int
+        Number of rows.
+    min_rows : int
+        Fewest rows in a chunk: below ``2 min_rows`` rows there is one chunk,
+        run on the calling thread (a hand-off costs some 20-50 us).
+
+    Returns
+    -------
+    list
+        The chunks' results, in row order (one item: ``[call(0, n)]``).
+    """
+    threads = thread_count() if n >= 2 * min_rows else 1
+    n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
+    if threads <= 1 or n_chunks <= 1:
+        return [call(0, n)]
+    bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64)
+    results: list[Any] = [None] * n_chunks
+    order = iter(range(n_chunks))
+    take = threading.Lock()
+
+    def drain() -> None:
+        while True:
+            with take:
+                i = next(order, None)
+            if i is None:
+                return
+            results[i] = call(int(bounds[i]), int(bounds[i + 1]))
+
+    pool = _executor(threads - 1)
+    helpers = [pool.submit(drain) for _ in range(threads - 1)]
+    try:
+        drain()
+    finally:
+        for h in helpers:
+            h.result()
+    return results
+
+
+def in_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> Any:
+    """``call(0, n)``, computed as ``call(lo, hi)`` over chunks of rows in threads (:func:`map_chunks`).
+
+    `call` returns an ndarray or a tuple of ndarrays whose first axis is
+    the rows ``lo:hi``; the chunks' results are concatenated along it.
+    """
+    results = map_chunks(call, n, min_rows=min_rows)
+    if len(results) == 1:
+        return results[0]
+    if isinstance(results[0], tuple):
+        return tuple(np.concatenate(parts) for parts in zip(*results))
+    return np.concatenate(results)
