@@ -6,7 +6,9 @@ kernel on other corners.  :func:`in_chunks` splits the rows (corners, edge
 pixels or profiles) of one kernel call into a few contiguous chunks, and the
 calling thread and the pool's threads take them one at a time until none is
 left.  A thread that the operating system holds back (the other core busy)
-simply takes fewer chunks, and a waiting thread sleeps rather than spins.
+takes fewer chunks, and the calling thread waits for a chunk a helper holds
+only as long as that chunk should take; then it computes the chunk itself
+(the first result is kept; both are the same).  No thread spins.
 This replaced numba's ``parallel=True`` loops, which on this 2-core machine
 gained nothing with the work-queue layer and were 10x slower than one thread
 with OpenMP on a busy core (issue 9).
@@ -20,6 +22,7 @@ numba's (:func:`numba.get_num_threads`): 1 in the workers of
 from __future__ import annotations
 
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable
 
@@ -29,6 +32,9 @@ __all__ = ["in_chunks", "map_chunks", "thread_count"]
 
 CHUNKS_PER_THREAD = 2
 """Chunks per thread: more than one, so that a thread held back takes fewer."""
+
+_PENDING = object()
+"""A chunk's result slot before its first result."""
 
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
@@ -77,25 +83,46 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     if threads <= 1 or n_chunks <= 1:
         return [call(0, n)]
     bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64)
-    results: list[Any] = [None] * n_chunks
-    order = iter(range(n_chunks))
-    take = threading.Lock()
+    results: list[Any] = [_PENDING] * n_chunks
+    started = [0.0] * n_chunks  # perf_counter when a chunk was taken
+    done = [threading.Event() for _ in range(n_chunks)]
+    own: list[float] = []  # the calling thread's chunk times, s
+    taken = [0]  # chunks handed out so far
+    lock = threading.Lock()
 
-    def drain() -> None:
-        while True:
-            with take:
-                i = next(order, None)
-            if i is None:
-                return
-            results[i] = call(int(bounds[i]), int(bounds[i + 1]))
+    def run(i: int) -> None:
+        out = call(int(bounds[i]), int(bounds[i + 1]))
+        with lock:
+            if results[i] is _PENDING:  # the first of two identical results is kept
+                results[i] = out
+        done[i].set()
+
+    def take() -> int | None:
+        with lock:
+            if taken[0] == n_chunks:
+                return None
+            taken[0] += 1
+            started[taken[0] - 1] = time.perf_counter()
+            return taken[0] - 1
+
+    def help_out() -> None:
+        while (i := take()) is not None:
+            run(i)
 
     pool = _executor(threads - 1)
-    helpers = [pool.submit(drain) for _ in range(threads - 1)]
-    try:
-        drain()
-    finally:
-        for h in helpers:
-            h.result()
+    for _ in range(threads - 1):
+        pool.submit(help_out)
+    while (i := take()) is not None:
+        t0 = time.perf_counter()
+        run(i)
+        own.append(time.perf_counter() - t0)
+    # none left to take.  A chunk a helper still holds is waited for as long as it should take (1.5x the
+    # calling thread's mean chunk time from its start), then computed here too: a helper that a busy core
+    # holds back costs at most that wait, and the call never takes much longer than on one thread.
+    expected = 1.5 * (sum(own) / len(own) if own else 0.0)
+    for i in range(n_chunks):
+        if not done[i].wait(max(0.0, started[i] + expected - time.perf_counter())):
+            run(i)
     return results
 
 
