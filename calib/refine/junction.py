@@ -470,12 +470,12 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], r[lo:hi], max_band, half_p, stride,
                                              float(extent), linear is not None, lin[lo:hi], scale[lo:hi],
                                              float(outlier_sigmas)), n, min_rows=12)
-    slots = _pad_slots([part[:6] for part in parts], c)
+    bx, by, v, bw, ux, uy = _pad_slots([part[:6] for part in parts], c)
     hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (7, 8, 9, 10))
-    return _Samples(*slots, hp, bp, vvp, n_plateau)
+    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau)
 
 
-def _pad_slots(parts: list, centre: NDArray) -> tuple:
+def _pad_slots(parts: list, centre: NDArray) -> tuple[NDArray, ...]:
     """The band-pixel rows of chunks of corners (``bx, by, bv, bw, ux, uy``), as (N, P) arrays.
 
     A chunk has as many slots as its fullest corner; the narrower chunks are
