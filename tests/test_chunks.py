@@ -1,0 +1,75 @@
+"""Corners in chunks over threads (calib.refine.chunks): same results whatever the thread count."""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+import calib
+from calib.refine import chunks
+from calib.synth import make_scenario
+
+
+def _rows(lo: int, hi: int) -> tuple:
+    i = np.arange(lo, hi)
+    return np.sqrt(i + 0.5), np.stack([i, i * i], axis=1)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+@pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 50])
+def test_in_chunks_equals_one_call(monkeypatch, threads, n):
+    monkeypatch.setattr(chunks, "thread_count", lambda: threads)
+    got = chunks.in_chunks(_rows, n, min_rows=4)
+    want = _rows(0, n)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        assert np.array_equal(g, w)
+
+
+def test_chunk_bounds_cover_rows_once(monkeypatch):
+    monkeypatch.setattr(chunks, "thread_count", lambda: 2)
+    seen: list[tuple[int, int]] = []
+    chunks.map_chunks(lambda lo, hi: seen.append((lo, hi)), 50, min_rows=4)
+    assert sorted(seen) == [(0, 12), (12, 25), (25, 38), (38, 50)]
+
+
+def test_caller_computes_a_chunk_a_stalled_helper_holds(monkeypatch):
+    """A helper that never finishes its chunk (a busy core): the caller computes it and returns."""
+    monkeypatch.setattr(chunks, "thread_count", lambda: 2)
+    main = threading.get_ident()
+    release = threading.Event()
+    by_caller: list[int] = []
+
+    def call(lo: int, hi: int) -> np.ndarray:
+        if threading.get_ident() == main:
+            by_caller.append(lo)
+        else:
+            release.wait(30.0)  # held back until the call below has returned
+        return np.arange(lo, hi)
+
+    try:
+        got = chunks.in_chunks(call, 40, min_rows=10)
+    finally:
+        release.set()
+    assert np.array_equal(got, np.arange(40))
+    assert sorted(by_caller) == [0, 10, 20, 30]  # the helper's chunk too
+
+
+def test_refine_corners_same_on_one_and_two_threads(monkeypatch):
+    """Bit-identical corners, sigmas and junction parameters, chunked or not (band-pixel padding included)."""
+    scene = make_scenario("barrel")
+    found, coarse = cv2.findChessboardCorners(scene.image, (9, 6))
+    assert found
+    results = {}
+    for threads in (1, 2, 3):
+        monkeypatch.setattr(chunks, "thread_count", lambda t=threads: t)
+        results[threads] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    ref = results[1]
+    assert (ref.status == "ok").sum() == 54
+    for t in (2, 3):
+        assert np.array_equal(results[t].corners, ref.corners)
+        assert np.array_equal(results[t].sigma_px, ref.sigma_px)
+        assert np.array_equal(results[t].junction.params, ref.junction.params)
