@@ -14,13 +14,14 @@ gained nothing with the work-queue layer and were 10x slower than one thread
 with OpenMP on a busy core (issue 9).
 
 Every row is computed by the same compiled code whatever the chunk it lies
-in, so the results do not depend on the thread count.  The thread count is
-numba's (:func:`numba.get_num_threads`): 1 in the workers of
-:func:`calib.parallel.parallel_map`, which are the parallelism there.
+in, so the results do not depend on the thread count (:func:`thread_count`:
+numba's, 1 in the workers of :func:`calib.parallel.parallel_map`, and 1 when
+other processes keep the other cores busy).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -42,10 +43,27 @@ _pool_lock = threading.Lock()
 
 
 def thread_count() -> int:
-    """Threads a kernel call may use: numba's thread count of the calling thread."""
+    """Threads a kernel call may use: numba's thread count, less the cores other work keeps busy.
+
+    numba's count is that of the calling thread (1 in the workers of
+    :func:`calib.parallel.parallel_map`).  Of it, 1 + round(CPUs - load
+    average) threads are used: the load average (1 minute) counts the
+    calling thread too, so with the other cores idle (load about 1 on 2
+    CPUs) both are used, and with another process keeping a core busy (load
+    2 or more) one.  On a machine oversubscribed by other processes, a
+    helper thread gained nothing and cost 10-40 % at 0.7 MP (a thread that
+    sleeps waits long for a core there).
+    """
     import numba
 
-    return int(numba.get_num_threads())
+    n = int(numba.get_num_threads())
+    if n > 1:
+        try:
+            idle = (os.cpu_count() or 1) - os.getloadavg()[0]
+        except (AttributeError, OSError):  # no load average (Windows): numba's count
+            return n
+        n = min(n, 1 + max(0, round(idle)))
+    return n
 
 
 def _executor(size: int) -> ThreadPoolExecutor:
