@@ -112,7 +112,6 @@ def fit_arctan_profiles(
         from calib.refine.junction import BACKEND as backend
     if backend == "numba" and len(y):
         from calib.refine.arctan_kernel import arctan_lm  # here: numba loads on the first fit only
-
         from calib.refine.chunks import in_chunks
 
         fit: Any = arctan_lm  # a numba dispatcher

@@ -10,8 +10,10 @@ takes fewer chunks, and the calling thread waits for a chunk a helper holds
 only as long as that chunk should take; then it computes the chunk itself
 (the first result is kept; both are the same).  No thread spins.
 This replaced numba's ``parallel=True`` loops, which on this 2-core machine
-gained nothing with the work-queue layer and were 10x slower than one thread
-with OpenMP on a busy core (issue 9).
+gained nothing with the work-queue layer (every loop went to numba's
+workers while the calling thread slept, on 1 thread too) and with OpenMP on a
+busy machine took 5-10x the wall time and 7x the CPU of one thread (its
+threads spin at each loop's end; issue 9).
 
 Every row is computed by the same compiled code whatever the chunk it lies
 in, so the results do not depend on the thread count (:func:`thread_count`:
