@@ -13,6 +13,12 @@ from calib.refine import chunks
 from calib.synth import make_scenario
 
 
+@pytest.fixture(autouse=True)
+def _no_helper_state_leaks(monkeypatch):
+    """Calls here with a patched thread count set the module's last helper count: restored after each test."""
+    monkeypatch.setattr(chunks, "_last_helpers", 0)
+
+
 def _rows(lo: int, hi: int) -> tuple:
     i = np.arange(lo, hi)
     return np.sqrt(i + 0.5), np.stack([i, i * i], axis=1)
@@ -73,3 +79,25 @@ def test_refine_corners_same_on_one_and_two_threads(monkeypatch):
         assert np.array_equal(results[t].corners, ref.corners)
         assert np.array_equal(results[t].sigma_px, ref.sigma_px)
         assert np.array_equal(results[t].junction.params, ref.junction.params)
+
+
+@pytest.mark.parametrize(("load", "helpers_before", "want"), [
+    (0.3, 0, 2), (1.0, 0, 2), (1.4, 0, 2), (1.6, 0, 1), (2.2, 0, 1),  # alone; another process busy
+    (1.9, 1, 2), (2.4, 1, 2), (2.6, 1, 1), (3.5, 1, 1),  # our helper is in the load: not other work
+])
+def test_thread_count_leaves_cores_other_processes_keep_busy(monkeypatch, load, helpers_before, want):
+    import numba
+
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
+    monkeypatch.setattr(chunks.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(chunks.os, "getloadavg", lambda: (load, load, load))
+    monkeypatch.setattr(chunks, "_last_helpers", helpers_before)
+    assert chunks.thread_count() == want
+
+
+def test_thread_count_is_numbas_in_a_pool_worker(monkeypatch):
+    import numba
+
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
+    monkeypatch.setattr(chunks.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert chunks.thread_count() == 1

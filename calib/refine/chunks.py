@@ -39,6 +39,9 @@ CHUNKS_PER_THREAD = 2
 _PENDING = object()
 """A chunk's result slot before its first result."""
 
+_last_helpers = 0
+"""Helper threads of the last chunked call (for :func:`thread_count`)."""
+
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
 _pool_lock = threading.Lock()
@@ -48,20 +51,22 @@ def thread_count() -> int:
     """Threads a kernel call may use: numba's thread count, less the cores other work keeps busy.
 
     numba's count is that of the calling thread (1 in the workers of
-    :func:`calib.parallel.parallel_map`).  Of it, 1 + round(CPUs - load
-    average) threads are used: the load average (1 minute) counts the
-    calling thread too, so with the other cores idle (load about 1 on 2
-    CPUs) both are used, and with another process keeping a core busy (load
-    2 or more) one.  On a machine oversubscribed by other processes, a
-    helper thread gained nothing and cost 10-40 % at 0.7 MP (a thread that
-    sleeps waits long for a core there).
+    :func:`calib.parallel.parallel_map`).  Of it, ``1 + round(CPUs - load +
+    helpers)`` threads are used, where load is the 1-minute load average and
+    helpers the helper threads of the last chunked call (the load counts
+    this process's own threads, which are not other work).  So with the
+    other cores idle (load about 1 on 2 CPUs) both are used, and with
+    another process keeping a core busy (load 2 or more besides ours) one.
+    On a machine oversubscribed by other processes, a helper thread gained
+    nothing and cost 10-40 % at 0.7 MP (a thread that sleeps waits long for
+    a core there).
     """
     import numba
 
     n = int(numba.get_num_threads())
     if n > 1:
         try:
-            idle = (os.cpu_count() or 1) - os.getloadavg()[0]
+            idle = (os.cpu_count() or 1) - os.getloadavg()[0] + _last_helpers
         except (AttributeError, OSError):  # no load average (Windows): numba's count
             return n
         n = min(n, 1 + max(0, round(idle)))
@@ -98,7 +103,11 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     list
         The chunks' results, in row order (one item: ``[call(0, n)]``).
     """
-    threads = thread_count() if n >= 2 * min_rows else 1
+    global _last_helpers
+    if n < 2 * min_rows:
+        return [call(0, n)]
+    threads = thread_count()
+    _last_helpers = threads - 1
     n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
     if threads <= 1 or n_chunks <= 1:
         return [call(0, n)]
