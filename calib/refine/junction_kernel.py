@@ -18,8 +18,8 @@ needs no second pass; the linear start reuses the start point's profiles
 (the geometry does not change there).  The plateau enters through its sums
 ``hp, bp, vvp`` exactly as in the reference.  Each call is serial and
 free of the GIL (the caller splits the corners over threads:
-:mod:`calib.refine.chunks`); each corner stops as soon as it has converged.  The 11x11
-(and 6x6) systems are solved by Gaussian elimination with partial pivoting.
+:mod:`calib.refine.chunks`); each corner stops as soon as it has
+converged.  The 11x11 (and 6x6) systems are solved by Gaussian elimination with partial pivoting.
 
 The arithmetic is the reference's, term by term, up to summation order;
 ``tests/test_junction_kernel.py`` checks the corners agree to 1e-9 px.
