@@ -1,0 +1,169 @@
+"""Corners in chunks over a small thread pool, for the serial compiled kernels.
+
+The kernels of :mod:`calib.refine` are compiled serially with ``nogil=True``:
+while one runs, the GIL is free, so a second Python thread can run the same
+kernel on other corners.  :func:`in_chunks` splits the rows (corners, edge
+pixels or profiles) of one kernel call into a few contiguous chunks, and the
+calling thread and the pool's threads take them one at a time until none is
+left.  A thread that the operating system holds back (the other core busy)
+takes fewer chunks, and the calling thread waits for a chunk a helper holds
+only as long as that chunk should take; then it computes the chunk itself
+(the first result is kept; both are the same).  No thread spins.
+This replaced numba's ``parallel=True`` loops, which on this 2-core machine
+gained nothing with the work-queue layer (every loop went to numba's
+workers while the calling thread slept, on 1 thread too) and with OpenMP on a
+busy machine took 5-10x the wall time and 7x the CPU of one thread (its
+threads spin at each loop's end; issue 9).
+
+Every row is computed by the same compiled code whatever the chunk it lies
+in, so the results do not depend on the thread count (:func:`thread_count`:
+numba's, 1 in the workers of :func:`calib.parallel.parallel_map`, and 1 when
+other processes keep the other cores busy).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["in_chunks", "map_chunks", "thread_count"]
+
+CHUNKS_PER_THREAD = 2
+"""Chunks per thread: more than one, so that a thread held back takes fewer."""
+
+_PENDING = object()
+"""A chunk's result slot before its first result."""
+
+_last_helpers = 0
+"""Helper threads of the last chunked call (for :func:`thread_count`)."""
+
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+_pool_lock = threading.Lock()
+
+
+def thread_count() -> int:
+    """Threads a kernel call may use: numba's thread count, less the cores other work keeps busy.
+
+    numba's count is that of the calling thread (1 in the workers of
+    :func:`calib.parallel.parallel_map`).  Of it, ``1 + round(CPUs - load +
+    helpers)`` threads are used, where load is the 1-minute load average and
+    helpers the helper threads of the last chunked call (the load counts
+    this process's own threads, which are not other work).  So with the
+    other cores idle (load about 1 on 2 CPUs) both are used, and with
+    another process keeping a core busy (load 2 or more besides ours) one.
+    On a machine oversubscribed by other processes, a helper thread gained
+    nothing and cost 10-40 % at 0.7 MP (a thread that sleeps waits long for
+    a core there).
+    """
+    import numba
+
+    n = int(numba.get_num_threads())
+    if n > 1:
+        try:
+            idle = (os.cpu_count() or 1) - os.getloadavg()[0] + _last_helpers
+        except (AttributeError, OSError):  # no load average (Windows): numba's count
+            return n
+        n = min(n, 1 + max(0, round(idle)))
+    return n
+
+
+def _executor(size: int) -> ThreadPoolExecutor:
+    """The process's pool with at least `size` threads (made on first use: none before a fork)."""
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is None or _pool_size < size:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool = ThreadPoolExecutor(max_workers=size, thread_name_prefix="calib-kernel")
+            _pool_size = size
+        return _pool
+
+
+def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> list:
+    """``[call(lo, hi) for each chunk]``: rows ``0:n`` in contiguous chunks, computed in threads.
+
+    Parameters
+    ----------
+    call : callable
+        ``call(lo, hi)`` runs a kernel on rows ``lo:hi``.
+    n : int
+        Number of rows.
+    min_rows : int
+        Fewest rows in a chunk: below ``2 min_rows`` rows there is one chunk,
+        run on the calling thread (a hand-off costs some 20-50 us).
+
+    Returns
+    -------
+    list
+        The chunks' results, in row order (one item: ``[call(0, n)]``).
+    """
+    global _last_helpers
+    if n < 2 * min_rows:
+        return [call(0, n)]
+    threads = thread_count()
+    _last_helpers = threads - 1
+    n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
+    if threads <= 1 or n_chunks <= 1:
+        return [call(0, n)]
+    bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64)
+    results: list[Any] = [_PENDING] * n_chunks
+    started = [0.0] * n_chunks  # perf_counter when a chunk was taken
+    done = [threading.Event() for _ in range(n_chunks)]
+    own: list[float] = []  # the calling thread's chunk times, s
+    taken = [0]  # chunks handed out so far
+    lock = threading.Lock()
+
+    def run(i: int) -> None:
+        out = call(int(bounds[i]), int(bounds[i + 1]))
+        with lock:
+            if results[i] is _PENDING:  # the first of two identical results is kept
+                results[i] = out
+        done[i].set()
+
+    def take() -> int | None:
+        with lock:
+            if taken[0] == n_chunks:
+                return None
+            taken[0] += 1
+            started[taken[0] - 1] = time.perf_counter()
+            return taken[0] - 1
+
+    def help_out() -> None:
+        while (i := take()) is not None:
+            run(i)
+
+    pool = _executor(threads - 1)
+    for _ in range(threads - 1):
+        pool.submit(help_out)
+    while (i := take()) is not None:
+        t0 = time.perf_counter()
+        run(i)
+        own.append(time.perf_counter() - t0)
+    # none left to take.  A chunk a helper still holds is waited for as long as it should take (1.5x the
+    # calling thread's mean chunk time from its start), then computed here too: a helper that a busy core
+    # holds back costs at most that wait, and the call never takes much longer than on one thread.
+    expected = 1.5 * (sum(own) / len(own) if own else 0.0)
+    for i in range(n_chunks):
+        if not done[i].wait(max(0.0, started[i] + expected - time.perf_counter())):
+            run(i)
+    return results
+
+
+def in_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> Any:
+    """``call(0, n)``, computed as ``call(lo, hi)`` over chunks of rows in threads (:func:`map_chunks`).
+
+    `call` returns an ndarray or a tuple of ndarrays whose first axis is
+    the rows ``lo:hi``; the chunks' results are concatenated along it.
+    """
+    results = map_chunks(call, n, min_rows=min_rows)
+    if len(results) == 1:
+        return results[0]
+    if isinstance(results[0], tuple):
+        return tuple(np.concatenate(parts) for parts in zip(*results))
+    return np.concatenate(results)
