@@ -322,16 +322,17 @@ def _threads_suffice(items: list[tuple[str, tuple]], calibration_config) -> bool
 
 
 def _thread_map(fn, items: list[tuple[str, tuple]], *, jobs: int) -> list:
-    """``[fn(*item) for item in items]`` in `jobs` threads, in order."""
+    """``[fn(*item) for item in items]`` in `jobs` threads, in order.
+
+    BLAS runs one thread here: :func:`build_report`, the only caller's
+    caller, holds ``threadpool_limits(1)`` for the whole report.
+    """
     from concurrent.futures import ThreadPoolExecutor
 
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1):  # a BLAS thread pool on top of these threads oversubscribes the CPUs
-        if jobs <= 1 or len(items) <= 1:
-            return [fn(*item) for item in items]
-        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="calib-holdout") as pool:
-            return list(pool.map(lambda item: fn(*item), items))
+    if jobs <= 1 or len(items) <= 1:
+        return [fn(*item) for item in items]
+    with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="calib-holdout") as pool:
+        return list(pool.map(lambda item: fn(*item), items))
 
 
 def _gauss_newton_holdouts(m: MethodData, object_points: NDArray, image_size: tuple[int, int], train_mask: NDArray,
