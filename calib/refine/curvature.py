@@ -92,15 +92,14 @@ def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False) -> 
             weighted = tc[..., None] ** k * wv[solvable][..., None]  # (l, M, degree+1)
             wt = weighted.swapaxes(-1, -2)
             coef = np.linalg.solve(wt @ weighted, wt @ (h[solvable] * wv[solvable])[..., None])[..., 0]
-            d1[solvable] = 2.0 * (coef[:, None, 1:] * k[1:] * tc[..., None] ** (k[1:] - 1)).sum(-1)
-            d2[solvable] = 4.0 * (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * tc[..., None] ** (k[2:] - 2)).sum(-1)
+            d1_c, d2_c = _polynomial_derivatives(coef, tc)
+            d1[solvable], d2[solvable] = 2.0 * d1_c, 4.0 * d2_c
         short = group & ~solvable
         if short.any():  # too few corners (kappa 0 below): pinv's minimum-norm fit gives the normal
             tl = t[short]
             weighted = tl[..., None] ** k * wv[short][..., None]
             coef = np.matmul(np.linalg.pinv(weighted), (h[short] * wv[short])[..., None])[..., 0]
-            d1[short] = (coef[:, None, 1:] * k[1:] * tl[..., None] ** (k[1:] - 1)).sum(-1)
-            d2[short] = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * tl[..., None] ** (k[2:] - 2)).sum(-1)
+            d1[short], d2[short] = _polynomial_derivatives(coef, tl)
     slope = 1.0 + d1 * d1
     kappa = d2 / (2.0 * slope**1.5) / scale  # back to 1/pixels
     kappa = np.where((n_valid >= 3)[:, None], kappa, 0.0)
@@ -108,6 +107,14 @@ def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False) -> 
     sin_phi = d1 * cos_phi
     normal = cos_phi[..., None] * v - sin_phi[..., None] * u
     return kappa, normal
+
+
+def _polynomial_derivatives(coef: NDArray, t: NDArray) -> tuple[NDArray, NDArray]:
+    """First and second derivatives at `t` (L, M) of the polynomials ``sum_k coef[:, k] t^k`` (L, degree+1)."""
+    k = np.arange(coef.shape[1])
+    d1 = (coef[:, None, 1:] * k[1:] * t[..., None] ** (k[1:] - 1)).sum(-1)
+    d2 = (coef[:, None, 2:] * (k[2:] * (k[2:] - 1)) * t[..., None] ** (k[2:] - 2)).sum(-1)
+    return d1, d2
 
 
 def grid_line_curvature(
