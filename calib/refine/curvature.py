@@ -11,14 +11,47 @@ corners along the same grid line, where it is well determined.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["grid_line_curvature", "curvature_per_edge"]
 
 
-def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False) -> tuple[NDArray, NDArray]:
-    """Local curvature along polylines of grid corners, by polynomial fits.
+def _line_degrees(valid: NDArray, per_line: bool) -> NDArray[np.int64]:
+    """The polynomial degree of each line of :func:`_line_curvature` (see its `per_line`)."""
+    m = valid.shape[1]
+    n_valid = valid.sum(axis=1)
+    if per_line:
+        return np.clip(n_valid - 1, 2, min(4, m - 1)).astype(np.int64)
+    return np.full(len(n_valid), min(4, m - 1, max(int(n_valid.min()) - 1, 2)), dtype=np.int64)
+
+
+def _line_curvature_compiled(points: NDArray, valid: NDArray, per_line: bool = False) -> tuple[NDArray, NDArray]:
+    """:func:`_line_curvature` by the kernel :func:`calib.refine.grid_kernel.line_curvature`.
+
+    Lines with no more valid corners than their degree (the minimum-norm
+    fit) go to the numpy reference, each line being independent of the
+    others once its degree is set.
+    """
+    from calib.refine.grid_kernel import line_curvature
+
+    degrees = _line_degrees(valid, per_line)
+    n_lines, m = valid.shape
+    kappa = np.empty((n_lines, m))
+    normal = np.empty((n_lines, m, 2))
+    short = np.empty(n_lines, dtype=np.bool_)
+    line_curvature(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(valid, dtype=np.bool_),
+                   degrees, kappa, normal, short)
+    if short.any():
+        kappa[short], normal[short] = _line_curvature(points[short], valid[short], degrees=degrees[short])
+    return kappa, normal
+
+
+def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False,
+                    degrees: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """Local curvature along polylines of grid corners, by polynomial fits (the numpy reference).
 
     Parameters
     ----------
@@ -32,6 +65,8 @@ def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False) -> 
         Each line's polynomial takes the degree its own valid corners allow
         (a board cut off by the image border).  Otherwise every line takes
         the degree the line of fewest valid corners allows (at least 2).
+    degrees : (L,) int ndarray, optional
+        Each line's degree, given (instead of from `per_line`).
 
     Returns
     -------
@@ -71,15 +106,12 @@ def _line_curvature(points: NDArray, valid: NDArray, per_line: bool = False) -> 
     scale = np.maximum(np.linalg.norm(chord, axis=-1), 1e-12)  # (L, 1)
     t = (d * u).sum(-1) / scale
     h = (d * v).sum(-1) / scale
-    m = points.shape[1]
     wv = valid.astype(np.float64)
     n_valid = valid.sum(axis=1)
     # Each line's own degree: a line of a board cut off by the image border
     # with 3 corners found must not bring every other line down to a parabola.
-    if per_line:
-        degrees = np.clip(n_valid - 1, 2, min(4, m - 1))
-    else:
-        degrees = np.full(len(n_valid), min(4, m - 1, max(int(n_valid.min()) - 1, 2)))
+    if degrees is None:
+        degrees = _line_degrees(valid, per_line)
     d1 = np.zeros(t.shape)
     d2 = np.zeros(t.shape)
     for degree in np.unique(degrees).tolist():
@@ -118,7 +150,8 @@ def _polynomial_derivatives(coef: NDArray, t: NDArray) -> tuple[NDArray, NDArray
 
 
 def grid_line_curvature(
-    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray | None = None, *, partial_board: bool = False
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray | None = None, *, partial_board: bool = False,
+    backend: Literal["numba", "numpy"] | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Curvature of the grid row and column through every corner.
 
@@ -138,6 +171,10 @@ def grid_line_curvature(
         take the curvature of a nearby line.  Default: one degree for the
         view, and such lines get zero curvature (a whole chessboard whose
         refinement failed at a few corners).
+    backend : {"numba", "numpy"}, optional
+        The compiled fits (:mod:`calib.refine.grid_kernel`) or the numpy
+        reference; the same values to rounding.  Default
+        :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -160,19 +197,22 @@ def grid_line_curvature(
     finite = np.isfinite(grid).all(axis=2)
     ok = finite if valid is None else finite & np.asarray(valid, dtype=bool).reshape(rows, cols)
     grid = np.where(finite[..., None], grid, 0.0)
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    fit = _line_curvature_compiled if backend == "numba" else _line_curvature
     kappa = np.zeros((rows, cols, 2))
     normal = np.full((rows, cols, 2, 2), np.nan)
     if cols >= 3:
-        kappa[..., 0], normal[..., 0, :] = _lines(grid, ok, partial_board)
+        kappa[..., 0], normal[..., 0, :] = _lines(fit, grid, ok, partial_board)
     if rows >= 3:
-        k, v = _lines(grid.transpose(1, 0, 2), ok.T, partial_board)
+        k, v = _lines(fit, grid.transpose(1, 0, 2), ok.T, partial_board)
         kappa[..., 1], normal[..., 1, :] = k.T, v.transpose(1, 0, 2)
     return kappa.reshape(-1, 2), normal.reshape(-1, 2, 2)
 
 
-def _lines(points: NDArray, valid: NDArray, partial_board: bool) -> tuple[NDArray, NDArray]:
-    """:func:`_line_curvature` of parallel lines, short lines filled in on a partial board."""
-    kappa, normal = _line_curvature(points, valid, per_line=partial_board)
+def _lines(fit, points: NDArray, valid: NDArray, partial_board: bool) -> tuple[NDArray, NDArray]:
+    """`fit` (:func:`_line_curvature` or its compiled twin) of parallel lines, short lines filled in on a partial board."""
+    kappa, normal = fit(points, valid, per_line=partial_board)
     return _borrow_short_lines(kappa, normal, valid) if partial_board else (kappa, normal)
 
 

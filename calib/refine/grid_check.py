@@ -12,6 +12,8 @@ Coordinates are (x, y) pixels; integer values are pixel centres.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -54,8 +56,19 @@ spacing changes with perspective, so the along-line prediction is looser
 (on the same exact wide-angle corners it reaches 3.8% of a square)."""
 
 
+def _line_predictions_compiled(points: NDArray, valid: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_line_predictions` by the kernel :func:`calib.refine.grid_kernel.line_predictions`."""
+    from calib.refine.grid_kernel import line_predictions
+
+    prediction = np.empty(points.shape)
+    tangent = np.empty(points.shape)
+    line_predictions(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(valid, dtype=np.bool_),
+                     _HALF_SPAN, _DEGREE, prediction, tangent)
+    return prediction, tangent
+
+
 def _line_predictions(points: NDArray, valid: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Leave-one-out prediction of every corner of L lines of M corners.
+    """Leave-one-out prediction of every corner of L lines of M corners (the numpy reference).
 
     Parameters
     ----------
@@ -100,7 +113,8 @@ def _line_predictions(points: NDArray, valid: NDArray) -> tuple[NDArray[np.float
 
 
 def grid_predictions(
-    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray
+    corners: NDArray, pattern_size: tuple[int, int], valid: NDArray, *,
+    backend: Literal["numba", "numpy"] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Each corner predicted from its row and from its column.
 
@@ -112,6 +126,10 @@ def grid_predictions(
     pattern_size : (cols, rows)
     valid : (N,) bool ndarray
         Corners to predict from.
+    backend : {"numba", "numpy"}, optional
+        The compiled fits (:mod:`calib.refine.grid_kernel`) or the numpy
+        reference; the same values to rounding.  Default
+        :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -125,8 +143,11 @@ def grid_predictions(
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
     ok = np.asarray(valid, dtype=bool).reshape(rows, cols) & np.isfinite(grid).all(axis=2)
     grid = np.where(ok[..., None], grid, 0.0)
-    row_p, row_t = _line_predictions(grid, ok)
-    col_p, col_t = (a.transpose(1, 0, 2) for a in _line_predictions(grid.transpose(1, 0, 2), ok.T))
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    fit = _line_predictions_compiled if backend == "numba" else _line_predictions
+    row_p, row_t = fit(grid, ok)
+    col_p, col_t = (a.transpose(1, 0, 2) for a in fit(grid.transpose(1, 0, 2), ok.T))
     prediction = np.stack([row_p.reshape(-1, 2), col_p.reshape(-1, 2)], axis=1)
     tangent = np.stack([row_t.reshape(-1, 2), col_t.reshape(-1, 2)], axis=1)
     return prediction, tangent
@@ -134,7 +155,7 @@ def grid_predictions(
 
 def grid_disagreement(
     corners: NDArray, pattern_size: tuple[int, int], valid: NDArray, square_px: NDArray,
-    *, tol_square: float = GRID_TOL_SQUARE,
+    *, tol_square: float = GRID_TOL_SQUARE, backend: Literal["numba", "numpy"] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """How far each corner is off its grid row and column.
 
@@ -151,6 +172,8 @@ def grid_disagreement(
         Tolerance across a line as a fraction of the square size:
         `GRID_TOL_SQUARE` (default) to decide what to re-locate,
         `GRID_REJECT_SQUARE` to decide what to reject.
+    backend : {"numba", "numpy"}, optional
+        As :func:`grid_predictions`.
 
     Returns
     -------
@@ -170,7 +193,7 @@ def grid_disagreement(
         neighbour); False where there is no prediction.
     """
     corners = np.asarray(corners, dtype=np.float64)
-    prediction, tangent = grid_predictions(corners, pattern_size, valid)
+    prediction, tangent = grid_predictions(corners, pattern_size, valid, backend=backend)
     normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # (N, 2, 2)
     off = corners[:, None, :] - prediction
     across = np.abs(np.einsum("nli,nli->nl", off, normal))

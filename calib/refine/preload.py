@@ -21,6 +21,7 @@ from numba import njit
 import calib._gray_kernel  # noqa: F401 - loaded for the workers
 import calib.refine.arctan_kernel  # noqa: F401
 import calib.refine.edge_kernel  # noqa: F401
+import calib.refine.grid_kernel  # noqa: F401
 import calib.refine.junction_kernel  # noqa: F401
 import calib.refine.junction_select_kernel  # noqa: F401
 import calib.refine.lines_kernel  # noqa: F401

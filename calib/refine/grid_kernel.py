@@ -1,0 +1,233 @@
+"""Compiled polynomial fits along the board's grid lines (curvature and grid checks).
+
+Two kernels, each one loop over the lines of a board with the small
+normal-equation systems solved in place:
+
+- :func:`line_curvature`: the polynomial ``h(t)`` of each grid line in the
+  frame of its chord, and its curvature and normal at every corner
+  (:func:`calib.refine.curvature._line_curvature` is the numpy reference);
+- :func:`line_predictions`: the leave-one-out polynomial in the grid index
+  through each corner's neighbours on its line, its value and unit tangent
+  (:func:`calib.refine.grid_check._line_predictions` is the numpy reference).
+
+The numpy versions build (L, M, M, 5) arrays and call batched LAPACK
+solves: 28 us per corner of a 9x6 board on this machine for a refinement's
+two curvature passes and two grid checks, most of it numpy's per-call cost
+on arrays of a few hundred numbers.  The kernels give the same values to
+rounding (the sums are taken in another order and the systems solved by
+Gaussian elimination with partial pivoting instead of LAPACK's ``dgesv``):
+``tests/test_grid_kernel.py`` compares them with the references.
+
+Coordinates are (x, y) pixels.  Serial and ``nogil``, cached on disk like
+the other kernels (:mod:`calib.refine.warm`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["line_curvature", "line_predictions"]
+
+_MAX_TERMS = 5
+"""Most polynomial coefficients of either fit (degree 4)."""
+
+
+@njit(cache=True, nogil=True)
+def _solve_in_place(a, b, n, m):  # pragma: no cover - compiled
+    """Solve ``a[:n, :n] x = b[:n, :m]`` by Gaussian elimination with partial pivoting; x is left in b."""
+    for col in range(n):
+        pivot = col
+        for r in range(col + 1, n):
+            if abs(a[r, col]) > abs(a[pivot, col]):
+                pivot = r
+        if pivot != col:
+            for c in range(n):
+                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
+            for c in range(m):
+                b[col, c], b[pivot, c] = b[pivot, c], b[col, c]
+        for r in range(col + 1, n):
+            f = a[r, col] / a[col, col]
+            if f != 0.0:
+                for c in range(col, n):
+                    a[r, c] -= f * a[col, c]
+                for c in range(m):
+                    b[r, c] -= f * b[col, c]
+    for col in range(n - 1, -1, -1):
+        for c in range(m):
+            s = b[col, c]
+            for k in range(col + 1, n):
+                s -= a[col, k] * b[k, c]
+            b[col, c] = s / a[col, col]
+
+
+@njit(cache=True, nogil=True)
+def line_curvature(points, valid, degrees, kappa, normal, short):  # pragma: no cover - compiled
+    """Curvature coefficient and normal of L grid lines at each of their M corners.
+
+    Parameters
+    ----------
+    points : (L, M, 2) float64 ndarray
+        Corners (x, y), pixels, finite everywhere (the invalid ones anything).
+    valid : (L, M) bool ndarray
+        Corners to fit.
+    degrees : (L,) int64 ndarray
+        Each line's polynomial degree (2 to 4).
+    kappa : (L, M) float64 ndarray
+        Out: the parabola coefficient at each corner in its tangent frame,
+        1/pixels; 0 on lines of fewer than 3 valid corners.
+    normal : (L, M, 2) float64 ndarray
+        Out: the unit normal that `kappa` refers to.
+    short : (L,) bool ndarray
+        Out: the lines with no more valid corners than their degree, which
+        need the minimum-norm fit (their `kappa` and `normal` are not
+        written here).
+
+    Notes
+    -----
+    As :func:`calib.refine.curvature._line_curvature`: in the frame of the
+    chord from the first to the last valid corner, ``h(t)`` is fitted in
+    ``c = 2 t - 1`` by the normal equations; ``kappa = h'' / (2 (1 +
+    h'^2)^(3/2))`` over the chord length.
+    """
+    n_lines, m = valid.shape
+    a = np.empty((_MAX_TERMS, _MAX_TERMS))
+    b = np.empty((_MAX_TERMS, 1))
+    pw = np.empty(2 * _MAX_TERMS - 1)
+    t = np.empty(m)
+    h = np.empty(m)
+    for line in range(n_lines):
+        first = 0
+        while first < m and not valid[line, first]:
+            first += 1
+        last = m - 1
+        while last >= 0 and not valid[line, last]:
+            last -= 1
+        if first == m:  # no valid corner: numpy's argmax gives index 0 for both
+            first, last = 0, 0
+        n_valid = 0
+        for j in range(m):
+            if valid[line, j]:
+                n_valid += 1
+        degree = degrees[line]
+        if n_valid <= degree:
+            short[line] = True
+            continue
+        short[line] = False
+        x0, y0 = points[line, first, 0], points[line, first, 1]
+        cx, cy = points[line, last, 0] - x0, points[line, last, 1] - y0
+        length = np.sqrt(cx * cx + cy * cy)
+        ux, uy = cx / max(length, 1e-12), cy / max(length, 1e-12)
+        vx, vy = -uy, ux
+        scale = max(length, 1e-12)
+        for j in range(m):
+            dx, dy = points[line, j, 0] - x0, points[line, j, 1] - y0
+            t[j] = (dx * ux + dy * uy) / scale
+            h[j] = (dx * vx + dy * vy) / scale
+        terms = degree + 1
+        for p in range(2 * terms - 1):
+            pw[p] = 0.0
+        for r in range(terms):
+            b[r, 0] = 0.0
+        # sums of c^p over the valid corners: the normal matrix is Hankel, a[r, s] = sum c^(r + s)
+        for j in range(m):
+            if valid[line, j]:
+                c = 2.0 * t[j] - 1.0
+                power = 1.0
+                for p in range(2 * terms - 1):
+                    pw[p] += power
+                    if p < terms:
+                        b[p, 0] += power * h[j]
+                    power *= c
+        for r in range(terms):
+            for s in range(terms):
+                a[r, s] = pw[r + s]
+        _solve_in_place(a, b, terms, 1)
+        for j in range(m):
+            c = 2.0 * t[j] - 1.0
+            d1 = 0.0
+            d2 = 0.0
+            power = 1.0  # c^(k - 1)
+            for k in range(1, terms):
+                d1 += b[k, 0] * k * power
+                power *= c
+            power = 1.0  # c^(k - 2)
+            for k in range(2, terms):
+                d2 += b[k, 0] * (k * (k - 1)) * power
+                power *= c
+            d1 *= 2.0
+            d2 *= 4.0
+            slope = 1.0 + d1 * d1
+            kappa[line, j] = d2 / (2.0 * slope**1.5) / scale if n_valid >= 3 else 0.0
+            cos_phi = 1.0 / np.sqrt(slope)
+            sin_phi = d1 * cos_phi
+            normal[line, j, 0] = cos_phi * vx - sin_phi * ux
+            normal[line, j, 1] = cos_phi * vy - sin_phi * uy
+
+
+@njit(cache=True, nogil=True)
+def line_predictions(points, valid, half_span, max_degree, prediction, tangent):  # pragma: no cover - compiled
+    """Leave-one-out prediction of every corner of L grid lines of M corners.
+
+    Parameters
+    ----------
+    points : (L, M, 2) float64 ndarray
+        Corners (x, y), pixels; the invalid ones may hold anything finite.
+    valid : (L, M) bool ndarray
+        Corners to predict from.
+    half_span : int
+        Neighbours on each side of a corner that its polynomial uses.
+    max_degree : int
+        Largest degree of the polynomial (at most 4); with n neighbours it
+        is ``clip(n - 2, 1, max_degree)``.
+    prediction, tangent : (L, M, 2) float64 ndarrays
+        Out: the polynomial's value and unit tangent at each corner; NaN
+        where fewer than 3 neighbours are valid.
+
+    Notes
+    -----
+    As :func:`calib.refine.grid_check._line_predictions`: the polynomial is
+    in the index offset over `half_span`, by least squares over the valid
+    neighbours within `half_span` steps, the corner itself left out.
+    """
+    n_lines, m = valid.shape
+    a = np.empty((_MAX_TERMS, _MAX_TERMS))
+    b = np.empty((_MAX_TERMS, 2))
+    pw = np.empty(2 * _MAX_TERMS - 1)
+    for line in range(n_lines):
+        for j in range(m):
+            lo, hi = max(0, j - half_span), min(m, j + half_span + 1)
+            count = 0
+            for i in range(lo, hi):
+                if i != j and valid[line, i]:
+                    count += 1
+            if count < 3:
+                for c in range(2):
+                    prediction[line, j, c] = np.nan
+                    tangent[line, j, c] = np.nan
+                continue
+            terms = min(max(count - 2, 1), max_degree) + 1
+            for p in range(2 * terms - 1):
+                pw[p] = 0.0
+            for r in range(terms):
+                b[r, 0] = 0.0
+                b[r, 1] = 0.0
+            for i in range(lo, hi):
+                if i != j and valid[line, i]:
+                    s = (i - j) / half_span
+                    power = 1.0
+                    for p in range(2 * terms - 1):
+                        pw[p] += power
+                        if p < terms:
+                            b[p, 0] += power * points[line, i, 0]
+                            b[p, 1] += power * points[line, i, 1]
+                        power *= s
+            for r in range(terms):
+                for s2 in range(terms):
+                    a[r, s2] = pw[r + s2]
+            _solve_in_place(a, b, terms, 2)
+            prediction[line, j, 0] = b[0, 0]
+            prediction[line, j, 1] = b[0, 1]
+            norm = max(np.sqrt(b[1, 0] * b[1, 0] + b[1, 1] * b[1, 1]), 1e-12)
+            tangent[line, j, 0] = b[1, 0] / norm
+            tangent[line, j, 1] = b[1, 1] / norm
