@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.refine.curvature import grid_line_curvature
+from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.grid_check import grid_disagreement, grid_predictions
 
 
@@ -52,6 +52,26 @@ def test_predictions_kernel_matches_numpy():
     assert worst_t < 1e-10
 
 
+def test_disagreement_kernel_matches_numpy():
+    rng = np.random.default_rng(10)
+    for _ in range(100):
+        cols, rows = (int(v) for v in rng.integers(2, 12, 2))
+        n = cols * rows
+        corners = _distorted_grid(rng, cols, rows, k1=rng.uniform(0.0, 1e-6))
+        spoiled = rng.random(n) < 0.1
+        corners[spoiled] += rng.normal(0.0, 4.0, (int(spoiled.sum()), 2))
+        valid = rng.random(n) > rng.uniform(0.0, 0.5)
+        square = np.where(rng.random(n) < 0.1, np.nan, rng.uniform(5.0, 40.0, n))  # NaN: no finite step
+        for tol in (0.05, 0.15):
+            d1, p1, bad1 = grid_disagreement(corners, (cols, rows), valid, square, tol_square=tol, backend="numba")
+            d0, p0, bad0 = grid_disagreement(corners, (cols, rows), valid, square, tol_square=tol, backend="numpy")
+            np.testing.assert_array_equal(bad1, bad0)
+            np.testing.assert_array_equal(np.isnan(d1), np.isnan(d0))
+            np.testing.assert_array_equal(np.isnan(p1), np.isnan(p0))
+            np.testing.assert_allclose(d1, d0, rtol=0, atol=1e-9)  # pixels
+            np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-9)
+
+
 def test_disagreement_backends_agree_on_a_spoiled_grid():
     rng = np.random.default_rng(9)
     corners = _distorted_grid(rng, 9, 6, noise=0.05)
@@ -64,3 +84,19 @@ def test_disagreement_backends_agree_on_a_spoiled_grid():
     assert bad1[20]
     np.testing.assert_allclose(d1, d0, rtol=0, atol=1e-9)  # pixels
     np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-9)
+
+
+def test_edge_curvature_kernel_matches_numpy():
+    rng = np.random.default_rng(11)
+    corners = _distorted_grid(rng, 9, 6, k1=8e-7)
+    valid = rng.random(54) > 0.15
+    kappa, normal = grid_line_curvature(corners, (9, 6), valid, backend="numpy")
+    normal[3] = np.nan  # a corner without lines
+    theta = np.stack([rng.normal(0.0, 0.2, 54), rng.normal(0.5 * np.pi, 0.2, 54)], axis=1)
+    theta[5, 0] = np.nan  # a failed fit's angle
+    theta[7] = rng.uniform(-np.pi, np.pi, 2)  # edges in any direction: either line, either sign
+    k1 = curvature_per_edge(kappa, normal, theta, backend="numba")
+    k0 = curvature_per_edge(kappa, normal, theta, backend="numpy")
+    np.testing.assert_array_equal(k1, k0)  # a choice and a sign: the same numbers
+    assert np.isnan(k1[5, 0]) and np.isfinite(k1[5, 1])
+    np.testing.assert_array_equal(k1[3], 0.0)

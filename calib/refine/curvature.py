@@ -256,7 +256,7 @@ def _borrow_short_lines(kappa: NDArray, normal: NDArray, valid: NDArray) -> tupl
 
 
 def curvature_per_edge(
-    kappa_grid: NDArray, normal_grid: NDArray, theta: NDArray
+    kappa_grid: NDArray, normal_grid: NDArray, theta: NDArray, *, backend: Literal["numba", "numpy"] | None = None,
 ) -> NDArray[np.float64]:
     """Assign grid-line curvatures to a corner's two fitted edges.
 
@@ -265,6 +265,9 @@ def curvature_per_edge(
     kappa_grid, normal_grid : from :func:`grid_line_curvature`.
     theta : (N, 2) ndarray
         Tangent angles of the two edges, radians.
+    backend : {"numba", "numpy"}, optional
+        The compiled loop (:func:`calib.refine.grid_kernel.edge_curvature`)
+        or this numpy reference.  Default :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -272,6 +275,16 @@ def curvature_per_edge(
         Curvature of each edge in the junction model's sign convention
         (``s = n . d - kappa (t . d)^2`` with ``n = (-sin theta, cos theta)``).
     """
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    if backend == "numba":
+        from calib.refine.grid_kernel import edge_curvature
+
+        out = np.empty(np.shape(theta))
+        edge_curvature(np.ascontiguousarray(kappa_grid, dtype=np.float64),
+                       np.ascontiguousarray(normal_grid, dtype=np.float64),
+                       np.ascontiguousarray(theta, dtype=np.float64), out)
+        return out
     n_edge = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)  # (N, 2, 2)
     # |n_edge . normal_grid[line]|: which grid line each edge follows.
     align = np.abs(np.einsum("nei,nli->nel", n_edge, np.nan_to_num(normal_grid)))

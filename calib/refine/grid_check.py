@@ -193,7 +193,19 @@ def grid_disagreement(
         neighbour); False where there is no prediction.
     """
     corners = np.asarray(corners, dtype=np.float64)
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
     prediction, tangent = grid_predictions(corners, pattern_size, valid, backend=backend)
+    square_px = np.asarray(square_px, dtype=np.float64)
+    if backend == "numba":
+        from calib.refine.grid_kernel import disagreement
+
+        n = len(corners)
+        distance, predicted, disagrees = np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        disagreement(np.ascontiguousarray(corners), prediction, tangent,
+                     np.ascontiguousarray(np.broadcast_to(square_px, (n,))), GRID_TOL_PX, float(tol_square),
+                     GRID_ALONG_TOL_SQUARE, distance, predicted, disagrees)
+        return distance, predicted, disagrees
     normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # (N, 2, 2)
     off = corners[:, None, :] - prediction
     across = np.abs(np.einsum("nli,nli->nl", off, normal))
@@ -211,7 +223,6 @@ def grid_disagreement(
     n_pred = np.isfinite(prediction).all(axis=2).sum(axis=1)
     mean = np.nansum(prediction, axis=1) / np.maximum(n_pred, 1)[:, None]
     predicted = np.where(good[:, None], cross, np.where((n_pred > 0)[:, None], mean, np.nan))
-    square_px = np.asarray(square_px, dtype=np.float64)
     tol = np.maximum(GRID_TOL_PX, tol_square * square_px)
     slipped = (np.where(have, along, 0.0) > GRID_ALONG_TOL_SQUARE * square_px[:, None]).any(axis=1)
     disagrees = (np.isfinite(distance) & (distance > tol)) | slipped

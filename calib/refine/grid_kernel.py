@@ -231,3 +231,115 @@ def line_predictions(points, valid, half_span, max_degree, prediction, tangent):
             norm = max(np.sqrt(b[1, 0] * b[1, 0] + b[1, 1] * b[1, 1]), 1e-12)
             tangent[line, j, 0] = b[1, 0] / norm
             tangent[line, j, 1] = b[1, 1] / norm
+
+
+@njit(cache=True, nogil=True)
+def disagreement(corners, prediction, tangent, square, tol_px, tol_square, along_square,
+                 distance, predicted, disagrees):  # pragma: no cover - compiled
+    """How far each corner is off its row and column predictions (the arithmetic of grid_disagreement).
+
+    Parameters
+    ----------
+    corners : (N, 2) float64 ndarray
+        (x, y) pixels.
+    prediction, tangent : (N, 2 lines, 2) float64 ndarrays
+        From :func:`line_predictions` for the row [:, 0] and the column
+        [:, 1]; NaN where a line has no prediction.
+    square : (N,) float64 ndarray
+        Local square size, pixels.
+    tol_px, tol_square, along_square : float
+        Tolerance across a line, ``max(tol_px, tol_square * square)``, and
+        along it, ``along_square * square``.
+    distance : (N,) float64 ndarray
+        Out: the larger distance across the two curves; NaN without either.
+    predicted : (N, 2) float64 ndarray
+        Out: the crossing of the two tangent lines, or the mean of the
+        predictions where they are near parallel or one is missing.
+    disagrees : (N,) bool ndarray
+        Out: beyond the tolerance across a line or along one.
+
+    Notes
+    -----
+    :func:`calib.refine.grid_check.grid_disagreement` documents the rules;
+    this is its per-corner arithmetic in one loop, in the same order.
+    """
+    for i in range(len(corners)):
+        dist = -np.inf
+        have_any = False
+        slipped = False
+        rhs = np.empty(2)
+        nrm = np.empty((2, 2))
+        n_pred = 0
+        sx = 0.0
+        sy = 0.0
+        for line in range(2):
+            tx, ty = tangent[i, line, 0], tangent[i, line, 1]
+            nx, ny = -ty, tx
+            nrm[line, 0], nrm[line, 1] = nx, ny
+            px, py = prediction[i, line, 0], prediction[i, line, 1]
+            ox, oy = corners[i, 0] - px, corners[i, 1] - py
+            across = abs(ox * nx + oy * ny)
+            along = abs(ox * tx + oy * ty)
+            if np.isfinite(across):
+                have_any = True
+                dist = max(dist, across)
+                if along > along_square * square[i]:
+                    slipped = True
+            rhs[line] = nx * px + ny * py
+            if np.isfinite(px) and np.isfinite(py):
+                n_pred += 1
+            if np.isfinite(px):
+                sx += px
+            if np.isfinite(py):
+                sy += py
+        distance[i] = dist if have_any else np.nan
+        det = nrm[0, 0] * nrm[1, 1] - nrm[0, 1] * nrm[1, 0]
+        if np.isfinite(det) and abs(det) > 0.2 and np.isfinite(rhs[0]) and np.isfinite(rhs[1]):
+            predicted[i, 0] = (nrm[1, 1] * rhs[0] - nrm[0, 1] * rhs[1]) / det
+            predicted[i, 1] = (nrm[0, 0] * rhs[1] - nrm[1, 0] * rhs[0]) / det
+        elif n_pred > 0:
+            predicted[i, 0] = sx / n_pred
+            predicted[i, 1] = sy / n_pred
+        else:
+            predicted[i, 0] = np.nan
+            predicted[i, 1] = np.nan
+        tol = tol_square * square[i]
+        if not (tol > tol_px or np.isnan(tol)):  # np.maximum's NaN: no square size, no disagreement across
+            tol = tol_px
+        disagrees[i] = (have_any and dist > tol) or slipped
+
+
+@njit(cache=True, nogil=True)
+def edge_curvature(kappa_grid, normal_grid, theta, out):  # pragma: no cover - compiled
+    """Each fitted edge's curvature, from the grid line it follows (the arithmetic of curvature_per_edge).
+
+    Parameters
+    ----------
+    kappa_grid : (N, 2 lines) float64 ndarray
+    normal_grid : (N, 2 lines, 2) float64 ndarray
+        From :func:`calib.refine.curvature.grid_line_curvature`; NaN
+        normals count as zero.
+    theta : (N, 2 edges) float64 ndarray
+        Tangent angles of the edges, radians.
+    out : (N, 2 edges) float64 ndarray
+        Out: the curvature of the line whose normal is most nearly the
+        edge's normal ``(-sin theta, cos theta)`` (the first line on a tie,
+        and where that alignment is NaN), signed by the two normals' dot
+        product (``np.sign``: 0 for perpendicular, NaN for a NaN angle).
+    """
+    for i in range(len(theta)):
+        for e in range(2):
+            nx, ny = -np.sin(theta[i, e]), np.cos(theta[i, e])
+            align = np.empty(2)
+            for line in range(2):
+                vx, vy = normal_grid[i, line, 0], normal_grid[i, line, 1]
+                vx = 0.0 if np.isnan(vx) else vx
+                vy = 0.0 if np.isnan(vy) else vy
+                align[line] = abs(nx * vx + ny * vy)
+            best = 1 if (not np.isnan(align[0]) and (np.isnan(align[1]) or align[1] > align[0])) else 0
+            vx, vy = normal_grid[i, best, 0], normal_grid[i, best, 1]
+            vx = 0.0 if np.isnan(vx) else vx
+            vy = 0.0 if np.isnan(vy) else vy
+            dot = nx * vx + ny * vy
+            sign = np.nan if np.isnan(dot) else (1.0 if dot > 0.0 else (-1.0 if dot < 0.0 else 0.0))
+            out[i, e] = sign * kappa_grid[i, best]
