@@ -17,6 +17,7 @@ from calib.synth import make_scenario
 def _no_helper_state_leaks(monkeypatch):
     """Calls here with a patched thread count set the module's last helper count: restored after each test."""
     monkeypatch.setattr(chunks, "_last_helpers", 0)
+    monkeypatch.setattr(chunks, "_others", None)
 
 
 def _rows(lo: int, hi: int) -> tuple:
@@ -85,11 +86,12 @@ def test_refine_corners_same_on_one_and_two_threads(monkeypatch):
     (0.3, 0, 2), (1.0, 0, 2), (1.4, 0, 2), (1.6, 0, 1), (2.2, 0, 1),  # alone; another process busy
     (1.9, 1, 2), (2.4, 1, 2), (2.6, 1, 1), (3.5, 1, 1),  # our helper is in the load: not other work
 ])
-def test_thread_count_leaves_cores_other_processes_keep_busy(monkeypatch, load, helpers_before, want):
+def test_thread_count_from_the_load_average_without_a_runnable_count(monkeypatch, load, helpers_before, want):
     import numba
 
     monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
     monkeypatch.setattr(chunks.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(chunks, "_runnable_now", lambda: None)
     monkeypatch.setattr(chunks.os, "getloadavg", lambda: (load, load, load))
     monkeypatch.setattr(chunks, "_last_helpers", helpers_before)
     assert chunks.thread_count() == want
@@ -101,3 +103,31 @@ def test_thread_count_is_numbas_in_a_pool_worker(monkeypatch):
     monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
     monkeypatch.setattr(chunks.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert chunks.thread_count() == 1
+
+
+@pytest.mark.parametrize(("runnable", "want"), [
+    ([1] * 5, 2),  # only this thread runs: the other core is free
+    ([3] * 5, 1),  # two other threads run on 2 CPUs
+    ([2] * 5, 1),  # one other busy thread takes the other core
+    ([12] * 5, 1),  # an oversubscribed machine
+    ([1, 1, 1, 1, 2], 2),  # one other thread for a moment among idle ones: 0.25 others
+    ([3, 3, 3, 3, 1], 1),  # one idle moment on a busy machine: 1.5 others
+    ([3, 1, 1, 1, 1, 1, 1, 1], 2),  # the mean forgets an old busy moment (0.27 others)
+])
+def test_thread_count_from_the_threads_runnable_now(monkeypatch, runnable, want):
+    import numba
+
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
+    monkeypatch.setattr(chunks.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(chunks.os, "getloadavg", lambda: (9.0, 9.0, 9.0))  # not used: a load of 9 gives 1 thread
+    samples = iter(runnable)
+    monkeypatch.setattr(chunks, "_runnable_now", lambda: next(samples))
+    counts = [chunks.thread_count() for _ in runnable]
+    assert counts[-1] == want
+
+
+def test_runnable_now_counts_this_thread():
+    running = chunks._runnable_now()
+    if running is None:
+        pytest.skip("no /proc/loadavg (not Linux)")
+    assert running >= 1

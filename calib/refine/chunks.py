@@ -40,37 +40,72 @@ _PENDING = object()
 """A chunk's result slot before its first result."""
 
 _last_helpers = 0
-"""Helper threads of the last chunked call (for :func:`thread_count`)."""
+"""Helper threads of the last chunked call (for :func:`thread_count` without a runnable count)."""
+
+_RUNNABLE_FILE = "/proc/loadavg"
+"""Linux's load file; its fourth field starts with the threads running or waiting for a CPU now."""
+
+_OTHERS_WEIGHT = 0.25
+"""Weight of the newest sample in the running mean of other runnable threads (about the last 4 calls)."""
+
+_others: float | None = None
+"""Running mean of the runnable threads besides the calling one, at the chunked calls (None before the first)."""
 
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
 _pool_lock = threading.Lock()
 
 
+def _runnable_now() -> int | None:
+    """Threads of the whole machine running or waiting for a CPU at this moment, the caller included; None if unknown."""
+    try:
+        with open(_RUNNABLE_FILE, "rb") as f:
+            return int(f.read().split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError):  # not Linux
+        return None
+
+
 def thread_count() -> int:
     """Threads a kernel call may use: numba's thread count, less the cores other work keeps busy.
 
     numba's count is that of the calling thread (1 in the workers of
-    :func:`calib.parallel.parallel_map`).  Of it, ``1 + round(CPUs - load +
-    helpers)`` threads are used, where load is the 1-minute load average and
-    helpers the helper threads of the last chunked call (the load counts
-    this process's own threads, which are not other work).  So with the
-    other cores idle (load about 1 on 2 CPUs) both are used, and with
-    another process keeping a core busy (load 2 or more besides ours) one.
-    On a machine oversubscribed by other processes, a helper thread gained
-    nothing and cost 10-40 % at 0.7 MP (a thread that sleeps waits long for
-    a core there).
+    :func:`calib.parallel.parallel_map`).  Of it, ``1 + round(CPUs - 1 -
+    others)`` threads are used, where others is the running mean of the
+    threads that were runnable at the last few calls besides the calling
+    one (Linux's instantaneous count, :func:`_runnable_now`; this process's
+    helper threads wait between calls, so they are not counted).  So with
+    the other cores idle both are used, and with another process keeping a
+    core busy one: on a machine oversubscribed by other processes a helper
+    thread gained nothing and cost 10-40 % at 0.7 MP (a thread that sleeps
+    waits long for a core there).  Without that count (not Linux) the
+    1-minute load average stands in for it, with the helpers of the last
+    chunked call taken off (the load counts them); without either
+    (Windows), numba's count is used.
+
+    The load average alone, used before, also counts this process's main
+    thread and lags by a minute: a process that had fallen back to one
+    thread at a load of 1.5 or more on 2 CPUs (its own thread, OpenCV's
+    threads of a board search, a short job) stayed on one thread until the
+    load decayed.
     """
+    global _others
     import numba
 
     n = int(numba.get_num_threads())
-    if n > 1:
+    if n <= 1:
+        return n
+    cpus = os.cpu_count() or 1
+    running = _runnable_now()
+    if running is not None:
+        sample = float(max(0, running - 1))
+        _others = sample if _others is None else _others + _OTHERS_WEIGHT * (sample - _others)
+        idle = cpus - 1 - _others
+    else:
         try:
-            idle = (os.cpu_count() or 1) - os.getloadavg()[0] + _last_helpers
+            idle = cpus - os.getloadavg()[0] + _last_helpers
         except (AttributeError, OSError):  # no load average (Windows): numba's count
             return n
-        n = min(n, 1 + max(0, round(idle)))
-    return n
+    return min(n, 1 + max(0, round(idle)))
 
 
 def _executor(size: int) -> ThreadPoolExecutor:
