@@ -163,9 +163,15 @@ def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic
     if factor <= 1:
         return _search(gray8, pattern_size, coarse, flags, fast=False)
     # cropped to whole blocks of factor x factor pixels: OpenCV's area resize then takes its integer-scale
-    # path (13 MP to 1/3: 17 -> 6 ms CPU), and pixel centres map exactly as below
-    small = cv2.resize(gray8[: h // factor * factor, : w // factor * factor], (w // factor, h // factor),
-                       interpolation=cv2.INTER_AREA)
+    # path (13 MP to 1/3: 17 -> 6 ms CPU), and pixel centres map exactly as below.  From 1/3 on, the same
+    # block means come from a compiled pass, bit for bit (5.2 -> 3.0 ms CPU at 13 MP)
+    crop = gray8[: h // factor * factor, : w // factor * factor]
+    if factor >= 3:
+        from calib._downscale_kernel import area_downscale
+
+        small = area_downscale(crop, factor)
+    else:
+        small = cv2.resize(crop, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
     found, corners = _search(small, pattern_size, coarse, flags, fast=True)
     if not found or corners is None:
         return found, corners

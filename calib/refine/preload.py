@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from numba import njit
 
-import calib._gray_kernel  # noqa: F401 - loaded for the workers
+import calib._downscale_kernel  # noqa: F401 - loaded for the workers
+import calib._gray_kernel  # noqa: F401
 import calib.refine.arctan_kernel  # noqa: F401
 import calib.refine.edge_kernel  # noqa: F401
 import calib.refine.grid_kernel  # noqa: F401

@@ -1,6 +1,6 @@
 """Compile the refiner's kernels once per machine, in one process, before a pool starts.
 
-The numba kernels (``calib/refine/*_kernel.py``, ``calib/_gray_kernel.py``) are compiled on their first
+The numba kernels (``calib/refine/*_kernel.py``, ``calib/_gray_kernel.py``, ``calib/_downscale_kernel.py``) are compiled on their first
 call and cached on disk (``__pycache__`` beside them, or under
 ``NUMBA_CACHE_DIR``).  On a machine whose cache is cold -- a fresh clone, a
 new numba, an edited kernel -- every worker of a process pool would compile
@@ -33,7 +33,8 @@ def kernel_cache_marker() -> Path:
     is set, else in this package's ``__pycache__`` (numba's default place).
     """
     digest = hashlib.sha256()
-    for source in [*sorted(_HERE.glob("*_kernel.py")), _HERE.parent / "_gray_kernel.py"]:
+    for source in [*sorted(_HERE.glob("*_kernel.py")), _HERE.parent / "_gray_kernel.py",
+                   _HERE.parent / "_downscale_kernel.py"]:
         digest.update(source.name.encode())
         digest.update(source.read_bytes())
     try:
@@ -56,13 +57,14 @@ def _warm_up_view():
 
 
 def warm_kernels() -> None:
-    """Refine a small rendered board as 8-bit grey and as colour, and convert it to grey: every kernel compiles.
+    """Refine a small rendered board as 8-bit grey and as colour, convert it to grey and downscale it: every kernel compiles.
 
     8-bit grey images are read in place (uint8 kernels), colour and float
     images as float64 grey values: both specialisations are compiled.
     """
     import cv2
 
+    from calib._downscale_kernel import area_downscale
     from calib._image import as_gray_uint8
     from calib.refine.corners import refine_corners
 
@@ -72,6 +74,8 @@ def warm_kernels() -> None:
     colour = cv2.cvtColor(view.image, cv2.COLOR_GRAY2BGR)
     refine_corners(colour, start, pattern_size=view.pattern_size)
     as_gray_uint8(colour)  # the board search's grey conversion of colour photos (calib._gray_kernel)
+    area_downscale(view.image[:159, :198], 3)  # the downscaled board search, on a crop (any strides) ...
+    area_downscale(np.ascontiguousarray(view.image[:159, :198]), 3)  # ... and on a contiguous image
 
 
 def ensure_kernels_compiled() -> bool:
