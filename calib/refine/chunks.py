@@ -23,6 +23,7 @@ other processes keep the other cores busy).
 
 from __future__ import annotations
 
+import _thread
 import os
 import threading
 import time
@@ -146,20 +147,22 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
     if threads <= 1 or n_chunks <= 1:
         return [call(0, n)]
-    bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64)
+    bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64).tolist()
     results: list[Any] = [_PENDING] * n_chunks
     started = [0.0] * n_chunks  # perf_counter when a chunk was taken
-    done = [threading.Event() for _ in range(n_chunks)]
+    done = [_thread.allocate_lock() for _ in range(n_chunks)]  # held until the chunk's first result
+    for d in done:
+        d.acquire()
     own: list[float] = []  # the calling thread's chunk times, s
     taken = [0]  # chunks handed out so far
-    lock = threading.Lock()
+    lock = _thread.allocate_lock()
 
     def run(i: int) -> None:
-        out = call(int(bounds[i]), int(bounds[i + 1]))
+        out = call(bounds[i], bounds[i + 1])
         with lock:
             if results[i] is _PENDING:  # the first of two identical results is kept
                 results[i] = out
-        done[i].set()
+                done[i].release()
 
     def take() -> int | None:
         with lock:
@@ -185,7 +188,7 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     # holds back costs at most that wait, and the call never takes much longer than on one thread.
     expected = 1.5 * (sum(own) / len(own) if own else 0.0)
     for i in range(n_chunks):
-        if not done[i].wait(max(0.0, started[i] + expected - time.perf_counter())):
+        if results[i] is _PENDING and not done[i].acquire(timeout=max(0.0, started[i] + expected - time.perf_counter())):
             run(i)
     return results
 
