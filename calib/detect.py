@@ -166,6 +166,7 @@ def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic
     # path (13 MP to 1/3: 17 -> 6 ms CPU), and pixel centres map exactly as below.  From 1/3 on, the same
     # block means come from a compiled pass, bit for bit (5.2 -> 3.0 ms CPU at 13 MP)
     crop = gray8[: h // factor * factor, : w // factor * factor]
+    small: NDArray
     if factor >= 3:
         from calib._downscale_kernel import area_downscale
 
