@@ -23,7 +23,6 @@ other processes keep the other cores busy).
 
 from __future__ import annotations
 
-import _thread
 import os
 import threading
 import time
@@ -58,7 +57,7 @@ _pool_lock = threading.Lock()
 
 
 def _runnable_now() -> int | None:
-    """Threads of the whole machine running or waiting for a CPU at this moment, the caller included; None if unknown."""
+    """Threads of the machine running or waiting for a CPU at this moment, the caller included; None if unknown."""
     try:
         with open(_RUNNABLE_FILE, "rb") as f:
             return int(f.read().split()[3].split(b"/")[0])
@@ -150,12 +149,12 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64).tolist()
     results: list[Any] = [_PENDING] * n_chunks
     started = [0.0] * n_chunks  # perf_counter when a chunk was taken
-    done = [_thread.allocate_lock() for _ in range(n_chunks)]  # held until the chunk's first result
+    done = [threading.Lock() for _ in range(n_chunks)]  # held until the chunk's first result
     for d in done:
         d.acquire()
     own: list[float] = []  # the calling thread's chunk times, s
     taken = [0]  # chunks handed out so far
-    lock = _thread.allocate_lock()
+    lock = threading.Lock()
 
     def run(i: int) -> None:
         out = call(bounds[i], bounds[i + 1])
@@ -188,7 +187,8 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     # holds back costs at most that wait, and the call never takes much longer than on one thread.
     expected = 1.5 * (sum(own) / len(own) if own else 0.0)
     for i in range(n_chunks):
-        if results[i] is _PENDING and not done[i].acquire(timeout=max(0.0, started[i] + expected - time.perf_counter())):
+        wait = max(0.0, started[i] + expected - time.perf_counter())
+        if results[i] is _PENDING and not done[i].acquire(timeout=wait):
             run(i)
     return results
 

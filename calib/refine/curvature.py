@@ -211,7 +211,7 @@ def grid_line_curvature(
 
 
 def _lines(fit, points: NDArray, valid: NDArray, partial_board: bool) -> tuple[NDArray, NDArray]:
-    """`fit` (:func:`_line_curvature` or its compiled twin) of parallel lines, short lines filled in on a partial board."""
+    """`fit` (:func:`_line_curvature` or its twin) of parallel lines, short lines filled in on a partial board."""
     kappa, normal = fit(points, valid, per_line=partial_board)
     return _borrow_short_lines(kappa, normal, valid) if partial_board else (kappa, normal)
 
