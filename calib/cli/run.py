@@ -115,8 +115,12 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
     # an error or Ctrl-C leaves --out as it was, and no file of an earlier run stays beside this one's
     if "report" in config.formats:
         from calib.report.build import start_plotting_warm_up
+        from calib.report.figproc import start_figure_process
 
-        start_plotting_warm_up()  # matplotlib's import and first text layout, while the workers detect
+        # the report's figure process starts and imports matplotlib while the workers detect (else a thread
+        # warms matplotlib up here)
+        if start_figure_process() is None:
+            start_plotting_warm_up()
     result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"])
     if video is not None:
         result.video = video.to_dict()

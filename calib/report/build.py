@@ -37,6 +37,7 @@ from calib.report.compare import (
     method_data,
     run_comparison,
 )
+from calib.report.figproc import FigureProcess, draw_all, start_figure_process
 
 __all__ = [
     "FRONTAL_TILT_DEG",
@@ -157,21 +158,19 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
     from calib.report.render import write_report
 
     t_start = time.perf_counter()
-    # matplotlib takes a second to import; do it while the baselines and the hold-out fits run
-    start_plotting_warm_up()
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: no such folder")
     jobs = default_jobs() if jobs is None else int(jobs)
     timings: dict[str, float] = {}
     run_json = run_dir / RUN_JSON
-    # the figures that need no report numbers are drawn in a thread meanwhile: the run's own as soon as its
-    # run.json is read (while the baselines refine and calibrate, in OpenCV code that releases the GIL), the
+    # the figures that need no report numbers are drawn meanwhile, in another process (:mod:`figproc`) or else
+    # a thread: the run's own as soon as its run.json is read (while the baselines refine and calibrate), the
     # comparison's once every method is loaded (while the hold-out fits run)
-    prerender = _Prerender()
-    prerender.start()
+    drawer = _figure_drawer()
     try:
         early = None
+        preview_call = None
         if baselines and detect and run_json.exists():
             payload = read_run_json(run_json)
             if payload.get("calibration") is not None:
@@ -181,7 +180,7 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                     raise InputError(f"{image_dir}: the run's image folder is gone; use calib report to rebuild "
                                      f"from the stored corners")
                 early = method_data(payload, RUN_JSON)
-                prerender.submit(_own_figure_calls(early))
+                preview_call = drawer.submit_own(_own_figure_calls(early))
                 t0 = time.perf_counter()
                 run_comparison(image_dir, config, run_dir,
                                methods=baseline_methods(config.detector.method, baseline_set),
@@ -189,8 +188,8 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                 timings["baselines"] = time.perf_counter() - t0
         methods, notes = load_methods(run_dir, baselines=baselines)
         if early is None or methods[0].source != early.source:
-            prerender.submit(_own_figure_calls(methods[0]))
-        prerender.submit(_comparison_figure_calls(methods))
+            preview_call = drawer.submit_own(_own_figure_calls(methods[0]))
+        drawer.submit(_comparison_figure_calls(methods))
         if baselines and len(methods) == 1:
             notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report "
                          f"or --baselines none), so the detectors are not compared; calib run with the report on "
@@ -207,9 +206,11 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                                         progress=progress, notes=notes, timings=timings)
         report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
         t0 = time.perf_counter()
-        figures = _figures(methods, report, arrays, run_dir, prerender.result())
+        # the preview is OpenCV's work alone: drawn here while the other process finishes its figures
+        drawn = draw_all({"undistorted": preview_call}) if preview_call is not None else {}
+        figures = _figures(methods, report, arrays, run_dir, {**drawer.result(), **drawn})
     finally:
-        prerender.close()
+        drawer.close()
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start  # all but writing the files (milliseconds)
     report["timings_s"]["report"] = dict(timings)
@@ -841,17 +842,6 @@ def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple,
     return {**_own_figure_calls(methods[0]), **_comparison_figure_calls(methods)}
 
 
-def _draw_all(calls: dict[str, tuple[Any, tuple, dict]]) -> dict[str, Any]:
-    """Draw each figure; name -> PNG bytes (or the preview's dict), None, or the exception it raised."""
-    out: dict[str, Any] = {}
-    for name, (fn, args, kwargs) in calls.items():
-        try:
-            out[name] = fn(*args, **kwargs)
-        except Exception as exc:  # noqa: BLE001 - reported by _figures as a note
-            out[name] = exc
-    return out
-
-
 class _Prerender(threading.Thread):
     """Draws the figure calls given to :meth:`submit`, in order, in the background; :meth:`result` waits for them.
 
@@ -867,11 +857,15 @@ class _Prerender(threading.Thread):
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         self._queue.put(calls)
 
+    def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
+        """:meth:`submit` the run's own figures, the preview too; returns None (no call is held back)."""
+        self.submit(calls)
+
     def run(self) -> None:
         start_plotting_warm_up().join()  # matplotlib's first import and text layout, in one thread at a time
         while (calls := self._queue.get()) is not None:
             try:
-                self._out.update(_draw_all(calls))
+                self._out.update(draw_all(calls))
             except Exception:  # noqa: BLE001 - pragma: no cover - _figures draws what is missing in the foreground
                 pass
 
@@ -884,6 +878,47 @@ class _Prerender(threading.Thread):
     def result(self) -> dict[str, Any]:
         self.close()
         return self._out
+
+
+class _ProcessFigures:
+    """The figure process (:mod:`calib.report.figproc`) behind :class:`_Prerender`'s methods.
+
+    The undistorted preview is OpenCV's work, not matplotlib's: :meth:`submit_own` holds it back, for the
+    report to draw while the process draws the rest.  Calls the process cannot take are left out of
+    :meth:`result`, and :func:`_figures` draws them in this process.
+    """
+
+    def __init__(self, process: FigureProcess) -> None:
+        self._process = process
+        self._out: dict[str, Any] = {}
+
+    def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
+        self._process.submit(calls)
+
+    def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
+        """:meth:`submit` all but the preview; returns the preview's call (None if there is none)."""
+        calls = dict(calls)
+        preview = calls.pop("undistorted", None)
+        self.submit(calls)
+        return preview
+
+    def result(self) -> dict[str, Any]:
+        self._out.update(self._process.collect())
+        return self._out
+
+    def close(self) -> None:
+        """After :meth:`result`, nothing; before it (a failed or interrupted report), stop the process."""
+        self._process.discard()
+
+
+def _figure_drawer() -> _Prerender | _ProcessFigures:
+    """Where the figures are drawn meanwhile: the figure process, else (it cannot start) a thread, started."""
+    process = start_figure_process()
+    if process is not None:
+        return _ProcessFigures(process)
+    drawer = _Prerender()
+    drawer.start()
+    return drawer
 
 
 def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path,
