@@ -526,6 +526,53 @@ def test_a_failed_report_stops_its_figure_thread(synthetic_run, tmp_path):
     assert not [t for t in threading.enumerate() if t.name == "calib-report-figures"]
 
 
+def test_an_interrupted_report_stops_its_figure_process(synthetic_run, tmp_path, monkeypatch):
+    import multiprocessing
+
+    import calib.report.build
+    from calib.report import build_report
+    from calib.report.figproc import FIGURE_PROCESS_NAME
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images"))
+
+    def interrupted(*args, **kwargs):
+        assert [p for p in multiprocessing.active_children() if p.name == FIGURE_PROCESS_NAME and p.is_alive()]
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(calib.report.build, "compute_report", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            build_report(run_dir, detect=False, jobs=1)  # the figures were submitted: the process owes them
+    assert not [p for p in multiprocessing.active_children() if p.name == FIGURE_PROCESS_NAME]
+    # the next report starts a new one and has every figure
+    result = build_report(run_dir, detect=False, jobs=1)
+    assert {"coverage", "uncertainty_map", "residual_vectors", "residual_histogram", "board_error",
+            "undistorted"} <= {f["name"] for f in result.report["figures"]}
+
+
+def test_report_figures_are_the_same_bytes_without_the_figure_process(synthetic_run, tmp_path, monkeypatch):
+    """When no process can be started, a thread draws the figures: the report is the same, figures included."""
+    from calib.report import build_report
+    from calib.report.figproc import FigureProcess, stop_figure_process
+
+    dirs = {}
+    for mode in ("process", "thread"):
+        dirs[mode] = tmp_path / mode
+        shutil.copytree(synthetic_run.out_dir, dirs[mode], ignore=shutil.ignore_patterns("images", "report*"))
+    build_report(dirs["process"], detect=False, jobs=1)
+    stop_figure_process()
+    with monkeypatch.context() as m:
+        m.setattr(FigureProcess, "start", lambda self: False)
+        build_report(dirs["thread"], detect=False, jobs=1)
+    names = sorted(p.name for p in (dirs["process"] / "report-figures").iterdir())
+    assert len(names) >= 7  # the truth figure too, on a synthetic run
+    assert names == sorted(p.name for p in (dirs["thread"] / "report-figures").iterdir())
+    for name in names:
+        assert (dirs["process"] / "report-figures" / name).read_bytes() == \
+            (dirs["thread"] / "report-figures" / name).read_bytes(), name
+
+
 def test_cli_report_errors(tmp_path):
     result = invoke("report", tmp_path / "nowhere")
     assert result.exit_code == 1

@@ -1,0 +1,76 @@
+"""The report's figure process (calib.report.figproc): the same bytes as in this process, errors and a dead
+process come back as such, and nothing is left running."""
+
+import os
+
+import numpy as np
+import pytest
+
+from calib.report import plots
+from calib.report.figproc import FIGURE_PROCESS_NAME, FigureProcess, draw_all
+
+RNG = np.random.default_rng(7)
+CORNERS = RNG.uniform(0, 1, size=(5, 54, 2)) * [639.0, 479.0]
+RESIDUALS = RNG.normal(0, 0.1, size=(5, 54, 2))
+STATUS = np.where(RNG.uniform(size=(5, 54)) < 0.05, "outlier", "inlier").astype(object)
+
+
+@pytest.fixture
+def process():
+    fp = FigureProcess()
+    assert fp.start()
+    yield fp
+    fp.stop()
+    assert not fp.alive()
+
+
+def _calls():
+    return {"coverage": (plots.plot_coverage, (CORNERS, (9, 6), (640, 480)), {}),
+            "board_error": (plots.plot_board_error, ({"a": (RESIDUALS, STATUS), "b": (2 * RESIDUALS, STATUS)},
+                                                      (9, 6)), {})}
+
+
+def test_the_figure_process_draws_the_same_bytes_as_this_process(process):
+    assert process.submit(_calls())
+    got = process.collect(timeout_s=120)
+    want = draw_all(_calls())
+    assert sorted(got) == ["board_error", "coverage"]
+    for name in want:
+        assert got[name][:8] == b"\x89PNG\r\n\x1a\n"
+        assert got[name] == want[name], name
+    # it stays up for the next report
+    assert process.alive()
+    assert process.submit({"coverage": _calls()["coverage"]})
+    assert process.collect(timeout_s=120) == {"coverage": want["coverage"]}
+
+
+def test_a_figure_that_fails_comes_back_as_its_error(process):
+    bad = {"board_error": (plots.plot_board_error, ({"a": (RESIDUALS, STATUS)}, (8, 6)), {})}  # 54 corners != 48
+    assert process.submit(bad)
+    got = process.collect(timeout_s=120)
+    assert isinstance(got["board_error"], ValueError)
+    assert "reshape" in str(got["board_error"])
+    assert process.alive()
+
+
+def test_calls_that_do_not_pickle_are_refused_and_nothing_is_waited_for(process):
+    assert not process.submit({"coverage": (lambda: b"", (), {})})
+    assert process.collect(timeout_s=5) == {}
+    assert process.alive()
+
+
+def test_a_figure_process_that_dies_is_noticed_and_stopped(process):
+    assert process.submit({"exit": (os._exit, (3,), {})})
+    assert process.collect(timeout_s=120) == {}
+    assert not process.alive()
+    assert not process.submit(_calls())  # nothing is queued for a process that is gone
+    assert process.collect(timeout_s=5) == {}
+
+
+def test_discard_stops_a_process_that_still_owes_figures(process):
+    import multiprocessing
+
+    assert process.submit(_calls())
+    process.discard()
+    assert not process.alive()
+    assert not [p for p in multiprocessing.active_children() if p.name == FIGURE_PROCESS_NAME and p.pid == process.pid]
