@@ -527,24 +527,28 @@ def test_a_failed_report_stops_its_figure_thread(synthetic_run, tmp_path):
 
 
 def test_an_interrupted_report_stops_its_figure_process(synthetic_run, tmp_path, monkeypatch):
-    import multiprocessing
+    import os
 
     import calib.report.build
     from calib.report import build_report
-    from calib.report.figproc import FIGURE_PROCESS_NAME
+    from calib.report.figproc import start_figure_process
 
     run_dir = tmp_path / "run"
     shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images"))
+    pids = []
 
     def interrupted(*args, **kwargs):
-        assert [p for p in multiprocessing.active_children() if p.name == FIGURE_PROCESS_NAME and p.is_alive()]
+        process = start_figure_process()  # the one the report is using
+        assert process is not None and process.alive()
+        pids.append(process.pid)
         raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
         m.setattr(calib.report.build, "compute_report", interrupted)
         with pytest.raises(KeyboardInterrupt):
             build_report(run_dir, detect=False, jobs=1)  # the figures were submitted: the process owes them
-    assert not [p for p in multiprocessing.active_children() if p.name == FIGURE_PROCESS_NAME]
+    with pytest.raises(ProcessLookupError):
+        os.kill(pids[0], 0)
     # the next report starts a new one and has every figure
     result = build_report(run_dir, detect=False, jobs=1)
     assert {"coverage", "uncertainty_map", "residual_vectors", "residual_histogram", "board_error",

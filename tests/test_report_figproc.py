@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from calib.report import plots
-from calib.report.figproc import FIGURE_PROCESS_NAME, FigureProcess, draw_all
+from calib.report.figproc import FigureProcess, draw_all
 
 RNG = np.random.default_rng(7)
 CORNERS = RNG.uniform(0, 1, size=(5, 54, 2)) * [639.0, 479.0]
@@ -67,10 +67,22 @@ def test_a_figure_process_that_dies_is_noticed_and_stopped(process):
     assert process.collect(timeout_s=5) == {}
 
 
-def test_discard_stops_a_process_that_still_owes_figures(process):
-    import multiprocessing
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
 
+
+def test_discard_stops_a_process_that_still_owes_figures(process):
+    pid = process.pid
     assert process.submit(_calls())
     process.discard()
     assert not process.alive()
-    assert not [p for p in multiprocessing.active_children() if p.name == FIGURE_PROCESS_NAME and p.pid == process.pid]
+    assert _gone(pid)
+
+
+def test_the_figure_process_is_not_in_the_callers_process_group(process):
+    """A terminal's Ctrl-C goes to the foreground process group; the parent alone handles it."""
+    assert os.getpgid(process.pid) != os.getpgid(0)

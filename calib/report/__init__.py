@@ -23,21 +23,54 @@ error, a rectified pair).
 
 from __future__ import annotations
 
-from calib.report.build import ReportResult, build_report, build_report_or_reason, compare_detectors, compute_report
-from calib.report.rig import build_rig_report, build_rig_report_or_reason
-from calib.report.compare import BASELINE_METHODS, compared_methods, run_comparison
-from calib.report.truth import compare_to_truth
-from calib.report.metrics import (
-    DistanceVariance,
-    adjacent_distances,
-    corner_distance_variance,
-    corners_to_board,
-    corners_to_board_homography,
-    holdout_view,
-    pooled_distance_variance,
-    rms_px,
-    view_rms_px,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the lazy names below, for type checkers
+    from calib.report.build import (ReportResult, build_report, build_report_or_reason, compare_detectors,
+                                    compute_report)
+    from calib.report.compare import BASELINE_METHODS, compared_methods, run_comparison
+    from calib.report.metrics import (
+        DistanceVariance,
+        adjacent_distances,
+        corner_distance_variance,
+        corners_to_board,
+        corners_to_board_homography,
+        holdout_view,
+        pooled_distance_variance,
+        rms_px,
+        view_rms_px,
+    )
+    from calib.report.rig import build_rig_report, build_rig_report_or_reason
+    from calib.report.truth import compare_to_truth
+
+# name -> module; each is imported on first use (PEP 562), so that the figure process
+# (:mod:`calib.report.figproc`), which needs only :mod:`calib.report.plots`, does not load OpenCV and the
+# calibration code
+_LAZY = {
+    **dict.fromkeys(("ReportResult", "build_report", "build_report_or_reason", "compare_detectors",
+                     "compute_report"), "calib.report.build"),
+    **dict.fromkeys(("build_rig_report", "build_rig_report_or_reason"), "calib.report.rig"),
+    **dict.fromkeys(("BASELINE_METHODS", "compared_methods", "run_comparison"), "calib.report.compare"),
+    "compare_to_truth": "calib.report.truth",
+    **dict.fromkeys(("DistanceVariance", "adjacent_distances", "corner_distance_variance", "corners_to_board",
+                     "corners_to_board_homography", "holdout_view", "pooled_distance_variance", "rms_px",
+                     "view_rms_px"), "calib.report.metrics"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'calib.report' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "BASELINE_METHODS",

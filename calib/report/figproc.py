@@ -9,26 +9,29 @@ calibration is; :func:`calib.report.build.build_report` then hands it the
 arrays of each figure (:meth:`FigureProcess.submit`) and collects the PNG
 bytes at the end (:meth:`FigureProcess.collect`).
 
-The process ignores Ctrl-C (the parent handles it, and stops the process in a
-``finally``), and exits when the parent closes the task queue or dies.  When it
-cannot be started, or stops answering, the report draws the figures in its own
-process instead, with the same bytes.
+The process is a fresh interpreter in its own session: a terminal's Ctrl-C
+reaches only the parent, which stops it in a ``finally`` (and at exit); it
+also exits when its stdin ends, so it does not outlive a parent that was
+killed.  When it cannot be started, or stops answering, the report draws the
+figures in its own process instead, with the same bytes.
 """
 
 from __future__ import annotations
 
+import atexit
 import itertools
 import pickle
 import queue
 import signal
+import struct
+import subprocess
+import sys
 import threading
 import time
 from typing import Any, Callable
 
-__all__ = ["FIGURE_PROCESS_NAME", "FigureProcess", "draw_all", "start_figure_process",
+__all__ = ["FigureProcess", "draw_all", "start_figure_process",
            "stop_figure_process"]
-
-FIGURE_PROCESS_NAME = "calib-report-figures"
 
 WAIT_S = 300.0
 """Longest wait for the figures of one report, seconds; past it they are drawn in the calling process."""
@@ -60,60 +63,114 @@ def _sendable(results: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _serve(tasks, results) -> None:  # pragma: no cover - runs in the child process
-    """The child's loop: warm up, then draw each (token, calls) task and put (token, results) back."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it stops this process
+_FRAME = struct.Struct(">Q")
+
+
+def _write_frame(stream, obj: Any) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(_FRAME.pack(len(data)) + data)
+    stream.flush()
+
+
+def _read_frame(stream) -> Any:
+    """The next pickled object of `stream`; raises EOFError at its end."""
+    head = stream.read(_FRAME.size)
+    if len(head) < _FRAME.size:
+        raise EOFError
+    size = _FRAME.unpack(head)[0]
+    data = stream.read(size)
+    if len(data) < size:
+        raise EOFError
+    return pickle.loads(data)
+
+
+def serve() -> None:  # pragma: no cover - runs in the child process
+    """The child's loop: warm up, then draw each ``(token, calls)`` read from stdin, writing ``(token, results)``.
+
+    stdin is read by a thread, so that the parent never waits for a task to be taken; the answers go to what
+    was stdout, and stdout itself is pointed at stderr, so that nothing printed can break the stream.  It
+    returns when stdin ends (the parent closed it, or died).
+    """
+    import os
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, and stops this process
+    answers = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    tasks: queue.SimpleQueue = queue.SimpleQueue()
+
+    def read() -> None:
+        try:
+            while True:
+                tasks.put(_read_frame(sys.stdin.buffer))
+        except (EOFError, OSError, pickle.UnpicklingError):
+            tasks.put(None)
+
+    threading.Thread(target=read, name="calib-figure-tasks", daemon=True).start()
     from calib.report import plots
 
     try:
         plots.warm_up()
     except Exception:  # noqa: BLE001 - a failing figure is reported when it is drawn
         pass
-    while True:
+    while (task := tasks.get()) is not None:
+        token, calls = task
         try:
-            task = tasks.get()
-        except (EOFError, OSError):
+            _write_frame(answers, (token, _sendable(draw_all(calls))))
+        except (OSError, ValueError):
             return
-        if task is None:
-            return
-        token, calls = pickle.loads(task)
-        results.put((token, _sendable(draw_all(calls))))
 
 
 class FigureProcess:
     """A child process that draws figure calls, started by :meth:`start`.
 
-    Submit with :meth:`submit` (it pickles the calls at once and returns
-    without waiting), then :meth:`collect` the results of every submission;
-    :meth:`stop` ends the process.  One report at a time uses it.
+    Submit with :meth:`submit` (it pickles the calls and returns without waiting for them to be drawn),
+    then :meth:`collect` the results of every submission; :meth:`stop` ends the process.  One report at a
+    time uses it.  The child is a fresh interpreter (``python -c``, not :mod:`multiprocessing`: nothing of
+    the caller's ``__main__`` is run again in it) in its own session, so a terminal's Ctrl-C reaches only
+    the parent, which stops it.
     """
 
     def __init__(self) -> None:
-        self._process: Any = None
-        self._tasks: Any = None
-        self._results: Any = None
+        self._process: subprocess.Popen | None = None
         self._pending: set[int] = set()
         self._tokens = itertools.count()
+        self._done: dict[int, dict[str, Any]] = {}
+        self._cond = threading.Condition()
+        self._eof = False
 
     def start(self) -> bool:
-        """Start the process (spawned: no state of this one is copied); False if it cannot be started."""
-        import multiprocessing
-
+        """Start the process; False if it cannot be started."""
         try:
-            ctx = multiprocessing.get_context("spawn")
-            self._tasks, self._results = ctx.Queue(), ctx.Queue()
-            # a task left in the queue of a process that was stopped must not hold up this one's exit
-            self._tasks.cancel_join_thread()
-            self._process = ctx.Process(target=_serve, args=(self._tasks, self._results), name=FIGURE_PROCESS_NAME,
-                                        daemon=True)
-            self._process.start()
-        except (OSError, ValueError, RuntimeError):
-            self.stop()
+            self._process = subprocess.Popen(
+                [sys.executable, "-c", "from calib.report.figproc import serve; serve()"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True, close_fds=True)
+        except (OSError, ValueError):
+            self._process = None
             return False
+        self._eof = False
+        self._pending.clear()
+        self._done.clear()
+        threading.Thread(target=self._read, args=(self._process,), name="calib-figure-answers",
+                         daemon=True).start()
         return True
 
+    def _read(self, process: subprocess.Popen) -> None:
+        """The parent's reader of the child's answers (a thread: the child never waits to hand one over)."""
+        try:
+            while True:
+                token, results = _read_frame(process.stdout)
+                with self._cond:
+                    self._done[token] = results
+                    self._cond.notify_all()
+        except (EOFError, OSError, ValueError, pickle.UnpicklingError):
+            pass
+        with self._cond:
+            if process is self._process:
+                self._eof = True
+            self._cond.notify_all()
+
     def alive(self) -> bool:
-        return self._process is not None and self._process.is_alive()
+        return self._process is not None and self._process.poll() is None and not self._eof
 
     @property
     def pid(self) -> int | None:
@@ -121,7 +178,7 @@ class FigureProcess:
 
     def submit(self, calls: Calls) -> bool:
         """Queue `calls` for drawing; False (nothing queued) if they cannot be pickled or the process is gone."""
-        if not self.alive():
+        if not self.alive() or self._process is None or self._process.stdin is None:
             return False
         token = next(self._tokens)
         try:
@@ -129,7 +186,8 @@ class FigureProcess:
         except Exception:  # noqa: BLE001 - an argument that does not pickle: the caller draws it itself
             return False
         try:
-            self._tasks.put(data)
+            self._process.stdin.write(_FRAME.pack(len(data)) + data)
+            self._process.stdin.flush()
         except (OSError, ValueError):
             self.stop()
             return False
@@ -144,42 +202,48 @@ class FigureProcess:
         """
         out: dict[str, Any] = {}
         deadline = time.monotonic() + timeout_s
-        while self._pending:
-            try:
-                token, results = self._results.get(timeout=0.2)
-            except queue.Empty:
-                if not self.alive() or time.monotonic() > deadline:
-                    self.stop()
+        with self._cond:
+            while self._pending - self._done.keys() and not self._eof and time.monotonic() < deadline:
+                self._cond.wait(timeout=0.5)
+                if self._process is None or self._process.poll() is not None:
                     break
-                continue
-            except (EOFError, OSError, ValueError):
-                self.stop()
-                break
-            if token in self._pending:  # an earlier report's leftovers are dropped
-                self._pending.discard(token)
-                out.update(results)
+            for token in sorted(self._pending & self._done.keys()):
+                out.update(self._done[token])
+            missing = self._pending - self._done.keys()
+            self._pending.clear()
+            self._done.clear()  # an earlier report's leftovers are dropped too
+        if missing:
+            self.stop()
         return out
 
     def discard(self) -> None:
         """Forget what was submitted and not collected: the process is stopped if it still owes results."""
-        if self._pending:
+        with self._cond:
+            owed = self._pending - self._done.keys()
+            self._pending.clear()
+            self._done.clear()
+        if owed:
             self.stop()
 
     def stop(self) -> None:
-        """End the process (at once: it holds nothing that must be saved) and close its queues."""
+        """End the process (at once: it holds nothing that must be saved)."""
         process, self._process = self._process, None
         self._pending.clear()
-        if process is not None:
-            if process.is_alive():
-                process.terminate()
-            process.join(timeout=5)
-            if process.is_alive():  # pragma: no cover - terminate is SIGTERM, which matplotlib does not catch
+        if process is None:
+            return
+        for stream in (process.stdin, process.stdout):
+            try:
+                if stream is not None:
+                    stream.close()
+            except OSError:
+                pass
+        if process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # pragma: no cover - matplotlib does not catch SIGTERM
                 process.kill()
-                process.join(timeout=5)
-        for q in (self._tasks, self._results):
-            if q is not None:
-                q.close()
-        self._tasks = self._results = None
+                process.wait(timeout=5)
 
 
 _PROCESS: list[FigureProcess] = []
@@ -204,3 +268,6 @@ def stop_figure_process() -> None:
     with _LOCK:
         while _PROCESS:
             _PROCESS.pop().stop()
+
+
+atexit.register(stop_figure_process)
