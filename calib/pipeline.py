@@ -150,9 +150,14 @@ def detect_image(path: str | Path, board: Board | tuple[int, int], detector: Det
     -------
     ImageRecord
     """
+    return _detect(Path(path), board, detector, camera)[0]
+
+
+def _detect(path: Path, board: Board | tuple[int, int], detector: DetectorConfig, camera: str
+            ) -> tuple[ImageRecord, NDArray | None]:
+    """:func:`detect_image`, and the image it read (None if it could not be read)."""
     from calib.io.images import read_image
 
-    path = Path(path)
     charuco = isinstance(board, Board) and board.kind == "charuco"
     method = (detector.method if not charuco or detector.method in ("subpixel-edge", "paper", "opencv")
               else "subpixel-edge")
@@ -161,21 +166,21 @@ def detect_image(path: str | Path, board: Board | tuple[int, int], detector: Det
         image = read_image(path)
     except InputError as exc:
         return ImageRecord(path, STATUS_UNREADABLE, reason=str(exc).removeprefix(f"{path}: "),
-                           method=method, seconds=time.perf_counter() - t0)
+                           method=method, seconds=time.perf_counter() - t0), None
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
         found = (_find_charuco(image, cast("Board", board), detector, method) if charuco
                  else _find_chessboard(image, board.pattern if isinstance(board, Board) else board, detector))
     except TimeLimitExceeded as exc:
         return ImageRecord(path, STATUS_ERROR, reason=f"detection stopped: {exc} (the time limit per image)",
-                           image_size=size, method=method, seconds=time.perf_counter() - t0)
+                           image_size=size, method=method, seconds=time.perf_counter() - t0), image
     except Exception as exc:  # noqa: BLE001 - a detector bug must not stop the batch; it is recorded
         return ImageRecord(path, STATUS_ERROR, reason=f"detector failed: {type(exc).__name__}: {exc}",
-                           image_size=size, method=method, seconds=time.perf_counter() - t0)
+                           image_size=size, method=method, seconds=time.perf_counter() - t0), image
     seconds = time.perf_counter() - t0
     if found.corners is None:
         return ImageRecord(path, STATUS_NO_BOARD, reason=found.reason or "board not found", image_size=size,
-                           method=method, seconds=seconds)
+                           method=method, seconds=seconds), image
     if found.ids is None:
         observation = Observation.full_view(camera, path.name, found.corners, sigma_px=found.sigma_px,
                                             status=found.status, path=path, image_size=size, method=method,
@@ -185,7 +190,7 @@ def detect_image(path: str | Path, board: Board | tuple[int, int], detector: Det
                                   cast("NDArray", found.status), path=path, image_size=size, method=method,
                                   reason=cast("NDArray", found.corner_reason))
     return ImageRecord(path, STATUS_FOUND, image_size=size, observation=observation, method=method,
-                       seconds=seconds, coarse=found.coarse)
+                       seconds=seconds, coarse=found.coarse), image
 
 
 @dataclass(frozen=True)
@@ -253,7 +258,6 @@ def refine_image(path: str | Path, coarse: NDArray, pattern_size: tuple[int, int
     -------
     ImageRecord
     """
-    from calib.detect import refine_coarse_corners
     from calib.io.images import read_image
 
     path = Path(path)
@@ -263,6 +267,14 @@ def refine_image(path: str | Path, coarse: NDArray, pattern_size: tuple[int, int
     except InputError as exc:
         return ImageRecord(path, STATUS_UNREADABLE, reason=str(exc).removeprefix(f"{path}: "),
                            method=detector.method, seconds=time.perf_counter() - t0)
+    return _refined_record(path, image, coarse, pattern_size, detector, camera=camera, t0=t0)
+
+
+def _refined_record(path: Path, image: NDArray, coarse: NDArray, pattern_size: tuple[int, int],
+                    detector: DetectorConfig, *, camera: str, t0: float) -> ImageRecord:
+    """:func:`refine_image` of an image already read (`t0`: when its reading began, for ``seconds``)."""
+    from calib.detect import refine_coarse_corners
+
     size = (int(image.shape[1]), int(image.shape[0]))
     try:
         det = refine_coarse_corners(image, coarse, pattern_size, method=detector.method,
@@ -286,7 +298,7 @@ def _refine_image_of(path: Path, coarse: NDArray, pattern_size: tuple[int, int],
 
 
 def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1, progress: bool = False,
-                   camera: str = CAMERA) -> list[ImageRecord]:
+                   camera: str = CAMERA, ready: dict[str, ImageRecord] | None = None) -> list[ImageRecord]:
     """Another detector's records for the images of `records`, from their coarse corners.
 
     Each record with coarse corners is refined again with ``config.detector``
@@ -304,6 +316,9 @@ def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1,
     jobs : int
     progress : bool
     camera : str
+    ready : dict, optional
+        Image name (:attr:`ImageRecord.name`) -> this refiner's record made already, from the same coarse corners on the same image
+        (:attr:`RunResult.refined`); those images are not read again.
 
     Returns
     -------
@@ -311,9 +326,15 @@ def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1,
         One per record, in order, with ``method`` the new one.
     """
     pattern = config.board.pattern
+    # a record made from other coarse corners (another run's) is not used
+    ready = {name: rec for name, rec in (ready or {}).items()
+             if any(r.name == name and r.coarse is not None and rec.coarse is not None
+                    and np.array_equal(r.coarse, rec.coarse) for r in records)}
     todo = [i for i, r in enumerate(records) if r.coarse is not None and r.status != STATUS_SIZE]
-    items = [(records[i].path, records[i].coarse, pattern, config.detector, camera) for i in todo]
-    refined = _pool_map(_refine_image_of, items, jobs=jobs, progress=progress, desc="refine", unit="image")
+    items = [(records[i].path, records[i].coarse, pattern, config.detector, camera) for i in todo
+             if records[i].name not in ready]
+    made = iter(_pool_map(_refine_image_of, items, jobs=jobs, progress=progress, desc="refine", unit="image"))
+    refined = [ready[records[i].name] if records[i].name in ready else next(made) for i in todo]
     out = [ImageRecord(r.path, r.status if r.status in (STATUS_SIZE, STATUS_NO_BOARD, STATUS_UNREADABLE,
                                                            STATUS_ERROR) else STATUS_NO_BOARD,
                        reason=r.reason, image_size=r.image_size, method=config.detector.method)
@@ -331,6 +352,19 @@ def _detect_image_of(path: Path, board: Board | tuple[int, int], detector: Detec
     return detect_image(path, board, detector, camera=camera)
 
 
+def _detect_and_refine_of(path: Path, board: Board | tuple[int, int], detector: DetectorConfig, camera: str,
+                          also: tuple[str, ...]) -> tuple[ImageRecord, dict[str, ImageRecord]]:
+    """:func:`detect_image`, and the records of the refiners `also` on its coarse corners, from the image
+    already read (:func:`refine_image` without the second read): method -> record, when the board was found."""
+    import dataclasses
+
+    rec, image = _detect(path, board, detector, camera)
+    if image is None or rec.coarse is None or rec.status != STATUS_FOUND or isinstance(board, Board):
+        return rec, {}
+    return rec, {m: _refined_record(path, image, rec.coarse, board, dataclasses.replace(detector, method=m),
+                                    camera=camera, t0=time.perf_counter()) for m in also}
+
+
 def detect_images(
     paths: list[Path],
     board: Board | tuple[int, int],
@@ -339,6 +373,8 @@ def detect_images(
     jobs: int = 1,
     progress: bool = False,
     camera: str = CAMERA,
+    also: tuple[str, ...] = (),
+    refined: dict[str, dict[Path, ImageRecord]] | None = None,
 ) -> list[ImageRecord]:
     """Detect corners in many images, in parallel; one record per path, in order.
 
@@ -354,6 +390,12 @@ def detect_images(
         Show a progress bar on stderr.
     camera : str
         The camera's name in the observations.
+    also : tuple of str
+        Refiners (not ``"sb"``) to run too on each chessboard's coarse corners, on the image already read:
+        the report's baselines (:func:`refine_records`), for a few milliseconds an image instead of a
+        second read of every image.
+    refined : dict, optional
+        Filled with `also`'s records: method -> {path: record}, for the images whose board was found.
 
     Returns
     -------
@@ -361,8 +403,16 @@ def detect_images(
         Unreadable files are logged as warnings on the ``calib`` logger.
     """
     board = board if isinstance(board, Board) else (int(board[0]), int(board[1]))
-    items = [(Path(p), board, detector, camera) for p in paths]
-    records = _pool_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
+    if also and not isinstance(board, Board):
+        items_also = [(Path(p), board, detector, camera, tuple(also)) for p in paths]
+        both = _pool_map(_detect_and_refine_of, items_also, jobs=jobs, progress=progress, desc="detect", unit="image")
+        records = [rec for rec, _ in both]
+        if refined is not None:
+            for method in also:
+                refined[method] = {rec.path: more[method] for rec, more in both if method in more}
+    else:
+        items = [(Path(p), board, detector, camera) for p in paths]
+        records = _pool_map(_detect_image_of, items, jobs=jobs, progress=progress, desc="detect", unit="image")
     for rec in records:
         if rec.status in (STATUS_UNREADABLE, STATUS_ERROR):
             log.warning("%s: %s (skipped)", rec.path, rec.reason, extra={PER_IMAGE: True})
@@ -503,6 +553,9 @@ class RunResult:
     video : dict or None
         When the images are frames taken from a video, run.json's ``video``
         block (:meth:`calib.io.video.VideoFrames.to_dict`).
+    refined : dict
+        method -> {image name: record} of the refiners run on the coarse corners during the detection
+        (``run_calibration(also=...)``), for the report's baselines (:func:`refine_records`); in memory only.
     """
 
     config: Config
@@ -515,6 +568,7 @@ class RunResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     report_error: str = ""
     video: dict[str, Any] | None = None
+    refined: dict[str, dict[str, ImageRecord]] = field(default_factory=dict, repr=False)
 
     def count(self, *statuses: str) -> int:
         return sum(r.status in statuses for r in self.records)
@@ -744,9 +798,10 @@ def _no_board_error(image_dir: Path, records: list[ImageRecord], config: Config)
     return ConfigError(message)
 
 
-def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool, camera: str = CAMERA
+def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress: bool, camera: str = CAMERA,
+                  also: tuple[str, ...] = (), refined: dict[str, dict[Path, ImageRecord]] | None = None,
                   ) -> tuple[Path, list[ImageRecord], tuple[int, int] | None, float]:
-    """Detect the board in every image of one camera's folder.
+    """Detect the board in every image of one camera's folder (`also`, `refined`: :func:`detect_images`).
 
     Returns
     -------
@@ -766,7 +821,8 @@ def detect_folder(image_dir: str | Path, config: Config, *, jobs: int, progress:
     paths = list_images(folder, recursive=config.images.recursive, pattern=config.images.glob)
     t0 = time.perf_counter()
     board = Board.from_config(config.board) if config.board.type == "charuco" else config.board.pattern
-    records = detect_images(paths, board, config.detector, jobs=jobs, progress=progress, camera=camera)
+    records = detect_images(paths, board, config.detector, jobs=jobs, progress=progress, camera=camera, also=also,
+                            refined=refined)
     t_detect = time.perf_counter() - t0
     for rec in records:  # images in subfolders are named by their path below the folder
         rec.named(image_name(rec.path, folder))
@@ -944,6 +1000,7 @@ def run_calibration(
     jobs: int = 1,
     progress: bool = False,
     check_pattern: bool = True,
+    also: tuple[str, ...] = (),
 ) -> RunResult:
     """Detect, calibrate and write every output file of a run (the report is a step of its own).
 
@@ -963,6 +1020,9 @@ def run_calibration(
         Stop when the board is larger than the pattern
         (:func:`check_pattern_not_smaller`, about 0.2 s an image on 3 images);
         False for a second detection of images already checked (the report's baselines).
+    also : tuple of str
+        The report's baselines that refine the board finder's coarse corners, refined in the detection's
+        workers too (:func:`detect_images`); their records are :attr:`RunResult.refined`.
 
     Returns
     -------
@@ -979,7 +1039,11 @@ def run_calibration(
         Too few usable views, or the solver failed.
     """
     jobs = check_jobs(jobs)
-    folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress)
+    by_path: dict[str, dict[Path, ImageRecord]] = {}
+    folder, records, size, t_detect = detect_folder(image_dir, config, jobs=jobs, progress=progress, also=also,
+                                                    refined=by_path)
+    names = {r.path: r.name for r in records}
+    refined = {m: {names[p]: r for p, r in recs.items()} for m, recs in by_path.items()}
     timings = {"detect": t_detect}
     if check_pattern:
         mark_other_board_type(records, config)
@@ -989,7 +1053,8 @@ def run_calibration(
     timings["calibrate"] = time.perf_counter() - t0
 
     out = None if out_dir is None else Path(out_dir)
-    run = RunResult(config, folder, out, records, image_size=size, calibration=result, timings_s=timings)
+    run = RunResult(config, folder, out, records, image_size=size, calibration=result, timings_s=timings,
+                    refined=refined)
     if out is None:
         return run
     t0 = time.perf_counter()

@@ -121,7 +121,8 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
         # warms matplotlib up here)
         if start_figure_process() is None:
             start_plotting_warm_up()
-    result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"])
+    result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"],
+                             also=_refined_baselines(config, which))
     if video is not None:
         result.video = video.to_dict()
     with staged_run(out) as stage:
@@ -132,7 +133,8 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
             t0 = time.perf_counter()
             result.report_error = build_report_or_reason(stage, baselines=which != "none",
                                                          baseline_set="cheap" if which == "none" else which,
-                                                         jobs=jobs, progress=ctx.obj["progress"], folder=out)
+                                                         jobs=jobs, progress=ctx.obj["progress"], folder=out,
+                                                         refined=result.refined)
             result.timings_s["report"] = time.perf_counter() - t0
             if not result.report_error and (stage / "report.html").is_file():
                 result.files["report"] = stage / "report.html"
@@ -147,6 +149,18 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
         _echo_usability(out / "report.json")
     if ctx.obj["verbose"]:
         click.echo("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in result.timings_s.items()))
+
+
+def _refined_baselines(config, which: str) -> tuple[str, ...]:
+    """The report's baselines that the detection's workers refine too, on the image they read (none without a
+    report): those that start from the board finder's coarse corners, on a chessboard."""
+    if "report" not in config.formats or which == "none" or config.board.type != "chessboard":
+        return ()
+    from calib.report.compare import REFINES_COARSE, baseline_methods
+
+    if config.detector.method not in REFINES_COARSE:
+        return ()
+    return tuple(m for m in baseline_methods(config.detector.method, which) if m in REFINES_COARSE)
 
 
 def _frames_of(video_file: Path, out: Path, config, *, frame_step, min_move):

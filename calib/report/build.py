@@ -100,6 +100,7 @@ def build_report(
     progress: bool = False,
     baseline_set: str = "cheap",
     folder: str | Path | None = None,
+    refined: dict[str, dict] | None = None,
 ) -> ReportResult:
     """Write report.html, report.md and report.json for a run folder.
 
@@ -127,6 +128,10 @@ def build_report(
     folder : str or Path, optional
         The folder the report will be read in, for its header, when it is
         built in a staging folder (default `run_dir`).
+    refined : dict, optional
+        The baselines' records made during the run's detection
+        (:attr:`calib.pipeline.RunResult.refined`, ``run_calibration(also=...)``),
+        so that `detect` does not read the images again.
 
     Returns
     -------
@@ -149,11 +154,12 @@ def build_report(
 
     with threadpool_limits(1):
         return _build_report(run_dir, baselines=baselines, detect=detect, jobs=jobs, progress=progress,
-                             baseline_set=baseline_set, folder=folder)
+                             baseline_set=baseline_set, folder=folder, refined=refined)
 
 
 def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: int | None, progress: bool,
-                  baseline_set: str, folder: str | Path | None) -> ReportResult:
+                  baseline_set: str, folder: str | Path | None, refined: dict[str, dict] | None = None
+                  ) -> ReportResult:
     from calib.io.run_json import read_run_json
     from calib.report.render import write_report
 
@@ -184,7 +190,8 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                 t0 = time.perf_counter()
                 run_comparison(image_dir, config, run_dir,
                                methods=baseline_methods(config.detector.method, baseline_set),
-                               for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress)
+                               for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress,
+                               refined=refined)
                 timings["baselines"] = time.perf_counter() - t0
         methods, notes = load_methods(run_dir, baselines=baselines)
         if early is None or methods[0].source != early.source:

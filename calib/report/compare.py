@@ -187,17 +187,18 @@ def _run_lens(run_payload: dict[str, Any] | None) -> Lens | None:
 
 
 def _refine_and_calibrate(image_dir: Path, records: list, size, config, *, jobs: int, progress: bool,
-                          guess: Lens | None = None) -> dict[str, Any]:
+                          guess: Lens | None = None, ready: dict | None = None) -> dict[str, Any]:
     """:func:`_detect_and_calibrate` from the run's coarse corners: a read and a refinement per image.
 
     `guess`, the run's own calibration of the same views, starts the OpenCV solver (the same solution in
-    fewer iterations: on the real sets every number of compare/opencv.json within 2e-6 of a cold start)."""
+    fewer iterations: on the real sets every number of compare/opencv.json within 2e-6 of a cold start).
+    `ready`: the records of this refiner made during the run's detection (:func:`calib.pipeline.refine_records`)."""
     from calib.pipeline import RunResult, calibrate_records, check_found, refine_records
 
     t0 = time.perf_counter()
     # cornerSubPix and Harris take milliseconds an image: less than starting the worker processes
     cheap = config.detector.method in ("opencv", "harris")
-    records = refine_records(records, config, jobs=1 if cheap else jobs, progress=progress)
+    records = refine_records(records, config, jobs=1 if cheap else jobs, progress=progress, ready=ready)
     timings = {"detect": time.perf_counter() - t0}
     try:
         check_found(image_dir, records, config, check_pattern=False)
@@ -236,6 +237,7 @@ def run_comparison(
     run_payload: dict[str, Any] | None = None,
     jobs: int = 1,
     progress: bool = False,
+    refined: dict[str, dict] | None = None,
 ) -> dict[str, float]:
     """Detect and calibrate with every compared method; store each under ``out_dir/compare``.
 
@@ -265,6 +267,9 @@ def run_comparison(
         Worker processes for detection.
     progress : bool
         Progress bars on stderr.
+    refined : dict, optional
+        method -> {image name: record} made by the run's detection from the same coarse corners
+        (:attr:`calib.pipeline.RunResult.refined`): those images are not read again.
 
     Returns
     -------
@@ -298,7 +303,7 @@ def run_comparison(
                 size = None if run_payload is None else run_payload.get("image_size")
                 payload = _refine_and_calibrate(image_dir, earlier, None if size is None else tuple(size),
                                                 method_config, jobs=jobs, progress=progress,
-                                                guess=_run_lens(run_payload))
+                                                guess=_run_lens(run_payload), ready=(refined or {}).get(method))
             else:
                 payload = _detect_and_calibrate(image_dir, method_config, jobs=jobs, progress=progress)
         seconds[method] = time.perf_counter() - t0
