@@ -31,8 +31,9 @@ def _calls():
 
 
 def test_the_figure_process_draws_the_same_bytes_as_this_process(process):
-    assert process.submit(_calls())
-    got = process.collect(timeout_s=120)
+    token = process.submit(_calls())
+    assert token is not None
+    got = process.collect([token], timeout_s=120)
     want = draw_all(_calls())
     assert sorted(got) == ["board_error", "coverage"]
     for name in want:
@@ -40,31 +41,52 @@ def test_the_figure_process_draws_the_same_bytes_as_this_process(process):
         assert got[name] == want[name], name
     # it stays up for the next report
     assert process.alive()
-    assert process.submit({"coverage": _calls()["coverage"]})
-    assert process.collect(timeout_s=120) == {"coverage": want["coverage"]}
+    token = process.submit({"coverage": _calls()["coverage"]})
+    assert process.collect([token], timeout_s=120) == {"coverage": want["coverage"]}
+
+
+def test_two_reports_at_once_each_get_their_own_figures(process):
+    """Two threads (``calib fleet`` runs one camera per worker thread) share the process; figures of the same
+    name must not cross."""
+    import threading
+
+    coverage = {k: (plots.plot_coverage, (CORNERS * s, (9, 6), (640, 480)), {}) for k, s in (("a", 1.0), ("b", 0.5))}
+    want = {k: draw_all({"coverage": c})["coverage"] for k, c in coverage.items()}
+    assert want["a"] != want["b"]
+    got = {}
+
+    def report(k):
+        tokens = [process.submit({"coverage": coverage[k]}) for _ in range(2)]
+        got[k] = process.collect(tokens, timeout_s=120)
+
+    threads = [threading.Thread(target=report, args=(k,)) for k in coverage]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert got == {k: {"coverage": want[k]} for k in coverage}
 
 
 def test_a_figure_that_fails_comes_back_as_its_error(process):
     bad = {"board_error": (plots.plot_board_error, ({"a": (RESIDUALS, STATUS)}, (8, 6)), {})}  # 54 corners != 48
-    assert process.submit(bad)
-    got = process.collect(timeout_s=120)
+    got = process.collect([process.submit(bad)], timeout_s=120)
     assert isinstance(got["board_error"], ValueError)
     assert "reshape" in str(got["board_error"])
     assert process.alive()
 
 
 def test_calls_that_do_not_pickle_are_refused_and_nothing_is_waited_for(process):
-    assert not process.submit({"coverage": (lambda: b"", (), {})})
-    assert process.collect(timeout_s=5) == {}
+    assert process.submit({"coverage": (lambda: b"", (), {})}) is None
+    assert process.collect([], timeout_s=5) == {}
     assert process.alive()
 
 
 def test_a_figure_process_that_dies_is_noticed_and_stopped(process):
-    assert process.submit({"exit": (os._exit, (3,), {})})
-    assert process.collect(timeout_s=120) == {}
+    token = process.submit({"exit": (os._exit, (3,), {})})
+    assert token is not None
+    assert process.collect([token], timeout_s=120) == {}
     assert not process.alive()
-    assert not process.submit(_calls())  # nothing is queued for a process that is gone
-    assert process.collect(timeout_s=5) == {}
+    assert process.submit(_calls()) is None  # nothing is queued for a process that is gone
 
 
 def _gone(pid: int) -> bool:
@@ -77,8 +99,8 @@ def _gone(pid: int) -> bool:
 
 def test_discard_stops_a_process_that_still_owes_figures(process):
     pid = process.pid
-    assert process.submit(_calls())
-    process.discard()
+    token = process.submit(_calls())
+    process.discard([token])
     assert not process.alive()
     assert _gone(pid)
 

@@ -897,10 +897,13 @@ class _ProcessFigures:
 
     def __init__(self, process: FigureProcess) -> None:
         self._process = process
+        self._tokens: list[int] = []
         self._out: dict[str, Any] = {}
 
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
-        self._process.submit(calls)
+        token = self._process.submit(calls)
+        if token is not None:
+            self._tokens.append(token)
 
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
         """:meth:`submit` all but the preview; returns the preview's call (None if there is none)."""
@@ -910,12 +913,14 @@ class _ProcessFigures:
         return preview
 
     def result(self) -> dict[str, Any]:
-        self._out.update(self._process.collect())
+        tokens, self._tokens = self._tokens, []
+        self._out.update(self._process.collect(tokens))
         return self._out
 
     def close(self) -> None:
         """After :meth:`result`, nothing; before it (a failed or interrupted report), stop the process."""
-        self._process.discard()
+        tokens, self._tokens = self._tokens, []
+        self._process.discard(tokens)
 
 
 def _figure_drawer() -> _Prerender | _ProcessFigures:

@@ -123,35 +123,33 @@ def serve() -> None:  # pragma: no cover - runs in the child process
 class FigureProcess:
     """A child process that draws figure calls, started by :meth:`start`.
 
-    Submit with :meth:`submit` (it pickles the calls and returns without waiting for them to be drawn),
-    then :meth:`collect` the results of every submission; :meth:`stop` ends the process.  One report at a
-    time uses it.  The child is a fresh interpreter (``python -c``, not :mod:`multiprocessing`: nothing of
-    the caller's ``__main__`` is run again in it) in its own session, so a terminal's Ctrl-C reaches only
-    the parent, which stops it.
+    :meth:`submit` pickles the calls and returns a token without waiting for them to be drawn;
+    :meth:`collect` waits for the results of the tokens given; :meth:`stop` ends the process.  Several
+    reports (threads) may use one process: each collects its own tokens.  The child is a fresh
+    interpreter (``python -c``, not :mod:`multiprocessing`: nothing of the caller's ``__main__`` is run
+    again in it) in its own session, so a terminal's Ctrl-C reaches only the parent, which stops it.
     """
 
     def __init__(self) -> None:
         self._process: subprocess.Popen | None = None
-        self._pending: set[int] = set()
         self._tokens = itertools.count()
         self._done: dict[int, dict[str, Any]] = {}
         self._cond = threading.Condition()
+        self._write = threading.Lock()
         self._eof = False
 
     def start(self) -> bool:
         """Start the process; False if it cannot be started."""
         try:
-            self._process = subprocess.Popen(
+            process = subprocess.Popen(
                 [sys.executable, "-c", "from calib.report.figproc import serve; serve()"],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True, close_fds=True)
         except (OSError, ValueError):
-            self._process = None
             return False
-        self._eof = False
-        self._pending.clear()
-        self._done.clear()
-        threading.Thread(target=self._read, args=(self._process,), name="calib-figure-answers",
-                         daemon=True).start()
+        with self._cond:
+            self._process, self._eof = process, False
+            self._done.clear()
+        threading.Thread(target=self._read, args=(process,), name="calib-figure-answers", daemon=True).start()
         return True
 
     def _read(self, process: subprocess.Popen) -> None:
@@ -168,75 +166,84 @@ class FigureProcess:
             if process is self._process:
                 self._eof = True
             self._cond.notify_all()
+        try:
+            if process.stdout is not None:  # this thread's stream: closed here, as stop() would wait for the read
+                process.stdout.close()
+        except OSError:
+            pass
 
     def alive(self) -> bool:
-        return self._process is not None and self._process.poll() is None and not self._eof
+        process = self._process
+        return process is not None and process.poll() is None and not self._eof
 
     @property
     def pid(self) -> int | None:
-        return None if self._process is None else self._process.pid
+        process = self._process
+        return None if process is None else process.pid
 
-    def submit(self, calls: Calls) -> bool:
-        """Queue `calls` for drawing; False (nothing queued) if they cannot be pickled or the process is gone."""
-        if not self.alive() or self._process is None or self._process.stdin is None:
-            return False
+    def submit(self, calls: Calls) -> int | None:
+        """Queue `calls` for drawing; their token, or None (nothing queued) if they do not pickle or the
+        process is gone."""
+        process = self._process
+        if not self.alive() or process is None or process.stdin is None:
+            return None
         token = next(self._tokens)
         try:
             data = pickle.dumps((token, calls), protocol=pickle.HIGHEST_PROTOCOL)
         except Exception:  # noqa: BLE001 - an argument that does not pickle: the caller draws it itself
-            return False
+            return None
         try:
-            self._process.stdin.write(_FRAME.pack(len(data)) + data)
-            self._process.stdin.flush()
+            with self._write:
+                process.stdin.write(_FRAME.pack(len(data)) + data)
+                process.stdin.flush()
         except (OSError, ValueError):
             self.stop()
-            return False
-        self._pending.add(token)
-        return True
+            return None
+        return token
 
-    def collect(self, timeout_s: float = WAIT_S) -> dict[str, Any]:
-        """Wait for every submitted call; name -> result, without the ones the process did not return.
+    def collect(self, tokens: list[int], timeout_s: float = WAIT_S) -> dict[str, Any]:
+        """Wait for the results of `tokens`; name -> result, without those the process did not return.
 
         A process that dies or does not answer within `timeout_s` is stopped; what it did not draw is
         missing from the result (the caller draws it).
         """
         out: dict[str, Any] = {}
+        wanted = set(tokens)
         deadline = time.monotonic() + timeout_s
         with self._cond:
-            while self._pending - self._done.keys() and not self._eof and time.monotonic() < deadline:
+            while (wanted - self._done.keys() and not self._eof and self._process is not None
+                   and time.monotonic() < deadline):
                 self._cond.wait(timeout=0.5)
-                if self._process is None or self._process.poll() is not None:
+                if self._process is not None and self._process.poll() is not None:
                     break
-            for token in sorted(self._pending & self._done.keys()):
-                out.update(self._done[token])
-            missing = self._pending - self._done.keys()
-            self._pending.clear()
-            self._done.clear()  # an earlier report's leftovers are dropped too
-        if missing:
+            got = [t for t in sorted(wanted) if t in self._done]
+            for token in got:
+                out.update(self._done.pop(token))
+        if len(got) < len(wanted):
             self.stop()
         return out
 
-    def discard(self) -> None:
-        """Forget what was submitted and not collected: the process is stopped if it still owes results."""
+    def discard(self, tokens: list[int]) -> None:
+        """Forget `tokens`: the process is stopped if it still owes one of them (it would draw for no one)."""
         with self._cond:
-            owed = self._pending - self._done.keys()
-            self._pending.clear()
-            self._done.clear()
+            owed = [t for t in tokens if t not in self._done]
+            for t in tokens:
+                self._done.pop(t, None)
         if owed:
             self.stop()
 
     def stop(self) -> None:
         """End the process (at once: it holds nothing that must be saved)."""
-        process, self._process = self._process, None
-        self._pending.clear()
+        with self._cond:
+            process, self._process = self._process, None
+            self._cond.notify_all()
         if process is None:
             return
-        for stream in (process.stdin, process.stdout):
-            try:
-                if stream is not None:
-                    stream.close()
-            except OSError:
-                pass
+        try:
+            if process.stdin is not None:
+                process.stdin.close()  # the child reads to the end and exits
+        except OSError:
+            pass
         if process.poll() is None:
             process.terminate()
             try:
