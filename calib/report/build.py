@@ -1092,6 +1092,7 @@ def compare_detectors(
 
     jobs = default_jobs() if jobs is None else int(jobs)
     out_dir = Path(out_dir)
+    start_figure_process()  # it imports matplotlib while the methods detect
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -88,7 +88,8 @@ def serve() -> None:  # pragma: no cover - runs in the child process
     """The child's loop: warm up, then draw each ``(token, calls)`` read from stdin, writing ``(token, results)``.
 
     stdin is read by a thread, so that the parent never waits for a task to be taken; the answers go to what
-    was stdout, and stdout itself is pointed at stderr, so that nothing printed can break the stream.  It
+    was stdout, and stdout itself is pointed at stderr (which the parent drops), so that nothing printed can
+    break the stream.  It
     returns when stdin ends (the parent closed it, or died).
     """
     import os
@@ -140,10 +141,21 @@ class FigureProcess:
 
     def start(self) -> bool:
         """Start the process; False if it cannot be started."""
+        import os
+        from pathlib import Path
+
+        import calib
+
+        # the child imports the caller's calib (whatever put it on sys.path); its stderr is dropped: a figure
+        # that fails comes back as its exception, and a child that fails to start is one that does not answer
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([str(Path(calib.__file__).resolve().parents[1])]
+                                            + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         try:
             process = subprocess.Popen(
                 [sys.executable, "-c", "from calib.report.figproc import serve; serve()"],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True, close_fds=True)
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
+                start_new_session=True, close_fds=True)
         except (OSError, ValueError):
             return False
         with self._cond:
