@@ -93,3 +93,20 @@ def test_line_fits_same_with_both_backends(robust):
     np.testing.assert_allclose(fast.weight, ref.weight, rtol=0, atol=1e-12)
     if robust:
         assert (ref.weight == 0).sum() >= 10  # the outliers were rejected
+
+
+def test_blur_percentiles_from_the_used_pixels_alone():
+    """The blur's percentiles over the used pixels plus the fill values equal numpy's over the whole window."""
+    from calib.refine.edge_kernel import _kth_with_fill, _select
+
+    rng = np.random.default_rng(11)
+    for trial in range(400):
+        n = int(rng.integers(1, 80))
+        used = rng.integers(0, 6, n).astype(np.float64) if trial % 2 else rng.normal(size=n)  # ties, then none
+        fill = float(rng.integers(0, 6)) if trial % 2 else float(rng.normal())
+        n_fill = int(rng.integers(0, 60))
+        full = np.concatenate([used, np.full(n_fill, fill)])
+        for k in (0, int(rng.integers(0, len(full))), len(full) - 1):
+            assert _kth_with_fill(used.copy(), n, n_fill, fill, k) == np.partition(full, k)[k]
+        k = int(rng.integers(0, n))
+        assert _select(used.copy(), n, k) == np.partition(used, k)[k]

@@ -113,26 +113,92 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
+def _kth_with_fill(used, n_used, n_fill, fill, k):
+    """The k-th smallest (0-based) of ``used[:n_used]`` and `n_fill` copies of `fill`, NaN-free values.
+
+    Partially sorts ``used[:n_used]`` in place.  The same value as
+    ``np.partition(all, k)[k]`` of the full array: the copies of `fill`
+    sit between the values below it and the others.
+    """
+    below = 0
+    for j in range(n_used):
+        if used[j] < fill:
+            below += 1
+    if k < below:
+        return _select(used, n_used, k)
+    if k < below + n_fill:
+        return fill
+    return _select(used, n_used, k - n_fill)
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _select(a, n, k):
+    """The k-th smallest of ``a[:n]`` (0-based; Hoare's quickselect, in place, NaN-free values)."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@njit(cache=True, fastmath=False, nogil=True)
 def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
-    """Blur sigma of one window (see ``edge_method._estimate_blur``)."""
+    """Blur sigma of one window (see ``edge_method._estimate_blur``).
+
+    The reference takes percentiles of all W*W window pixels, the unused ones
+    (outside the disc or the image) standing in as gradient 0 and grey value
+    the centre's; here only the used pixels are selected from, with the
+    unused ones counted in (:func:`_kth_with_fill`): the same values.
+    """
     size = 2 * half + 1
     m = size * size
     centre = values[half, half]
     lim = (radius - 1) ** 2
     k = 0
+    finite = not math.isnan(centre)
     for r in range(size):
         dy = float(r - half)
         for c in range(size):
             dx = float(c - half)
-            use = inside[r, c] and dx**2 + dy**2 <= lim
-            work_g[k] = math.hypot(gx[r, c], gy[r, c]) if use else 0.0
-            work_v[k] = values[r, c] if use else centre
-            k += 1
+            if inside[r, c] and dx**2 + dy**2 <= lim:
+                work_g[k] = math.hypot(gx[r, c], gy[r, c])
+                work_v[k] = values[r, c]
+                finite = finite and not (math.isnan(work_g[k]) or math.isnan(work_v[k]))
+                k += 1
     k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
-    g_peak = np.partition(work_g, k_g)[k_g]
-    upper = np.partition(work_v, k_hi)  # the k_hi smallest first: the k_lo-th of them is the k_lo-th of all
-    v_hi = upper[k_hi]
-    v_lo = np.partition(upper[:k_hi], k_lo)[k_lo] if k_lo < k_hi else upper[k_lo]
+    if finite:
+        g_peak = _kth_with_fill(work_g, k, m - k, 0.0, k_g)
+        v_hi = _kth_with_fill(work_v, k, m - k, centre, k_hi)
+        v_lo = _kth_with_fill(work_v, k, m - k, centre, k_lo)
+    else:  # NaN grey values (masked pixels): numpy's order, NaN last, over the full window
+        k = 0
+        for r in range(size):
+            dy = float(r - half)
+            for c in range(size):
+                dx = float(c - half)
+                use = inside[r, c] and dx**2 + dy**2 <= lim
+                work_g[k] = math.hypot(gx[r, c], gy[r, c]) if use else 0.0
+                work_v[k] = values[r, c] if use else centre
+                k += 1
+        g_peak = np.partition(work_g, k_g)[k_g]
+        upper = np.partition(work_v, k_hi)  # the k_hi smallest first: the k_lo-th of them is the k_lo-th of all
+        v_hi = upper[k_hi]
+        v_lo = np.partition(upper[:k_hi], k_lo)[k_lo] if k_lo < k_hi else upper[k_lo]
     sigma = (v_hi - v_lo) / (math.sqrt(2 * _PI) * max(g_peak, 1e-9))
     return min(max(sigma, 0.5), 8.0)
 
@@ -175,13 +241,14 @@ def edge_windows(gray, centres, radius, half, min_separation_deg):
     theta = np.empty((n, 2))
     blur = np.empty(n)
     sep = int(math.ceil(min_separation_deg / 180.0 * _N_BINS))
+    work_g = np.empty(size * size)
+    work_v = np.empty(size * size)
     for i in range(n):
         ox, oy = _window_one(gray, centres[i, 0], centres[i, 1], half, values[i], inside[i], gx[i], gy[i])
         origin[i, 0] = ox
         origin[i, 1] = oy
         _angles_one(gx[i], gy[i], inside[i], half, radius[i], sep, theta[i])
-        blur[i] = _blur_one(values[i], gx[i], gy[i], inside[i], half, radius[i], np.empty(size * size),
-                            np.empty(size * size))
+        blur[i] = _blur_one(values[i], gx[i], gy[i], inside[i], half, radius[i], work_g, work_v)
     return values, gx, gy, inside, origin, theta, blur
 
 
