@@ -97,7 +97,7 @@ def test_line_fits_same_with_both_backends(robust):
 
 def test_blur_percentiles_from_the_used_pixels_alone():
     """The blur's percentiles over the used pixels plus the fill values equal numpy's over the whole window."""
-    from calib.refine.edge_kernel import _kth_with_fill, _select
+    from calib.refine.quickselect import kth_smallest, kth_smallest_with_fill
 
     rng = np.random.default_rng(11)
     for trial in range(400):
@@ -107,6 +107,6 @@ def test_blur_percentiles_from_the_used_pixels_alone():
         n_fill = int(rng.integers(0, 60))
         full = np.concatenate([used, np.full(n_fill, fill)])
         for k in (0, int(rng.integers(0, len(full))), len(full) - 1):
-            assert _kth_with_fill(used.copy(), n, n_fill, fill, k) == np.partition(full, k)[k]
+            assert kth_smallest_with_fill(used.copy(), n, n_fill, fill, k) == np.partition(full, k)[k]
         k = int(rng.integers(0, n))
-        assert _select(used.copy(), n, k) == np.partition(used, k)[k]
+        assert kth_smallest(used.copy(), n, k) == np.partition(used, k)[k]

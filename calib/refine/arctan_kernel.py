@@ -16,7 +16,7 @@ from numba import njit
 
 from calib.refine.junction_kernel import _solve  # also sets the threading layer
 
-__all__ = ["arctan_lm"]
+__all__ = ["arctan_lm", "initial_guess"]
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -46,19 +46,56 @@ def _cost_grad(p, x, y, h, g):
         h[0, 1] += j0 * j1
         h[0, 2] += j0 * j2
         h[0, 3] += j0 * j3
-        h[1, 0] += j1 * j0
         h[1, 1] += j1 * j1
         h[1, 2] += j1 * j2
         h[1, 3] += j1 * j3
-        h[2, 0] += j2 * j0
-        h[2, 1] += j2 * j1
         h[2, 2] += j2 * j2
         h[2, 3] += j2 * j3
-        h[3, 0] += j3 * j0
-        h[3, 1] += j3 * j1
-        h[3, 2] += j3 * j2
         h[3, 3] += j3 * j3
+    # the lower triangle: the same products summed in the same order (a * b == b * a)
+    for i in range(1, 4):
+        for j in range(i):
+            h[i, j] = h[j, i]
     return cost
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def initial_guess(x, y):
+    """The paper's start values of every profile (see ``arctan._initial_guess``; the same arithmetic).
+
+    Parameters
+    ----------
+    x : (N,) float64 ndarray
+        Abscissae.
+    y : (M, N) float64 ndarray
+        Profiles.
+
+    Returns
+    -------
+    (M, 4) float64 ndarray
+        ``a1, a2, a3, a4``: half the range over pi, 2, the edge at the middle
+        of the steepest step, the mid level.
+    """
+    m, n = y.shape
+    out = np.empty((m, 4))
+    for i in range(m):
+        y_lo = (y[i, 0] + y[i, 1]) / 2.0
+        y_hi = (y[i, n - 2] + y[i, n - 1]) / 2.0
+        k = 0
+        best = abs(y[i, 1] - y[i, 0])
+        if not math.isnan(best):  # numpy's argmax: the first maximum, or the first NaN
+            for j in range(1, n - 1):
+                d = abs(y[i, j + 1] - y[i, j])
+                if math.isnan(d) or d > best:
+                    k = j
+                    best = d
+                    if math.isnan(d):
+                        break
+        out[i, 0] = (y_hi - y_lo) / math.pi
+        out[i, 1] = 2.0
+        out[i, 2] = -2.0 * (0.5 * (x[k] + x[k + 1]))
+        out[i, 3] = 0.5 * (y_lo + y_hi)
+    return out
 
 
 @njit(cache=True, fastmath=False, nogil=True)

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from calib.refine import junction_kernel as _junction_kernel  # noqa: F401  (sets the threading layer)
+from calib.refine.quickselect import kth_smallest_with_fill
 
 __all__ = ["edge_maps", "edge_windows", "normals_and_profiles"]
 
@@ -113,57 +114,13 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _kth_with_fill(used, n_used, n_fill, fill, k):
-    """The k-th smallest (0-based) of ``used[:n_used]`` and `n_fill` copies of `fill`, NaN-free values.
-
-    Partially sorts ``used[:n_used]`` in place.  The same value as
-    ``np.partition(all, k)[k]`` of the full array: the copies of `fill`
-    sit between the values below it and the others.
-    """
-    below = 0
-    for j in range(n_used):
-        if used[j] < fill:
-            below += 1
-    if k < below:
-        return _select(used, n_used, k)
-    if k < below + n_fill:
-        return fill
-    return _select(used, n_used, k - n_fill)
-
-
-@njit(cache=True, fastmath=False, nogil=True)
-def _select(a, n, k):
-    """The k-th smallest of ``a[:n]`` (0-based; Hoare's quickselect, in place, NaN-free values)."""
-    lo, hi = 0, n - 1
-    while lo < hi:
-        pivot = a[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            break
-    return a[k]
-
-
-@njit(cache=True, fastmath=False, nogil=True)
 def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
     """Blur sigma of one window (see ``edge_method._estimate_blur``).
 
     The reference takes percentiles of all W*W window pixels, the unused ones
     (outside the disc or the image) standing in as gradient 0 and grey value
     the centre's; here only the used pixels are selected from, with the
-    unused ones counted in (:func:`_kth_with_fill`): the same values.
+    unused ones counted in (:func:`calib.refine.quickselect.kth_smallest_with_fill`): the same values.
     """
     size = 2 * half + 1
     m = size * size
@@ -182,9 +139,9 @@ def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
                 k += 1
     k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
     if finite:
-        g_peak = _kth_with_fill(work_g, k, m - k, 0.0, k_g)
-        v_hi = _kth_with_fill(work_v, k, m - k, centre, k_hi)
-        v_lo = _kth_with_fill(work_v, k, m - k, centre, k_lo)
+        g_peak = kth_smallest_with_fill(work_g, k, m - k, 0.0, k_g)
+        v_hi = kth_smallest_with_fill(work_v, k, m - k, centre, k_hi)
+        v_lo = kth_smallest_with_fill(work_v, k, m - k, centre, k_lo)
     else:  # NaN grey values (masked pixels): numpy's order, NaN last, over the full window
         k = 0
         for r in range(size):

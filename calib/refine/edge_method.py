@@ -16,12 +16,12 @@ robust line fits.  Its result then seeds the junction-model fit
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.refine.arctan import fit_arctan_profiles
+from calib.refine.arctan import blur_start, fit_arctan_profiles
 from calib.refine.edge_pixels import find_edge_pixels
 from calib.refine.intersect import arms_collinear, corner_from_arm_lines, intersect_lines
 from calib.refine.lines import fit_lines_tls
@@ -51,6 +51,15 @@ class EdgeOptions:
         Weight edge points by the inverse variance of their profile fit.
     angle_tol_deg, offset_tol : float
         Collinearity test of an edge's two arms (Fig. 4 form decision).
+    arctan_start : {"paper", "blur"}
+        Start values of the arctan fits (step 4): ``"paper"``, from each
+        profile's range and steepest step (``arctan._initial_guess``), or
+        ``"blur"``, the slope of the window's estimated blur and the
+        centroid of the profile's steps (:func:`calib.refine.arctan.blur_start`:
+        fewer iterations, a start nearer the fit).
+    arctan_tol : float
+        The arctan fit has converged when a step moves its edge by less
+        than this, pixels.
     """
 
     n_samples: int | None = 5
@@ -59,13 +68,22 @@ class EdgeOptions:
     weight_by_fit: bool = False
     angle_tol_deg: float = 1.0
     offset_tol: float = 0.1
+    arctan_start: Literal["paper", "blur"] = "paper"
+    arctan_tol: float = 1e-4
 
 
 PAPER = EdgeOptions()
 """The paper's method as published."""
 
 IMPROVED = EdgeOptions(n_samples=None, min_distance=None, robust=True, weight_by_fit=True)
-"""calib's improved edge stage (seed of the junction fit)."""
+"""calib's improved edge stage (seed of the junction fit).
+
+It keeps the paper's arctan start: ``arctan_start="blur"`` takes the fits
+on the 0.7-MP speed image from 6.3 to 3.7 iterations per profile (the
+edge stage from 116 to 87 us per corner of CPU), but any change of the
+seed, even a tighter arctan stop (1e-5 px), moves random scene 15 of
+``benchmarks/random_scenes.py`` by +1.2 to +1.5 % RMS: its worst-seeded
+corners (edge-stage errors of several pixels) are re-located differently."""
 
 
 @dataclass
@@ -238,7 +256,10 @@ def refine_by_edges(
     backend = _backend(backend)
     steps = _steps_1_to_3_compiled if backend == "numba" else _steps_1_to_3
     theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
-    params, rms, good = fit_arctan_profiles(prof, backend=backend)
+    if options.arctan_start not in ("paper", "blur"):
+        raise ValueError(f"arctan_start must be 'paper' or 'blur'; got {options.arctan_start!r}")
+    start = blur_start(prof, blur[c]) if options.arctan_start == "blur" else None
+    params, rms, good = fit_arctan_profiles(prof, edge_tol=options.arctan_tol, start=start, backend=backend)
     offset = -params[:, 2] / params[:, 1] - (n_samples + 1) / 2.0  # eq. (10), from the centre pixel
     good &= np.abs(offset) <= 1.0
     points = xy + offset[:, None] * normals

@@ -4,9 +4,9 @@ The same iteration as :func:`calib.refine.lines.fit_lines_tls`'s numpy
 reference: weighted centroid and 2x2 scatter per group, the principal axis
 by ``atan2``, then Tukey re-weighting with the scale from each group's lower
 median absolute residual.  Group sums run over the points in input order, as
-the reference's ``bincount``; one pass over the points per sum, so the cost
-is linear in the number of points (the reference sorts them on every
-re-weighting pass).  Lines are ``normal . q = rho``, q = (x, y) pixels.
+the reference's ``bincount``; one pass over the points per sum, and the
+medians by quickselect in place, so the cost is linear in the number of
+points (the reference sorts them on every re-weighting pass).  Lines are ``normal . q = rho``, q = (x, y) pixels.
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from calib.refine.quickselect import kth_smallest
 
 __all__ = ["tls_lines"]
 
@@ -103,8 +105,7 @@ def tls_lines(points, group, n_groups, prior, n_iter, tukey_c, min_scale):
         for j in range(n_groups):
             med = 0.0
             if counts[j] > 0:
-                part = np.sort(by_group[starts[j]:starts[j + 1]])
-                med = part[(counts[j] - 1) // 2]
+                med = kth_smallest(by_group[starts[j]:starts[j + 1]], counts[j], (counts[j] - 1) // 2)
             scale[j] = max(1.4826 * med, min_scale)
         for k in range(m):
             u = resid[k] / (tukey_c * scale[group[k]])
