@@ -199,8 +199,10 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
     from calib.refine.chunks import in_chunks
+    from calib.refine.heap import keep_heap
     from calib.refine.junction import _kernel_image
 
+    keep_heap()  # the kernels' arrays stay in the heap between calls: no page faults
     image = _kernel_image(gray)
     kernels: Any = edge_kernel  # numba dispatchers
     centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)

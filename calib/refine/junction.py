@@ -452,8 +452,10 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     13-MP image to float64 costs more than the fit of its 54 corners.
     """
     from calib.refine.chunks import map_chunks
+    from calib.refine.heap import keep_heap
     from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
 
+    keep_heap()  # the (N, P) arrays stay in the heap between calls: no page faults
     f64 = np.float64
     n = len(centre)
     extent = 1.0 if linear is None else plateau_extent
