@@ -110,3 +110,17 @@ def test_blur_percentiles_from_the_used_pixels_alone():
             assert kth_smallest_with_fill(used.copy(), n, n_fill, fill, k) == np.partition(full, k)[k]
         k = int(rng.integers(0, n))
         assert kth_smallest(used.copy(), n, k) == np.partition(used, k)[k]
+
+
+def test_angle_modulo_pi_is_pythons_bit_for_bit():
+    """The histogram's ``atan2 % pi`` without fmod: the same doubles, signed zeros and +-pi included."""
+    import math
+
+    from calib.refine.edge_kernel import _mod_pi
+
+    rng = np.random.default_rng(12)
+    g = rng.normal(size=(20000, 2))
+    angles = [math.atan2(y, x) for x, y in g] + [math.pi, -math.pi, 0.0, -0.0, 5e-324, -5e-324,
+                                                 math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0)]
+    for a in angles:
+        assert np.float64(_mod_pi(a)).tobytes() == np.float64(a % math.pi).tobytes(), a

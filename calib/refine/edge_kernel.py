@@ -62,6 +62,14 @@ def _window_one(gray, cx, cy, half, values, inside, gx, gy):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
+def _mod_pi(a):
+    """``a % pi`` (Python's float modulo, no ``fmod`` call) for an angle a in [-pi, pi]."""
+    if a < 0.0:
+        return a + _PI if a > -_PI else 0.0  # fmod(a, pi) is a itself inside (-pi, pi); -pi gives +0.0
+    return a if 0.0 < a < _PI else 0.0  # ±0 and pi give +0.0
+
+
+@njit(cache=True, fastmath=False, nogil=True)
 def _angles_one(gx, gy, inside, half, radius, sep, theta):
     """The two edge tangent angles of one window into theta (see `estimate_edge_angles`)."""
     size = 2 * half + 1
@@ -77,7 +85,7 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
             weight = gx[r, c] * gx[r, c] + gy[r, c] * gy[r, c] if inner else 0.0
             if weight == 0.0:
                 continue  # a vote of 0 (the reference adds it; the sums are the same)
-            phi = math.atan2(gy[r, c], gx[r, c]) % _PI
+            phi = _mod_pi(math.atan2(gy[r, c], gx[r, c]))
             pos = phi / _PI * _N_BINS
             fl = math.floor(pos)
             lo = int(fl) % _N_BINS

@@ -171,7 +171,16 @@ def _backend(backend: str | None) -> str:
 
 def _n_samples(options: EdgeOptions, blur: NDArray) -> int:
     """One profile length per image (one batched fit); from the median blur if not given."""
-    return options.n_samples or 2 * max(2, int(np.ceil(2.0 * np.median(blur)))) + 1
+    return options.n_samples or 2 * max(2, int(np.ceil(2.0 * _median(blur)))) + 1
+
+
+def _median(values: NDArray) -> float:
+    """``np.median`` of a 1-d array, the same value, by one sort (np.median's checks cost more on 54 values)."""
+    s = np.sort(values)
+    n = len(s)
+    if n == 0 or np.isnan(s[-1]):
+        return float("nan")
+    return float(s[n // 2]) if n % 2 else float((s[n // 2 - 1] + s[n // 2]) / 2.0)
 
 
 def _min_distance(options: EdgeOptions, blur: NDArray) -> NDArray:
