@@ -9,12 +9,13 @@ same memory in again, and the kernel zeroes every page.  On the 0.7-MP speed
 image that was 1735 minor page faults per ``refine_corners`` call, 16 % of
 its CPU time (404 -> 340 us per corner with the settings below, none left).
 
-:func:`keep_heap` raises glibc's mmap threshold to 32 MB (its maximum) and
-its trim threshold to 64 MB, once per process, unless the environment sets
-them (``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_``,
+:func:`keep_heap` raises glibc's mmap threshold to 32 MB (its maximum), its
+trim threshold to 64 MB and its top pad to 64 MB, once per process, unless
+the environment sets them (``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_``,
 ``MALLOC_TOP_PAD_``, ``MALLOC_MMAP_MAX_``).  It does nothing where there is
 no glibc ``mallopt`` (macOS, Windows, musl).  The cost is memory: up to
-64 MB that the process has freed stays mapped.
+64 MB that the process has freed stays mapped (and counts in its RSS once
+touched).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import ctypes
 import ctypes.util
 import os
 
-__all__ = ["MMAP_THRESHOLD", "TRIM_THRESHOLD", "keep_heap"]
+__all__ = ["MMAP_THRESHOLD", "TOP_PAD", "TRIM_THRESHOLD", "keep_heap"]
 
 MMAP_THRESHOLD = 32 * 1024 * 1024
 """Allocations below this come from the heap, bytes (glibc's largest allowed value)."""
@@ -31,7 +32,17 @@ MMAP_THRESHOLD = 32 * 1024 * 1024
 TRIM_THRESHOLD = 64 * 1024 * 1024
 """Free memory at the heap's top kept before returning it to the system, bytes."""
 
+TOP_PAD = 64 * 1024 * 1024
+"""Free memory kept at the heap's top when glibc does return some, bytes.
+
+glibc returns all but this (128 kB by default): after a large temporary
+allocation (``cv2.findChessboardCornersSB`` between two frames, say), the
+whole heap top went back and the next refinement faulted its arrays in
+again (1004 faults per call at 0.7 MP with the two thresholds above alone,
+0 with this)."""
+
 _M_TRIM_THRESHOLD = -1  # glibc's malloc.h
+_M_TOP_PAD = -2
 _M_MMAP_THRESHOLD = -3
 _ENV = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_MAX_")
 
@@ -40,12 +51,12 @@ _state: bool | None = None
 
 
 def keep_heap() -> bool:
-    """Set glibc's mmap and trim thresholds, on the first call in a process (see module docstring).
+    """Set glibc's mmap threshold, trim threshold and top pad, on the first call in a process (module docstring).
 
     Returns
     -------
     bool
-        Whether the thresholds were set (False without glibc's ``mallopt``,
+        Whether the three were set (False without glibc's ``mallopt``,
         or when the environment sets them).
     """
     global _state
@@ -63,4 +74,5 @@ def _set_thresholds() -> bool:
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
-    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    return all(bool(mallopt(option, value)) for option, value in (
+        (_M_MMAP_THRESHOLD, MMAP_THRESHOLD), (_M_TRIM_THRESHOLD, TRIM_THRESHOLD), (_M_TOP_PAD, TOP_PAD)))
