@@ -93,3 +93,34 @@ def test_line_fits_same_with_both_backends(robust):
     np.testing.assert_allclose(fast.weight, ref.weight, rtol=0, atol=1e-12)
     if robust:
         assert (ref.weight == 0).sum() >= 10  # the outliers were rejected
+
+
+def test_blur_percentiles_from_the_used_pixels_alone():
+    """The blur's percentiles over the used pixels plus the fill values equal numpy's over the whole window."""
+    from calib.refine.quickselect import kth_smallest, kth_smallest_with_fill
+
+    rng = np.random.default_rng(11)
+    for trial in range(400):
+        n = int(rng.integers(1, 80))
+        used = rng.integers(0, 6, n).astype(np.float64) if trial % 2 else rng.normal(size=n)  # ties, then none
+        fill = float(rng.integers(0, 6)) if trial % 2 else float(rng.normal())
+        n_fill = int(rng.integers(0, 60))
+        full = np.concatenate([used, np.full(n_fill, fill)])
+        for k in (0, int(rng.integers(0, len(full))), len(full) - 1):
+            assert kth_smallest_with_fill(used.copy(), n, n_fill, fill, k) == np.partition(full, k)[k]
+        k = int(rng.integers(0, n))
+        assert kth_smallest(used.copy(), n, k) == np.partition(used, k)[k]
+
+
+def test_angle_modulo_pi_is_pythons_bit_for_bit():
+    """The histogram's ``atan2 % pi`` without fmod: the same doubles, signed zeros and +-pi included."""
+    import math
+
+    from calib.refine.edge_kernel import _mod_pi
+
+    rng = np.random.default_rng(12)
+    g = rng.normal(size=(20000, 2))
+    angles = [math.atan2(y, x) for x, y in g] + [math.pi, -math.pi, 0.0, -0.0, 5e-324, -5e-324,
+                                                 math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0)]
+    for a in angles:
+        assert np.float64(_mod_pi(a)).tobytes() == np.float64(a % math.pi).tobytes(), a

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from calib.refine import junction_kernel as _junction_kernel  # noqa: F401  (sets the threading layer)
+from calib.refine.quickselect import kth_smallest_with_fill
 
 __all__ = ["edge_maps", "edge_windows", "normals_and_profiles"]
 
@@ -61,6 +62,14 @@ def _window_one(gray, cx, cy, half, values, inside, gx, gy):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
+def _mod_pi(a):
+    """``a % pi`` (Python's float modulo, no ``fmod`` call) for an angle a in [-pi, pi]."""
+    if a < 0.0:
+        return a + _PI if a > -_PI else 0.0  # fmod(a, pi) is a itself inside (-pi, pi); -pi gives +0.0
+    return a if 0.0 < a < _PI else 0.0  # ±0 and pi give +0.0
+
+
+@njit(cache=True, fastmath=False, nogil=True)
 def _angles_one(gx, gy, inside, half, radius, sep, theta):
     """The two edge tangent angles of one window into theta (see `estimate_edge_angles`)."""
     size = 2 * half + 1
@@ -76,7 +85,7 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
             weight = gx[r, c] * gx[r, c] + gy[r, c] * gy[r, c] if inner else 0.0
             if weight == 0.0:
                 continue  # a vote of 0 (the reference adds it; the sums are the same)
-            phi = math.atan2(gy[r, c], gx[r, c]) % _PI
+            phi = _mod_pi(math.atan2(gy[r, c], gx[r, c]))
             pos = phi / _PI * _N_BINS
             fl = math.floor(pos)
             lo = int(fl) % _N_BINS
@@ -114,25 +123,47 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
-    """Blur sigma of one window (see ``edge_method._estimate_blur``)."""
+    """Blur sigma of one window (see ``edge_method._estimate_blur``).
+
+    The reference takes percentiles of all W*W window pixels, the unused ones
+    (outside the disc or the image) standing in as gradient 0 and grey value
+    the centre's; here only the used pixels are selected from, with the
+    unused ones counted in (:func:`calib.refine.quickselect.kth_smallest_with_fill`): the same values.
+    """
     size = 2 * half + 1
     m = size * size
     centre = values[half, half]
     lim = (radius - 1) ** 2
     k = 0
+    finite = not math.isnan(centre)
     for r in range(size):
         dy = float(r - half)
         for c in range(size):
             dx = float(c - half)
-            use = inside[r, c] and dx**2 + dy**2 <= lim
-            work_g[k] = math.hypot(gx[r, c], gy[r, c]) if use else 0.0
-            work_v[k] = values[r, c] if use else centre
-            k += 1
+            if inside[r, c] and dx**2 + dy**2 <= lim:
+                work_g[k] = math.hypot(gx[r, c], gy[r, c])
+                work_v[k] = values[r, c]
+                finite = finite and not (math.isnan(work_g[k]) or math.isnan(work_v[k]))
+                k += 1
     k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
-    g_peak = np.partition(work_g, k_g)[k_g]
-    upper = np.partition(work_v, k_hi)  # the k_hi smallest first: the k_lo-th of them is the k_lo-th of all
-    v_hi = upper[k_hi]
-    v_lo = np.partition(upper[:k_hi], k_lo)[k_lo] if k_lo < k_hi else upper[k_lo]
+    if finite:
+        g_peak = kth_smallest_with_fill(work_g, k, m - k, 0.0, k_g)
+        v_hi = kth_smallest_with_fill(work_v, k, m - k, centre, k_hi)
+        v_lo = kth_smallest_with_fill(work_v, k, m - k, centre, k_lo)
+    else:  # NaN grey values (masked pixels): numpy's order, NaN last, over the full window
+        k = 0
+        for r in range(size):
+            dy = float(r - half)
+            for c in range(size):
+                dx = float(c - half)
+                use = inside[r, c] and dx**2 + dy**2 <= lim
+                work_g[k] = math.hypot(gx[r, c], gy[r, c]) if use else 0.0
+                work_v[k] = values[r, c] if use else centre
+                k += 1
+        g_peak = np.partition(work_g, k_g)[k_g]
+        upper = np.partition(work_v, k_hi)  # the k_hi smallest first: the k_lo-th of them is the k_lo-th of all
+        v_hi = upper[k_hi]
+        v_lo = np.partition(upper[:k_hi], k_lo)[k_lo] if k_lo < k_hi else upper[k_lo]
     sigma = (v_hi - v_lo) / (math.sqrt(2 * _PI) * max(g_peak, 1e-9))
     return min(max(sigma, 0.5), 8.0)
 
@@ -175,13 +206,14 @@ def edge_windows(gray, centres, radius, half, min_separation_deg):
     theta = np.empty((n, 2))
     blur = np.empty(n)
     sep = int(math.ceil(min_separation_deg / 180.0 * _N_BINS))
+    work_g = np.empty(size * size)
+    work_v = np.empty(size * size)
     for i in range(n):
         ox, oy = _window_one(gray, centres[i, 0], centres[i, 1], half, values[i], inside[i], gx[i], gy[i])
         origin[i, 0] = ox
         origin[i, 1] = oy
         _angles_one(gx[i], gy[i], inside[i], half, radius[i], sep, theta[i])
-        blur[i] = _blur_one(values[i], gx[i], gy[i], inside[i], half, radius[i], np.empty(size * size),
-                            np.empty(size * size))
+        blur[i] = _blur_one(values[i], gx[i], gy[i], inside[i], half, radius[i], work_g, work_v)
     return values, gx, gy, inside, origin, theta, blur
 
 
