@@ -60,3 +60,31 @@ def test_the_marker_follows_the_cache_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "b"))
     b = kernel_cache_marker()
     assert a.parent == tmp_path / "a" and b.parent == tmp_path / "b" and a.name != b.name
+
+
+def test_a_missing_marker_deletes_calib_s_cached_kernels_and_only_them(tmp_path, monkeypatch):
+    """numba re-checks only a kernel's own file: a changed callee (quickselect.py) must not leave stale code."""
+    from calib.refine.warm import _purge_kernel_caches
+
+    cache = tmp_path / "cache" / "calib" / "refine"
+    cache.mkdir(parents=True)
+    ours = [cache / "edge_kernel.edge_windows-40.py312.nbi", cache / "quickselect.kth_smallest-16.py312.1.nbc",
+            cache / "_gray_kernel._gray8-19.py312.nbi"]
+    other = [cache / "edge_kernel.cpython-312.pyc", tmp_path / "cache" / "scipy_thing.f-1.py312.nbi"]
+    for path in ours + other:
+        path.write_bytes(b"x")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    assert _purge_kernel_caches() == 3
+    assert not any(p.exists() for p in ours) and all(p.exists() for p in other)
+
+
+def test_the_marker_changes_with_a_compiled_helper_s_source(monkeypatch):
+    import calib.refine.warm as warm
+
+    before = kernel_cache_marker().name
+    sources = warm._kernel_sources()
+    assert any(p.name == "quickselect.py" for p in sources)
+    real = type(sources[0]).read_bytes
+    monkeypatch.setattr(type(sources[0]), "read_bytes",
+                        lambda self: real(self) + (b"# edited" if self.name == "quickselect.py" else b""))
+    assert kernel_cache_marker().name != before

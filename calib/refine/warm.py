@@ -33,8 +33,7 @@ def kernel_cache_marker() -> Path:
     is set, else in this package's ``__pycache__`` (numba's default place).
     """
     digest = hashlib.sha256()
-    for source in [*sorted(_HERE.glob("*_kernel.py")), _HERE.parent / "_gray_kernel.py",
-                   _HERE.parent / "_downscale_kernel.py"]:
+    for source in _kernel_sources():
         digest.update(source.name.encode())
         digest.update(source.read_bytes())
     try:
@@ -45,6 +44,39 @@ def kernel_cache_marker() -> Path:
     digest.update(f"{numba_version}|{sys.version}|{cache_dir}".encode())
     folder = Path(cache_dir) if cache_dir else _HERE / "__pycache__"
     return folder / f"calib-kernels-{digest.hexdigest()[:16]}.compiled"
+
+
+def _kernel_sources() -> list[Path]:
+    """The source files of calib's compiled kernels, including the compiled helpers they call."""
+    return [*sorted(_HERE.glob("*_kernel.py")), _HERE / "quickselect.py", _HERE.parent / "_gray_kernel.py",
+            _HERE.parent / "_downscale_kernel.py"]
+
+
+def _purge_kernel_caches() -> int:
+    """Delete numba's cached machine code of calib's kernels; returns the number of files deleted.
+
+    numba checks the time stamp of the file that defines a kernel, not of
+    the compiled functions it calls from other files (``quickselect.py``):
+    after such a file changes, a cached kernel would still run the old
+    code.  So when the marker of :func:`kernel_cache_marker` is missing (some
+    kernel source changed, or a first run), every cached kernel of calib is
+    deleted and compiled again.
+    """
+    stems = tuple(f"{source.stem}." for source in _kernel_sources())
+    cache_dir = os.environ.get("NUMBA_CACHE_DIR", "")
+    folders = [Path(cache_dir)] if cache_dir else [_HERE / "__pycache__", _HERE.parent / "__pycache__"]
+    deleted = 0
+    for folder in folders:
+        if not folder.is_dir():
+            continue
+        for path in (folder.rglob("*") if cache_dir else folder.iterdir()):
+            if path.suffix in (".nbi", ".nbc") and path.name.startswith(stems):
+                try:
+                    path.unlink()
+                    deleted += 1
+                except OSError:  # another process's, or read-only: numba then recompiles or reuses it
+                    pass
+    return deleted
 
 
 def _warm_up_view():
@@ -83,6 +115,8 @@ def ensure_kernels_compiled() -> bool:
 
     Call it before starting worker processes that refine corners, so the
     workers load the kernels from the cache instead of each compiling them.
+    When the marker is missing, calib's cached kernels are deleted first
+    (:func:`_purge_kernel_caches`), so that none runs stale code.
 
     Returns
     -------
@@ -93,6 +127,7 @@ def ensure_kernels_compiled() -> bool:
     marker = kernel_cache_marker()
     if marker.exists():
         return False
+    _purge_kernel_caches()
     warm_kernels()
     try:
         marker.parent.mkdir(parents=True, exist_ok=True)
