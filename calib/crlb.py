@@ -20,7 +20,10 @@ with ``n_i = (-sin theta_i, cos theta_i)`` the normal of line ``i`` (direction
 ``theta_i``), ``sigma_e^2 = sigma_blur^2 + 1/12`` (the unit pixel box
 approximated by a Gaussian of the same variance), ``m = (low + high) / 2``
 and ``a = high - low``.  The unknowns are ``p = (c_x, c_y, theta_1, theta_2,
-m, a)``; the blur is known.  The pixels used are those whose centres lie in
+m, a)``; the blur is known.  With ``gradient_prior`` (:func:`corner_crlb`) the
+four illumination gradients of the junction fit (:mod:`calib.refine.junction`)
+are unknowns too, ``I(q) = m + B . u + (a / 2 + D . u) E_1 E_2`` with ``u =
+(q - c) / radius``, under a Gaussian prior of their size or none.  The pixels used are those whose centres lie in
 the disc ``|q - c| <= radius``, normally half the local square size, where
 the two-line model holds.
 
@@ -190,6 +193,7 @@ def junction_fisher(
     subsamples: int = 4,
     support: ArrayLike | None = None,
     pixels: Sequence[ArrayLike] | None = None,
+    gradient_prior: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Fisher information of the X-junction parameters over a disc of pixels.
 
@@ -197,9 +201,11 @@ def junction_fisher(
 
     Returns
     -------
-    (N, 6, 6) float64 ndarray
+    (N, 6, 6) or (N, 10, 10) float64 ndarray
         Information matrix of ``(c_x, c_y, theta_1, theta_2, m, a)``, in
-        units of 1 / (parameter unit)^2: pixels, radians, grey units.
+        units of 1 / (parameter unit)^2: pixels, radians, grey units; with
+        `gradient_prior`, of ``(..., B_x, B_y, D_x, D_y)`` too (grey units at
+        ``|u| = 1``), the prior's precision added.
     """
     corner = np.asarray(corner, dtype=np.float64)
     if corner.ndim == 1 and corner.shape == (2,):
@@ -236,6 +242,13 @@ def junction_fisher(
         raise ValueError(f"subsamples must be an integer >= 1; got {subsamples!r}")
     if pixel_model == "area" and np.any(blur == 0.0):
         raise ValueError("blur_sigma must be > 0 pixels for pixel_model='area' (a sharp step has no derivative)")
+    slope = None
+    if gradient_prior is not None:
+        slope = np.asarray(gradient_prior, dtype=np.float64).reshape(-1)
+        if slope.size == 1:
+            slope = np.full(n, slope[0])
+        if slope.shape != (n,) or not np.all(slope > 0.0):
+            raise ValueError(f"gradient_prior must be > 0 (or inf), a scalar or ({n},); got {gradient_prior!r}")
 
     params = np.stack([corner[:, 0], corner[:, 1], theta1, theta2, 0.5 * (low + high), high - low], axis=1)
     contrast = np.abs(high - low)
@@ -250,11 +263,14 @@ def junction_fisher(
         ],
         axis=1,
     )
+    if slope is not None:  # B_x, B_y, D_x, D_y at 0 (the model is linear in them: any step is exact)
+        params = np.concatenate([params, np.zeros((n, 4))], axis=1)
+        steps = np.concatenate([steps, np.repeat(1e-3 * contrast[:, None], 4, axis=1)], axis=1)
 
     support_mask = None if support is None else np.asarray(support, dtype=bool)
     if support_mask is not None and support_mask.ndim != 2:
         raise ValueError(f"support must be an (H, W) bool image; got shape {support_mask.shape}")
-    info = np.empty((n, 6, 6))
+    info = np.empty((n, params.shape[1], params.shape[1]))
     half = int(math.ceil(radius.max())) + 1
     centre_px = np.rint(corner).astype(np.intp)
     if pixels is not None:
@@ -281,14 +297,31 @@ def junction_fisher(
             if support_mask is not None:
                 inside &= _in_support(support_mask, q_x, q_y)
 
-            def model(p, q_x=q_x, q_y=q_y):
-                return junction_intensity(
-                    q_x, q_y, p, blur_sigma=float(blur_value), pixel_model=pixel_model, subsamples=subsamples
+            def model(p, q_x=q_x, q_y=q_y, r=radius[idx]):
+                value = junction_intensity(
+                    q_x, q_y, p[:, :6], blur_sigma=float(blur_value), pixel_model=pixel_model, subsamples=subsamples
                 )
+                if p.shape[1] == 6:
+                    return value
+                # I = m + B.u + (a/2 + D.u) E1 E2, u = (q - c) / radius, with E1 E2 = (I6 - m) / (a/2)
+                u_x = (q_x - p[:, 0, None]) / r[:, None]
+                u_y = (q_y - p[:, 1, None]) / r[:, None]
+                half_a = 0.5 * p[:, 5, None]
+                product = (value - p[:, 4, None]) / half_a
+                return (value + p[:, 6, None] * u_x + p[:, 7, None] * u_y
+                        + (p[:, 8, None] * u_x + p[:, 9, None] * u_y) * product)
 
             info[idx] = fisher_information(
                 model, params[idx], steps[idx], weights=inside, noise_variance=noise_variance[idx]
             )
+    if slope is not None:
+        # the junction fit's prior (calib.refine.junction._gradient_prior): sd of B over the radius
+        # slope * radius * (|m| + |a|/2), of D slope * radius * |a|/2; inf: no prior
+        with np.errstate(divide="ignore"):
+            prec_b = 1.0 / (slope * radius * (np.abs(params[:, 4]) + 0.5 * contrast)) ** 2
+            prec_d = 1.0 / (slope * radius * 0.5 * contrast) ** 2
+        for k, prec in ((6, prec_b), (7, prec_b), (8, prec_d), (9, prec_d)):
+            info[:, k, k] += prec
     return info
 
 
@@ -327,6 +360,7 @@ def corner_crlb(
     return_covariance: bool = False,
     support: ArrayLike | None = None,
     pixels: Sequence[ArrayLike] | None = None,
+    gradient_prior: ArrayLike | None = None,
 ) -> float | NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Cramér–Rao lower bound of the RMS position error of X-junction corners.
 
@@ -368,7 +402,18 @@ def corner_crlb(
         The exact pixels each corner's estimator uses, integer (x, y) pixel
         centres (e.g. :func:`calib.refine.junction.junction_pixels`, the
         junction fit's own selection): they replace the disc, which then
-        only scales the angle steps.  `support` still cuts them.
+        only scales the angle steps (and, with `gradient_prior`, the unit of
+        ``u``).  `support` still cuts them.
+    gradient_prior : float or (N,) array_like, optional
+        Make the four illumination gradients of the junction fit unknowns
+        too (``B``: the level's, ``D``: the contrast's, over ``u = (q - c) /
+        radius``), under the fit's own zero-mean Gaussian prior: its standard
+        deviation as a fraction of the grey level per pixel (the fit's
+        ``ILLUMINATION_SLOPE`` times its ``gradient_prior_scale``), applied
+        as in the fit (``B``: of ``|m| + |a| / 2``, ``D``: of ``|a| / 2``,
+        times `radius`); ``inf`` for no prior.  The bound then charges the
+        position for the gradients (a Bayesian bound, Van Trees: the prior's
+        information added).  Default None: the gradients are known (zero).
 
     Returns
     -------
@@ -442,6 +487,7 @@ def corner_crlb(
         subsamples=subsamples,
         support=support,
         pixels=pixels,
+        gradient_prior=gradient_prior,
     )
     # a corner whose support is too small to pin every parameter (e.g. outside the image) has no bound: inf
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -464,6 +510,7 @@ def crlb_for_synthetic(
     radius: ArrayLike | None = None,
     support: ArrayLike | None = None,
     pixels: Sequence[ArrayLike] | None = None,
+    gradient_prior: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Cramér–Rao bound of every ground-truth corner of a synthetic image.
 
@@ -486,6 +533,9 @@ def crlb_for_synthetic(
         ChArUco board's marker mask).
     pixels : sequence of N (K_i, 2) int array_like, optional
         The exact pixels of each corner, as in :func:`corner_crlb`.
+    gradient_prior : float or (N,) array_like, optional
+        The illumination gradients as unknowns under this prior, as in
+        :func:`corner_crlb`.
 
     Returns
     -------
@@ -548,6 +598,7 @@ def crlb_for_synthetic(
         subsamples=subsamples,
         support=support,
         pixels=pixels,
+        gradient_prior=gradient_prior,
     )
     return np.atleast_1d(np.asarray(bound, dtype=np.float64))
 
