@@ -18,7 +18,10 @@ per seed), the band pixels near the two edges and the plateau pixels out to
 1.5 radii, in the image, in the fit's own marker mask
 (:func:`calib.charuco.fit_support`: the detected and placed markers with
 the clearance for the first fit's blur); no outlier rejection, the pattern
-being exact), and
+being exact; the fit's four illumination gradients unknowns under the prior
+of its last pass, ``ILLUMINATION_SLOPE * CHARUCO_GRADIENT_PRIOR``, as
+:func:`calib.crlb.corner_crlb`'s ``gradient_prior``; also printed, the bound
+with the gradients known, as before, and free, without a prior), and
 the targets: calib <= 0.5x the best OpenCV baseline and <= 1.5x the bound,
 and calib finds at least OpenCV's ids.
 
@@ -45,29 +48,42 @@ import cv2
 import numpy as np
 
 
-def renoise(synthetic, seed: int) -> np.ndarray:
-    """The noise-free image with fresh noise of the same sigma, quantised to 8 bits."""
+def renoise(synthetic, seed: int, jpeg: int | None = None) -> np.ndarray:
+    """The noise-free image with fresh noise of the same sigma, quantised to 8 bits.
+
+    With `jpeg`, the image is then JPEG-compressed at that quality (1-100,
+    ``cv2.imencode``, baseline, as a grey image) and decoded again: the
+    photos of ``benchmarks/charuco_real.py`` are JPEGs of quality 75.
+    """
     rng = np.random.default_rng(1000 + seed)
     noisy = synthetic.image_float + rng.normal(0.0, synthetic.noise_sigma, synthetic.image_float.shape)
-    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    image = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    if jpeg is None:
+        return image
+    _, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg)])
+    return cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
 
 
-def run_scenario(name: str, seeds: int) -> dict:
+def run_scenario(name: str, seeds: int, jpeg: int | None = None) -> dict:
     """One scenario over `seeds` noise seeds: ids found, RMS errors, the bound, the occluded corners returned.
+
+    With `jpeg`, every image is JPEG-compressed at that quality first (:func:`renoise`); the
+    bound still has white noise only.
 
     Returns
     -------
     dict
         ``rms`` (px, per detector, over the corners no occluder reaches),
-        ``crlb`` (px), ``ids`` (corners placed, per detector), ``missing``
+        ``crlb`` (px; the gradients under the fit's prior), ``crlb_known``
+        and ``crlb_free`` (px; the gradients known, and free), ``ids`` (corners placed, per detector), ``missing``
         (OpenCV's ids not occluded that calib did not place), ``occluded``
         (corners in view an occluder reaches), ``occluded_returned`` (per
         detector), ``occluded_unflagged`` (calib's occluded corners off by
         more than 3x their sigma), ``inside``, ``n``, ``radius``.
     """
-    from calib.charuco import detect_charuco, fit_support, square_radius
+    from calib.charuco import CHARUCO_GRADIENT_PRIOR, detect_charuco, fit_support, square_radius
     from calib.crlb import crlb_for_synthetic, synthetic_edge_angles
-    from calib.refine.junction import junction_pixels
+    from calib.refine.junction import ILLUMINATION_SLOPE, junction_pixels
     from calib.synth.charuco import CHARUCO_OCCLUDERS, make_charuco_scenario, occluded_corners, occluder_distance
 
     synthetic, inside, board = make_charuco_scenario(name, seed=0)
@@ -80,7 +96,10 @@ def run_scenario(name: str, seeds: int) -> dict:
     clear = occluder_distance(synthetic.image_float.shape, occluders) > 3.0 * synthetic.blur_sigma + 1.0
 
     def fit_bound(found):
-        """The bound of the corners calib placed, for the pixels its junction fit selects."""
+        """(N, 3) bounds of the corners calib placed, for the pixels its junction fit selects.
+
+        Columns: the gradients under the last pass's prior, known, free.
+        """
         ok = np.isfinite(found.corners).all(1) & ~occluded[found.ids]
         ids, fit_radius = found.ids[ok], found.radius_px[ok]
         blur = float(np.median(found.details.junction.sigma_blur[found.status == "ok"]))
@@ -96,7 +115,8 @@ def run_scenario(name: str, seeds: int) -> dict:
         r = radius.copy()
         r[ids] = fit_radius
         with np.errstate(divide="ignore", invalid="ignore"):
-            return crlb_for_synthetic(synthetic, radius=r, pixels=pixels)[ids]
+            return np.stack([crlb_for_synthetic(synthetic, radius=r, pixels=pixels, gradient_prior=g)[ids]
+                             for g in (ILLUMINATION_SLOPE * CHARUCO_GRADIENT_PRIOR, None, np.inf)], axis=1)
 
     errs: dict[str, list] = {"opencv": [], "opencv+subpix": [], "calib": []}
     ids_missing = 0
@@ -105,7 +125,7 @@ def run_scenario(name: str, seeds: int) -> dict:
     unflagged = 0
     crlb_sq = []
     for seed in range(seeds):
-        image = renoise(synthetic, seed)
+        image = renoise(synthetic, seed, jpeg)
         cv = detect_charuco(image, board, method="opencv")
         ours = detect_charuco(image, board)
         placed = np.isfinite(ours.corners).all(1)
@@ -129,8 +149,10 @@ def run_scenario(name: str, seeds: int) -> dict:
         crlb_sq.append(fit_bound(ours) ** 2)
     rms = {k: float(np.sqrt(np.mean(np.sum(np.concatenate(v) ** 2, 1)))) if v else float("nan")
            for k, v in errs.items()}
-    crlb = float(np.sqrt(np.mean(np.concatenate(crlb_sq)))) if crlb_sq else float("nan")
-    return dict(name=name, rms=rms, crlb=crlb, ids=n_ids, missing=ids_missing, inside=int(inside.sum()),
+    crlb, crlb_known, crlb_free = (np.sqrt(np.mean(np.concatenate(crlb_sq), axis=0)) if crlb_sq
+                                   else np.full(3, np.nan)).tolist()
+    return dict(name=name, rms=rms, crlb=crlb, crlb_known=crlb_known, crlb_free=crlb_free, ids=n_ids,
+                missing=ids_missing, inside=int(inside.sum()),
                 n=board.n_points, radius=float(np.median(radius[inside])), occluded=int((occluded & inside).sum()),
                 occluded_returned=returned, occluded_unflagged=unflagged)
 
@@ -154,13 +176,15 @@ def markdown_rows(results: list[dict], seeds: int) -> str:
     lines = [
         f"Targets: calib RMS <= {TARGET_VS_OPENCV} x the best OpenCV baseline (CharucoDetector corners, alone "
         f"and through cornerSubPix 11x11), <= {TARGET_VS_CRLB} x the CRLB for the pixels the fit uses (the "
-        "support the markers leave), every id OpenCV finds that no occluder reaches placed by calib, and no "
+        "support the markers leave; its four illumination gradients unknowns under the prior of the fit's last "
+        "pass; the bound with them known, and free, follows), every id OpenCV finds that no occluder reaches placed by calib, and no "
         "occluded corner returned by calib off by more than 3x its sigma.  "
         f"Seeds 0..{seeds - 1}; `uv run python benchmarks/accuracy_charuco.py --seeds {seeds}` prints the same.",
         "",
         "| scenario | ids OpenCV / calib | OpenCV (px) | +cornerSubPix (px) | calib (px) | CRLB (px) | "
-        "calib / OpenCV | calib / CRLB | occluded: returned OpenCV / calib (off > 3 sigma) | targets |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "calib / OpenCV | calib / CRLB | CRLB, gradients known / free (px) | "
+        "occluded: returned OpenCV / calib (off > 3 sigma) | targets |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         a, b, ok = verdict(r)
@@ -168,7 +192,7 @@ def markdown_rows(results: list[dict], seeds: int) -> str:
                   f"({r['occluded_unflagged']})" if r["occluded"] else "")
         lines.append(f"| {r['name']} | {r['ids']['opencv']} / {r['ids']['calib']} | {r['rms']['opencv']:.4f} | "
                      f"{r['rms']['opencv+subpix']:.4f} | {r['rms']['calib']:.4f} | {r['crlb']:.4f} | {a:.2f} | "
-                     f"{b:.2f} | {hidden} | {'PASS' if ok else 'FAIL'}"
+                     f"{b:.2f} | {r['crlb_known']:.4f} / {r['crlb_free']:.4f} | {hidden} | {'PASS' if ok else 'FAIL'}"
                      + (f" ({r['missing']} of OpenCV's ids not placed)" if r["missing"] else "") + " |")
     return "\n".join(lines)
 
@@ -179,17 +203,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", nargs="+", default=list(CHARUCO_SCENARIOS), choices=list(CHARUCO_SCENARIOS))
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--jpeg", type=int, default=None, metavar="QUALITY",
+                    help="JPEG-compress every image at this quality (the real photos: 75)")
     args = ap.parse_args(argv)
     print(f"{'scenario':16s} {'ids cv/calib':>13s} {'in img':>6s} {'r px':>5s} {'opencv':>7s} {'+subpix':>7s} "
-          f"{'calib':>7s} {'CRLB':>7s} {'c/best':>6s} {'c/CRLB':>6s}  targets")
+          f"{'calib':>7s} {'CRLB':>7s} {'c/best':>6s} {'c/CRLB':>6s} {'known':>7s} {'free':>7s}  targets")
     all_ok = True
     for name in args.scenarios:
-        r = run_scenario(name, args.seeds)
+        r = run_scenario(name, args.seeds, args.jpeg)
         a, b, ok = verdict(r)
         all_ok &= ok
         print(f"{name:16s} {r['ids']['opencv']:6d}/{r['ids']['calib']:<6d} {r['inside']:6d} {r['radius']:5.1f} "
               f"{r['rms']['opencv']:7.4f} {r['rms']['opencv+subpix']:7.4f} {r['rms']['calib']:7.4f} "
-              f"{r['crlb']:7.4f} {a:6.2f} {b:6.2f}  {'met' if ok else 'NOT MET'}"
+              f"{r['crlb']:7.4f} {a:6.2f} {b:6.2f} {r['crlb_known']:7.4f} {r['crlb_free']:7.4f}  "
+              f"{'met' if ok else 'NOT MET'}"
               + (f" ({r['missing']} of OpenCV's ids not placed)" if r["missing"] else "")
               + (f" (occluded {r['occluded']}: returned by OpenCV {r['occluded_returned']['opencv']}, by calib "
                  f"{r['occluded_returned']['calib']}, {r['occluded_unflagged']} of those off by > 3 sigma)"

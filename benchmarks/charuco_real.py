@@ -9,11 +9,17 @@ from the others with the config's ``calibration`` settings (the same solve for
 both detectors) and the held-out view's pose fitted to its own corners with
 those intrinsics; its RMS reprojection error is the hold-out error
 (:func:`calib.report.metrics.holdout_view`).  Printed: mean and median over
-the views, per detector, and calib's ratio to OpenCV's (the target is <= 0.8).
+the views, per detector, and calib's ratio to OpenCV's (the target is <= 0.8),
+and the structure of the hold-out residuals (:func:`residual_structure`).
 
     uv run python benchmarks/charuco_real.py \\
         --images ../shared/data/photonvision-lifecam1280-charuco8x8/images \\
         --config configs/charuco-8x8-photonvision.yaml
+
+``--models all`` (or names of :func:`lens_models`) also runs the same hold-out
+for each lens model and backend, both corner sets, and prints one markdown
+table row per model: the cross-validation that chooses the model
+(:func:`model_table`).
 
 A missing folder or config is reported and the script exits 0 (nothing to measure).
 """
@@ -54,12 +60,161 @@ def detect_all(paths, board):
 
 
 def holdout_errors(points, sigma, board, image_size, config, *, residuals: bool = False):
-    """(V,) hold-out RMS of each view, pixels; with `residuals`, also the (V, N, 2) hold-out residuals."""
+    """(V,) hold-out RMS of each view, pixels; with `residuals`, also the (V, N, 2) hold-out residuals.
+
+    With mrcal's board warp (``config.board_warp``) the held-out view's pose
+    is fitted to the board the training solve estimated (:func:`holdout_warped`);
+    otherwise this is :func:`calib.report.metrics.holdout_view` for each view.
+    """
     from calib.report.metrics import holdout_view
 
+    if config.backend == "mrcal" and config.board_warp:
+        folds = [holdout_warped(points, sigma, board, image_size, i, config) for i in range(len(points))]
+        rms = np.array([f[0] for f in folds])
+        return (rms, np.array([f[1] for f in folds])) if residuals else rms
     folds = [holdout_view(points, board, image_size, i, config=config, sigma_px=sigma) for i in range(len(points))]
     rms = np.array([f.rms_px for f in folds])
     return (rms, np.array([f.residuals_px for f in folds])) if residuals else rms
+
+
+def holdout_warped(points, sigma, board, image_size, i_view, config):
+    """(RMS px, (N, 2) residuals px) of view `i_view` held out, on the board warp of the other views' solve.
+
+    mrcal's ``calobject_warp`` is a property of the board, estimated with the
+    camera from the training views; the held-out view's pose is fitted
+    (6 parameters, the lens fixed) to the board points with that warp
+    (``mrcal.ref_calibration_object``), so the warp is judged on a view it
+    did not see.  A failed fold gives NaN.
+    """
+    import mrcal
+
+    from calib.calibrate import calibrate
+    from calib.errors import CalibrationError
+    from calib.observations import Observations
+    from calib.report.metrics import rms_px
+
+    nan = (float("nan"), np.full((board.n_points, 2), np.nan))
+    keep = np.isfinite(points).all(-1).any(-1)
+    keep[i_view] = False
+    try:
+        obs = Observations.from_arrays(board, points[keep], sigma_px=None if sigma is None else sigma[keep],
+                                       image_size=image_size)
+        result = calibrate(obs, config=config, uncertainty=False)
+    except (CalibrationError, ValueError, RuntimeError, np.linalg.LinAlgError):
+        return nan
+    obj = board.object_points
+    if result.board_warp is not None:
+        cols, rows = board.pattern
+        obj = mrcal.ref_calibration_object(cols, rows, board.square_size,
+                                           calobject_warp=result.board_warp).reshape(-1, 3)
+    q = points[i_view]
+    pose = result.lens.fit_pose(obj, q)
+    if pose is None:
+        return nan
+    r = q - result.lens.project_board(obj, *pose)
+    return rms_px(r), r
+
+
+def _board_jacobians(points, board):
+    """(V, N, 2, 2) d(image)/d(board) of each view's board-to-image homography at every corner, px per unit.
+
+    From ``cv2.findHomography`` on the view's located corners (NaN for a view
+    with fewer than 6): it maps a residual between the board's plane and the
+    image, to first order.
+    """
+    import cv2
+
+    obj = board.object_points[:, :2]
+    n_views, n = points.shape[:2]
+    out = np.full((n_views, n, 2, 2), np.nan)
+    xh = np.c_[obj, np.ones(n)]
+    for v in range(n_views):
+        m = np.isfinite(points[v]).all(-1)
+        if m.sum() < 6:
+            continue
+        H, _ = cv2.findHomography(obj[m], points[v][m])
+        w = xh @ H[2]
+        xy = (xh @ H[:2].T) / w[:, None]
+        out[v] = (H[None, :2, :2] - xy[:, :, None] * H[None, None, 2, :2]) / w[:, None, None]
+    return out
+
+
+def residual_structure(points, residuals, board, image_size) -> dict:
+    """Where the hold-out residuals come from: image radius, the board, each view.
+
+    Parameters
+    ----------
+    points : (V, N, 2) array_like
+        The corners, (x, y) pixels, NaN where missing.
+    residuals : (V, N, 2) array_like
+        Their hold-out residuals, pixels (NaN where missing).
+    board : Board
+    image_size : (int, int)
+        (width, height), pixels.
+
+    Returns
+    -------
+    dict
+        ``rms`` -- residual RMS per corner (px); ``bands`` -- that RMS in
+        three bands of the distance to the image centre, as a fraction of the
+        half diagonal: < 0.4, 0.4-0.6, >= 0.6; ``board`` -- the RMS left after
+        subtracting from each view the board-fixed part, the mean residual of
+        each id over the *other* views taken into the board's plane (through
+        each view's homography) and back: what a board off its nominal
+        geometry, the same in every view, leaves; ``field`` -- the RMS left
+        after also subtracting, per view, a quadratic field in image
+        coordinates (12 parameters a view, least squares) and ``field_chance``
+        what that fit would leave of residuals without structure
+        (``board * sqrt(1 - 12 V / (2 n))``).  A smooth field that differs from
+        view to view is neither the lens (one model for every view) nor the
+        board's fixed shape.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    res = np.asarray(residuals, dtype=np.float64)
+    ok = np.isfinite(res).all(-1) & np.isfinite(pts).all(-1)
+    n = int(ok.sum())
+    centre = (np.asarray(image_size, dtype=np.float64) - 1.0) / 2.0
+    radius = np.linalg.norm(pts - centre, axis=-1) / np.linalg.norm(centre)
+    sq = np.where(ok, np.sum(np.nan_to_num(res) ** 2, -1), 0.0)
+    bands = []
+    for lo, hi in ((0.0, 0.4), (0.4, 0.6), (0.6, np.inf)):
+        b = ok & (radius >= lo) & (radius < hi)
+        bands.append(float(np.sqrt(sq[b].mean())) if b.any() else float("nan"))
+    jac = _board_jacobians(np.where(ok[..., None], pts, np.nan), board)
+    in_board = np.einsum("vnij,vnj->vni", np.linalg.inv(np.nan_to_num(jac) + np.isnan(jac) * np.eye(2)),
+                         np.nan_to_num(res))
+    in_board[~ok] = np.nan
+    total = np.nansum(in_board, axis=0)
+    count = ok.sum(axis=0)
+    corrected = np.full_like(res, np.nan)
+    n_views = len(res)
+    for v in range(n_views):
+        others = np.maximum(count - ok[v], 1)
+        mean_others = (total - np.where(ok[v][:, None], in_board[v], 0.0)) / others[:, None]
+        corrected[v] = res[v] - np.einsum("nij,nj->ni", np.nan_to_num(jac[v]), mean_others)
+    board_rms = float(np.sqrt(np.nansum(corrected**2) / n))
+    left = 0.0
+    n_fit = 0
+    for v in range(n_views):
+        m = ok[v]
+        if m.sum() < 12:
+            left += float(np.sum(corrected[v][m] ** 2))
+            continue
+        q = (pts[v][m] - centre) / np.linalg.norm(centre)
+        design = np.c_[np.ones(len(q)), q, q**2, q[:, :1] * q[:, 1:]]
+        coef, *_ = np.linalg.lstsq(design, corrected[v][m], rcond=None)
+        left += float(np.sum((corrected[v][m] - design @ coef) ** 2))
+        n_fit += 12
+    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
+                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+
+
+def print_structure(label: str, s: dict) -> None:
+    """One line of :func:`residual_structure`'s numbers."""
+    print(f"    {label}: per corner {s['rms']:.4f} px; by distance from the centre (< 0.4, 0.4-0.6, >= 0.6 of the half "
+          f"diagonal) {s['bands'][0]:.4f} / {s['bands'][1]:.4f} / {s['bands'][2]:.4f} px; without the board-fixed part "
+          f"{s['board']:.4f} px; without also a quadratic field per view {s['field']:.4f} px "
+          f"(a fit to structureless residuals would leave {s['field_chance']:.4f} px)")
 
 
 def per_corner_report(res_opencv, res_calib, points_opencv, points_calib, sigma_calib) -> None:
@@ -92,6 +247,95 @@ def per_corner_report(res_opencv, res_calib, points_opencv, points_calib, sigma_
     floor = np.sqrt(max(rms_c**2 - 2 * s**2, 0.0))
     print(f"    calib's median sigma {s:.4f} px per coordinate: perfect corners would leave >= {floor:.4f} px, "
           f"{floor / rms_o:.3f}x OpenCV's (the floor of this solve on this board)")
+
+
+def lens_models(config, image_size, fx_px: float) -> dict:
+    """{name: CalibrationConfig} of the lens models the hold-out compares, on the config's other settings.
+
+    OpenCV's pinhole with 4, 5, 8 (rational), 12 (thin prism) and 14 (tilted
+    sensor) coefficients; mrcal's ``LENSMODEL_OPENCV5/8/12`` without and
+    ``OPENCV8`` with the board warp (``calobject_warp``); mrcal's splined
+    stereographic model (order 3) on 8 x 5 and 12 x 7 knots, its field of view
+    1.1x the horizontal one of a pinhole of focal `fx_px` (pixels), rounded up
+    to whole degrees.
+    """
+    import dataclasses
+    import math
+
+    fov = math.ceil(1.1 * 2.0 * math.degrees(math.atan(image_size[0] / (2.0 * fx_px))))
+    c = config
+
+    def with_(**kw):
+        return dataclasses.replace(c, **kw)
+
+    models = {f"opencv {n}": with_(backend="opencv", model="pinhole", coefficients=n) for n in (4, 5, 8, 12, 14)}
+    models.update({f"mrcal OPENCV{n}": with_(backend="mrcal", model="pinhole", coefficients=n, board_warp=False)
+                   for n in (5, 8, 12)})
+    models["mrcal OPENCV8 + board warp"] = with_(backend="mrcal", model="pinhole", coefficients=8, board_warp=True)
+    for nx, ny in ((8, 5), (12, 7)):
+        models[f"mrcal SPLINED {nx}x{ny}"] = with_(
+            backend="mrcal", coefficients=None, board_warp=False,
+            model=f"LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx={nx}_Ny={ny}_fov_x_deg={fov}")
+    return models
+
+
+def model_table(names, dets, both, board, image_size, config) -> list[str]:
+    """Markdown rows: the hold-out of every model in `names` (:func:`lens_models`), both corner sets.
+
+    Each row: mean hold-out over the views with OpenCV's and calib's (weighted)
+    corners, calib's ratio, the paired sign test of each corner set against
+    the config's own model (:func:`calib.report.significance.paired_sign_test`:
+    views where this model is lower / higher, p), and
+    :func:`residual_structure`'s outer band, board-fixed and per-view-field
+    figures for calib / OpenCV.  The model to use is the one whose hold-out is
+    lowest; another model replaces the config's only where the sign test
+    says it is lower (p < 0.05).
+    """
+    from calib.report.significance import paired_sign_test
+
+    fx = _config_focal(dets, both, board, image_size, config)
+    models = lens_models(config, image_size, fx)
+    unknown = [n for n in names if n not in models]
+    if unknown:
+        raise SystemExit(f"--models: unknown {', '.join(unknown)}; known: {', '.join(models)}")
+    runs: dict = {}
+    done: dict = {}  # repr(config) -> its run, so the config's own model is not solved twice
+    for name in [None, *names]:
+        conf = config if name is None else models[name]
+        if repr(conf) not in done:
+            out = {}
+            for key in ("opencv", "calib"):
+                pts, sig = dets[key]
+                err, res = holdout_errors(pts[both], sig[both] if key == "calib" else None, board, image_size,
+                                          conf, residuals=True)
+                out[key] = (err, residual_structure(pts[both], res, board, image_size))
+            done[repr(conf)] = out
+        runs[name] = done[repr(conf)]
+    rows = ["| model | hold-out OpenCV px | calib px | calib / OpenCV | vs the config's model: OpenCV corners "
+            "(lower / higher, p) | calib corners | outer band (>= 0.6) calib / OpenCV px | without the board-fixed part "
+            "| without also a per-view quadratic field |", "|" + "---|" * 9]
+    for name in names:
+        r = runs[name]
+        o, c = r["opencv"], r["calib"]
+        tests = []
+        for key in ("opencv", "calib"):
+            t = paired_sign_test(r[key][0], runs[None][key][0])
+            tests.append(f"{t['a_lower']} / {t['b_lower']}, {t['p']:.2f}")
+        rows.append(f"| {name} | {np.nanmean(o[0]):.4f} | {np.nanmean(c[0]):.4f} | "
+                    f"{np.nanmean(c[0]) / np.nanmean(o[0]):.3f} | {tests[0]} | {tests[1]} | "
+                    f"{c[1]['bands'][2]:.4f} / {o[1]['bands'][2]:.4f} | {c[1]['board']:.4f} / {o[1]['board']:.4f} | "
+                    f"{c[1]['field']:.4f} / {o[1]['field']:.4f} |")
+    return rows
+
+
+def _config_focal(dets, both, board, image_size, config) -> float:
+    """fx (pixels) of the config's model calibrated on every view with OpenCV's corners: seeds the spline's field of view."""
+    from calib.calibrate import calibrate
+    from calib.observations import Observations
+
+    obs = Observations.from_arrays(board, dets["opencv"][0][both], image_size=image_size)
+    lens = calibrate(obs, config=config, uncertainty=False).lens
+    return float(lens.K[0, 0]) if lens.K is not None else float(lens.intrinsics[0])
 
 
 def holdout_board_fit(points, board, image_size, config):
@@ -137,6 +381,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=Path, default=DEFAULT_IMAGES)
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG)
+    ap.add_argument("--models", nargs="+", default=[], metavar="NAME",
+                    help="also the hold-out of these lens models ('all': every one of lens_models)")
     args = ap.parse_args(argv)
     if not args.images.is_dir() or not args.config.is_file():
         print(f"skipped: no ChArUco photos at {args.images} or no config {args.config}")
@@ -179,6 +425,10 @@ def main(argv=None) -> int:
         print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
     per_corner_report(residuals["opencv CharucoDetector"], residuals["calib (unweighted)"], dets["opencv"][0][both],
                       dets["calib"][0][both], dets["calib"][1][both])
+    print("  structure of the hold-out residuals (residual_structure):")
+    for label, key, det in (("opencv CharucoDetector", "opencv CharucoDetector", "opencv"),
+                            ("calib (weighted by sigma)", "calib (weighted by sigma)", "calib")):
+        print_structure(label, residual_structure(dets[det][0][both], residuals[key], board, image_size))
     print("  with the board's geometry fitted to the training views (holdout_board_fit):")
     fitted = {}
     for label, key in (("opencv CharucoDetector", "opencv"), ("calib", "calib"), ("calib, disc support", "calib-disc")):
@@ -189,6 +439,11 @@ def main(argv=None) -> int:
     ref = np.nanmean(fitted["opencv CharucoDetector"])
     for label in ("calib", "calib, disc support"):
         print(f"  ratio {label} / opencv, board fitted: {np.nanmean(fitted[label]) / ref:.3f} (target <= 0.8)")
+    if args.models:
+        names = list(lens_models(config.calibration, image_size, 1000.0)) if args.models == ["all"] else args.models
+        print(f"  lens models (the config's: {config.calibration.backend} {config.calibration.lensmodel}):")
+        for row in model_table(names, dets, both, board, image_size, config.calibration):
+            print(row)
     return 0
 
 

@@ -1,0 +1,83 @@
+"""benchmarks/charuco_real.py: skips without photos, the residual-structure split, the lens models it compares."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from calib.config import CalibrationConfig
+from calib.observations import Board
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+import charuco_real  # noqa: E402
+
+BOARD = Board.charuco((8, 8), 25.4, 19.05, "DICT_4X4_1000")
+SIZE = (1280, 720)
+
+
+def test_skips_cleanly_without_photos(tmp_path, capsys):
+    assert charuco_real.main(["--images", str(tmp_path / "none"), "--config", str(tmp_path / "board.yaml")]) == 0
+    assert capsys.readouterr().out.startswith("skipped: no ChArUco photos at ")
+
+
+def views(n_views=12, seed=0):
+    """(V, N, 2) corners of the board under random homographies near a frontal view, pixels."""
+    rng = np.random.default_rng(seed)
+    obj = BOARD.object_points[:, :2]
+    out = []
+    for _ in range(n_views):
+        scale = rng.uniform(2.0, 2.6)
+        angle = rng.uniform(-0.4, 0.4)
+        c, s = np.cos(angle), np.sin(angle)
+        H = np.array([[scale * c, -scale * s, rng.uniform(350, 650)], [scale * s, scale * c, rng.uniform(150, 250)],
+                      [rng.uniform(-3e-4, 3e-4), rng.uniform(-3e-4, 3e-4), 1.0]])
+        out.append(cv2.perspectiveTransform(obj.reshape(-1, 1, 2), H).reshape(-1, 2))
+    return np.array(out)
+
+
+def test_residual_structure_separates_board_view_and_noise():
+    pts = views()
+    n_views, n = pts.shape[:2]
+    rng = np.random.default_rng(1)
+    noise = rng.normal(0.0, 0.02, pts.shape)
+    only = charuco_real.residual_structure(pts, noise, BOARD, SIZE)
+    # no structure: removing the board-fixed part costs 1/(V-1) of the variance, the per-view fit its chance share
+    assert only["rms"] == pytest.approx(0.02 * np.sqrt(2), rel=0.06)
+    assert only["board"] == pytest.approx(only["rms"] * np.sqrt(1 + 1 / (n_views - 1)), rel=0.02)
+    assert only["field"] == pytest.approx(only["field_chance"], rel=0.1)
+
+    # a board off its geometry by the same mm in every view: 0.1 mm of board through each view's Jacobian
+    jac = charuco_real._board_jacobians(pts, BOARD)
+    offset_mm = rng.normal(0.0, 0.1, (n, 2))
+    board_part = np.einsum("vnij,nj->vni", jac, offset_mm)
+    s = charuco_real.residual_structure(pts, noise + board_part, BOARD, SIZE)
+    assert s["rms"] > 3 * only["rms"]
+    assert s["board"] == pytest.approx(only["board"], rel=0.05)  # the board-fixed part is all taken out
+
+    # a smooth field that differs from view to view: the board term leaves it, the per-view quadratic takes it
+    q = (pts - np.array([639.5, 359.5])) / 734.0
+    coef = rng.normal(0.0, 0.3, (n_views, 2, 3))
+    field = np.stack([coef[:, k, 0, None] * q[..., 0] ** 2 + coef[:, k, 1, None] * q[..., 0] * q[..., 1]
+                      + coef[:, k, 2, None] * q[..., 1] for k in range(2)], axis=-1)
+    f = charuco_real.residual_structure(pts, noise + field, BOARD, SIZE)
+    assert f["board"] > 2 * only["board"]
+    assert f["field"] == pytest.approx(only["field"], rel=0.02)
+
+
+def test_lens_models_cover_opencv_mrcal_warp_and_spline():
+    models = charuco_real.lens_models(CalibrationConfig(coefficients=5), SIZE, 1128.0)
+    assert [m.lensmodel for m in models.values()] == [
+        "LENSMODEL_OPENCV4", "LENSMODEL_OPENCV5", "LENSMODEL_OPENCV8", "LENSMODEL_OPENCV12", "LENSMODEL_OPENCV14",
+        "LENSMODEL_OPENCV5", "LENSMODEL_OPENCV8", "LENSMODEL_OPENCV12", "LENSMODEL_OPENCV8",
+        # 1.1 x the 59.2 deg horizontal field of view of fx = 1128 px on 1280 px, rounded up
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=8_Ny=5_fov_x_deg=66",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=12_Ny=7_fov_x_deg=66",
+    ]
+    assert [m.backend for m in models.values()] == ["opencv"] * 5 + ["mrcal"] * 6
+    assert [name for name, m in models.items() if m.backend == "mrcal" and m.board_warp] == [
+        "mrcal OPENCV8 + board warp"]
