@@ -7,6 +7,13 @@ board:
   marker_size: 19.05 mm
   dictionary: DICT_4X4_1000
   legacy_pattern: false
+# The lens model, chosen by leave-one-view-out cross-validation on these 16 photos
+# (`uv run python benchmarks/charuco_real.py --models all`, table in benchmarks/results/charuco.md):
+# OpenCV's 5 coefficients.  No model tried has a hold-out error lower than this one in the paired
+# sign test (p < 0.05), with either OpenCV's or calib's corners: 8, 12 and 14 coefficients, mrcal's
+# OPENCV5/8/12 and OPENCV8 with the board warp are within 0.005 px of it (0.2171-0.2223 px with calib's
+# corners, against 0.2182); 4 coefficients is worse with both corner sets and mrcal's splined models
+# with calib's (p = 0.02).  The floor is not the lens: see residual_structure in that table.
 calibration:
   backend: opencv
   coefficients: 5
