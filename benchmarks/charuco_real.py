@@ -193,20 +193,46 @@ def residual_structure(points, residuals, board, image_size) -> dict:
         mean_others = (total - np.where(ok[v][:, None], in_board[v], 0.0)) / others[:, None]
         corrected[v] = res[v] - np.einsum("nij,nj->ni", np.nan_to_num(jac[v]), mean_others)
     board_rms = float(np.sqrt(np.nansum(corrected**2) / n))
-    left = 0.0
-    n_fit = 0
-    for v in range(n_views):
+    field = view_fields(pts, corrected, image_size)
+    left = float(np.nansum((corrected - np.nan_to_num(field)) ** 2))
+    n_fit = 12 * int(np.isfinite(field).all(-1).any(-1).sum())
+    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
+                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+
+
+def view_fields(points, residuals, image_size):
+    """(V, N, 2) least-squares quadratic field of each view's residuals in image coordinates, pixels.
+
+    The 6 monomials ``1, x, y, x^2, y^2, xy`` of the position relative to the
+    image centre in half diagonals, per coordinate; NaN where a residual is
+    missing and for views with fewer than 12 corners.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    res = np.asarray(residuals, dtype=np.float64)
+    centre = (np.asarray(image_size, dtype=np.float64) - 1.0) / 2.0
+    ok = np.isfinite(res).all(-1) & np.isfinite(pts).all(-1)
+    out = np.full(res.shape, np.nan)
+    for v in range(len(res)):
         m = ok[v]
         if m.sum() < 12:
-            left += float(np.sum(corrected[v][m] ** 2))
             continue
         q = (pts[v][m] - centre) / np.linalg.norm(centre)
         design = np.c_[np.ones(len(q)), q, q**2, q[:, :1] * q[:, 1:]]
-        coef, *_ = np.linalg.lstsq(design, corrected[v][m], rcond=None)
-        left += float(np.sum((corrected[v][m] - design @ coef) ** 2))
-        n_fit += 12
-    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
-                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+        coef, *_ = np.linalg.lstsq(design, res[v][m], rcond=None)
+        out[v][m] = design @ coef
+    return out
+
+
+def print_common_field(points_a, res_a, points_b, res_b, image_size) -> None:
+    """Whether two detectors' hold-out residuals share one smooth field per view (then it is in the images)."""
+    a, b = view_fields(points_a, res_a, image_size), view_fields(points_b, res_b, image_size)
+    ok = np.isfinite(a).all(-1) & np.isfinite(b).all(-1)
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.sum(x[ok] ** 2, -1))))
+
+    print(f"    the quadratic field per view (view_fields): RMS OpenCV {rms(a):.4f} px, calib {rms(b):.4f} px, "
+          f"of their difference {rms(a - b):.4f} px, correlation {np.corrcoef(a[ok].ravel(), b[ok].ravel())[0, 1]:.3f}")
 
 
 def print_structure(label: str, s: dict) -> None:
@@ -429,6 +455,8 @@ def main(argv=None) -> int:
     for label, key, det in (("opencv CharucoDetector", "opencv CharucoDetector", "opencv"),
                             ("calib (weighted by sigma)", "calib (weighted by sigma)", "calib")):
         print_structure(label, residual_structure(dets[det][0][both], residuals[key], board, image_size))
+    print_common_field(dets["opencv"][0][both], residuals["opencv CharucoDetector"], dets["calib"][0][both],
+                       residuals["calib (weighted by sigma)"], image_size)
     print("  with the board's geometry fitted to the training views (holdout_board_fit):")
     fitted = {}
     for label, key in (("opencv CharucoDetector", "opencv"), ("calib", "calib"), ("calib, disc support", "calib-disc")):
