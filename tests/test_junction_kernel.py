@@ -168,10 +168,10 @@ def test_erf_and_gauss_are_erf_and_exp_to_rounding():
     z = np.linspace(-8.0, 8.0, 1_600_001)
     e, g = junction.erf_and_gauss(z)
     assert np.abs(e - erf(z)).max() <= 3.4e-16
-    assert np.abs(g - np.exp(-z * z)).max() <= 5.6e-16
+    assert np.abs(g - np.exp(-z * z)).max() <= 8.9e-16  # 4 ulp of exp near |z| = 1/4 (degree 9)
     assert (e[z >= junction.ERF_FAR] == 1.0).all() and (g[np.abs(z) >= junction.ERF_FAR] == 0.0).all()
     e_neg, g_neg = junction.erf_and_gauss(-z)
-    nonzero = z != 0.0  # erf(0) is 1.4e-17 (the series about 1/16), for both signs of zero
+    nonzero = z != 0.0  # erf(0) from the series about 1/32, for both signs of zero
     np.testing.assert_array_equal(e_neg[nonzero], -e[nonzero])  # odd
     np.testing.assert_array_equal(g_neg, g)  # even
 
@@ -185,3 +185,21 @@ def test_kernel_erf_is_the_reference_formula():
     e, g = junction.erf_and_gauss(z)
     np.testing.assert_allclose(got[:, 0], e, rtol=0, atol=2.3e-16)
     np.testing.assert_allclose(got[:, 1], g, rtol=0, atol=2.3e-16)
+
+
+def test_a_looser_step_tolerance_stops_near_the_tight_fit(scenes):
+    """``step_tol``: both backends agree to 1e-9 px with it, and the loose fit ends near the tight one."""
+    scene, coarse = scenes["barrel"]
+    rng = np.random.default_rng(3)
+    seed = scene.corners + rng.uniform(-0.4, 0.4, scene.corners.shape)
+    ref = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    gray = scene.image.astype(np.float64)
+    args = (gray, seed, ref.junction.theta + 0.02, np.full(54, 1.2), ref.radius)
+    loose = [junction.fit_junctions(*args, n_passes=1, step_tol=0.02, backend=b) for b in ("numpy", "numba")]
+    tight = junction.fit_junctions(*args, n_passes=1)
+    np.testing.assert_allclose(loose[1].corners, loose[0].corners, rtol=0, atol=1e-9)
+    assert loose[1].converged.all()
+    gap = np.linalg.norm(loose[1].corners - tight.corners, axis=1)
+    assert 0 < gap.max() < 2.5e-3  # 1.7e-3 px at most here, under the corners' own sigma (3.9e-3 px median)
+    with pytest.raises(ValueError, match="step_tol"):
+        junction.fit_junctions(*args, step_tol=0.0)

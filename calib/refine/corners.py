@@ -70,6 +70,11 @@ clipped."""
 _CURVATURE_PASSES = 2
 """Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
 
+_SEED_STEP_TOL = 1e-3
+"""Step tolerance of the first junction pass, pixels (the later passes use
+:data:`calib.refine.junction.STEP_TOL`): that pass only gives the grid-line
+curvature and the next pass's start."""
+
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
 the curvature passes stop."""
@@ -126,7 +131,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     n = len(corners)
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
-    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1, step_tol=_SEED_STEP_TOL)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):

@@ -536,9 +536,9 @@ def _gradient_prior(params, radius, noise_var, scale):
     return prec
 
 
-ERF_STEP = 0.125
+ERF_STEP = 0.0625
 """Width of the intervals of ``|z|`` on which :func:`erf_and_gauss` is one polynomial."""
-ERF_DEGREE = 11
+ERF_DEGREE = 9
 """Degree of those polynomials (Taylor series of erf about each interval's centre)."""
 ERF_FAR = 6.0
 """Beyond ``|z| = 6``, erf(z) = +-1 and exp(-z^2) = 0 (both within 2.3e-16)."""
@@ -553,12 +553,14 @@ def erf_table() -> NDArray[np.float64]:
     H_(n-1)(c) exp(-c^2)`` (physicists' Hermite polynomials, by their
     recurrence).  On ``|z - c_i| <= ERF_STEP / 2`` the truncated series is
     within 3.4e-16 of erf and its derivative, times sqrt(pi) / 2, within
-    5.6e-16 of exp(-z^2) (``tests/test_junction_kernel.py``): both to the
-    rounding of doubles near 1.
+    8.9e-16 of exp(-z^2) (``tests/test_junction_kernel.py``): a few units
+    in the last place of doubles near 1.  Degree 9 on intervals of 1/16
+    takes 18 multiply-adds per z (degree 11 on 1/8: 22), and the kernel's
+    model pass 5-8 % less time.
 
     Returns
     -------
-    (48, 12) float64 ndarray
+    (96, 10) float64 ndarray
         Read-only; shared by both backends (the kernel takes it as an argument).
     """
     n_int = int(round(ERF_FAR / ERF_STEP))
@@ -690,6 +692,7 @@ def fit_junctions(
     pixel_model: PixelModel | None = None,
     gradient_prior_scale: NDArray | None = None,
     gradient_prior_mean: NDArray | None = None,
+    step_tol: float | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -739,8 +742,15 @@ def fit_junctions(
         Per corner, the prior mean of ``Bx, By, Dx, Dy`` (:data:`P_GRADIENTS`,
         grey levels over the window radius), e.g. an illumination field
         fitted over a whole board; zero (the default) when None.
+    step_tol : float, optional
+        Corner step below which a corner's fit stops, pixels (see
+        `_levenberg_marquardt`); default :data:`STEP_TOL`.  A looser stop
+        suits a fit that only seeds another one.
     """
     backend = BACKEND if backend is None else backend
+    step_tol = STEP_TOL if step_tol is None else float(step_tol)
+    if not step_tol > 0:
+        raise ValueError(f"step_tol must be a positive number of pixels; got {step_tol!r}")
     pixel_model = PIXEL_MODEL if pixel_model is None else pixel_model
     if pixel_model not in ("area", "gaussian"):
         raise ValueError(f"pixel_model must be 'area' or 'gaussian'; got {pixel_model!r}")
@@ -777,12 +787,13 @@ def fit_junctions(
         linear_start = i_pass == 0 and start is None
         if backend == "numba":
             params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model,
-                                                       prior_scale, prior_mean)
+                                                       prior_scale, prior_mean, step_tol)
         else:
             if linear_start:
                 params = _linear_start(params, kappa, s, pixel_model)
             params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius,
-                                                              pixel_model=pixel_model, fast_stop=FAST_STOP,
+                                                              step_tol=step_tol, pixel_model=pixel_model,
+                                                              fast_stop=FAST_STOP,
                                                               prior_scale=prior_scale, prior_mean=prior_mean)
         noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
     n_used = s.w.sum(axis=1) + s.n_plateau
@@ -808,8 +819,9 @@ def fit_junctions(
 
 
 def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area",
-                 prior_scale=None, prior_mean=None):
-    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
+                 prior_scale=None, prior_mean=None, step_tol: float | None = None):
+    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel (`step_tol` default `STEP_TOL`)."""
+    step_tol = STEP_TOL if step_tol is None else step_tol
     from calib.refine.chunks import in_chunks
     from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
 
@@ -818,16 +830,16 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
     npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
     lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
     table = erf_table()
-    if table.shape != (48, 12):  # the kernel's unrolled polynomial
-        raise ValueError(f"junction kernel: erf table of shape (48, 12) expected, got {table.shape}")
+    if table.shape != (96, 10):  # the kernel's unrolled polynomial
+        raise ValueError(f"junction kernel: erf table of shape (96, 10) expected, got {table.shape}")
     fit: Any = lm_fit  # a numba dispatcher
     rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
         np.ascontiguousarray(a, dtype=f64) for a in (s.hp, s.bp, s.vvp, s.n_plateau, radius)] + [
         np.ones(len(params)) if prior_scale is None else np.ascontiguousarray(prior_scale, dtype=f64),
         np.zeros(params.shape) if prior_mean is None else np.ascontiguousarray(prior_mean, dtype=f64)]
     # corners in chunks over threads (calib.refine.chunks): each corner's fit is the same whatever its chunk
-    return in_chunks(lambda r0, r1: fit(*(a[r0:r1] for a in rows), linear_start, int(max_iter), STEP_TOL, lo, hi,
-                                        pixel_model == "area", STEP_TOL if FAST_STOP else 0.0, table),
+    return in_chunks(lambda r0, r1: fit(*(a[r0:r1] for a in rows), linear_start, int(max_iter), step_tol, lo, hi,
+                                        pixel_model == "area", step_tol if FAST_STOP else 0.0, table),
                      len(params), min_rows=4)
 
 

@@ -61,8 +61,8 @@ exp(-z^2) < 3e-16: the edge term is a constant and its derivatives are
 dropped (as in the reference, :data:`calib.refine.junction.ERF_FAR`), which
 skips the polynomials for most band pixels of the other edge."""
 _NP = 11
-_ERF_STEP = 0.125  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 11 (the erf table's intervals, degree)
-_ERF_LAST = 47  # its last interval
+_ERF_STEP = 0.0625  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 9 (the erf table's intervals, degree)
+_ERF_LAST = 95  # its last interval
 _ERF_INV_STEP = 1.0 / _ERF_STEP
 _HALF_SQRT_PI = 0.5 * math.sqrt(math.pi)
 
@@ -104,8 +104,8 @@ def _solve(a, b, out):
 def _erf_gauss(z, table):
     """``erf(z)`` and ``exp(-z^2)``: :func:`calib.refine.junction.erf_and_gauss`, term by term.
 
-    `table` is :func:`calib.refine.junction.erf_table` (48 intervals, degree
-    11); Horner's scheme for the polynomial and its derivative, unrolled (a
+    `table` is :func:`calib.refine.junction.erf_table` (96 intervals, degree
+    9); Horner's scheme for the polynomial and its derivative, unrolled (a
     loop over the degree takes 1.7x as long).
     """
     az = abs(z)
@@ -114,12 +114,8 @@ def _erf_gauss(z, table):
     i = min(int(az * _ERF_INV_STEP), _ERF_LAST)
     u = az - (i + 0.5) * _ERF_STEP
     t = table[i]
-    p = t[11]
+    p = t[9]
     d = p
-    p = p * u + t[10]
-    d = d * u + p
-    p = p * u + t[9]
-    d = d * u + p
     p = p * u + t[8]
     d = d * u + p
     p = p * u + t[7]
@@ -494,7 +490,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     fast_tol : float
         Pixels: a corner step below it is the last, taken without evaluating
         the model there (0: every step is evaluated).
-    erf_table : (48, 12) float64 ndarray
+    erf_table : (96, 10) float64 ndarray
         :func:`calib.refine.junction.erf_table`.
 
     Returns
