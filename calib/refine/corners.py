@@ -70,10 +70,18 @@ clipped."""
 _CURVATURE_PASSES = 2
 """Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
 
-_SEED_STEP_TOL = 1e-3
-"""Step tolerance of the first junction pass, pixels (the later passes use
-:data:`calib.refine.junction.STEP_TOL`): that pass only gives the grid-line
-curvature and the next pass's start."""
+_SEED_STEP_TOL = 0.02
+"""Step tolerance of the first junction pass on a whole board, pixels; the
+later passes, and the first pass without a board (e.g. ChArUco corners),
+keep :data:`calib.refine.junction.STEP_TOL` (1e-3).  On a whole board the
+first pass only gives the grid-line curvature and the next pass's start,
+which then moves the corners by 0.002-0.006 px (median) anyway.  On the
+speed images this takes that pass's LM from 2.7 to 1.5 model evaluations
+per corner (22 % less LM time over both passes), and the final corners move
+by at most 5e-4 px.  0.05 px is too loose: the sharp and frontal scenarios
+of the chessboard gate got 1.2 % and 0.5 % worse.  Without a board the
+windows are masked and the pixel sets smaller: the same 0.02 px took the
+occluded ChArUco scenario from 1.30 to 1.33x the bound."""
 
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
@@ -113,7 +121,8 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     """The junction fit in two passes, seeded by the edge stage.
 
     Pass 1 starts from the edge-stage corners and angles (the coarse corner
-    and histogram angles where the edge stage failed).  Pass 2 re-centres
+    and histogram angles where the edge stage failed); on a whole board it
+    stops at the looser `_SEED_STEP_TOL`.  Pass 2 re-centres
     the window on the fitted corner and, for a whole board, fixes each
     edge's curvature from the grid lines through the pass-1 corners (those
     that passed the checks; the others are left out of the line fits),
@@ -131,8 +140,9 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     n = len(corners)
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
-    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1, step_tol=_SEED_STEP_TOL)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1,
+                             step_tol=_SEED_STEP_TOL if grid else None)
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
         if grid:
