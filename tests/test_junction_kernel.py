@@ -130,25 +130,15 @@ def test_arctan_profiles_same_with_both_backends():
 
 @pytest.mark.parametrize("name", ["frontal", "small"])
 def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
-    """The last step taken unevaluated: the same corners, sigma_px within 2 %.
-
-    Exactly so when the first pass also stops at ``STEP_TOL``.  With its
-    default looser stop (``corners._SEED_STEP_TOL``) the first pass's end
-    point and residual differ a little with and without the fast stop, the
-    next pass re-selects a few other pixels, and the corners agree to 5e-4 px.
-    """
-    import calib.refine.corners as corners_module
-
+    """The last step taken unevaluated: the same corners, sigma_px within 2 %."""
     scene, coarse = scenes[name]
-    for seed_tol, atol in ((junction.STEP_TOL, 1e-9), (corners_module._SEED_STEP_TOL, 5e-4)):
-        monkeypatch.setattr(corners_module, "_SEED_STEP_TOL", seed_tol)
-        results = {}
-        for fast in (False, True):
-            monkeypatch.setattr(junction, "FAST_STOP", fast)
-            results[fast] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
-        np.testing.assert_allclose(results[True].corners, results[False].corners, rtol=0, atol=atol)
-        np.testing.assert_allclose(results[True].sigma_px, results[False].sigma_px, rtol=0.02)
-        assert list(results[True].status) == list(results[False].status)
+    results = {}
+    for fast in (False, True):
+        monkeypatch.setattr(junction, "FAST_STOP", fast)
+        results[fast] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    np.testing.assert_allclose(results[True].corners, results[False].corners, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(results[True].sigma_px, results[False].sigma_px, rtol=0.02)
+    assert list(results[True].status) == list(results[False].status)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

@@ -70,18 +70,17 @@ clipped."""
 _CURVATURE_PASSES = 2
 """Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
 
-_SEED_STEP_TOL = 0.02
-"""Step tolerance of the first junction pass on a whole board, pixels; the
-later passes, and the first pass without a board (e.g. ChArUco corners),
-keep :data:`calib.refine.junction.STEP_TOL` (1e-3).  On a whole board the
-first pass only gives the grid-line curvature and the next pass's start,
-which then moves the corners by 0.002-0.006 px (median) anyway.  On the
-speed images this takes that pass's LM from 2.7 to 1.5 model evaluations
-per corner (22 % less LM time over both passes), and the final corners move
-by at most 5e-4 px.  0.05 px is too loose: the sharp and frontal scenarios
-of the chessboard gate got 1.2 % and 0.5 % worse.  Without a board the
-windows are masked and the pixel sets smaller: the same 0.02 px took the
-occluded ChArUco scenario from 1.30 to 1.33x the bound."""
+_SEED_STEP_TOL = 1e-3
+"""Step tolerance of the first junction pass on a whole board, pixels (the
+later passes use :data:`calib.refine.junction.STEP_TOL`, also 1e-3).  That
+pass only gives the grid-line curvature and the next pass's start, but a
+looser stop does not pay off here: 0.02 px took 22 % off the LM's time on
+the speed images and kept the gate within 0.2 %, yet on a noise-free
+axis-aligned board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst
+corner went from 2.4e-7 to 5.4e-4 px.  Probably the next pass's pixel
+selection takes the looser fit's larger residual as the noise level and
+keeps plateau pixels that the tight fit's rejects (3042 instead of 3029
+pixels at that corner; not checked further)."""
 
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
@@ -122,7 +121,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
 
     Pass 1 starts from the edge-stage corners and angles (the coarse corner
     and histogram angles where the edge stage failed); on a whole board it
-    stops at the looser `_SEED_STEP_TOL`.  Pass 2 re-centres
+    stops at `_SEED_STEP_TOL`.  Pass 2 re-centres
     the window on the fitted corner and, for a whole board, fixes each
     edge's curvature from the grid lines through the pass-1 corners (those
     that passed the checks; the others are left out of the line fits),
