@@ -77,10 +77,9 @@ pass only gives the grid-line curvature and the next pass's start, but a
 looser stop does not pay off here: 0.02 px took 22 % off the LM's time on
 the speed images and kept the gate within 0.2 %, yet on a noise-free
 axis-aligned board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst
-corner went from 2.4e-7 to 5.4e-4 px.  Probably the next pass's pixel
-selection takes the looser fit's larger residual as the noise level and
-keeps plateau pixels that the tight fit's rejects (3042 instead of 3029
-pixels at that corner; not checked further)."""
+corner went from 2.4e-7 to 5.4e-4 px (8 of 54 corners above 5e-5 px).
+The cause is not found: giving the next pass the tight first pass's noise
+level (which sets its plateau outlier test) leaves the same error."""
 
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
