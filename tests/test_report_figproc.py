@@ -2,6 +2,7 @@
 process come back as such, and nothing is left running."""
 
 import os
+import signal
 
 import numpy as np
 import pytest
@@ -31,9 +32,9 @@ def _calls():
 
 
 def test_the_figure_process_draws_the_same_bytes_as_this_process(process):
-    token = process.submit(_calls())
-    assert token is not None
-    got = process.collect([token], timeout_s=120)
+    future = process.submit(_calls())
+    assert future is not None
+    got = process.collect([future], timeout_s=120)
     want = draw_all(_calls())
     assert sorted(got) == ["board_error", "coverage"]
     for name in want:
@@ -41,8 +42,8 @@ def test_the_figure_process_draws_the_same_bytes_as_this_process(process):
         assert got[name] == want[name], name
     # it stays up for the next report
     assert process.alive()
-    token = process.submit({"coverage": _calls()["coverage"]})
-    assert process.collect([token], timeout_s=120) == {"coverage": want["coverage"]}
+    future = process.submit({"coverage": _calls()["coverage"]})
+    assert process.collect([future], timeout_s=120) == {"coverage": want["coverage"]}
 
 
 def test_two_reports_at_once_each_get_their_own_figures(process):
@@ -56,8 +57,8 @@ def test_two_reports_at_once_each_get_their_own_figures(process):
     got = {}
 
     def report(k):
-        tokens = [process.submit({"coverage": coverage[k]}) for _ in range(2)]
-        got[k] = process.collect(tokens, timeout_s=120)
+        futures = [process.submit({"coverage": coverage[k]}) for _ in range(2)]
+        got[k] = process.collect(futures, timeout_s=120)
 
     threads = [threading.Thread(target=report, args=(k,)) for k in coverage]
     for t in threads:
@@ -82,11 +83,13 @@ def test_calls_that_do_not_pickle_are_refused_and_nothing_is_waited_for(process)
 
 
 def test_a_figure_process_that_dies_is_noticed_and_stopped(process):
-    token = process.submit({"exit": (os._exit, (3,), {})})
-    assert token is not None
-    assert process.collect([token], timeout_s=120) == {}
+    pid = process.pid
+    future = process.submit({"exit": (os._exit, (3,), {})})
+    assert future is not None
+    assert process.collect([future], timeout_s=120) == {}
     assert not process.alive()
     assert process.submit(_calls()) is None  # nothing is queued for a process that is gone
+    assert _gone(pid)
 
 
 def _gone(pid: int) -> bool:
@@ -99,12 +102,58 @@ def _gone(pid: int) -> bool:
 
 def test_discard_stops_a_process_that_still_owes_figures(process):
     pid = process.pid
-    token = process.submit(_calls())
-    process.discard([token])
+    future = process.submit(_calls())
+    process.discard([future])
     assert not process.alive()
     assert _gone(pid)
 
 
-def test_the_figure_process_is_not_in_the_callers_process_group(process):
-    """A terminal's Ctrl-C goes to the foreground process group; the parent alone handles it."""
-    assert os.getpgid(process.pid) != os.getpgid(0)
+def _sigint_ignored(pid: int) -> bool:
+    """Whether `pid` ignores SIGINT (Linux: the SigIgn mask of /proc/PID/status)."""
+    with open(f"/proc/{pid}/status") as f:
+        mask = next(line.split()[1] for line in f if line.startswith("SigIgn:"))
+    return bool(int(mask, 16) & (1 << (signal.SIGINT - 1)))
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux's /proc")
+def test_a_ctrl_c_to_the_figure_process_while_it_starts_and_after_is_ignored(process):
+    """A terminal's Ctrl-C goes to the whole foreground process group; the parent alone handles it.  The
+    worker is spawned with SIGINT blocked, so one that arrives while it still imports matplotlib is dropped
+    too."""
+    pid = process.pid
+    assert pid is not None and pid != os.getpid()
+    os.kill(pid, signal.SIGINT)  # at once: the worker is still starting
+    want = draw_all(_calls())
+    got = process.collect([process.submit(_calls())], timeout_s=120)
+    assert got == want
+    assert _sigint_ignored(pid)
+    os.kill(pid, signal.SIGINT)
+    assert process.collect([process.submit(_calls())], timeout_s=120) == want
+    assert process.alive() and not _gone(pid)
+
+
+def test_the_figure_process_ends_when_its_parent_is_killed(tmp_path):
+    """A parent killed with SIGKILL runs no ``finally`` and no atexit: the worker must notice and exit."""
+    import subprocess
+    import sys
+    import time
+
+    script = ("import sys, time\n"
+              "from calib.report.figproc import start_figure_process\n"
+              "fp = start_figure_process()\n"
+              "fp.collect([fp.submit({'n': (int, ('7',), {})})], timeout_s=120)\n"
+              "print(fp.pid, flush=True)\n"
+              "time.sleep(600)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                              text=True)
+    try:
+        pid = int(parent.stdout.readline())
+        assert not _gone(pid)
+    finally:
+        parent.kill()
+        parent.wait()
+        parent.stdout.close()
+    deadline = time.monotonic() + 30
+    while not _gone(pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _gone(pid)

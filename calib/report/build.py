@@ -16,6 +16,7 @@ import math
 import queue
 import threading
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -897,13 +898,13 @@ class _ProcessFigures:
 
     def __init__(self, process: FigureProcess) -> None:
         self._process = process
-        self._tokens: list[int] = []
+        self._futures: list[Future] = []
         self._out: dict[str, Any] = {}
 
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
-        token = self._process.submit(calls)
-        if token is not None:
-            self._tokens.append(token)
+        future = self._process.submit(calls)
+        if future is not None:
+            self._futures.append(future)
 
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
         """:meth:`submit` all but the preview; returns the preview's call (None if there is none)."""
@@ -913,14 +914,14 @@ class _ProcessFigures:
         return preview
 
     def result(self) -> dict[str, Any]:
-        tokens, self._tokens = self._tokens, []
-        self._out.update(self._process.collect(tokens))
+        futures, self._futures = self._futures, []
+        self._out.update(self._process.collect(futures))
         return self._out
 
     def close(self) -> None:
         """After :meth:`result`, nothing; before it (a failed or interrupted report), stop the process."""
-        tokens, self._tokens = self._tokens, []
-        self._process.discard(tokens)
+        futures, self._futures = self._futures, []
+        self._process.discard(futures)
 
 
 def _figure_drawer() -> _Prerender | _ProcessFigures:
