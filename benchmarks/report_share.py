@@ -32,6 +32,10 @@ import sys
 import time
 from pathlib import Path
 
+# what the ``calib`` console script imports at its top level; a process the run spawns (``multiprocessing``'s
+# spawn and forkserver start methods) runs the main module's top level again, so it is paid here as there
+import calib.cli  # noqa: F401, E402
+
 DEFAULT_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 SETS = {
     "bouguet": ("opencv-bouguet-stereo-640x480/left", ["--pattern", "9x6"]),
