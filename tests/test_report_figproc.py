@@ -130,6 +130,7 @@ def test_a_ctrl_c_to_the_figure_process_while_it_starts_and_after_is_ignored(pro
     os.kill(pid, signal.SIGINT)
     assert process.collect([process.submit(_calls())], timeout_s=120) == want
     assert process.alive() and not _gone(pid)
+    assert os.getsid(pid) == pid != os.getsid(0)  # out of the terminal's process group
 
 
 def test_the_figure_process_ends_when_its_parent_is_killed(tmp_path):

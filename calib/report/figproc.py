@@ -11,8 +11,8 @@ and its initializer imports matplotlib and lays out a first text meanwhile;
 (:meth:`FigureProcess.submit`, a future per call) and collects the PNG bytes at
 the end (:meth:`FigureProcess.collect`).
 
-Ctrl-C reaches only the parent: the worker is spawned with SIGINT blocked and
-ignores it from its initializer on.  The parent stops it in a ``finally`` of a
+Ctrl-C reaches only the parent: the worker is spawned with SIGINT blocked,
+ignores it from its initializer on, and moves to a session of its own there.  The parent stops it in a ``finally`` of a
 failed or interrupted report (and at exit); a watcher thread in the worker ends
 it when the parent is gone, so it does not outlive a parent that was killed.
 When it cannot be started, or breaks, the report draws the figures in its own
@@ -62,13 +62,18 @@ def _draw_sendable(calls: Calls) -> dict[str, Any]:  # pragma: no cover - runs i
 
 
 def _worker_init() -> None:  # pragma: no cover - runs in the worker
-    """Ignore Ctrl-C (the parent handles it), exit with the parent, import matplotlib and lay out a text."""
+    """Ignore Ctrl-C (the parent handles it), leave the parent's session, exit with the parent, import
+    matplotlib and lay out a text."""
     import multiprocessing
     import os
     from multiprocessing.connection import wait
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # discards a Ctrl-C held back while the worker started
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    # a session of its own: out of the terminal's process group, and (Linux's autogroup scheduling) a CPU share
+    # of its own on a loaded machine, beside calib's detection workers rather than taken from them
+    with contextlib.suppress(OSError):
+        os.setsid()
     parent = multiprocessing.parent_process()
     if parent is not None:
         def watch() -> None:
