@@ -16,7 +16,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Iterator
 
-__all__ = ["default_jobs", "parallel_map"]
+__all__ = ["default_jobs", "parallel_map", "stop_pool"]
 
 
 def default_jobs() -> int:
@@ -77,6 +77,22 @@ def _sigint_deferred() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
+def stop_pool(executor: ProcessPoolExecutor) -> None:
+    """Stop a process pool at once: terminate its workers, then drop its queued work.
+
+    The workers are terminated and joined before the pool's shutdown, which
+    tears down the queues that a starting worker may still be reading.
+    """
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.join(timeout=5)
+    executor.shutdown(wait=False, cancel_futures=True)
+
+
 def parallel_map(fn: Callable, items: list, *, jobs: int, progress: bool, desc: str, unit: str) -> list:
     """``[fn(*item) for item in items]`` over `jobs` processes with a tqdm bar on stderr."""
     from tqdm import tqdm
@@ -106,14 +122,7 @@ def parallel_map(fn: Callable, items: list, *, jobs: int, progress: bool, desc: 
             # drop the queued work
             if executor is None:
                 raise
-            processes = list((getattr(executor, "_processes", None) or {}).values())
-            for p in processes:
-                with contextlib.suppress(Exception):
-                    p.terminate()
-            for p in processes:
-                with contextlib.suppress(Exception):
-                    p.join(timeout=5)
-            executor.shutdown(wait=False, cancel_futures=True)
+            stop_pool(executor)
             raise
         executor.shutdown()
         return results

@@ -40,13 +40,18 @@ def test_refine_corners_same_with_both_backends(scenes, name, monkeypatch):
     assert (fast.junction.converged == ref.junction.converged).all()
 
 
-def test_fit_junctions_backends_agree_from_offset_seeds(scenes):
-    """A start 0.4 px off, with curvature: several iterations, both backends land on the same corner."""
-    scene, coarse = scenes["barrel"]
+def _offset_seeds(scene_and_coarse):
+    """The barrel scene's grey image, seeds 0.4 px off the true corners, and calib's refinement (its angles, radii)."""
+    scene, coarse = scene_and_coarse
     rng = np.random.default_rng(3)
     seed = scene.corners + rng.uniform(-0.4, 0.4, scene.corners.shape)
     ref = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
-    gray = scene.image.astype(np.float64)
+    return rng, scene.image.astype(np.float64), seed, ref
+
+
+def test_fit_junctions_backends_agree_from_offset_seeds(scenes):
+    """A start 0.4 px off, with curvature: several iterations, both backends land on the same corner."""
+    rng, gray, seed, ref = _offset_seeds(scenes["barrel"])
     kappa = rng.uniform(-2e-4, 2e-4, (54, 2))
     fits = [junction.fit_junctions(gray, seed, ref.junction.theta + 0.02, np.full(54, 1.2), ref.radius,
                                    kappa=kappa, backend=b) for b in ("numpy", "numba")]
@@ -189,11 +194,7 @@ def test_kernel_erf_is_the_reference_formula():
 
 def test_a_looser_step_tolerance_stops_near_the_tight_fit(scenes):
     """``step_tol``: both backends agree to 1e-9 px with it, and the loose fit ends near the tight one."""
-    scene, coarse = scenes["barrel"]
-    rng = np.random.default_rng(3)
-    seed = scene.corners + rng.uniform(-0.4, 0.4, scene.corners.shape)
-    ref = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
-    gray = scene.image.astype(np.float64)
+    rng, gray, seed, ref = _offset_seeds(scenes["barrel"])
     args = (gray, seed, ref.junction.theta + 0.02, np.full(54, 1.2), ref.radius)
     loose = [junction.fit_junctions(*args, n_passes=1, step_tol=0.02, backend=b) for b in ("numpy", "numba")]
     tight = junction.fit_junctions(*args, n_passes=1)

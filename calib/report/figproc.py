@@ -30,6 +30,8 @@ import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any, Callable
 
+from calib.parallel import stop_pool
+
 __all__ = ["FigureProcess", "draw_all", "start_figure_process", "stop_figure_process"]
 
 WAIT_S = 300.0
@@ -166,14 +168,7 @@ class FigureProcess:
             pool, self._pool = self._pool, None
         if pool is None:
             return
-        processes = list((getattr(pool, "_processes", None) or {}).values())
-        for p in processes:  # before the pool's shutdown tears down the queues they read
-            with contextlib.suppress(Exception):
-                p.terminate()
-        for p in processes:
-            with contextlib.suppress(Exception):
-                p.join(timeout=5)
-        pool.shutdown(wait=False, cancel_futures=True)
+        stop_pool(pool)
 
 
 _PROCESS: list[FigureProcess] = []
