@@ -1,7 +1,8 @@
 """Compiled polynomial fits along the board's grid lines (curvature and grid checks).
 
 Two kernels, each one loop over the lines of a board with the small
-normal-equation systems solved in place:
+normal-equation systems solved in place (by :func:`calib.refine.junction_kernel._solve`,
+the LM's elimination with partial pivoting):
 
 - :func:`line_curvature`: the polynomial ``h(t)`` of each grid line in the
   frame of its chord, and its curvature and normal at every corner
@@ -27,38 +28,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from calib.refine.junction_kernel import _solve  # elimination with partial pivoting, as the LM's
+
 __all__ = ["line_curvature", "line_predictions"]
 
 _MAX_TERMS = 5
 """Most polynomial coefficients of either fit (degree 4)."""
-
-
-@njit(cache=True, nogil=True)
-def _solve_in_place(a, b, n, m):  # pragma: no cover - compiled
-    """Solve ``a[:n, :n] x = b[:n, :m]`` by Gaussian elimination with partial pivoting; x is left in b."""
-    for col in range(n):
-        pivot = col
-        for r in range(col + 1, n):
-            if abs(a[r, col]) > abs(a[pivot, col]):
-                pivot = r
-        if pivot != col:
-            for c in range(n):
-                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
-            for c in range(m):
-                b[col, c], b[pivot, c] = b[pivot, c], b[col, c]
-        for r in range(col + 1, n):
-            f = a[r, col] / a[col, col]
-            if f != 0.0:
-                for c in range(col, n):
-                    a[r, c] -= f * a[col, c]
-                for c in range(m):
-                    b[r, c] -= f * b[col, c]
-    for col in range(n - 1, -1, -1):
-        for c in range(m):
-            s = b[col, c]
-            for k in range(col + 1, n):
-                s -= a[col, k] * b[k, c]
-            b[col, c] = s / a[col, col]
 
 
 @njit(cache=True, nogil=True)
@@ -92,7 +67,8 @@ def line_curvature(points, valid, degrees, kappa, normal, short):  # pragma: no 
     """
     n_lines, m = valid.shape
     a = np.empty((_MAX_TERMS, _MAX_TERMS))
-    b = np.empty((_MAX_TERMS, 1))
+    b = np.empty(_MAX_TERMS)
+    coef = np.empty(_MAX_TERMS)
     pw = np.empty(2 * _MAX_TERMS - 1)
     t = np.empty(m)
     h = np.empty(m)
@@ -128,7 +104,7 @@ def line_curvature(points, valid, degrees, kappa, normal, short):  # pragma: no 
         for p in range(2 * terms - 1):
             pw[p] = 0.0
         for r in range(terms):
-            b[r, 0] = 0.0
+            b[r] = 0.0
         # sums of c^p over the valid corners: the normal matrix is Hankel, a[r, s] = sum c^(r + s)
         for j in range(m):
             if valid[line, j]:
@@ -137,23 +113,23 @@ def line_curvature(points, valid, degrees, kappa, normal, short):  # pragma: no 
                 for p in range(2 * terms - 1):
                     pw[p] += power
                     if p < terms:
-                        b[p, 0] += power * h[j]
+                        b[p] += power * h[j]
                     power *= c
         for r in range(terms):
             for s in range(terms):
                 a[r, s] = pw[r + s]
-        _solve_in_place(a, b, terms, 1)
+        _solve(a[:terms, :terms], b[:terms], coef[:terms])
         for j in range(m):
             c = 2.0 * t[j] - 1.0
             d1 = 0.0
             d2 = 0.0
             power = 1.0  # c^(k - 1)
             for k in range(1, terms):
-                d1 += b[k, 0] * k * power
+                d1 += coef[k] * k * power
                 power *= c
             power = 1.0  # c^(k - 2)
             for k in range(2, terms):
-                d2 += b[k, 0] * (k * (k - 1)) * power
+                d2 += coef[k] * (k * (k - 1)) * power
                 power *= c
             d1 *= 2.0
             d2 *= 4.0
@@ -193,6 +169,9 @@ def line_predictions(points, valid, half_span, max_degree, prediction, tangent):
     n_lines, m = valid.shape
     a = np.empty((_MAX_TERMS, _MAX_TERMS))
     b = np.empty((_MAX_TERMS, 2))
+    work = np.empty((_MAX_TERMS, _MAX_TERMS))
+    rhs = np.empty(_MAX_TERMS)
+    coef = np.empty((2, _MAX_TERMS))
     pw = np.empty(2 * _MAX_TERMS - 1)
     for line in range(n_lines):
         for j in range(m):
@@ -225,12 +204,15 @@ def line_predictions(points, valid, half_span, max_degree, prediction, tangent):
             for r in range(terms):
                 for s2 in range(terms):
                     a[r, s2] = pw[r + s2]
-            _solve_in_place(a, b, terms, 2)
-            prediction[line, j, 0] = b[0, 0]
-            prediction[line, j, 1] = b[0, 1]
-            norm = max(np.sqrt(b[1, 0] * b[1, 0] + b[1, 1] * b[1, 1]), 1e-12)
-            tangent[line, j, 0] = b[1, 0] / norm
-            tangent[line, j, 1] = b[1, 1] / norm
+            for xy in range(2):  # x and y: one system each (the solve destroys its matrix)
+                work[:terms, :terms] = a[:terms, :terms]
+                rhs[:terms] = b[:terms, xy]
+                _solve(work[:terms, :terms], rhs[:terms], coef[xy, :terms])
+            prediction[line, j, 0] = coef[0, 0]
+            prediction[line, j, 1] = coef[1, 0]
+            norm = max(np.sqrt(coef[0, 1] * coef[0, 1] + coef[1, 1] * coef[1, 1]), 1e-12)
+            tangent[line, j, 0] = coef[0, 1] / norm
+            tangent[line, j, 1] = coef[1, 1] / norm
 
 
 @njit(cache=True, nogil=True)
