@@ -327,9 +327,9 @@ def refine_records(records: list[ImageRecord], config: Config, *, jobs: int = 1,
     """
     pattern = config.board.pattern
     # a record made from other coarse corners (another run's) is not used
+    coarse = {r.name: r.coarse for r in records if r.coarse is not None}
     ready = {name: rec for name, rec in (ready or {}).items()
-             if any(r.name == name and r.coarse is not None and rec.coarse is not None
-                    and np.array_equal(r.coarse, rec.coarse) for r in records)}
+             if name in coarse and rec.coarse is not None and np.array_equal(coarse[name], rec.coarse)}
     todo = [i for i, r in enumerate(records) if r.coarse is not None and r.status != STATUS_SIZE]
     items = [(records[i].path, records[i].coarse, pattern, config.detector, camera) for i in todo
              if records[i].name not in ready]

@@ -70,17 +70,6 @@ clipped."""
 _CURVATURE_PASSES = 2
 """Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
 
-_SEED_STEP_TOL = 1e-3
-"""Step tolerance of the first junction pass on a whole board, pixels (the
-later passes use :data:`calib.refine.junction.STEP_TOL`, also 1e-3).  That
-pass only gives the grid-line curvature and the next pass's start, but a
-looser stop does not pay off here: 0.02 px took 22 % off the LM's time on
-the speed images and kept the gate within 0.2 %, yet on a noise-free
-axis-aligned board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst
-corner went from 2.4e-7 to 5.4e-4 px (8 of 54 corners above 5e-5 px).
-The cause is not found: giving the next pass the tight first pass's noise
-level (which sets its plateau outlier test) leaves the same error."""
-
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
 the curvature passes stop."""
@@ -119,8 +108,12 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     """The junction fit in two passes, seeded by the edge stage.
 
     Pass 1 starts from the edge-stage corners and angles (the coarse corner
-    and histogram angles where the edge stage failed); on a whole board it
-    stops at `_SEED_STEP_TOL`.  Pass 2 re-centres
+    and histogram angles where the edge stage failed), with the same step
+    tolerance as the later passes (:data:`calib.refine.junction.STEP_TOL`):
+    a looser stop there (0.02 px) took 22 % off the LM's time on the speed
+    images and kept the gate within 0.2 %, but on a noise-free axis-aligned
+    board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst corner
+    went from 2.4e-7 to 5.4e-4 px, for a cause not found.  Pass 2 re-centres
     the window on the fitted corner and, for a whole board, fixes each
     edge's curvature from the grid lines through the pass-1 corners (those
     that passed the checks; the others are left out of the line fits),
@@ -138,9 +131,8 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     n = len(corners)
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
-    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1,
-                             step_tol=_SEED_STEP_TOL if grid else None)
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
         if grid:

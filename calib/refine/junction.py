@@ -820,10 +820,9 @@ def fit_junctions(
     )
 
 
-def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel = "area",
-                 prior_scale=None, prior_mean=None, step_tol: float | None = None):
-    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel (`step_tol` default `STEP_TOL`)."""
-    step_tol = STEP_TOL if step_tol is None else step_tol
+def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel,
+                 prior_scale, prior_mean, step_tol: float):
+    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
     from calib.refine.chunks import in_chunks
     from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
 
@@ -837,8 +836,7 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
     fit: Any = lm_fit  # a numba dispatcher
     rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
         np.ascontiguousarray(a, dtype=f64) for a in (s.hp, s.bp, s.vvp, s.n_plateau, radius)] + [
-        np.ones(len(params)) if prior_scale is None else np.ascontiguousarray(prior_scale, dtype=f64),
-        np.zeros(params.shape) if prior_mean is None else np.ascontiguousarray(prior_mean, dtype=f64)]
+        np.ascontiguousarray(prior_scale, dtype=f64), np.ascontiguousarray(prior_mean, dtype=f64)]
     # corners in chunks over threads (calib.refine.chunks): each corner's fit is the same whatever its chunk
     return in_chunks(lambda r0, r1: fit(*(a[r0:r1] for a in rows), linear_start, int(max_iter), step_tol, lo, hi,
                                         pixel_model == "area", step_tol if FAST_STOP else 0.0, table),

@@ -200,8 +200,8 @@ def _refine_and_calibrate(image_dir: Path, records: list, size, config, *, jobs:
     cheap = config.detector.method in ("opencv", "harris")
     records = refine_records(records, config, jobs=1 if cheap else jobs, progress=progress, ready=ready)
     # the records the run's workers made count their refinement's seconds (their image read was the run's)
-    made_before = sum(r.seconds for name, r in (ready or {}).items()
-                      if any(rec is r for rec in records))
+    kept = {id(rec) for rec in records}
+    made_before = sum(r.seconds for r in (ready or {}).values() if id(r) in kept)
     timings = {"detect": time.perf_counter() - t0 + made_before}
     try:
         check_found(image_dir, records, config, check_pattern=False)

@@ -65,10 +65,14 @@ class _Linearised:
     g_x: NDArray[np.float64]
 
 
+def _camera_matrix(p: NDArray) -> NDArray[np.float64]:
+    """K from the intrinsics ``fx, fy, cx, cy, ...`` (OpenCV's order), pixels."""
+    return np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
+
+
 def _linearise(model: str, obj: NDArray, q_obs: NDArray, rvec: NDArray, tvec: NDArray, p: NDArray,
                M: NDArray) -> _Linearised:
-    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
-    q, j_int, j_pose = project_with_jacobian(model, obj, rvec, tvec, K, p[4:])
+    q, j_int, j_pose = project_with_jacobian(model, obj, rvec, tvec, _camera_matrix(p), p[4:])
     r = (q_obs - q).ravel()
     jp = j_int @ M
     B = jp.T @ j_pose
@@ -79,8 +83,7 @@ def _linearise(model: str, obj: NDArray, q_obs: NDArray, rvec: NDArray, tvec: ND
 
 
 def _lens(model: str, image_size: tuple[int, int], p: NDArray) -> Lens:
-    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
-    return Lens(model, (int(image_size[0]), int(image_size[1])), K=K, dist=p[4:].copy())
+    return Lens(model, (int(image_size[0]), int(image_size[1])), K=_camera_matrix(p), dist=p[4:].copy())
 
 
 def gauss_newton_holdouts(
