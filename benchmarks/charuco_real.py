@@ -180,6 +180,26 @@ def residual_structure(points, residuals, board, image_size) -> dict:
     for lo, hi in ((0.0, 0.4), (0.4, 0.6), (0.6, np.inf)):
         b = ok & (radius >= lo) & (radius < hi)
         bands.append(float(np.sqrt(sq[b].mean())) if b.any() else float("nan"))
+    corrected = without_board_part(pts, res, board)
+    board_rms = float(np.sqrt(np.nansum(corrected**2) / n))
+    field = view_fields(pts, corrected, image_size)
+    left = float(np.nansum((corrected - np.nan_to_num(field)) ** 2))
+    n_fit = 12 * int(np.isfinite(field).all(-1).any(-1).sum())
+    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
+                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+
+
+def without_board_part(points, residuals, board):
+    """(V, N, 2) hold-out residuals less their board-fixed part, pixels (NaN where missing).
+
+    The board-fixed part of view v at each id is the mean residual of that id
+    over the *other* views, taken into the board's plane through each view's
+    homography and back (:func:`_board_jacobians`): what a board off its
+    nominal geometry, the same in every view, leaves.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    res = np.asarray(residuals, dtype=np.float64)
+    ok = np.isfinite(res).all(-1) & np.isfinite(pts).all(-1)
     jac = _board_jacobians(np.where(ok[..., None], pts, np.nan), board)
     in_board = np.einsum("vnij,vnj->vni", np.linalg.inv(np.nan_to_num(jac) + np.isnan(jac) * np.eye(2)),
                          np.nan_to_num(res))
@@ -187,17 +207,91 @@ def residual_structure(points, residuals, board, image_size) -> dict:
     total = np.nansum(in_board, axis=0)
     count = ok.sum(axis=0)
     corrected = np.full_like(res, np.nan)
-    n_views = len(res)
-    for v in range(n_views):
+    for v in range(len(res)):
         others = np.maximum(count - ok[v], 1)
         mean_others = (total - np.where(ok[v][:, None], in_board[v], 0.0)) / others[:, None]
         corrected[v] = res[v] - np.einsum("nij,nj->ni", np.nan_to_num(jac[v]), mean_others)
-    board_rms = float(np.sqrt(np.nansum(corrected**2) / n))
-    field = view_fields(pts, corrected, image_size)
-    left = float(np.nansum((corrected - np.nan_to_num(field)) ** 2))
-    n_fit = 12 * int(np.isfinite(field).all(-1).any(-1).sum())
-    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
-                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+    corrected[~ok] = np.nan
+    return corrected
+
+
+def own_errors(points, residuals, board, image_size):
+    """(V, N, 2) what is left of each corner's hold-out residual: less the board-fixed part and a per-view field, pixels.
+
+    :func:`without_board_part`, then less each view's quadratic field
+    (:func:`view_fields`): the residual that neither the board's geometry nor
+    a smooth field of the view explains.  Its RMS is
+    :func:`residual_structure`'s ``field``.
+    """
+    corrected = without_board_part(points, residuals, board)
+    return corrected - view_fields(points, corrected, image_size)
+
+
+def shared_own_error(errors: dict) -> dict:
+    """How much of each corner set's own error (:func:`own_errors`) the other corner sets share.
+
+    Parameters
+    ----------
+    errors : {name: (V, N, 2) ndarray}
+        Own errors of corner sets of the same views, pixels.
+
+    Returns
+    -------
+    dict
+        ``names``; ``n`` -- corners present in every set; ``cov`` -- (K, K)
+        covariance of the sets' own errors per coordinate (x and y pooled,
+        px^2); ``alone`` -- (K,) for each set the RMS per coordinate of the
+        part it does not share with the set it shares most with,
+        ``sqrt(max(var - max_k cov, 0))``, px.  An error that every detector
+        has, with supports as different as a marker-free disc and half a
+        square, is in the image, not in a detector; a detector's error
+        beyond it is its own.
+    """
+    names = list(errors)
+    arrays = [np.asarray(errors[k], dtype=np.float64) for k in names]
+    m = np.logical_and.reduce([np.isfinite(a).all(-1) for a in arrays])
+    x = np.array([a[m].ravel() for a in arrays])
+    cov = x @ x.T / x.shape[1]  # about 0: hold-out residuals less their fields
+    alone = []
+    for k in range(len(names)):
+        others = np.delete(cov[k], k)
+        alone.append(float(np.sqrt(max(cov[k, k] - others.max(), 0.0))) if len(others) else float("nan"))
+    return dict(names=names, n=int(m.sum()), cov=cov, alone=np.array(alone))
+
+
+def board_offsets(points, residuals, board, image_size):
+    """(N, 2) mean offset of each board point from its nominal place, board units, from the hold-out residuals.
+
+    Each view's residuals less its quadratic field (:func:`view_fields`),
+    taken into the board's plane through the view's homography
+    (:func:`_board_jacobians`) and averaged over the views: a board whose
+    points are off their nominal places, the same in every view.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    res = np.asarray(residuals, dtype=np.float64)
+    e = res - view_fields(pts, res, image_size)
+    ok = np.isfinite(e).all(-1)
+    jac = _board_jacobians(np.where(ok[..., None], pts, np.nan), board)
+    in_board = np.einsum("vnij,vnj->vni", np.linalg.inv(np.nan_to_num(jac) + np.isnan(jac) * np.eye(2)),
+                         np.nan_to_num(e))
+    in_board[~ok] = np.nan
+    return np.nanmean(in_board, axis=0)
+
+
+def row_column_share(offsets, pattern) -> tuple[float, float]:
+    """(RMS of `offsets`, RMS left after each column's mean x and each row's mean y), board units.
+
+    A board drawn on a screen at a scale that is not a whole number of
+    screen pixels a square has squares of alternating whole-pixel widths:
+    the points of one column share an x offset and those of one row a y
+    offset.  `offsets` is (N, 2) in :class:`calib.observations.Board` order,
+    `pattern` (columns, rows) of points.
+    """
+    cols, rows = pattern
+    g = np.asarray(offsets, dtype=np.float64).reshape(rows, cols, 2)
+    left = np.stack([g[..., 0] - g[..., 0].mean(axis=0, keepdims=True),
+                     g[..., 1] - g[..., 1].mean(axis=1, keepdims=True)], axis=-1)
+    return float(np.sqrt(np.mean(np.sum(g**2, -1)))), float(np.sqrt(np.mean(np.sum(left**2, -1))))
 
 
 def view_fields(points, residuals, image_size):
@@ -273,6 +367,42 @@ def per_corner_report(res_opencv, res_calib, points_opencv, points_calib, sigma_
     floor = np.sqrt(max(rms_c**2 - 2 * s**2, 0.0))
     print(f"    calib's median sigma {s:.4f} px per coordinate: perfect corners would leave >= {floor:.4f} px, "
           f"{floor / rms_o:.3f}x OpenCV's (the floor of this solve on this board)")
+
+
+def print_own_error(sets: dict, dets, residuals, both, board, image_size, config, rows) -> None:
+    """Print what is left of each corner set's error once the board and each view's field are removed, and who shares it.
+
+    `sets` maps a label to (key of `dets`, key of `residuals` and `rows`),
+    unweighted solves.  Printed: :func:`own_errors` per coordinate for each
+    set, their covariances (:func:`shared_own_error`), the hold-out with
+    calib's corners less their whole own error (an oracle: what corners
+    without any error of their own beyond the board and a smooth field per
+    view would give), and the board's offsets from its nominal geometry
+    (:func:`board_offsets`, :func:`row_column_share`).
+    """
+    errors = {label: own_errors(dets[d][0][both], residuals[r], board, image_size) for label, (d, r) in sets.items()}
+    s = shared_own_error(errors)
+    sd = np.sqrt(np.diag(s["cov"]))
+    print(f"  own error, the hold-out residual less the board-fixed part and a quadratic field per view "
+          f"({s['n']} corners, per coordinate): " + ", ".join(f"{k} {v:.4f} px" for k, v in zip(s["names"], sd)))
+    names = s["names"]
+    for i, a in enumerate(names):
+        for j in range(i + 1, len(names)):
+            c = s["cov"][i, j]
+            print(f"    {a} and {names[j]}: covariance {c:.5f} px^2 (correlation {c / (sd[i] * sd[j]):.3f})")
+    print("    not shared with the set that shares most (sqrt(max(var - max cov, 0))): "
+          + ", ".join(f"{k} {v:.4f} px" for k, v in zip(names, s["alone"])))
+    d, r = sets["calib"]
+    pts = dets[d][0][both] - np.nan_to_num(errors["calib"])
+    oracle = holdout_errors(pts, None, board, image_size, config)
+    ref = np.nanmean(rows[sets["OpenCV"][1]])
+    print(f"    hold-out with calib's corners less their whole own error (an oracle): mean {np.nanmean(oracle):.4f} px, "
+          f"{np.nanmean(oracle) / ref:.3f}x OpenCV's {ref:.4f} px; as measured {np.nanmean(rows[r]):.4f} px")
+    for label, (d, r) in sets.items():
+        off = board_offsets(dets[d][0][both], residuals[r], board, image_size)
+        total, left = row_column_share(off, board.pattern)
+        print(f"    board offsets from the nominal geometry seen by {label}: RMS {total:.4f} (board units), "
+              f"{left:.4f} left after each column's mean x and each row's mean y")
 
 
 def lens_models(config, image_size, fx_px: float) -> dict:
@@ -439,7 +569,8 @@ def main(argv=None) -> int:
     for label, key, use_sigma in (("opencv CharucoDetector", "opencv", False),
                                   ("calib (weighted by sigma)", "calib", True),
                                   ("calib (unweighted)", "calib", False),
-                                  ("calib, disc support (weighted)", "calib-disc", True)):
+                                  ("calib, disc support (weighted)", "calib-disc", True),
+                                  ("calib, disc support (unweighted)", "calib-disc", False)):
         pts, sig = dets[key]
         err, residuals[label] = holdout_errors(pts[both], sig[both] if use_sigma else None, board, image_size,
                                                config.calibration, residuals=True)
@@ -447,10 +578,14 @@ def main(argv=None) -> int:
         print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
               f"median {np.nanmedian(err):.4f} px")
     ref = np.nanmean(rows["opencv CharucoDetector"])
-    for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)"):
+    for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)",
+                  "calib, disc support (unweighted)"):
         print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
     per_corner_report(residuals["opencv CharucoDetector"], residuals["calib (unweighted)"], dets["opencv"][0][both],
                       dets["calib"][0][both], dets["calib"][1][both])
+    unweighted = {"OpenCV": ("opencv", "opencv CharucoDetector"), "calib": ("calib", "calib (unweighted)"),
+                  "calib, disc support": ("calib-disc", "calib, disc support (unweighted)")}
+    print_own_error(unweighted, dets, residuals, both, board, image_size, config.calibration, rows)
     print("  structure of the hold-out residuals (residual_structure):")
     for label, key, det in (("opencv CharucoDetector", "opencv CharucoDetector", "opencv"),
                             ("calib (weighted by sigma)", "calib (weighted by sigma)", "calib")):

@@ -81,3 +81,69 @@ def test_lens_models_cover_opencv_mrcal_warp_and_spline():
     assert [m.backend for m in models.values()] == ["opencv"] * 5 + ["mrcal"] * 6
     assert [name for name, m in models.items() if m.backend == "mrcal" and m.board_warp] == [
         "mrcal OPENCV8 + board warp"]
+
+
+def test_own_errors_are_what_the_board_and_the_view_fields_leave():
+    pts = views()
+    rng = np.random.default_rng(2)
+    noise = rng.normal(0.0, 0.02, pts.shape)
+    jac = charuco_real._board_jacobians(pts, BOARD)
+    board_part = np.einsum("vnij,nj->vni", jac, rng.normal(0.0, 0.1, (pts.shape[1], 2)))
+    q = (pts - np.array([639.5, 359.5])) / 734.0
+    field = 0.3 * q**2 + rng.normal(0.0, 0.2, (len(pts), 1, 2)) * q[..., ::-1]
+    res = noise + board_part + field
+    res[3, 5] = np.nan  # a corner not placed
+    e = charuco_real.own_errors(pts, res, BOARD, SIZE)
+    assert np.isnan(e[3, 5]).all() and np.isfinite(np.delete(e.reshape(-1, 2), 3 * 49 + 5, axis=0)).all()
+    s = charuco_real.residual_structure(pts, res, BOARD, SIZE)
+    assert np.sqrt(np.nanmean(np.sum(e**2, -1))) == pytest.approx(s["field"], rel=1e-12)
+    # the structure is gone: what is left is what the same removals leave of the noise alone
+    alone = charuco_real.own_errors(pts, noise, BOARD, SIZE)
+    assert s["field"] == pytest.approx(np.sqrt(np.mean(np.sum(alone**2, -1))), rel=0.05)
+    assert s["field"] < 0.2 * s["rms"]
+
+
+def test_shared_own_error_splits_a_common_error_from_each_sets_own():
+    rng = np.random.default_rng(3)
+    shape = (200, 49, 2)
+    common = rng.normal(0.0, 0.04, shape)
+    sets = {"a": common + rng.normal(0.0, 0.02, shape), "b": common + rng.normal(0.0, 0.03, shape),
+            "c": 1.1 * common + rng.normal(0.0, 0.1, shape)}
+    sets["a"][0, 0] = np.nan  # missing in one set: left out of all
+    s = charuco_real.shared_own_error(sets)
+    assert s["names"] == ["a", "b", "c"] and s["n"] == 200 * 49 - 1
+    assert s["cov"][0, 1] == pytest.approx(0.04**2, rel=0.03)
+    assert s["cov"][0, 2] == pytest.approx(1.1 * 0.04**2, rel=0.05)
+    assert s["cov"][0, 0] == pytest.approx(0.04**2 + 0.02**2, rel=0.03)
+    # a: var - cov with c (the largest) = 0.02^2 - 0.1 * 0.04^2 = 0.00024; b: 0.03^2 - 0.00016; c: 0.1^2 + ...
+    assert s["alone"][0] == pytest.approx(np.sqrt(0.02**2 - 0.1 * 0.04**2), rel=0.1)
+    assert s["alone"][1] == pytest.approx(np.sqrt(0.03**2 - 0.1 * 0.04**2), rel=0.1)
+    assert s["alone"][2] == pytest.approx(np.sqrt(0.1**2 + 1.21 * 0.04**2 - 1.1 * 0.04**2), rel=0.05)
+
+
+def test_row_column_share_takes_out_a_screens_pixel_rounding():
+    cols, rows = BOARD.pattern
+    x_of_column = np.array([0.0, 0.01, -0.05, 0.04, 0.0, 0.03, -0.02])
+    y_of_row = np.array([-0.01, 0.035, -0.055, 0.03, -0.025, 0.047, -0.025])
+    offsets = np.stack(np.broadcast_arrays(x_of_column[None, :], y_of_row[:, None]), axis=-1).reshape(-1, 2)
+    total, left = charuco_real.row_column_share(offsets, BOARD.pattern)
+    assert total == pytest.approx(np.sqrt(np.mean(x_of_column**2) + np.mean(y_of_row**2)), rel=1e-12)
+    assert left == pytest.approx(0.0, abs=1e-15)
+    noise = np.random.default_rng(4).normal(0.0, 0.01, offsets.shape)
+    # each mean takes one of 7 points' worth of the noise
+    assert charuco_real.row_column_share(offsets + noise, BOARD.pattern)[1] == pytest.approx(
+        0.01 * np.sqrt(2 * (1 - 1 / 7)), rel=0.15)
+
+
+def test_board_offsets_recover_a_board_off_its_geometry():
+    pts = views(n_views=16)
+    rng = np.random.default_rng(5)
+    offset_mm = rng.normal(0.0, 0.05, (BOARD.n_points, 2))
+    jac = charuco_real._board_jacobians(pts, BOARD)
+    res = np.einsum("vnij,nj->vni", jac, offset_mm) + rng.normal(0.0, 0.005, pts.shape)
+    got = charuco_real.board_offsets(pts, res, BOARD, SIZE)
+    # each view's quadratic field takes the part of the offsets that is smooth over the board
+    q = BOARD.object_points[:, :2] / 152.4
+    design = np.c_[np.ones(len(q)), q, q**2, q[:, :1] * q[:, 1:]]
+    smooth_free = offset_mm - design @ np.linalg.lstsq(design, offset_mm, rcond=None)[0]
+    assert np.sqrt(np.mean((got - smooth_free) ** 2)) < 0.15 * np.sqrt(np.mean(smooth_free**2))
