@@ -259,17 +259,17 @@ def shared_own_error(errors: dict) -> dict:
     return dict(names=names, n=int(m.sum()), cov=cov, alone=np.array(alone))
 
 
-def board_offsets(points, residuals, board, image_size):
+def board_offsets(points, residuals, board, image_size, *, per_view_field: bool = True):
     """(N, 2) mean offset of each board point from its nominal place, board units, from the hold-out residuals.
 
-    Each view's residuals less its quadratic field (:func:`view_fields`),
-    taken into the board's plane through the view's homography
+    Each view's residuals less its quadratic field (:func:`view_fields`;
+    not with `per_view_field` False), taken into the board's plane through the view's homography
     (:func:`_board_jacobians`) and averaged over the views: a board whose
     points are off their nominal places, the same in every view.
     """
     pts = np.asarray(points, dtype=np.float64)
     res = np.asarray(residuals, dtype=np.float64)
-    e = res - view_fields(pts, res, image_size)
+    e = res - view_fields(pts, res, image_size) if per_view_field else res
     ok = np.isfinite(e).all(-1)
     jac = _board_jacobians(np.where(ok[..., None], pts, np.nan), board)
     in_board = np.einsum("vnij,vnj->vni", np.linalg.inv(np.nan_to_num(jac) + np.isnan(jac) * np.eye(2)),
@@ -533,6 +533,81 @@ def holdout_board_fit(points, board, image_size, config):
     return np.array(errors)
 
 
+def holdout_row_column_board(points, board, image_size, config, *, rounds: int = 4, per_view_field: bool = True):
+    """(V,) hold-out RMS of each view with the board's columns and rows fitted to the training views, pixels; and the offsets.
+
+    A board shown on a screen at a scale that is not a whole number of
+    screen pixels a square has columns and rows off their nominal places by
+    a fraction of a screen pixel (:func:`row_column_share`).  Each fold
+    calibrates the training views (``cv2.calibrateCamera`` with the config's
+    number of coefficients; no weights, no outlier rejection) on a board whose
+    every column has its own x and every row its own y, ``cols + rows - 2``
+    numbers (their means stay nominal): `rounds` times the solve, then the
+    column and row means of :func:`board_offsets` of its residuals moved into
+    the board.  The held-out view's pose is fitted to that board
+    (``cv2.solvePnP``, 6 parameters as with the nominal board) and its RMS
+    reprojection error returned.  Nothing of the held-out view enters the
+    board or the camera.  With `per_view_field` (the default) each view's
+    quadratic field is taken out of its residuals before the board's
+    offsets are read (:func:`board_offsets`): on photos whose views each
+    have their own smooth field (the LifeCam's: :func:`residual_structure`)
+    that keeps it out of the board (hold-out ratio 0.747 against 0.754
+    without), at the cost of the part of the offsets that is smooth over the
+    image (a rendered board off its grid: 1.2x the hold-out of one on its
+    grid, 1.005x without).
+
+    Returns
+    -------
+    errors : (V,) ndarray
+        Pixels; NaN for a fold that failed.
+    offsets : (V, N, 2) ndarray
+        Each fold's board points less the nominal ones, board units.
+    """
+    import cv2
+
+    from calib.report.metrics import rms_px
+
+    flags = {4: cv2.CALIB_FIX_K3, 5: 0, 8: cv2.CALIB_RATIONAL_MODEL,
+             12: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL}
+    flag = flags.get(int(config.coefficients or 5), 0)
+    cols, rows = board.pattern
+    pts = np.asarray(points, dtype=np.float64)
+    seen = np.isfinite(pts).all(-1)
+    nominal = board.object_points.astype(np.float64)
+
+    def solve(obj, views):
+        _, K, d, rv, tv = cv2.calibrateCamera([obj[seen[j]].astype(np.float32) for j in views],
+                                              [pts[j][seen[j]].astype(np.float32) for j in views], image_size,
+                                              None, None, flags=flag)
+        res = np.full((len(views), board.n_points, 2), np.nan)
+        for k, j in enumerate(views):
+            proj, _ = cv2.projectPoints(obj[seen[j]], rv[k], tv[k], K, d)
+            res[k][seen[j]] = proj.reshape(-1, 2) - pts[j][seen[j]]  # where the board point is seen to be off
+        return K, d, res
+
+    errors = np.full(len(pts), np.nan)
+    offsets = np.full((len(pts), board.n_points, 2), np.nan)
+    for i in range(len(pts)):
+        views = [j for j in range(len(pts)) if j != i and seen[j].sum() >= 6]
+        obj = nominal.copy()
+        try:
+            for _ in range(rounds):
+                _, _, res = solve(obj, views)
+                g = board_offsets(pts[views], res, board, image_size, per_view_field=per_view_field).reshape(rows, cols, 2)
+                dx, dy = np.nanmean(g[..., 0], axis=0), np.nanmean(g[..., 1], axis=1)
+                obj[:, 0] -= np.tile(dx - dx.mean(), rows)
+                obj[:, 1] -= np.repeat(dy - dy.mean(), cols)
+            K, d, _ = solve(obj, views)
+        except cv2.error:
+            continue
+        m = seen[i]
+        ok, rvec, tvec = cv2.solvePnP(obj[m], pts[i][m], K, d, flags=cv2.SOLVEPNP_ITERATIVE)
+        proj, _ = cv2.projectPoints(obj[m], rvec, tvec, K, d)
+        errors[i] = rms_px(pts[i][m] - proj.reshape(-1, 2)) if ok else np.nan
+        offsets[i] = (obj - nominal)[:, :2]
+    return errors, offsets
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=Path, default=DEFAULT_IMAGES)
@@ -602,6 +677,17 @@ def main(argv=None) -> int:
     ref = np.nanmean(fitted["opencv CharucoDetector"])
     for label in ("calib", "calib, disc support"):
         print(f"  ratio {label} / opencv, board fitted: {np.nanmean(fitted[label]) / ref:.3f} (target <= 0.8)")
+    print("  with the board's columns and rows fitted to the training views (holdout_row_column_board, "
+          f"{sum(board.pattern) - 2} board numbers):")
+    columns_rows = {}
+    for label, key in (("opencv CharucoDetector", "opencv"), ("calib", "calib")):
+        err, off = holdout_row_column_board(dets[key][0][both], board, image_size, config.calibration)
+        columns_rows[label] = err
+        print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
+              f"median {np.nanmedian(err):.4f} px; column x / row y offsets RMS {np.sqrt(np.nanmean(off**2) * 2):.4f} "
+              "(board units)")
+    print(f"  ratio calib / opencv, columns and rows fitted: "
+          f"{np.nanmean(columns_rows['calib']) / np.nanmean(columns_rows['opencv CharucoDetector']):.3f} (target <= 0.8)")
     if args.models:
         names = list(lens_models(config.calibration, image_size, 1000.0)) if args.models == ["all"] else args.models
         print(f"  lens models (the config's: {config.calibration.backend} {config.calibration.lensmodel}):")

@@ -147,3 +147,39 @@ def test_board_offsets_recover_a_board_off_its_geometry():
     design = np.c_[np.ones(len(q)), q, q**2, q[:, :1] * q[:, 1:]]
     smooth_free = offset_mm - design @ np.linalg.lstsq(design, offset_mm, rcond=None)[0]
     assert np.sqrt(np.mean((got - smooth_free) ** 2)) < 0.15 * np.sqrt(np.mean(smooth_free**2))
+
+
+def test_holdout_row_column_board_fits_a_screens_columns_and_rows():
+    rng = np.random.default_rng(6)
+    cols, rows = BOARD.pattern
+    x_of_column = np.array([0.0, 0.1, -0.5, 0.4, 0.0, 0.3, -0.2]) * 0.25  # mm: a fraction of a 0.25 mm screen pixel
+    y_of_row = np.array([-0.1, 0.35, -0.55, 0.3, -0.25, 0.47, -0.25]) * 0.25
+    true = BOARD.object_points.astype(np.float64).copy()
+    true[:, 0] += np.tile(x_of_column, rows)
+    true[:, 1] += np.repeat(y_of_row, cols)
+    K = np.array([[1100.0, 0.0, 640.0], [0.0, 1100.0, 360.0], [0.0, 0.0, 1.0]])
+    dist = np.array([0.1, -0.2, 0.0, 0.0, 0.0])
+    pts, flat = [], []  # the board drawn off its grid, and a board on its grid seen the same way
+    for _ in range(12):
+        rvec = rng.normal(0.0, 0.3, 3)
+        tvec = np.array([-76.2, -76.2, rng.uniform(450.0, 600.0)]) + rng.normal(0.0, 20.0, 3)
+        noise = rng.normal(0.0, 0.02, (BOARD.n_points, 2))
+        pts.append(cv2.projectPoints(true, rvec, tvec, K, dist)[0].reshape(-1, 2) + noise)
+        flat.append(cv2.projectPoints(BOARD.object_points.astype(np.float64), rvec, tvec, K, dist)[0].reshape(-1, 2)
+                    + noise)
+    pts, flat = np.array(pts), np.array(flat)
+    config = CalibrationConfig(coefficients=5)
+    nominal = charuco_real.holdout_row_column_board(pts, BOARD, SIZE, config, rounds=0)[0]
+    fitted, offsets = charuco_real.holdout_row_column_board(pts, BOARD, SIZE, config, rounds=4, per_view_field=False)
+    on_grid = charuco_real.holdout_row_column_board(flat, BOARD, SIZE, config, rounds=0)[0]
+    assert np.isfinite(fitted).all()
+    assert np.mean(nominal) > 4 * np.mean(fitted)
+    # what is left is what the same noise leaves with a board on its grid (12 board numbers more to fit)
+    assert np.mean(fitted) == pytest.approx(np.mean(on_grid), rel=0.02)
+    expect = np.stack([np.tile(x_of_column - x_of_column.mean(), rows), np.repeat(y_of_row - y_of_row.mean(), cols)], -1)
+    # every fold finds the columns and rows (to a board scale in x and y that trades with the camera: 1e-4 here)
+    assert np.sqrt(np.mean((offsets - expect) ** 2)) < 0.08 * np.sqrt(np.mean(expect**2))
+    # with each view's quadratic field taken out first (the default, for real photos), the field takes the
+    # part of the columns and rows that is smooth over the image: most of the error is still taken out
+    with_field = charuco_real.holdout_row_column_board(pts, BOARD, SIZE, config)[0]
+    assert np.mean(on_grid) < np.mean(with_field) < 1.3 * np.mean(on_grid)
