@@ -10,7 +10,12 @@ both detectors) and the held-out view's pose fitted to its own corners with
 those intrinsics; its RMS reprojection error is the hold-out error
 (:func:`calib.report.metrics.holdout_view`).  Printed: mean and median over
 the views, per detector, and calib's ratio to OpenCV's (the target is <= 0.8),
-and the structure of the hold-out residuals (:func:`residual_structure`).
+and the structure of the hold-out residuals (:func:`residual_structure`): each
+corner set's own error, what is left once the board-fixed part and a smooth
+field per view are out, and how much of it the other corner sets share
+(:func:`print_own_error`), and, as pointers that are not calib's solve, the
+hold-out with the board's points fitted (:func:`holdout_board_fit`) and with
+its columns and rows fitted (:func:`holdout_row_column_board`).
 
     uv run python benchmarks/charuco_real.py \\
         --images ../shared/data/photonvision-lifecam1280-charuco8x8/images \\
@@ -216,7 +221,7 @@ def without_board_part(points, residuals, board):
 
 
 def own_errors(points, residuals, board, image_size):
-    """(V, N, 2) what is left of each corner's hold-out residual: less the board-fixed part and a per-view field, pixels.
+    """(V, N, 2) each corner's hold-out residual less the board-fixed part and a per-view field, pixels.
 
     :func:`without_board_part`, then less each view's quadratic field
     (:func:`view_fields`): the residual that neither the board's geometry nor
@@ -370,7 +375,7 @@ def per_corner_report(res_opencv, res_calib, points_opencv, points_calib, sigma_
 
 
 def print_own_error(sets: dict, dets, residuals, both, board, image_size, config, rows) -> None:
-    """Print what is left of each corner set's error once the board and each view's field are removed, and who shares it.
+    """Print each corner set's error left once the board and each view's field are out, and who shares it.
 
     `sets` maps a label to (key of `dets`, key of `residuals` and `rows`),
     unweighted solves.  Printed: :func:`own_errors` per coordinate for each
@@ -396,7 +401,8 @@ def print_own_error(sets: dict, dets, residuals, both, board, image_size, config
     pts = dets[d][0][both] - np.nan_to_num(errors["calib"])
     oracle = holdout_errors(pts, None, board, image_size, config)
     ref = np.nanmean(rows[sets["OpenCV"][1]])
-    print(f"    hold-out with calib's corners less their whole own error (an oracle): mean {np.nanmean(oracle):.4f} px, "
+    print(f"    hold-out with calib's corners less their whole own error (an oracle): "
+          f"mean {np.nanmean(oracle):.4f} px, "
           f"{np.nanmean(oracle) / ref:.3f}x OpenCV's {ref:.4f} px; as measured {np.nanmean(rows[r]):.4f} px")
     for label, (d, r) in sets.items():
         off = board_offsets(dets[d][0][both], residuals[r], board, image_size)
@@ -534,7 +540,7 @@ def holdout_board_fit(points, board, image_size, config):
 
 
 def holdout_row_column_board(points, board, image_size, config, *, rounds: int = 4, per_view_field: bool = True):
-    """(V,) hold-out RMS of each view with the board's columns and rows fitted to the training views, pixels; and the offsets.
+    """(V,) hold-out RMS of each view, the board's columns and rows fitted to the training views, px; the offsets.
 
     A board shown on a screen at a scale that is not a whole number of
     screen pixels a square has columns and rows off their nominal places by
@@ -593,7 +599,8 @@ def holdout_row_column_board(points, board, image_size, config, *, rounds: int =
         try:
             for _ in range(rounds):
                 _, _, res = solve(obj, views)
-                g = board_offsets(pts[views], res, board, image_size, per_view_field=per_view_field).reshape(rows, cols, 2)
+                g = board_offsets(pts[views], res, board, image_size, per_view_field=per_view_field)
+                g = g.reshape(rows, cols, 2)
                 dx, dy = np.nanmean(g[..., 0], axis=0), np.nanmean(g[..., 1], axis=1)
                 obj[:, 0] -= np.tile(dx - dx.mean(), rows)
                 obj[:, 1] -= np.repeat(dy - dy.mean(), cols)
@@ -687,7 +694,8 @@ def main(argv=None) -> int:
               f"median {np.nanmedian(err):.4f} px; column x / row y offsets RMS {np.sqrt(np.nanmean(off**2) * 2):.4f} "
               "(board units)")
     print(f"  ratio calib / opencv, columns and rows fitted: "
-          f"{np.nanmean(columns_rows['calib']) / np.nanmean(columns_rows['opencv CharucoDetector']):.3f} (target <= 0.8)")
+          f"{np.nanmean(columns_rows['calib']) / np.nanmean(columns_rows['opencv CharucoDetector']):.3f} "
+          "(target <= 0.8; not calib's solve)")
     if args.models:
         names = list(lens_models(config.calibration, image_size, 1000.0)) if args.models == ["all"] else args.models
         print(f"  lens models (the config's: {config.calibration.backend} {config.calibration.lensmodel}):")

@@ -176,7 +176,8 @@ def test_holdout_row_column_board_fits_a_screens_columns_and_rows():
     assert np.mean(nominal) > 4 * np.mean(fitted)
     # what is left is what the same noise leaves with a board on its grid (12 board numbers more to fit)
     assert np.mean(fitted) == pytest.approx(np.mean(on_grid), rel=0.02)
-    expect = np.stack([np.tile(x_of_column - x_of_column.mean(), rows), np.repeat(y_of_row - y_of_row.mean(), cols)], -1)
+    expect = np.stack([np.tile(x_of_column - x_of_column.mean(), rows),
+                       np.repeat(y_of_row - y_of_row.mean(), cols)], axis=-1)
     # every fold finds the columns and rows (to a board scale in x and y that trades with the camera: 1e-4 here)
     assert np.sqrt(np.mean((offsets - expect) ** 2)) < 0.08 * np.sqrt(np.mean(expect**2))
     # with each view's quadratic field taken out first (the default, for real photos), the field takes the
