@@ -256,7 +256,7 @@ def shared_own_error(errors: dict) -> dict:
     arrays = [np.asarray(errors[k], dtype=np.float64) for k in names]
     m = np.logical_and.reduce([np.isfinite(a).all(-1) for a in arrays])
     x = np.array([a[m].ravel() for a in arrays])
-    cov = x @ x.T / x.shape[1]  # about 0: hold-out residuals less their fields
+    cov = x @ x.T / x.shape[1]  # each view's own errors have mean 0 (its field's constant term)
     alone = []
     for k in range(len(names)):
         others = np.delete(cov[k], k)
@@ -268,9 +268,10 @@ def board_offsets(points, residuals, board, image_size, *, per_view_field: bool 
     """(N, 2) mean offset of each board point from its nominal place, board units, from the hold-out residuals.
 
     Each view's residuals less its quadratic field (:func:`view_fields`;
-    not with `per_view_field` False), taken into the board's plane through the view's homography
-    (:func:`_board_jacobians`) and averaged over the views: a board whose
-    points are off their nominal places, the same in every view.
+    not with `per_view_field` False), taken into the board's plane through
+    the view's homography (:func:`_board_jacobians`) and averaged over the
+    views: a board whose points are off their nominal places, the same in
+    every view.
     """
     pts = np.asarray(points, dtype=np.float64)
     res = np.asarray(residuals, dtype=np.float64)
@@ -560,7 +561,7 @@ def holdout_row_column_board(points, board, image_size, config, *, rounds: int =
     that keeps it out of the board (hold-out ratio 0.747 against 0.754
     without), at the cost of the part of the offsets that is smooth over the
     image (a rendered board off its grid: 1.2x the hold-out of one on its
-    grid, 1.005x without).
+    grid, 1.007x without).
 
     Returns
     -------
