@@ -10,7 +10,12 @@ both detectors) and the held-out view's pose fitted to its own corners with
 those intrinsics; its RMS reprojection error is the hold-out error
 (:func:`calib.report.metrics.holdout_view`).  Printed: mean and median over
 the views, per detector, and calib's ratio to OpenCV's (the target is <= 0.8),
-and the structure of the hold-out residuals (:func:`residual_structure`).
+and the structure of the hold-out residuals (:func:`residual_structure`): each
+corner set's own error, what is left once the board-fixed part and a smooth
+field per view are out, and how much of it the other corner sets share
+(:func:`print_own_error`), and, as pointers that are not calib's solve, the
+hold-out with the board's points fitted (:func:`holdout_board_fit`) and with
+its columns and rows fitted (:func:`holdout_row_column_board`).
 
     uv run python benchmarks/charuco_real.py \\
         --images ../shared/data/photonvision-lifecam1280-charuco8x8/images \\
@@ -180,6 +185,26 @@ def residual_structure(points, residuals, board, image_size) -> dict:
     for lo, hi in ((0.0, 0.4), (0.4, 0.6), (0.6, np.inf)):
         b = ok & (radius >= lo) & (radius < hi)
         bands.append(float(np.sqrt(sq[b].mean())) if b.any() else float("nan"))
+    corrected = without_board_part(pts, res, board)
+    board_rms = float(np.sqrt(np.nansum(corrected**2) / n))
+    field = view_fields(pts, corrected, image_size)
+    left = float(np.nansum((corrected - np.nan_to_num(field)) ** 2))
+    n_fit = 12 * int(np.isfinite(field).all(-1).any(-1).sum())
+    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
+                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+
+
+def without_board_part(points, residuals, board):
+    """(V, N, 2) hold-out residuals less their board-fixed part, pixels (NaN where missing).
+
+    The board-fixed part of view v at each id is the mean residual of that id
+    over the *other* views, taken into the board's plane through each view's
+    homography and back (:func:`_board_jacobians`): what a board off its
+    nominal geometry, the same in every view, leaves.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    res = np.asarray(residuals, dtype=np.float64)
+    ok = np.isfinite(res).all(-1) & np.isfinite(pts).all(-1)
     jac = _board_jacobians(np.where(ok[..., None], pts, np.nan), board)
     in_board = np.einsum("vnij,vnj->vni", np.linalg.inv(np.nan_to_num(jac) + np.isnan(jac) * np.eye(2)),
                          np.nan_to_num(res))
@@ -187,17 +212,92 @@ def residual_structure(points, residuals, board, image_size) -> dict:
     total = np.nansum(in_board, axis=0)
     count = ok.sum(axis=0)
     corrected = np.full_like(res, np.nan)
-    n_views = len(res)
-    for v in range(n_views):
+    for v in range(len(res)):
         others = np.maximum(count - ok[v], 1)
         mean_others = (total - np.where(ok[v][:, None], in_board[v], 0.0)) / others[:, None]
         corrected[v] = res[v] - np.einsum("nij,nj->ni", np.nan_to_num(jac[v]), mean_others)
-    board_rms = float(np.sqrt(np.nansum(corrected**2) / n))
-    field = view_fields(pts, corrected, image_size)
-    left = float(np.nansum((corrected - np.nan_to_num(field)) ** 2))
-    n_fit = 12 * int(np.isfinite(field).all(-1).any(-1).sum())
-    return dict(rms=float(np.sqrt(sq.sum() / n)), bands=bands, board=board_rms, field=float(np.sqrt(left / n)),
-                field_chance=board_rms * float(np.sqrt(max(1.0 - n_fit / (2.0 * n), 0.0))))
+    corrected[~ok] = np.nan
+    return corrected
+
+
+def own_errors(points, residuals, board, image_size):
+    """(V, N, 2) each corner's hold-out residual less the board-fixed part and a per-view field, pixels.
+
+    :func:`without_board_part`, then less each view's quadratic field
+    (:func:`view_fields`): the residual that neither the board's geometry nor
+    a smooth field of the view explains.  Its RMS is
+    :func:`residual_structure`'s ``field``.
+    """
+    corrected = without_board_part(points, residuals, board)
+    return corrected - view_fields(points, corrected, image_size)
+
+
+def shared_own_error(errors: dict) -> dict:
+    """How much of each corner set's own error (:func:`own_errors`) the other corner sets share.
+
+    Parameters
+    ----------
+    errors : {name: (V, N, 2) ndarray}
+        Own errors of corner sets of the same views, pixels.
+
+    Returns
+    -------
+    dict
+        ``names``; ``n`` -- corners present in every set; ``cov`` -- (K, K)
+        covariance of the sets' own errors per coordinate (x and y pooled,
+        px^2); ``alone`` -- (K,) for each set the RMS per coordinate of the
+        part it does not share with the set it shares most with,
+        ``sqrt(max(var - max_k cov, 0))``, px.  An error that every detector
+        has, with supports as different as a marker-free disc and half a
+        square, is in the image, not in a detector; a detector's error
+        beyond it is its own.
+    """
+    names = list(errors)
+    arrays = [np.asarray(errors[k], dtype=np.float64) for k in names]
+    m = np.logical_and.reduce([np.isfinite(a).all(-1) for a in arrays])
+    x = np.array([a[m].ravel() for a in arrays])
+    cov = x @ x.T / x.shape[1]  # each view's own errors have mean 0 (its field's constant term)
+    alone = []
+    for k in range(len(names)):
+        others = np.delete(cov[k], k)
+        alone.append(float(np.sqrt(max(cov[k, k] - others.max(), 0.0))) if len(others) else float("nan"))
+    return dict(names=names, n=int(m.sum()), cov=cov, alone=np.array(alone))
+
+
+def board_offsets(points, residuals, board, image_size, *, per_view_field: bool = True):
+    """(N, 2) mean offset of each board point from its nominal place, board units, from the hold-out residuals.
+
+    Each view's residuals less its quadratic field (:func:`view_fields`;
+    not with `per_view_field` False), taken into the board's plane through
+    the view's homography (:func:`_board_jacobians`) and averaged over the
+    views: a board whose points are off their nominal places, the same in
+    every view.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    res = np.asarray(residuals, dtype=np.float64)
+    e = res - view_fields(pts, res, image_size) if per_view_field else res
+    ok = np.isfinite(e).all(-1)
+    jac = _board_jacobians(np.where(ok[..., None], pts, np.nan), board)
+    in_board = np.einsum("vnij,vnj->vni", np.linalg.inv(np.nan_to_num(jac) + np.isnan(jac) * np.eye(2)),
+                         np.nan_to_num(e))
+    in_board[~ok] = np.nan
+    return np.nanmean(in_board, axis=0)
+
+
+def row_column_share(offsets, pattern) -> tuple[float, float]:
+    """(RMS of `offsets`, RMS left after each column's mean x and each row's mean y), board units.
+
+    A board drawn on a screen at a scale that is not a whole number of
+    screen pixels a square has squares of alternating whole-pixel widths:
+    the points of one column share an x offset and those of one row a y
+    offset.  `offsets` is (N, 2) in :class:`calib.observations.Board` order,
+    `pattern` (columns, rows) of points.
+    """
+    cols, rows = pattern
+    g = np.asarray(offsets, dtype=np.float64).reshape(rows, cols, 2)
+    left = np.stack([g[..., 0] - g[..., 0].mean(axis=0, keepdims=True),
+                     g[..., 1] - g[..., 1].mean(axis=1, keepdims=True)], axis=-1)
+    return float(np.sqrt(np.mean(np.sum(g**2, -1)))), float(np.sqrt(np.mean(np.sum(left**2, -1))))
 
 
 def view_fields(points, residuals, image_size):
@@ -273,6 +373,43 @@ def per_corner_report(res_opencv, res_calib, points_opencv, points_calib, sigma_
     floor = np.sqrt(max(rms_c**2 - 2 * s**2, 0.0))
     print(f"    calib's median sigma {s:.4f} px per coordinate: perfect corners would leave >= {floor:.4f} px, "
           f"{floor / rms_o:.3f}x OpenCV's (the floor of this solve on this board)")
+
+
+def print_own_error(sets: dict, dets, residuals, both, board, image_size, config, rows) -> None:
+    """Print each corner set's error left once the board and each view's field are out, and who shares it.
+
+    `sets` maps a label to (key of `dets`, key of `residuals` and `rows`),
+    unweighted solves.  Printed: :func:`own_errors` per coordinate for each
+    set, their covariances (:func:`shared_own_error`), the hold-out with
+    calib's corners less their whole own error (an oracle: what corners
+    without any error of their own beyond the board and a smooth field per
+    view would give), and the board's offsets from its nominal geometry
+    (:func:`board_offsets`, :func:`row_column_share`).
+    """
+    errors = {label: own_errors(dets[d][0][both], residuals[r], board, image_size) for label, (d, r) in sets.items()}
+    s = shared_own_error(errors)
+    sd = np.sqrt(np.diag(s["cov"]))
+    print(f"  own error, the hold-out residual less the board-fixed part and a quadratic field per view "
+          f"({s['n']} corners, per coordinate): " + ", ".join(f"{k} {v:.4f} px" for k, v in zip(s["names"], sd)))
+    names = s["names"]
+    for i, a in enumerate(names):
+        for j in range(i + 1, len(names)):
+            c = s["cov"][i, j]
+            print(f"    {a} and {names[j]}: covariance {c:.5f} px^2 (correlation {c / (sd[i] * sd[j]):.3f})")
+    print("    not shared with the set that shares most (sqrt(max(var - max cov, 0))): "
+          + ", ".join(f"{k} {v:.4f} px" for k, v in zip(names, s["alone"])))
+    d, r = sets["calib"]
+    pts = dets[d][0][both] - np.nan_to_num(errors["calib"])
+    oracle = holdout_errors(pts, None, board, image_size, config)
+    ref = np.nanmean(rows[sets["OpenCV"][1]])
+    print(f"    hold-out with calib's corners less their whole own error (an oracle): "
+          f"mean {np.nanmean(oracle):.4f} px, "
+          f"{np.nanmean(oracle) / ref:.3f}x OpenCV's {ref:.4f} px; as measured {np.nanmean(rows[r]):.4f} px")
+    for label, (d, r) in sets.items():
+        off = board_offsets(dets[d][0][both], residuals[r], board, image_size)
+        total, left = row_column_share(off, board.pattern)
+        print(f"    board offsets from the nominal geometry seen by {label}: RMS {total:.4f} (board units), "
+              f"{left:.4f} left after each column's mean x and each row's mean y")
 
 
 def lens_models(config, image_size, fx_px: float) -> dict:
@@ -403,6 +540,82 @@ def holdout_board_fit(points, board, image_size, config):
     return np.array(errors)
 
 
+def holdout_row_column_board(points, board, image_size, config, *, rounds: int = 4, per_view_field: bool = True):
+    """(V,) hold-out RMS of each view, the board's columns and rows fitted to the training views, px; the offsets.
+
+    A board shown on a screen at a scale that is not a whole number of
+    screen pixels a square has columns and rows off their nominal places by
+    a fraction of a screen pixel (:func:`row_column_share`).  Each fold
+    calibrates the training views (``cv2.calibrateCamera`` with the config's
+    number of coefficients; no weights, no outlier rejection) on a board whose
+    every column has its own x and every row its own y, ``cols + rows - 2``
+    numbers (their means stay nominal): `rounds` times the solve, then the
+    column and row means of :func:`board_offsets` of its residuals moved into
+    the board.  The held-out view's pose is fitted to that board
+    (``cv2.solvePnP``, 6 parameters as with the nominal board) and its RMS
+    reprojection error returned.  Nothing of the held-out view enters the
+    board or the camera.  With `per_view_field` (the default) each view's
+    quadratic field is taken out of its residuals before the board's
+    offsets are read (:func:`board_offsets`): on photos whose views each
+    have their own smooth field (the LifeCam's: :func:`residual_structure`)
+    that keeps it out of the board (hold-out ratio 0.747 against 0.754
+    without), at the cost of the part of the offsets that is smooth over the
+    image (a rendered board off its grid: 1.2x the hold-out of one on its
+    grid, 1.007x without).
+
+    Returns
+    -------
+    errors : (V,) ndarray
+        Pixels; NaN for a fold that failed.
+    offsets : (V, N, 2) ndarray
+        Each fold's board points less the nominal ones, board units.
+    """
+    import cv2
+
+    from calib.report.metrics import rms_px
+
+    flags = {4: cv2.CALIB_FIX_K3, 5: 0, 8: cv2.CALIB_RATIONAL_MODEL,
+             12: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL}
+    flag = flags.get(int(config.coefficients or 5), 0)
+    cols, rows = board.pattern
+    pts = np.asarray(points, dtype=np.float64)
+    seen = np.isfinite(pts).all(-1)
+    nominal = board.object_points.astype(np.float64)
+
+    def solve(obj, views):
+        _, K, d, rv, tv = cv2.calibrateCamera([obj[seen[j]].astype(np.float32) for j in views],
+                                              [pts[j][seen[j]].astype(np.float32) for j in views], image_size,
+                                              None, None, flags=flag)
+        res = np.full((len(views), board.n_points, 2), np.nan)
+        for k, j in enumerate(views):
+            proj, _ = cv2.projectPoints(obj[seen[j]], rv[k], tv[k], K, d)
+            res[k][seen[j]] = proj.reshape(-1, 2) - pts[j][seen[j]]  # where the board point is seen to be off
+        return K, d, res
+
+    errors = np.full(len(pts), np.nan)
+    offsets = np.full((len(pts), board.n_points, 2), np.nan)
+    for i in range(len(pts)):
+        views = [j for j in range(len(pts)) if j != i and seen[j].sum() >= 6]
+        obj = nominal.copy()
+        try:
+            for _ in range(rounds):
+                _, _, res = solve(obj, views)
+                g = board_offsets(pts[views], res, board, image_size, per_view_field=per_view_field)
+                g = g.reshape(rows, cols, 2)
+                dx, dy = np.nanmean(g[..., 0], axis=0), np.nanmean(g[..., 1], axis=1)
+                obj[:, 0] -= np.tile(dx - dx.mean(), rows)
+                obj[:, 1] -= np.repeat(dy - dy.mean(), cols)
+            K, d, _ = solve(obj, views)
+        except cv2.error:
+            continue
+        m = seen[i]
+        ok, rvec, tvec = cv2.solvePnP(obj[m], pts[i][m], K, d, flags=cv2.SOLVEPNP_ITERATIVE)
+        proj, _ = cv2.projectPoints(obj[m], rvec, tvec, K, d)
+        errors[i] = rms_px(pts[i][m] - proj.reshape(-1, 2)) if ok else np.nan
+        offsets[i] = (obj - nominal)[:, :2]
+    return errors, offsets
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=Path, default=DEFAULT_IMAGES)
@@ -439,7 +652,8 @@ def main(argv=None) -> int:
     for label, key, use_sigma in (("opencv CharucoDetector", "opencv", False),
                                   ("calib (weighted by sigma)", "calib", True),
                                   ("calib (unweighted)", "calib", False),
-                                  ("calib, disc support (weighted)", "calib-disc", True)):
+                                  ("calib, disc support (weighted)", "calib-disc", True),
+                                  ("calib, disc support (unweighted)", "calib-disc", False)):
         pts, sig = dets[key]
         err, residuals[label] = holdout_errors(pts[both], sig[both] if use_sigma else None, board, image_size,
                                                config.calibration, residuals=True)
@@ -447,10 +661,14 @@ def main(argv=None) -> int:
         print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
               f"median {np.nanmedian(err):.4f} px")
     ref = np.nanmean(rows["opencv CharucoDetector"])
-    for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)"):
+    for label in ("calib (weighted by sigma)", "calib (unweighted)", "calib, disc support (weighted)",
+                  "calib, disc support (unweighted)"):
         print(f"  ratio {label} / opencv: {np.nanmean(rows[label]) / ref:.3f} (target <= 0.8)")
     per_corner_report(residuals["opencv CharucoDetector"], residuals["calib (unweighted)"], dets["opencv"][0][both],
                       dets["calib"][0][both], dets["calib"][1][both])
+    unweighted = {"OpenCV": ("opencv", "opencv CharucoDetector"), "calib": ("calib", "calib (unweighted)"),
+                  "calib, disc support": ("calib-disc", "calib, disc support (unweighted)")}
+    print_own_error(unweighted, dets, residuals, both, board, image_size, config.calibration, rows)
     print("  structure of the hold-out residuals (residual_structure):")
     for label, key, det in (("opencv CharucoDetector", "opencv CharucoDetector", "opencv"),
                             ("calib (weighted by sigma)", "calib (weighted by sigma)", "calib")):
@@ -467,6 +685,18 @@ def main(argv=None) -> int:
     ref = np.nanmean(fitted["opencv CharucoDetector"])
     for label in ("calib", "calib, disc support"):
         print(f"  ratio {label} / opencv, board fitted: {np.nanmean(fitted[label]) / ref:.3f} (target <= 0.8)")
+    print("  with the board's columns and rows fitted to the training views (holdout_row_column_board, "
+          f"{sum(board.pattern) - 2} board numbers):")
+    columns_rows = {}
+    for label, key in (("opencv CharucoDetector", "opencv"), ("calib", "calib")):
+        err, off = holdout_row_column_board(dets[key][0][both], board, image_size, config.calibration)
+        columns_rows[label] = err
+        print(f"  {label:28s} hold-out RMS over {int(np.isfinite(err).sum())} views: mean {np.nanmean(err):.4f} px, "
+              f"median {np.nanmedian(err):.4f} px; column x / row y offsets RMS {np.sqrt(np.nanmean(off**2) * 2):.4f} "
+              "(board units)")
+    print(f"  ratio calib / opencv, columns and rows fitted: "
+          f"{np.nanmean(columns_rows['calib']) / np.nanmean(columns_rows['opencv CharucoDetector']):.3f} "
+          "(target <= 0.8; not calib's solve)")
     if args.models:
         names = list(lens_models(config.calibration, image_size, 1000.0)) if args.models == ["all"] else args.models
         print(f"  lens models (the config's: {config.calibration.backend} {config.calibration.lensmodel}):")
