@@ -184,9 +184,8 @@ def test_erf_and_gauss_are_erf_and_exp_to_rounding():
 def test_kernel_erf_is_the_reference_formula():
     from calib.refine.junction_kernel import _erf_gauss
 
-    table = junction.erf_table()
-    z = np.random.default_rng(5).uniform(-7.0, 7.0, 3000)
-    got = np.array([_erf_gauss(zi, table) for zi in z])
+    z = np.concatenate([np.random.default_rng(5).uniform(-7.0, 7.0, 3000), [-6.0, 6.0, -6.03, 6.07, 1e3, -0.0, 0.0]])
+    got = np.array([_erf_gauss(zi) for zi in z])
     e, g = junction.erf_and_gauss(z)
     np.testing.assert_allclose(got[:, 0], e, rtol=0, atol=2.3e-16)
     np.testing.assert_allclose(got[:, 1], g, rtol=0, atol=2.3e-16)

@@ -88,3 +88,14 @@ def test_the_marker_changes_with_a_compiled_helper_s_source(monkeypatch):
     monkeypatch.setattr(type(sources[0]), "read_bytes",
                         lambda self: real(self) + (b"# edited" if self.name == "quickselect.py" else b""))
     assert kernel_cache_marker().name != before
+
+
+def test_the_marker_changes_with_the_erf_table(monkeypatch):
+    """The junction kernel holds the erf table as a compiled constant: a changed table must recompile it."""
+    import calib.refine.junction as junction
+
+    before = kernel_cache_marker().name
+    table = junction.erf_table().copy()
+    table[40, 3] = np.nextafter(table[40, 3], 1.0)
+    monkeypatch.setattr(junction, "erf_table", lambda: table)
+    assert kernel_cache_marker().name != before

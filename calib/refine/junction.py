@@ -563,7 +563,7 @@ def erf_table() -> NDArray[np.float64]:
     Returns
     -------
     (96, 10) float64 ndarray
-        Read-only; shared by both backends (the kernel takes it as an argument).
+        Read-only; shared by both backends (the kernel holds it as a constant).
     """
     n_int = int(round(ERF_FAR / ERF_STEP))
     c = (np.arange(n_int) + 0.5) * ERF_STEP
@@ -830,16 +830,13 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
     arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
     npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
     lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
-    table = erf_table()
-    if table.shape != (96, 10):  # the kernel's unrolled polynomial
-        raise ValueError(f"junction kernel: erf table of shape (96, 10) expected, got {table.shape}")
     fit: Any = lm_fit  # a numba dispatcher
     rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
         np.ascontiguousarray(a, dtype=f64) for a in (s.hp, s.bp, s.vvp, s.n_plateau, radius)] + [
         np.ascontiguousarray(prior_scale, dtype=f64), np.ascontiguousarray(prior_mean, dtype=f64)]
     # corners in chunks over threads (calib.refine.chunks): each corner's fit is the same whatever its chunk
     return in_chunks(lambda r0, r1: fit(*(a[r0:r1] for a in rows), linear_start, int(max_iter), step_tol, lo, hi,
-                                        pixel_model == "area", step_tol if FAST_STOP else 0.0, table),
+                                        pixel_model == "area", step_tol if FAST_STOP else 0.0),
                      len(params), min_rows=4)
 
 

@@ -5,10 +5,13 @@ The same estimator as the numpy reference in :mod:`calib.refine.junction`
 corner.  One evaluation of the model at a point is two loops over the
 corner's band pixels, with no (N, 11, P) array ever formed:
 
-1. `_model_rows`: the edge profiles, the residuals and the weighted
-   Jacobian rows, one (11, P) array per corner (the only loop with ``erf``
-   and ``exp``, both from one polynomial per interval,
-   :func:`calib.refine.junction.erf_table`);
+1. `_model_rows`: the edge profiles (`_profiles`, the only loop with
+   ``erf`` and ``exp``, both from one polynomial per interval of
+   :func:`calib.refine.junction.erf_table`, held as the constant
+   `_ERF_ROWS`), then the residuals and the weighted Jacobian rows, one
+   (11, P) array per corner, in loops of few arrays each: all of them
+   vectorise, and the LM takes 1.15-1.25x less time than in one loop
+   (``benchmarks/refine_stages.py``);
 2. `_normal_sums`: ``H = J^T J`` and ``g = J^T r`` as dot products of those
    rows, which vectorise; the six sums of the level basis alone are taken
    once per corner and three duplicate sums are copied.
@@ -45,6 +48,8 @@ import os
 import numpy as np
 from numba import config, njit
 
+from calib.refine.junction import erf_table
+
 __all__ = ["lm_fit"]
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
@@ -62,9 +67,18 @@ dropped (as in the reference, :data:`calib.refine.junction.ERF_FAR`), which
 skips the polynomials for most band pixels of the other edge."""
 _NP = 11
 _ERF_STEP = 0.0625  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 9 (the erf table's intervals, degree)
-_ERF_LAST = 95  # its last interval
+_ERF_LAST = 96  # the last row of _ERF_ROWS: the constant 1, for |z| >= 6
 _ERF_INV_STEP = 1.0 / _ERF_STEP
 _HALF_SQRT_PI = 0.5 * math.sqrt(math.pi)
+if erf_table().shape != (96, 10):  # the unrolled polynomial below, and _ERF_STEP
+    raise ValueError(f"junction kernel: erf table of shape (96, 10) expected, got {erf_table().shape}")
+_ERF_ROWS = np.ascontiguousarray(np.vstack([erf_table(), np.eye(1, 10)]))
+""":func:`calib.refine.junction.erf_table` (96 intervals of degree 9) and a
+last row, the polynomial 1, for ``|z| >= 6``: it gives erf = +-1 and
+exp(-z^2) = 0 there exactly, without a branch, so that the loop over pixels
+vectorises (gathers from the rows).  A global array is a constant of the
+compiled code (and of numba's disk cache): :func:`calib.refine.warm.kernel_cache_marker`
+digests it, so that a changed table recompiles the kernels."""
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -101,74 +115,116 @@ def _solve(a, b, out):
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
-def _erf_gauss(z, table):
+def _erf_gauss(z):
     """``erf(z)`` and ``exp(-z^2)``: :func:`calib.refine.junction.erf_and_gauss`, term by term.
 
-    `table` is :func:`calib.refine.junction.erf_table` (96 intervals, degree
-    9); Horner's scheme for the polynomial and its derivative, unrolled (a
-    loop over the degree takes 1.7x as long).
+    From the rows of `_ERF_ROWS` (the last one for ``|z| >= 6``); Horner's
+    scheme for the polynomial and its derivative, unrolled (a loop over the
+    degree takes 1.7x as long), with no branch.
     """
     az = abs(z)
-    if az >= _FAR:
-        return (1.0 if z > 0 else -1.0), 0.0
     i = min(int(az * _ERF_INV_STEP), _ERF_LAST)
     u = az - (i + 0.5) * _ERF_STEP
-    t = table[i]
-    p = t[9]
+    p = _ERF_ROWS[i, 9]
     d = p
-    p = p * u + t[8]
+    p = p * u + _ERF_ROWS[i, 8]
     d = d * u + p
-    p = p * u + t[7]
+    p = p * u + _ERF_ROWS[i, 7]
     d = d * u + p
-    p = p * u + t[6]
+    p = p * u + _ERF_ROWS[i, 6]
     d = d * u + p
-    p = p * u + t[5]
+    p = p * u + _ERF_ROWS[i, 5]
     d = d * u + p
-    p = p * u + t[4]
+    p = p * u + _ERF_ROWS[i, 4]
     d = d * u + p
-    p = p * u + t[3]
+    p = p * u + _ERF_ROWS[i, 3]
     d = d * u + p
-    p = p * u + t[2]
+    p = p * u + _ERF_ROWS[i, 2]
     d = d * u + p
-    p = p * u + t[1]
+    p = p * u + _ERF_ROWS[i, 1]
     d = d * u + p
-    p = p * u + t[0]
+    p = p * u + _ERF_ROWS[i, 0]
     return (p if z >= 0 else -p), _HALF_SQRT_PI * d
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
-def _point_erf(sk, inv, scale0, table):
+def _point_erf(sk, inv, scale0):
     """Point-sampled edge: E = erf(s / (sqrt 2 sigma)), dE/ds, dE/dlog(sigma)."""
     z = sk * inv
-    if abs(z) > _FAR:
-        return (1.0 if z > 0 else -1.0), 0.0, 0.0
-    e, x = _erf_gauss(z, table)
+    e, x = _erf_gauss(z)
     d = scale0 * x
     return e, d, -sk * d
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
-def _box_erf(sk, inv, sig, table):
-    """Pixel-area edge (unit box along the normal): E, dE/ds, dE/dlog(sigma); eqs. (B1)-(B3)."""
+def _box_erf(sk, inv, sig):
+    """Pixel-area edge (unit box along the normal): E, dE/ds, dE/dlog(sigma); eqs. (B1)-(B3).
+
+    E is +-1 exactly where the whole box is beyond ``|z| = 6`` (the formula
+    would round there); a select, not a branch.
+    """
     za = (sk + 0.5) * inv
     zb = (sk - 0.5) * inv
-    if zb > _FAR:
-        return 1.0, 0.0, 0.0
-    if za < -_FAR:
-        return -1.0, 0.0, 0.0
-    ea, xa = _erf_gauss(za, table)
-    eb, xb = _erf_gauss(zb, table)
+    ea, xa = _erf_gauss(za)
+    eb, xb = _erf_gauss(zb)
     e = (_SQRT2 * sig) * (za * ea - zb * eb + (xa - xb) * _INV_SQRT_PI)
+    e = 1.0 if zb > _FAR else (-1.0 if za < -_FAR else e)
     return e, ea - eb, (_SQRT_2_OVER_PI * sig) * (xa - xb)
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True)
-def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r):
+def _profiles(x, y, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof):
+    """The two edge profiles E, dE/ds, dE/dlog(sigma) at every band pixel, rows 0..2 and 3..5 of `prof` (6, P).
+
+    A loop of its own, without branches, that vectorises (4 pixels at a time
+    with AVX2); ``s = a_c - kappa a_l^2`` is the pixel's signed distance to
+    the curved edge, as in `_model_rows`.
+    """
+    if area:
+        for k in range(npix):
+            dx = x[k] - cx
+            dy = y[k] - cy
+            al1 = c1 * dx + s1 * dy
+            sk1 = -s1 * dx + c1 * dy - kap0 * al1 * al1
+            al2 = c2 * dx + s2 * dy
+            sk2 = -s2 * dx + c2 * dy - kap1 * al2 * al2
+            e1, q1, l1 = _box_erf(sk1, inv, sig)
+            e2, q2, l2 = _box_erf(sk2, inv, sig)
+            prof[0, k] = e1
+            prof[1, k] = q1
+            prof[2, k] = l1
+            prof[3, k] = e2
+            prof[4, k] = q2
+            prof[5, k] = l2
+    else:
+        for k in range(npix):
+            dx = x[k] - cx
+            dy = y[k] - cy
+            al1 = c1 * dx + s1 * dy
+            sk1 = -s1 * dx + c1 * dy - kap0 * al1 * al1
+            al2 = c2 * dx + s2 * dy
+            sk2 = -s2 * dx + c2 * dy - kap1 * al2 * al2
+            e1, q1, l1 = _point_erf(sk1, inv, scale0)
+            e2, q2, l2 = _point_erf(sk2, inv, scale0)
+            prof[0, k] = e1
+            prof[1, k] = q1
+            prof[2, k] = l1
+            prof[3, k] = e2
+            prof[4, k] = q2
+            prof[5, k] = l2
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r):
     """The model at ``p``: residuals ``r`` and the weighted Jacobian rows 0..4 and 8..10 of `jac` (11, P).
 
     Rows 5..7 (``w, ux w, uy w``) do not depend on ``p`` and are set once
     per corner (`_constant_rows`).  Returns the sum of squared residuals.
-    The only loop with the edge profiles (``erf``, ``exp``).
+    `prof` (6, P) is work space for the edge profiles (`_profiles`).  The
+    rows are filled in three loops of few arrays each, which LLVM
+    vectorises (one loop of all of them needs more run-time alias checks
+    than it allows); the sum of squares is taken in pixel order, as before
+    the split.
     """
     cx, cy, th1, th2 = p[0], p[1], p[2], p[3]
     sig = math.exp(p[4])
@@ -177,30 +233,28 @@ def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r):
     c1, s1 = math.cos(th1), math.sin(th1)
     c2, s2 = math.cos(th2), math.sin(th2)
     scale0 = _SQRT_2_OVER_PI / sig
-    cost = 0.0
+    _profiles(x, y, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof)
+    for k in range(npix):
+        e1, e2 = prof[0, k], prof[3, k]
+        prod = e1 * e2
+        uxk, uyk = ux[k], uy[k]
+        wk = w[k]
+        gain = c + ex * uxk + ey * uyk
+        r[k] = (a + bx * uxk + by * uyk + gain * prod - v[k]) * wk
+        pw = prod * wk
+        jac[8, k] = pw
+        jac[9, k] = uxk * pw
+        jac[10, k] = uyk * pw
     for k in range(npix):
         dx = x[k] - cx
         dy = y[k] - cy
         al1 = c1 * dx + s1 * dy
         ac1 = -s1 * dx + c1 * dy
-        sk1 = ac1 - kap0 * al1 * al1
         al2 = c2 * dx + s2 * dy
         ac2 = -s2 * dx + c2 * dy
-        sk2 = ac2 - kap1 * al2 * al2
-        if area:
-            e1, q1, l1 = _box_erf(sk1, inv, sig, table)
-            e2, q2, l2 = _box_erf(sk2, inv, sig, table)
-        else:
-            e1, q1, l1 = _point_erf(sk1, inv, scale0, table)
-            e2, q2, l2 = _point_erf(sk2, inv, scale0, table)
-        prod = e1 * e2
-        uxk, uyk = ux[k], uy[k]
-        wk = w[k]
-        gain = c + ex * uxk + ey * uyk
-        rk = (a + bx * uxk + by * uyk + gain * prod - v[k]) * wk
-        r[k] = rk
-        cost += rk * rk
-        scale = gain * wk
+        e1, q1 = prof[0, k], prof[1, k]
+        e2, q2 = prof[3, k], prof[4, k]
+        scale = (c + ex * ux[k] + ey * uy[k]) * w[k]
         d1 = scale * e2 * q1
         d2 = scale * e1 * q2
         k1 = 2.0 * kap0 * al1
@@ -209,11 +263,11 @@ def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r):
         jac[1, k] = d1 * (k1 * s1 - c1) + d2 * (k2 * s2 - c2)
         jac[2, k] = -d1 * (al1 + k1 * ac1)
         jac[3, k] = -d2 * (al2 + k2 * ac2)
-        jac[4, k] = scale * (e2 * l1 + e1 * l2)
-        pw = prod * wk
-        jac[8, k] = pw
-        jac[9, k] = uxk * pw
-        jac[10, k] = uyk * pw
+    for k in range(npix):
+        jac[4, k] = (c + ex * ux[k] + ey * uy[k]) * w[k] * (prof[3, k] * prof[2, k] + prof[0, k] * prof[5, k])
+    cost = 0.0
+    for k in range(npix):
+        cost += r[k] * r[k]
     return cost
 
 
@@ -283,9 +337,9 @@ def _normal_sums(jac, r, npix, h_const, h, g, lo):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _evaluate(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r, h_const, h, g):
+def _evaluate(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r, h_const, h, g):
     """Sum of squared band residuals at ``p``; fills ``h = J^T J`` (full) and ``g = J^T r``."""
-    cost = _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r)
+    cost = _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r)
     _normal_sums(jac, r, npix, h_const, h, g, 0)
     return cost
 
@@ -305,7 +359,7 @@ def _plateau(p, hp, bp, vvp, grad):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius, prior_scale, pm,
-             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_tol, table):
+             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_tol):
     """Linear start (optional) and Levenberg-Marquardt of one corner, in place on ``p``.
 
     Returns (data cost, converged); ``h_out`` receives the final normal matrix
@@ -314,6 +368,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     # Per-pixel work arrays (shared by every evaluation), and the normal
     # equations of the accepted point (h, g) and of the trial (swapped on acceptance).
     jac = np.empty((_NP, npix))
+    prof = np.empty((6, npix))
     r = np.empty(npix)
     h, h_t = np.empty((_NP, _NP)), np.empty((_NP, _NP))
     g, g_t = np.empty(_NP), np.empty(_NP)
@@ -328,7 +383,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
         for i in range(5, _NP):
             p[i] = 0.0
         p[8] = 1.0
-        _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r)
+        _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r)
         _normal_sums(jac, r, npix, h_const, h, g, 5)  # rows 5..10 only; g is unused
         for k in range(npix):
             r[k] = v[k] * w[k]
@@ -349,7 +404,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     if linear_start:
         data_cost = _regain(p, ux, uy, v, w, npix, jac, r)
     else:
-        data_cost = _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r)
+        data_cost = _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r)
     _normal_sums(jac, r, npix, h_const, h, g, 0)
     data_cost += _plateau(p, hp, bp, vvp, grad_p)
     noise_var = data_cost / max(n_data - _NP, 1.0)
@@ -417,7 +472,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             last_move = move
             converged = True
             break
-        c_trial = (_evaluate(trial, kap0, kap1, x, y, v, w, ux, uy, npix, area, table, jac, r,
+        c_trial = (_evaluate(trial, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r,
                              h_const, h_t, g_t)
                    + _plateau(trial, hp, bp, vvp, grad_t))
         for i in range(_NP):
@@ -457,7 +512,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
 
 @njit(cache=True, fastmath=False, nogil=True)
 def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius, prior_scale, prior_mean,
-           linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_tol, erf_table):
+           linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_tol):
     """Fit every corner (serially, without the GIL); see :func:`calib.refine.junction._levenberg_marquardt`.
 
     Parameters
@@ -490,8 +545,6 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     fast_tol : float
         Pixels: a corner step below it is the last, taken without evaluating
         the model there (0: every step is evaluated).
-    erf_table : (96, 10) float64 ndarray
-        :func:`calib.refine.junction.erf_table`.
 
     Returns
     -------
@@ -510,7 +563,7 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     for i in range(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
                          hp[i], bp[i], vvp[i], n_plateau[i], radius[i], prior_scale[i], prior_mean[i], linear_start, max_iter, step_tol,
-                         ls_lo, ls_hi, h[i], area, fast_tol, erf_table)
+                         ls_lo, ls_hi, h[i], area, fast_tol)
         cost[i] = c
         conv[i] = ok
     return out, cost, h, conv

@@ -27,7 +27,8 @@ _HERE = Path(__file__).resolve().parent
 def kernel_cache_marker() -> Path:
     """The file that says the kernels of this source, numba and Python are compiled and cached.
 
-    Its name is a digest of the kernel modules' source, numba's version,
+    Its name is a digest of the kernel modules' source, the erf table that
+    the junction kernel holds as a constant, numba's version,
     Python's version and ``NUMBA_CACHE_DIR``: any change of them (numba then
     recompiles) gives another name.  It lies in ``NUMBA_CACHE_DIR`` when that
     is set, else in this package's ``__pycache__`` (numba's default place).
@@ -36,6 +37,9 @@ def kernel_cache_marker() -> Path:
     for source in _kernel_sources():
         digest.update(source.name.encode())
         digest.update(source.read_bytes())
+    from calib.refine.junction import erf_table  # numpy only
+
+    digest.update(erf_table().tobytes())  # a constant of the compiled junction kernel, computed in junction.py
     try:
         numba_version = metadata.version("numba")
     except metadata.PackageNotFoundError:  # pragma: no cover - numba is a dependency
