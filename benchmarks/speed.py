@@ -35,12 +35,14 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from unittest import mock
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
 import calib
+import calib.compat
 import calib.refine.junction
 from calib.detect import find_board
 
@@ -148,6 +150,48 @@ def calib_pipeline() -> tuple[Callable, str]:
     return placeholder, "placeholder (cv2 board search + calib.refine_corners)"
 
 
+class DropInParts:
+    """The board search's and ``refine_corners``' share of each ``calib.findChessboardCorners`` call.
+
+    ``calib.compat``'s two names are wrapped by timers (of `CLOCK`) while a
+    call runs, so the parts come from the same calls as the total: the rest
+    (total - search - refine: the grey view, the float32 copy, the fallback,
+    Python) is what the drop-in adds itself.  Timing the parts in calls of
+    their own instead gives a "rest" that is mostly the difference of the
+    machine state (caches after SB's seconds of work, the thread count)
+    between two sets of calls: 2-3 ms CPU at every size, where the drop-in
+    adds 0.1-0.2 ms.
+    """
+
+    def __init__(self, drop_in: Callable):
+        self.drop_in = drop_in
+        self.parts: list[tuple[float, float, float]] = []  # per call: total, board search, refine_corners
+
+    def __call__(self, image):
+        spent = {"search": 0.0, "refine": 0.0}
+
+        def timed(key, fn):
+            def run(*args, **kwargs):
+                t0 = CLOCK()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    spent[key] += CLOCK() - t0
+            return run
+
+        with mock.patch.object(calib.compat, "find_board", timed("search", calib.compat.find_board)), \
+                mock.patch.object(calib.compat, "refine_corners", timed("refine", calib.compat.refine_corners)):
+            t0 = CLOCK()
+            out = self.drop_in(image)
+            self.parts.append((CLOCK() - t0, spent["search"], spent["refine"]))
+        return out
+
+    def medians(self) -> tuple[float, float, float]:
+        """Median seconds of the board search, of refine_corners and of the rest, over the calls so far."""
+        return (statistics.median(p[1] for p in self.parts), statistics.median(p[2] for p in self.parts),
+                statistics.median(p[0] - p[1] - p[2] for p in self.parts))
+
+
 def time_pair(f_a: Callable, f_b: Callable, repeats: int) -> tuple[float, float]:
     """Median seconds of f_a() and f_b(), alternating, after one warm-up call of each."""
     f_a(), f_b()
@@ -208,8 +252,11 @@ def main(argv: list[str] | None = None) -> int:
         found_cv, coarse = cv2.findChessboardCorners(image, PATTERN)
         found_calib, _ = run_calib(image)
         found_sb, _ = sb_pipeline(image)
-        t_calib, t_cv, t_sb = time_many([lambda: run_calib(image), lambda: opencv_pipeline(image),
+        parts = DropInParts(run_calib)
+        t_calib, t_cv, t_sb = time_many([lambda: parts(image), lambda: opencv_pipeline(image),
                                          lambda: sb_pipeline(image)], args.repeats)
+        in_search, in_refine, in_rest = parts.medians() if calib_name == "calib.findChessboardCorners" else \
+            (np.nan, np.nan, np.nan)
         # the board search alone: calib's (on a downscaled copy above COARSE_MAX_SIDE, then brought back
         # to full resolution) against OpenCV's on the full image
         c_calib, c_cv = time_many([lambda: find_board(image, PATTERN), lambda: cv2.findChessboardCorners(image, PATTERN)],
@@ -226,7 +273,6 @@ def main(argv: list[str] | None = None) -> int:
         else:
             refine = (np.nan, np.nan)
             n = 0
-        other = t_calib - c_calib - 1e-6 * refine[0] * n  # conversions, fallback, diagnostics, copies
         ratio = t_calib / t_cv
         refine_ok = label != "0.7MP" or bool(refine[0] <= REFINE_TARGET_US)
         ok = bool(ratio <= target) and t_calib < t_sb and refine_ok and bool(found_calib) == bool(found_cv)
@@ -235,7 +281,8 @@ def main(argv: list[str] | None = None) -> int:
             f"| {label} ({width}x{height}) | {1e3 * t_calib:.1f} | {1e3 * t_cv:.1f} | {1e3 * t_sb:.1f} | "
             f"{ratio:.2f} (<= {target:g}) | {t_calib / t_sb:.2f} (< 1) | {refine[0]:.0f}"
             f"{' (<= 100)' if label == '0.7MP' else ''} | {refine[1]:.1f} | "
-            f"{1e3 * c_calib:.1f} / {1e3 * refine[0] * n / 1e6:.1f} / {1e3 * other:.1f} | {1e3 * c_cv:.1f} | "
+            f"{1e3 * c_calib:.1f} / {1e3 * refine[0] * n / 1e6:.1f} | "
+            f"{1e3 * in_search:.1f} / {1e3 * in_refine:.1f} / {1e3 * in_rest:.2f} | {1e3 * c_cv:.1f} | "
             f"{'PASS' if ok else 'FAIL'} | "
             f"{'yes' if found_calib else 'NO'} / {'yes' if found_cv else 'NO'} / {'yes' if found_sb else 'NO'} |"
         )
@@ -253,15 +300,17 @@ def main(argv: list[str] | None = None) -> int:
         f"(junction backend {getattr(calib.refine.junction, 'BACKEND', 'numpy')}); classic: cv2.findChessboardCorners + "
         "cv2.cornerSubPix(winSize=(5,5), i.e. 11x11); SB: cv2.findChessboardCornersSB(CALIB_CB_ACCURACY).  "
         f"Median of {args.repeats} runs after a warm-up, the three alternating; the board searches "
-        "(calib.detect.find_board, cv2.findChessboardCorners) and the refinements timed alone the same way "
-        "(rest = calib - board search - refine_corners: conversions, fallback, copies); "
+        "(calib.detect.find_board, cv2.findChessboardCorners) and the refinements timed alone the same way; "
+        "inside calib: the board search, refine_corners and the rest (grey view, copies, fallback) of the "
+        "same calib calls (`DropInParts`); "
         + ("**CPU time** of the process, every library on one thread (`--cpu`)." if args.cpu else "wall time.")
         + f"  Load average at the end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}.",
         "",
         "| image | calib (ms) | classic (ms) | SB (ms) | calib / classic | calib / SB | "
-        "refine_corners (us/corner) | cornerSubPix (us/corner) | calib board search / refine_corners / rest (ms) | "
+        "refine_corners (us/corner) | cornerSubPix (us/corner) | calib board search / refine_corners, alone (ms) | "
+        "inside calib: board search / refine_corners / rest (ms) | "
         "classic board search (ms) | verdict | board found calib / classic / SB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         f"First call in a fresh process (import calib + compiled kernels from the cache + one {args.sizes[0]} "
