@@ -2,16 +2,16 @@
 
 The same estimator as the numpy reference in :mod:`calib.refine.junction`
 (``_linear_start`` followed by ``_levenberg_marquardt``), written per
-corner.  One evaluation of the model at a point is two loops over the
-corner's band pixels, with no (N, 11, P) array ever formed:
+corner.  One evaluation of the model at a point is two stages of loops
+over the corner's band pixels, with no (N, 11, P) array ever formed:
 
 1. `_model_rows`: the edge profiles (`_profiles`, the only loop with
    ``erf`` and ``exp``, both from one polynomial per interval of
    :func:`calib.refine.junction.erf_table`, held as the constant
    `_ERF_ROWS`), then the residuals and the weighted Jacobian rows, one
    (11, P) array per corner, in loops of few arrays each: all of them
-   vectorise, and the LM takes 1.15-1.25x less time than in one loop
-   (``benchmarks/refine_stages.py``);
+   vectorise, and the LM is 1.15-1.25x faster than with the one loop of
+   before (on the fits of the speed images of ``benchmarks/speed.py``);
 2. `_normal_sums`: ``H = J^T J`` and ``g = J^T r`` as dot products of those
    rows, which vectorise; the six sums of the level basis alone are taken
    once per corner and three duplicate sums are copied.
@@ -63,8 +63,8 @@ _INV_SQRT_PI = 1.0 / math.sqrt(math.pi)
 _FAR = 6.0
 """Beyond |z| = 6 (6 sqrt 2 sigma from the edge) erf is +-1 to the last bit and
 exp(-z^2) < 3e-16: the edge term is a constant and its derivatives are
-dropped (as in the reference, :data:`calib.refine.junction.ERF_FAR`), which
-skips the polynomials for most band pixels of the other edge."""
+zero (as in the reference, :data:`calib.refine.junction.ERF_FAR`), from the
+last row of `_ERF_ROWS` rather than a branch."""
 _NP = 11
 _ERF_STEP = 0.0625  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 9 (the erf table's intervals, degree)
 _ERF_LAST = 96  # the last row of _ERF_ROWS: the constant 1, for |z| >= 6
