@@ -1070,7 +1070,8 @@ def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> N
     run.files = {fmt: out_dir / name for fmt, name in names.items()}
 
 
-def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
+def write_run_files(run: RunResult, folder: str | Path, *, payload: dict[str, Any] | None = None
+                    ) -> dict[str, Path]:
     """Write a calibrated run's camera files straight into `folder` (a run's staging folder).
 
     ``calib run`` builds the whole run -- these files and the report -- in one
@@ -1084,6 +1085,9 @@ def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
         A run with its calibration (:func:`run_calibration` with ``out_dir=None``).
     folder : str or Path
         An existing folder.
+    payload : dict, optional
+        The run's run.json document, ``run.to_record("run")``, when the caller has built it already (``calib run``
+        hands it to the report's figures before the files are written); default built here.
 
     Returns
     -------
@@ -1093,14 +1097,14 @@ def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
     folder = Path(folder)
     t0 = time.perf_counter()
     found = [r for r in run.records if r.status in (STATUS_USED, STATUS_REJECTED)]
-    names = write_camera_files(folder, run, found)
+    names = write_camera_files(folder, run, found, payload=payload)
     run.files = {fmt: folder / name for fmt, name in names.items()}
     run.timings_s["write"] = time.perf_counter() - t0
     return run.files
 
 
 def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *, prefix: str = "",
-                       camera_name: str | None = None) -> dict[str, str]:
+                       camera_name: str | None = None, payload: dict[str, Any] | None = None) -> dict[str, str]:
     """Write one camera's files (camera.yaml, camera_info.yaml, .cameramodel, corners.vnl, run.json) into `stage`.
 
     Parameters
@@ -1115,6 +1119,8 @@ def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *,
         Sub-folder of `stage` to write into (``"left/"`` for a rig's camera).
     camera_name : str, optional
         ROS camera_info's ``camera_name``; default ``output.camera_name``.
+    payload : dict, optional
+        The run.json document, ``run.to_record("run")``; default built here.
 
     Returns
     -------
@@ -1143,6 +1149,6 @@ def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *,
         names["cameramodel"] = prefix + OUTPUT_NAMES["cameramodel"]
         note = f"calib {result.backend} backend, RMS {result.rms_px:.3f} px (per point, OpenCV's definition)"
         write_cameramodel(stage / names["cameramodel"], result, note=note)
-    payload = run.to_record("run")
+    payload = run.to_record("run") if payload is None else payload
     names.update(_write_corner_files(stage, config, run.records, weights, payload, prefix=prefix))
     return names

@@ -802,3 +802,42 @@ def test_report_notes_a_preview_left_out_when_the_photos_are_gone(synthetic_run,
     assert notes == [f"the undistorted preview is left out: the run's image folder {images} is not found"]
     page = (out / "report.html").read_text()
     assert notes[0] in page or html.escape(notes[0]) in page
+
+
+def test_figures_drawn_ahead_are_used_only_for_the_same_inputs(synthetic_run, tmp_path, monkeypatch):
+    """build_report(ahead=...) takes the figures submitted before run.json was read when their inputs equal
+    run.json's, and draws them again when they do not (here: corners moved by 5 px)."""
+    from calib.report import build_report
+    from calib.report.build import submit_own_figures
+    from calib.report.figproc import FigureProcess, start_figure_process
+
+    dirs = {}
+    for mode in ("plain", "same", "other"):
+        dirs[mode] = tmp_path / mode
+        shutil.copytree(synthetic_run.out_dir, dirs[mode], ignore=shutil.ignore_patterns("images", "report*"))
+    build_report(dirs["plain"], detect=False, jobs=1)
+    assert start_figure_process() is not None
+    payload = _load(dirs["same"] / "run.json")
+    submitted = []
+    submit = FigureProcess.submit
+
+    def recorded(self, calls):
+        submitted.append(sorted(calls))
+        return submit(self, calls)
+
+    monkeypatch.setattr(FigureProcess, "submit", recorded)
+    ahead = submit_own_figures(payload)
+    assert ahead is not None and sorted(ahead.calls) == ["coverage", "uncertainty_map"]
+    build_report(dirs["same"], detect=False, jobs=1, ahead=ahead)
+    assert submitted[1:] == [["board_error", "residual_histogram", "residual_vectors"]]  # none drawn twice
+    moved = json.loads(json.dumps(payload))
+    for im in moved["images"]:
+        if im.get("corners") is not None:
+            im["corners"] = [[x + 5.0, y] if x is not None else [x, y] for x, y in im["corners"]]
+    submitted.clear()
+    build_report(dirs["other"], detect=False, jobs=1, ahead=submit_own_figures(moved))
+    assert ["coverage", "uncertainty_map"] in submitted[1:]  # drawn again, from run.json
+    for mode in ("same", "other"):
+        for name in ("coverage.png", "uncertainty_map.png", "residual_vectors.png"):
+            assert (dirs[mode] / "report-figures" / name).read_bytes() == \
+                (dirs["plain"] / "report-figures" / name).read_bytes(), (mode, name)

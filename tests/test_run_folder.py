@@ -207,3 +207,74 @@ def test_user_docs_name_no_internal_issue_and_show_compare_options():
 
 
 import re  # noqa: E402  (used above, at call time)
+
+
+def test_the_runs_own_figures_are_drawn_before_its_files_are_written(board_yaml, photos9x6, tmp_path, monkeypatch):
+    """The coverage and the uncertainty map go to the figure process right after the calibration, and the report
+    takes them from there (no second drawing), with the bytes a rebuilt report draws from run.json."""
+    import calib.pipeline
+    from calib.report.figproc import FigureProcess
+
+    events = []
+    submit, write = FigureProcess.submit, calib.pipeline.write_run_files
+
+    def submitted(self, calls):
+        events.append(",".join(sorted(calls)))
+        return submit(self, calls)
+
+    def written(*args, **kwargs):
+        events.append("write")
+        return write(*args, **kwargs)
+
+    monkeypatch.setattr(FigureProcess, "submit", submitted)
+    monkeypatch.setattr(calib.pipeline, "write_run_files", written)
+    out = tmp_path / "out"
+    r = _invoke("run", "--images", photos9x6, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 2)
+    assert r.exit_code == 0, r.output
+    assert events[:2] == ["coverage,uncertainty_map", "write"], events
+    assert events[2:] == ["board_error,residual_histogram,residual_vectors"], events  # coverage not drawn again
+    figures = {p.name: p.read_bytes() for p in (out / "report-figures").iterdir()}
+    assert {"coverage.png", "uncertainty_map.png"} <= set(figures)
+    monkeypatch.undo()
+    r = _invoke("report", out, "--jobs", 1)
+    assert r.exit_code == 0, r.output
+    for name in ("coverage.png", "uncertainty_map.png", "residual_vectors.png", "board_error.png"):
+        assert (out / "report-figures" / name).read_bytes() == figures[name], name
+
+
+def test_ctrl_c_while_the_files_are_written_stops_the_figures_drawn_ahead(board_yaml, photos9x6, tmp_path,
+                                                                           monkeypatch):
+    """A run interrupted after its own figures were submitted and before its report took them: --out stays as it
+    was, and the figure process, which would draw them for no one, is stopped."""
+    import time as time_
+
+    import calib.pipeline
+    from calib.report.figproc import running_figure_process
+
+    pids = []
+    calibrate = calib.pipeline.run_calibration
+
+    def busy_figure_process(*args, **kwargs):
+        result = calibrate(*args, **kwargs)
+        process = running_figure_process()
+        assert process is not None
+        pids.append(process.pid)
+        process.submit({"busy": (time_.sleep, (60,), {})})  # the run's own figures queue behind it
+        return result
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calib.pipeline, "run_calibration", busy_figure_process)
+    monkeypatch.setattr(calib.pipeline, "write_run_files", interrupted)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "camera.yaml").write_text("previous result")
+    r = CliRunner().invoke(main, ["run", "--images", str(photos9x6), "--config", str(board_yaml(tmp_path)),
+                                  "--out", str(out), "--jobs", "2"], prog_name="calib")
+    assert r.exit_code == 130, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["camera.yaml"]
+    assert (out / "camera.yaml").read_text() == "previous result"
+    assert running_figure_process() is None
+    with pytest.raises(ProcessLookupError):
+        os.kill(pids[0], 0)

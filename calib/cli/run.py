@@ -125,21 +125,37 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
                              also=_refined_baselines(config, which))
     if video is not None:
         result.video = video.to_dict()
-    with staged_run(out) as stage:
-        write_run_files(result, stage)
-        if "report" in config.formats:
-            from calib.report import build_report_or_reason
+    t0 = time.perf_counter()
+    payload = result.to_record("run")  # run.json's document, the write stage's work (timed with it)
+    t_payload = time.perf_counter() - t0
+    ahead = None
+    if "report" in config.formats:
+        from calib.report.build import submit_own_figures
 
-            t0 = time.perf_counter()
-            result.report_error = build_report_or_reason(stage, baselines=which != "none",
-                                                         baseline_set="cheap" if which == "none" else which,
-                                                         jobs=jobs, progress=ctx.obj["progress"], folder=out,
-                                                         refined=result.refined)
-            result.timings_s["report"] = time.perf_counter() - t0
-            if not result.report_error and (stage / "report.html").is_file():
-                result.files["report"] = stage / "report.html"
-        # a video's frames were written to out/frames before the run (they are its images); others' are stale
-        publish_run(stage, out, owned=tuple(n for n in RUN_OWNED if n != FRAMES_DIR) if video else RUN_OWNED)
+        # the report's coverage and uncertainty map are drawn by the figure process from here on, while the
+        # camera files are written and the report's baseline is calibrated; they reach --out in the report alone
+        ahead = submit_own_figures(payload)
+    t_ahead = time.perf_counter() - t0 - t_payload  # the report's work, timed with it
+    try:
+        with staged_run(out) as stage:
+            write_run_files(result, stage, payload=payload)
+            result.timings_s["write"] += t_payload
+            if "report" in config.formats:
+                from calib.report import build_report_or_reason
+
+                t0 = time.perf_counter() - t_ahead
+                result.report_error = build_report_or_reason(stage, baselines=which != "none",
+                                                             baseline_set="cheap" if which == "none" else which,
+                                                             jobs=jobs, progress=ctx.obj["progress"], folder=out,
+                                                             refined=result.refined, ahead=ahead)
+                result.timings_s["report"] = time.perf_counter() - t0
+                if not result.report_error and (stage / "report.html").is_file():
+                    result.files["report"] = stage / "report.html"
+            # a video's frames were written to out/frames before the run (they are its images); others' are stale
+            publish_run(stage, out, owned=tuple(n for n in RUN_OWNED if n != FRAMES_DIR) if video else RUN_OWNED)
+    finally:
+        if ahead is not None:  # a run stopped before its report took them: the figure process stops drawing them
+            ahead.discard()
     result.out_dir = out
     result.files = {fmt: out / path.name for fmt, path in result.files.items()}
     if video is not None:

@@ -49,7 +49,9 @@ __all__ = [
     "build_report_or_reason",
     "compare_detectors",
     "compute_report",
+    "FiguresAhead",
     "start_plotting_warm_up",
+    "submit_own_figures",
 ]
 
 log = logging.getLogger("calib")
@@ -102,6 +104,7 @@ def build_report(
     baseline_set: str = "cheap",
     folder: str | Path | None = None,
     refined: dict[str, dict] | None = None,
+    ahead: FiguresAhead | None = None,
 ) -> ReportResult:
     """Write report.html, report.md and report.json for a run folder.
 
@@ -133,6 +136,11 @@ def build_report(
         The baselines' records made during the run's detection
         (:attr:`calib.pipeline.RunResult.refined`, ``run_calibration(also=...)``),
         so that `detect` does not read the images again.
+    ahead : FiguresAhead, optional
+        The run's own figures, already submitted to the figure process
+        (:func:`submit_own_figures`, before the run's files were written);
+        used if their inputs equal those of the run.json read here, else
+        drawn again.
 
     Returns
     -------
@@ -155,12 +163,12 @@ def build_report(
 
     with threadpool_limits(1):
         return _build_report(run_dir, baselines=baselines, detect=detect, jobs=jobs, progress=progress,
-                             baseline_set=baseline_set, folder=folder, refined=refined)
+                             baseline_set=baseline_set, folder=folder, refined=refined, ahead=ahead)
 
 
 def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: int | None, progress: bool,
-                  baseline_set: str, folder: str | Path | None, refined: dict[str, dict] | None = None
-                  ) -> ReportResult:
+                  baseline_set: str, folder: str | Path | None, refined: dict[str, dict] | None = None,
+                  ahead: FiguresAhead | None = None) -> ReportResult:
     from calib.io.run_json import read_run_json
     from calib.report.render import write_report
 
@@ -175,6 +183,8 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
     # a thread: the run's own as soon as its run.json is read (while the baselines refine and calibrate), the
     # comparison's once every method is loaded (while the hold-out fits run)
     drawer = _figure_drawer()
+    if ahead is not None and isinstance(drawer, _ProcessFigures):
+        drawer.adopt(ahead)
     try:
         early = None
         preview_call = None
@@ -850,6 +860,65 @@ def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple,
     return {**_own_figure_calls(methods[0]), **_comparison_figure_calls(methods)}
 
 
+@dataclass
+class FiguresAhead:
+    """The run's own figures (coverage, uncertainty map) submitted to the figure process before its files are
+    written, for :func:`build_report` (``ahead=``): the calls as submitted and the future of their PNG bytes."""
+
+    calls: dict[str, tuple[Any, tuple, dict]]
+    future: Future
+    process: FigureProcess
+
+    def discard(self) -> None:
+        """For a run that ends before its report took these figures: the process is stopped if it still draws
+        them (they would land nowhere: the figures reach ``--out`` only in the report's files)."""
+        self.process.discard([self.future])
+
+
+def submit_own_figures(payload: dict[str, Any]) -> FiguresAhead | None:
+    """Start drawing the run's own figures from its run.json document, before run.json is written.
+
+    ``calib run`` calls it right after the calibration, so that the figure
+    process (:mod:`calib.report.figproc`) draws them while this process writes
+    the camera files and the report computes its baseline; without it they
+    were drawn after that, on the report's critical path.
+
+    Parameters
+    ----------
+    payload : dict
+        ``RunResult.to_record("run")``, as :func:`calib.pipeline.write_run_files` will write it (it is made
+        JSON-plain here, as run.json reads back, so that the figures are drawn from the same arrays).
+
+    Returns
+    -------
+    FiguresAhead or None
+        None if there is no figure process running, no calibration, or the calls cannot be sent.
+    """
+    from calib.io.run_json import to_jsonable
+    from calib.report.figproc import running_figure_process
+
+    process = running_figure_process()
+    if process is None or payload.get("calibration") is None:
+        return None
+    calls = _own_figure_calls(method_data(to_jsonable(payload), RUN_JSON))
+    calls.pop("undistorted", None)  # OpenCV's, drawn by the report itself
+    future = process.submit(calls)
+    return None if future is None else FiguresAhead(calls, future, process)
+
+
+def _same_inputs(a: Any, b: Any) -> bool:
+    """Whether two figure calls' arguments are equal: arrays element for element (NaN equal to NaN) and of the
+    same dtype, containers item for item, the rest by ``==``."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
+                and a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_inputs(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same_inputs(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and bool(a == b)
+
+
 class _Prerender(threading.Thread):
     """Draws the figure calls given to :meth:`submit`, in order, in the background; :meth:`result` waits for them.
 
@@ -900,6 +969,14 @@ class _ProcessFigures:
         self._process = process
         self._futures: list[Future] = []
         self._out: dict[str, Any] = {}
+        self._ahead: FiguresAhead | None = None
+
+    def adopt(self, ahead: FiguresAhead) -> None:
+        """Take figures submitted before the report (:func:`submit_own_figures`): :meth:`submit_own` uses them
+        for the calls they equal, and :meth:`close` stops the process if the report ends while they are drawn."""
+        if ahead.process is self._process:
+            self._ahead = ahead
+            self._futures.append(ahead.future)
 
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         future = self._process.submit(calls)
@@ -907,9 +984,17 @@ class _ProcessFigures:
             self._futures.append(future)
 
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
-        """:meth:`submit` all but the preview; returns the preview's call (None if there is none)."""
+        """:meth:`submit` all but the preview, and but the calls already drawn ahead with the same inputs;
+        returns the preview's call (None if there is none)."""
         calls = dict(calls)
         preview = calls.pop("undistorted", None)
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None:
+            if ahead.calls.keys() == calls.keys() and all(
+                    ahead.calls[k][0] is calls[k][0] and _same_inputs(ahead.calls[k][1:], calls[k][1:])
+                    for k in calls):
+                return preview
+            self._futures.remove(ahead.future)  # drawn from other inputs: its figures are not this report's
         self.submit(calls)
         return preview
 

@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 from calib.parallel import stop_pool
 
-__all__ = ["FigureProcess", "draw_all", "start_figure_process", "stop_figure_process"]
+__all__ = ["FigureProcess", "draw_all", "running_figure_process", "start_figure_process", "stop_figure_process"]
 
 WAIT_S = 300.0
 """Longest wait for the figures of one report, seconds; past it they are drawn in the calling process."""
@@ -186,6 +186,12 @@ def start_figure_process() -> FigureProcess | None:
             return None
         _PROCESS.append(fp)
         return fp
+
+
+def running_figure_process() -> FigureProcess | None:
+    """This process's figure process if it is running (none is started here), else None."""
+    with _LOCK:
+        return _PROCESS[0] if _PROCESS and _PROCESS[0].alive() else None
 
 
 def stop_figure_process() -> None:
