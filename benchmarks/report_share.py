@@ -12,7 +12,9 @@ Runs ``calib -v run --images SET --pattern P --square-size "1 mm" --out OUT -j 2
 - report CPU: user + system seconds of the ``calib`` process and of its live children (the figure
   process) while ``build_report_or_reason`` runs, and how it splits between the two;
 - CPU before the report: the run's CPU seconds (its process, the detection's workers, the figure
-  process) up to the report, i.e. detect + calibrate + write.
+  process) up to the report, i.e. detect + calibrate + write (since s12q this includes the figures the figure
+  process draws ahead, during the write);
+- run CPU: the two added, the run's CPU seconds to the end of its report.
 
 `--src DIR` runs another source tree of calib (``PYTHONPATH=DIR``, e.g. a ``git archive`` of an older
 commit) with this environment, for before/after pairs.  Each run is a fresh process; the numba cache
@@ -121,21 +123,25 @@ def main() -> None:
             rows.append(_run(name, opts.data, opts.out / f"{opts.tag}{i + 1}-{name}", opts.src))
             time.sleep(1)
     print("| set | run | detect s | calibrate s | write s | report s | share % | report CPU s | calib's process / "
-          "figure process | CPU s before the report | load |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "figure process | CPU s before the report | run CPU s | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for i, r in enumerate(rows):
         print(f"| {r['set']} | {opts.tag}{i % opts.runs + 1} | {r['detect']:.2f} | {r['calibrate']:.2f} | "
               f"{r['write']:.2f} | {r['report']:.2f} | {r['share']:.1f} | {r['cpu_report']:.2f} | "
               f"{r['cpu_report_own']:.2f} / {r['cpu_report'] - r['cpu_report_own']:.2f} | {r['cpu_before_report']:.2f} "
-              f"| {r['load']} |")
+              f"| {r['cpu_before_report'] + r['cpu_report']:.2f} | {r['load']} |")
     print()
-    print("| set | median report s | median share % | median report CPU s | median CPU s before the report |")
-    print("|---|---|---|---|---|")
+    print("| set | median report s | median share % | median report CPU s | median CPU s before the report | "
+          "median run CPU s |")
+    print("|---|---|---|---|---|---|")
     for name in opts.sets:
         sel = [r for r in rows if r["set"] == name]
-        med = {k: statistics.median(r[k] for r in sel) for k in ("report", "share", "cpu_report", "cpu_before_report")}
+        for r in sel:
+            r["cpu_run"] = r["cpu_before_report"] + r["cpu_report"]
+        med = {k: statistics.median(r[k] for r in sel)
+               for k in ("report", "share", "cpu_report", "cpu_before_report", "cpu_run")}
         print(f"| {name} | {med['report']:.2f} | {med['share']:.1f} | {med['cpu_report']:.2f} | "
-              f"{med['cpu_before_report']:.2f} |")
+              f"{med['cpu_before_report']:.2f} | {med['cpu_run']:.2f} |")
 
 
 if __name__ == "__main__":

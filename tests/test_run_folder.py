@@ -210,13 +210,15 @@ import re  # noqa: E402  (used above, at call time)
 
 
 def test_the_runs_own_figures_are_drawn_before_its_files_are_written(board_yaml, photos9x6, tmp_path, monkeypatch):
-    """The coverage and the uncertainty map go to the figure process right after the calibration, and the report
-    takes them from there (no second drawing), with the bytes a rebuilt report draws from run.json."""
+    """The coverage and the uncertainty map go to the figure process right after the calibration, the residual
+    figures right after the baseline's calibration (before compare/ is written and read back); the report takes
+    them from there (no second drawing), with the bytes a rebuilt report draws from the files."""
+    import calib.io.run_json
     import calib.pipeline
     from calib.report.figproc import FigureProcess
 
     events = []
-    submit, write = FigureProcess.submit, calib.pipeline.write_run_files
+    submit, write, write_json = FigureProcess.submit, calib.pipeline.write_run_files, calib.io.run_json.write_run_json
 
     def submitted(self, calls):
         events.append(",".join(sorted(calls)))
@@ -226,13 +228,20 @@ def test_the_runs_own_figures_are_drawn_before_its_files_are_written(board_yaml,
         events.append("write")
         return write(*args, **kwargs)
 
+    def written_json(path, *args, **kwargs):
+        events.append(Path(path).name)
+        return write_json(path, *args, **kwargs)
+
     monkeypatch.setattr(FigureProcess, "submit", submitted)
     monkeypatch.setattr(calib.pipeline, "write_run_files", written)
+    monkeypatch.setattr(calib.io.run_json, "write_run_json", written_json)
     out = tmp_path / "out"
     r = _invoke("run", "--images", photos9x6, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 2)
     assert r.exit_code == 0, r.output
-    assert events[:2] == ["coverage,uncertainty_map", "write"], events
-    assert events[2:] == ["board_error,residual_histogram,residual_vectors"], events  # coverage not drawn again
+    # each figure is submitted once, coverage and residuals before the files they are read back from
+    assert events == ["coverage,uncertainty_map", "write", "run.json",
+                      "board_error,residual_histogram,residual_vectors", "subpixel-edge.json", "index.json",
+                      "report.json"], events
     figures = {p.name: p.read_bytes() for p in (out / "report-figures").iterdir()}
     assert {"coverage.png", "uncertainty_map.png"} <= set(figures)
     monkeypatch.undo()

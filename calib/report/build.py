@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import logging
 import math
 import queue
@@ -202,12 +203,12 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                 run_comparison(image_dir, config, run_dir,
                                methods=baseline_methods(config.detector.method, baseline_set),
                                for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress,
-                               refined=refined)
+                               refined=refined, on_calibrated=functools.partial(_submit_comparison_ahead, drawer, early))
                 timings["baselines"] = time.perf_counter() - t0
         methods, notes = load_methods(run_dir, baselines=baselines)
         if early is None or methods[0].source != early.source:
             preview_call = drawer.submit_own(_own_figure_calls(methods[0]))
-        drawer.submit(_comparison_figure_calls(methods))
+        drawer.submit_checked(_comparison_figure_calls(methods))
         if baselines and len(methods) == 1:
             notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report "
                          f"or --baselines none), so the detectors are not compared; calib run with the report on "
@@ -906,6 +907,24 @@ def submit_own_figures(payload: dict[str, Any]) -> FiguresAhead | None:
     return None if future is None else FiguresAhead(calls, future, process)
 
 
+def _submit_comparison_ahead(drawer: _Prerender | _ProcessFigures, primary: MethodData,
+                             payloads: dict[str, dict[str, Any]]) -> None:
+    """Hand the comparison's figures to the figure process as soon as the baselines are calibrated, from their
+    payloads (made JSON-plain, as compare/*.json read back), before those files are written and read again;
+    :meth:`_ProcessFigures.submit_checked` keeps them if they equal the ones the report then reads."""
+    from calib.io.run_json import to_jsonable
+
+    if not isinstance(drawer, _ProcessFigures):
+        return  # the thread draws in order anyway, after the report has read the files
+    methods = [primary]
+    for name, payload in payloads.items():
+        if name != primary.method:
+            m = method_data(to_jsonable(payload), f"{COMPARE_DIR}/{name}.json")
+            if m.files == primary.files:
+                methods.append(m)
+    drawer.submit_ahead(_comparison_figure_calls(methods))
+
+
 def _same_inputs(a: Any, b: Any) -> bool:
     """Whether two figure calls' arguments are equal: arrays element for element (NaN equal to NaN) and of the
     same dtype, containers item for item, the rest by ``==``."""
@@ -933,6 +952,8 @@ class _Prerender(threading.Thread):
 
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         self._queue.put(calls)
+
+    submit_checked = submit
 
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         """:meth:`submit` the run's own figures, the preview too; returns None (no call is held back)."""
@@ -969,38 +990,52 @@ class _ProcessFigures:
         self._process = process
         self._futures: list[Future] = []
         self._out: dict[str, Any] = {}
-        self._ahead: FiguresAhead | None = None
+        self._ahead: list[tuple[dict[str, tuple[Any, tuple, dict]], Future]] = []
 
     def adopt(self, ahead: FiguresAhead) -> None:
-        """Take figures submitted before the report (:func:`submit_own_figures`): :meth:`submit_own` uses them
-        for the calls they equal, and :meth:`close` stops the process if the report ends while they are drawn."""
+        """Take figures submitted before the report (:func:`submit_own_figures`), as :meth:`submit_ahead`."""
         if ahead.process is self._process:
-            self._ahead = ahead
+            self._ahead.append((ahead.calls, ahead.future))
             self._futures.append(ahead.future)
+
+    def submit_ahead(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
+        """:meth:`submit` calls made before the report has read its inputs back from the run folder:
+        :meth:`submit_checked` uses them for the calls they equal; :meth:`close` stops the process if the
+        report ends while they are drawn."""
+        future = self._process.submit(calls)
+        if future is not None:
+            self._ahead.append((calls, future))
+            self._futures.append(future)
 
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         future = self._process.submit(calls)
         if future is not None:
             self._futures.append(future)
 
+    def submit_checked(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
+        """:meth:`submit` the calls, unless calls of the same names were submitted ahead with the same inputs
+        (functions and arguments); those drawn from other inputs are dropped from the result."""
+        for i, (names, future) in enumerate(self._ahead):
+            if names.keys() == calls.keys():
+                del self._ahead[i]
+                if all(names[k][0] is calls[k][0] and _same_inputs(names[k][1:], calls[k][1:]) for k in calls):
+                    return
+                self._futures.remove(future)  # drawn from other inputs: its figures are not this report's
+                break
+        self.submit(calls)
+
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
-        """:meth:`submit` all but the preview, and but the calls already drawn ahead with the same inputs;
-        returns the preview's call (None if there is none)."""
+        """:meth:`submit_checked` all but the preview; returns the preview's call (None if there is none)."""
         calls = dict(calls)
         preview = calls.pop("undistorted", None)
-        ahead, self._ahead = self._ahead, None
-        if ahead is not None:
-            if ahead.calls.keys() == calls.keys() and all(
-                    ahead.calls[k][0] is calls[k][0] and _same_inputs(ahead.calls[k][1:], calls[k][1:])
-                    for k in calls):
-                return preview
-            self._futures.remove(ahead.future)  # drawn from other inputs: its figures are not this report's
-        self.submit(calls)
+        self.submit_checked(calls)
         return preview
 
     def result(self) -> dict[str, Any]:
-        futures, self._futures = self._futures, []
+        unmatched = {id(future) for _, future in self._ahead}  # submitted ahead, never asked for: not this report's
+        futures = [f for f in self._futures if id(f) not in unmatched]
         self._out.update(self._process.collect(futures))
+        self._futures, self._ahead = [], []  # an unmatched one is left to finish: the process stays for the next
         return self._out
 
     def close(self) -> None:

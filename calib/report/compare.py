@@ -26,7 +26,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -241,6 +241,7 @@ def run_comparison(
     jobs: int = 1,
     progress: bool = False,
     refined: dict[str, dict] | None = None,
+    on_calibrated: Callable[[dict[str, dict[str, Any]]], None] | None = None,
 ) -> dict[str, float]:
     """Detect and calibrate with every compared method; store each under ``out_dir/compare``.
 
@@ -273,6 +274,9 @@ def run_comparison(
     refined : dict, optional
         method -> {image name: record} made by the run's detection from the same coarse corners
         (:attr:`calib.pipeline.RunResult.refined`): those images are not read again.
+    on_calibrated : callable, optional
+        Called with {method: its run.json-schema payload}, in `methods`' order, once every method is
+        calibrated and before any file is written (the report hands them to its figure process from there).
 
     Returns
     -------
@@ -295,6 +299,7 @@ def run_comparison(
         methods = compared_methods(config.detector.method)[1:]
     out.mkdir(parents=True, exist_ok=True)
     seconds = {}
+    payloads: dict[str, dict[str, Any]] = {}
     for i, method in enumerate(methods):
         t0 = time.perf_counter()
         # an image's problem is the same for every detector: printed once, by the run (or the first method)
@@ -310,6 +315,10 @@ def run_comparison(
             else:
                 payload = _detect_and_calibrate(image_dir, method_config, jobs=jobs, progress=progress)
         seconds[method] = time.perf_counter() - t0
+        payloads[method] = payload
+    if on_calibrated is not None:
+        on_calibrated(payloads)
+    for method, payload in payloads.items():
         write_run_json(out / f"{method}.json", payload)
     write_run_json(out / INDEX_NAME, {
         "primary": primary,
