@@ -28,7 +28,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Callable, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -1001,6 +1001,7 @@ def run_calibration(
     progress: bool = False,
     check_pattern: bool = True,
     also: tuple[str, ...] = (),
+    on_detected: Callable[[list[ImageRecord], tuple[int, int] | None], None] | None = None,
 ) -> RunResult:
     """Detect, calibrate and write every output file of a run (the report is a step of its own).
 
@@ -1023,6 +1024,9 @@ def run_calibration(
     also : tuple of str
         The report's baselines that refine the board finder's coarse corners, refined in the detection's
         workers too (:func:`detect_images`); their records are :attr:`RunResult.refined`.
+    on_detected : callable, optional
+        Called with the records and the image size (width, height) once the detection is checked, before the
+        calibration (``calib run`` hands the report's coverage figure to its figure process there).
 
     Returns
     -------
@@ -1048,6 +1052,8 @@ def run_calibration(
     if check_pattern:
         mark_other_board_type(records, config)
     check_found(folder, records, config, check_pattern=check_pattern)
+    if on_detected is not None:
+        on_detected(records, size)
     t0 = time.perf_counter()
     found, result = calibrate_records(folder, records, config)
     timings["calibrate"] = time.perf_counter() - t0

@@ -808,7 +808,7 @@ def test_figures_drawn_ahead_are_used_only_for_the_same_inputs(synthetic_run, tm
     """build_report(ahead=...) takes the figures submitted before run.json was read when their inputs equal
     run.json's, and draws them again when they do not (here: corners moved by 5 px)."""
     from calib.report import build_report
-    from calib.report.build import submit_own_figures
+    from calib.report.build import figures_ahead, submit_own_figures
     from calib.report.figproc import FigureProcess, start_figure_process
 
     dirs = {}
@@ -826,17 +826,23 @@ def test_figures_drawn_ahead_are_used_only_for_the_same_inputs(synthetic_run, tm
         return submit(self, calls)
 
     monkeypatch.setattr(FigureProcess, "submit", recorded)
-    ahead = submit_own_figures(payload)
-    assert ahead is not None and sorted(ahead.calls) == ["coverage", "uncertainty_map"]
+    ahead = figures_ahead()
+    assert ahead is not None
+    submit_own_figures(ahead, payload)
+    assert submitted == [["coverage"], ["uncertainty_map"]]
     build_report(dirs["same"], detect=False, jobs=1, ahead=ahead)
-    assert submitted[1:] == [["board_error", "residual_histogram", "residual_vectors"]]  # none drawn twice
+    assert submitted[2:] == [["board_error", "residual_histogram", "residual_vectors"]]  # none drawn twice
     moved = json.loads(json.dumps(payload))
     for im in moved["images"]:
         if im.get("corners") is not None:
             im["corners"] = [[x + 5.0, y] if x is not None else [x, y] for x, y in im["corners"]]
     submitted.clear()
-    build_report(dirs["other"], detect=False, jobs=1, ahead=submit_own_figures(moved))
-    assert ["coverage", "uncertainty_map"] in submitted[1:]  # drawn again, from run.json
+    ahead = figures_ahead()
+    assert ahead is not None
+    submit_own_figures(ahead, moved)
+    build_report(dirs["other"], detect=False, jobs=1, ahead=ahead)
+    assert ["coverage"] in submitted[2:]  # drawn again, from run.json
+    assert ["uncertainty_map"] not in submitted[2:]  # the same inputs: not drawn again
     for mode in ("same", "other"):
         for name in ("coverage.png", "uncertainty_map.png", "residual_vectors.png"):
             assert (dirs[mode] / "report-figures" / name).read_bytes() == \

@@ -210,15 +210,21 @@ import re  # noqa: E402  (used above, at call time)
 
 
 def test_the_runs_own_figures_are_drawn_before_its_files_are_written(board_yaml, photos9x6, tmp_path, monkeypatch):
-    """The coverage and the uncertainty map go to the figure process right after the calibration, the residual
-    figures right after the baseline's calibration (before compare/ is written and read back); the report takes
-    them from there (no second drawing), with the bytes a rebuilt report draws from the files."""
+    """The coverage goes to the figure process right after the detection, the uncertainty map right after the
+    calibration, the residual figures right after the baseline's calibration (before compare/ is written and read
+    back); the report takes them from there (no second drawing), with the bytes a rebuilt report draws from the
+    files."""
     import calib.io.run_json
     import calib.pipeline
     from calib.report.figproc import FigureProcess
 
     events = []
     submit, write, write_json = FigureProcess.submit, calib.pipeline.write_run_files, calib.io.run_json.write_run_json
+    calibrate = calib.pipeline.calibrate_records
+
+    def calibrated(*args, **kwargs):
+        events.append("calibrate")
+        return calibrate(*args, **kwargs)
 
     def submitted(self, calls):
         events.append(",".join(sorted(calls)))
@@ -235,12 +241,13 @@ def test_the_runs_own_figures_are_drawn_before_its_files_are_written(board_yaml,
     monkeypatch.setattr(FigureProcess, "submit", submitted)
     monkeypatch.setattr(calib.pipeline, "write_run_files", written)
     monkeypatch.setattr(calib.io.run_json, "write_run_json", written_json)
+    monkeypatch.setattr(calib.pipeline, "calibrate_records", calibrated)
     out = tmp_path / "out"
     r = _invoke("run", "--images", photos9x6, "--config", board_yaml(tmp_path), "--out", out, "--jobs", 2)
     assert r.exit_code == 0, r.output
     # each figure is submitted once, coverage and residuals before the files they are read back from
-    assert events == ["coverage,uncertainty_map", "write", "run.json",
-                      "board_error,residual_histogram,residual_vectors", "subpixel-edge.json", "index.json",
+    assert events == ["coverage", "calibrate", "uncertainty_map", "write", "run.json", "calibrate",
+                      "residual_vectors", "residual_histogram", "board_error", "subpixel-edge.json", "index.json",
                       "report.json"], events
     figures = {p.name: p.read_bytes() for p in (out / "report-figures").iterdir()}
     assert {"coverage.png", "uncertainty_map.png"} <= set(figures)

@@ -121,22 +121,39 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
         # warms matplotlib up here)
         if start_figure_process() is None:
             start_plotting_warm_up()
-    result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"],
-                             also=_refined_baselines(config, which))
-    if video is not None:
-        result.video = video.to_dict()
-    t0 = time.perf_counter()
-    payload = result.to_record("run")  # run.json's document, the write stage's work (timed with it)
-    t_payload = time.perf_counter() - t0
     ahead = None
+    t_ahead = 0.0  # this process's seconds spent handing figures to the figure process: the report's, timed with it
     if "report" in config.formats:
-        from calib.report.build import submit_own_figures
+        from calib.report.build import figures_ahead
 
-        # the report's coverage and uncertainty map are drawn by the figure process from here on, while the
-        # camera files are written and the report's baseline is calibrated; they reach --out in the report alone
-        ahead = submit_own_figures(payload)
-    t_ahead = time.perf_counter() - t0 - t_payload  # the report's work, timed with it
+        ahead = figures_ahead()
+
+    def on_detected(records, size) -> None:
+        # the report's coverage is drawn by the figure process while this one calibrates
+        nonlocal t_ahead
+        from calib.report.build import submit_coverage_ahead
+
+        t = time.perf_counter()
+        if ahead is not None:
+            submit_coverage_ahead(ahead, records, config.board.pattern, size)
+        t_ahead += time.perf_counter() - t
+
     try:
+        result = run_calibration(cameras[0][1], config, out_dir=None, jobs=jobs, progress=ctx.obj["progress"],
+                                 also=_refined_baselines(config, which),
+                                 on_detected=on_detected if ahead is not None else None)
+        if video is not None:
+            result.video = video.to_dict()
+        t0 = time.perf_counter()
+        payload = result.to_record("run")  # run.json's document, the write stage's work (timed with it)
+        t_payload = time.perf_counter() - t0
+        if ahead is not None:
+            from calib.report.build import submit_own_figures
+
+            # and its uncertainty map while the camera files are written and the report's baseline calibrated;
+            # the figures reach --out in the report's files alone
+            submit_own_figures(ahead, payload)
+        t_ahead += time.perf_counter() - t0 - t_payload
         with staged_run(out) as stage:
             write_run_files(result, stage, payload=payload)
             result.timings_s["write"] += t_payload

@@ -51,7 +51,9 @@ __all__ = [
     "compare_detectors",
     "compute_report",
     "FiguresAhead",
+    "figures_ahead",
     "start_plotting_warm_up",
+    "submit_coverage_ahead",
     "submit_own_figures",
 ]
 
@@ -861,50 +863,100 @@ def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple,
     return {**_own_figure_calls(methods[0]), **_comparison_figure_calls(methods)}
 
 
+Call = tuple[Any, tuple, dict]
+
+
 @dataclass
 class FiguresAhead:
-    """The run's own figures (coverage, uncertainty map) submitted to the figure process before its files are
-    written, for :func:`build_report` (``ahead=``): the calls as submitted and the future of their PNG bytes."""
+    """Figures submitted to the figure process before the run's files are written, for :func:`build_report`
+    (``ahead=``): name -> the call as submitted, and name -> the future of its PNG bytes (one per figure).
 
-    calls: dict[str, tuple[Any, tuple, dict]]
-    future: Future
+    :func:`figures_ahead` makes one; :func:`submit_coverage_ahead` (after the detection) and
+    :func:`submit_own_figures` (after the calibration) add to it.
+    """
+
     process: FigureProcess
+    calls: dict[str, Call] = field(default_factory=dict)
+    futures: dict[str, Future] = field(default_factory=dict)
+
+    def submit(self, calls: dict[str, Call]) -> None:
+        """Submit each call not submitted yet, as a future of its own; one the process cannot take is left out
+        (the report draws it)."""
+        for name, call in calls.items():
+            if name not in self.calls:
+                future = self.process.submit({name: call})
+                if future is not None:
+                    self.calls[name], self.futures[name] = call, future
 
     def discard(self) -> None:
         """For a run that ends before its report took these figures: the process is stopped if it still draws
         them (they would land nowhere: the figures reach ``--out`` only in the report's files)."""
-        self.process.discard([self.future])
+        self.process.discard(list(self.futures.values()))
 
 
-def submit_own_figures(payload: dict[str, Any]) -> FiguresAhead | None:
+def figures_ahead() -> FiguresAhead | None:
+    """An empty :class:`FiguresAhead` on this process's running figure process; None if none is running."""
+    from calib.report.figproc import running_figure_process
+
+    process = running_figure_process()
+    return None if process is None else FiguresAhead(process)
+
+
+def submit_coverage_ahead(ahead: FiguresAhead, records: list, pattern_size: tuple[int, int],
+                          image_size: tuple[int, int] | None) -> None:
+    """Start drawing the coverage figure from the detection's records, before the calibration.
+
+    The coverage needs only the corners of the images that show the board (those the calibration then
+    uses or rejects), so ``calib run`` submits it as soon as the detection is done, and the figure process
+    draws it while this process calibrates.  Only for boards whose every found view has all its corners
+    (a chessboard): a partial view's corners are written by id (run.json), which :func:`submit_own_figures`
+    leaves to the record.
+
+    Parameters
+    ----------
+    ahead : FiguresAhead
+    records : list of ImageRecord
+        The detection's records; those with status ``found`` are the calibration's views, in order.
+    pattern_size : (int, int)
+        (cols, rows) of the board's inner corners.
+    image_size : (int, int) or None
+        (width, height), pixels.
+    """
+    from calib.observations import STATUS_FOUND
+    from calib.report import plots
+
+    cols, rows = int(pattern_size[0]), int(pattern_size[1])
+    found = [r.corners for r in records if r.status == STATUS_FOUND and r.corners is not None]
+    if image_size is None or not found or any(c.shape != (cols * rows, 2) for c in found):
+        return
+    corners = np.stack([np.asarray(c, dtype=np.float64) for c in found])
+    ahead.submit({"coverage": (plots.plot_coverage, (corners, (cols, rows),
+                                                      (int(image_size[0]), int(image_size[1]))), {})})
+
+
+def submit_own_figures(ahead: FiguresAhead, payload: dict[str, Any]) -> None:
     """Start drawing the run's own figures from its run.json document, before run.json is written.
 
     ``calib run`` calls it right after the calibration, so that the figure
     process (:mod:`calib.report.figproc`) draws them while this process writes
     the camera files and the report computes its baseline; without it they
-    were drawn after that, on the report's critical path.
+    were drawn after that, on the report's critical path.  A figure already in
+    `ahead` (the coverage, :func:`submit_coverage_ahead`) is not submitted again.
 
     Parameters
     ----------
+    ahead : FiguresAhead
     payload : dict
         ``RunResult.to_record("run")``, as :func:`calib.pipeline.write_run_files` will write it (it is made
         JSON-plain here, as run.json reads back, so that the figures are drawn from the same arrays).
-
-    Returns
-    -------
-    FiguresAhead or None
-        None if there is no figure process running, no calibration, or the calls cannot be sent.
     """
     from calib.io.run_json import to_jsonable
-    from calib.report.figproc import running_figure_process
 
-    process = running_figure_process()
-    if process is None or payload.get("calibration") is None:
-        return None
+    if payload.get("calibration") is None:
+        return
     calls = _own_figure_calls(method_data(to_jsonable(payload), RUN_JSON))
     calls.pop("undistorted", None)  # OpenCV's, drawn by the report itself
-    future = process.submit(calls)
-    return None if future is None else FiguresAhead(calls, future, process)
+    ahead.submit(calls)
 
 
 def _submit_comparison_ahead(drawer: _Prerender | _ProcessFigures, primary: MethodData,
@@ -990,39 +1042,43 @@ class _ProcessFigures:
         self._process = process
         self._futures: list[Future] = []
         self._out: dict[str, Any] = {}
-        self._ahead: list[tuple[dict[str, tuple[Any, tuple, dict]], Future]] = []
+        self._ahead: dict[str, tuple[Call, Future]] = {}
 
     def adopt(self, ahead: FiguresAhead) -> None:
         """Take figures submitted before the report (:func:`submit_own_figures`), as :meth:`submit_ahead`."""
         if ahead.process is self._process:
-            self._ahead.append((ahead.calls, ahead.future))
-            self._futures.append(ahead.future)
+            for name, future in ahead.futures.items():
+                self._ahead[name] = (ahead.calls[name], future)
+                self._futures.append(future)
 
-    def submit_ahead(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
-        """:meth:`submit` calls made before the report has read its inputs back from the run folder:
-        :meth:`submit_checked` uses them for the calls they equal; :meth:`close` stops the process if the
-        report ends while they are drawn."""
+    def submit_ahead(self, calls: dict[str, Call]) -> None:
+        """:meth:`submit` calls, one future each, before the report has read their inputs back from the run
+        folder: :meth:`submit_checked` uses them for the calls they equal; :meth:`close` stops the process if
+        the report ends while they are drawn."""
+        for name, call in calls.items():
+            future = self._process.submit({name: call})
+            if future is not None:
+                self._ahead[name] = (call, future)
+                self._futures.append(future)
+
+    def submit(self, calls: dict[str, Call]) -> None:
         future = self._process.submit(calls)
         if future is not None:
-            self._ahead.append((calls, future))
             self._futures.append(future)
 
-    def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
-        future = self._process.submit(calls)
-        if future is not None:
-            self._futures.append(future)
-
-    def submit_checked(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
-        """:meth:`submit` the calls, unless calls of the same names were submitted ahead with the same inputs
-        (functions and arguments); those drawn from other inputs are dropped from the result."""
-        for i, (names, future) in enumerate(self._ahead):
-            if names.keys() == calls.keys():
-                del self._ahead[i]
-                if all(names[k][0] is calls[k][0] and _same_inputs(names[k][1:], calls[k][1:]) for k in calls):
-                    return
-                self._futures.remove(future)  # drawn from other inputs: its figures are not this report's
-                break
-        self.submit(calls)
+    def submit_checked(self, calls: dict[str, Call]) -> None:
+        """:meth:`submit` the calls but those submitted ahead with the same function and inputs; one submitted
+        ahead from other inputs is dropped from the result (and drawn again here)."""
+        rest = {}
+        for name, call in calls.items():
+            early = self._ahead.pop(name, None)
+            if early is not None:
+                if early[0][0] is call[0] and _same_inputs(early[0][1:], call[1:]):
+                    continue
+                self._futures.remove(early[1])  # drawn from other inputs: not this report's figure
+            rest[name] = call
+        if rest:
+            self.submit(rest)
 
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
         """:meth:`submit_checked` all but the preview; returns the preview's call (None if there is none)."""
@@ -1032,10 +1088,10 @@ class _ProcessFigures:
         return preview
 
     def result(self) -> dict[str, Any]:
-        unmatched = {id(future) for _, future in self._ahead}  # submitted ahead, never asked for: not this report's
+        unmatched = {id(future) for _, future in self._ahead.values()}  # submitted ahead, never asked for
         futures = [f for f in self._futures if id(f) not in unmatched]
         self._out.update(self._process.collect(futures))
-        self._futures, self._ahead = [], []  # an unmatched one is left to finish: the process stays for the next
+        self._futures, self._ahead = [], {}  # an unmatched one is left to finish: the process stays for the next
         return self._out
 
     def close(self) -> None:
