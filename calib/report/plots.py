@@ -64,9 +64,15 @@ def warm_up() -> None:
     _png(fig)
 
 
+PNG_COMPRESS_LEVEL = 3
+"""zlib level of the figures' PNG files: the same pixels as Pillow's default 6 in 0.7x its encoding time (59 ->
+42 ms of CPU over a default run's 5 figures on bouguet), for files -4 to +20 % the size."""
+
+
 def _png(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None},
+                pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return buf.getvalue()
 
 
