@@ -365,3 +365,36 @@ def test_run_json_nan_is_null(tmp_path):
                                                "c": float("inf")})
     assert json.loads(p.read_text()) == {"a": [1.0, None], "b": [3, True], "c": None}
     assert read_run_json(p)["b"] == [3, True]
+
+
+def test_to_jsonable_converts_whole_arrays_as_element_by_element():
+    """Arrays are converted at once: Python floats, ints, bools and None for NaN and inf, in the same JSON text
+    as a conversion of each element."""
+    import json
+    import math
+
+    from calib.io.run_json import to_jsonable
+
+    def each(v):
+        if isinstance(v, list):
+            return [each(x) for x in v]
+        if isinstance(v, float):
+            return v if math.isfinite(v) else None
+        return v
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(4, 6, 2)) * 1e3
+    a[1, 2] = np.nan
+    a[3, 0, 1] = np.inf
+    a[0, 0, 0] = -0.0
+    cases = [a, a.astype(np.float32), a[0], np.array(np.nan), np.array(2.5), np.arange(6).reshape(2, 3),
+             np.array([True, False]), np.array(["inlier", "outlier"], dtype=object)]
+    for value in cases:
+        got = to_jsonable({"v": value})["v"]
+        want = each(value.tolist())
+        assert json.dumps(got) == json.dumps(want), value
+        flat = got if isinstance(got, list) else [got]
+        while flat and isinstance(flat[0], list):
+            flat = [x for row in flat for x in row]
+        assert all(type(x) in (float, int, bool, str, type(None)) for x in flat), value
+    assert to_jsonable(np.array([1.0, np.nan, -np.inf])) == [1.0, None, None]

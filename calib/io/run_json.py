@@ -43,6 +43,11 @@ def to_jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [to_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":  # a whole array at once (corners, residuals): NaN and inf -> None
+            finite = np.isfinite(value)
+            return value.tolist() if finite.all() else np.where(finite, value, None).tolist()
+        if value.dtype.kind in "iub":
+            return value.tolist()
         return to_jsonable(value.tolist())
     if isinstance(value, (np.bool_, bool)):
         return bool(value)
