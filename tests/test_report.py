@@ -847,3 +847,33 @@ def test_figures_drawn_ahead_are_used_only_for_the_same_inputs(synthetic_run, tm
         for name in ("coverage.png", "uncertainty_map.png", "residual_vectors.png"):
             assert (dirs[mode] / "report-figures" / name).read_bytes() == \
                 (dirs["plain"] / "report-figures" / name).read_bytes(), (mode, name)
+
+
+def test_the_runs_holdouts_are_fitted_beside_the_baselines_calibration(synthetic_run, tmp_path, monkeypatch):
+    """With the baselines detected now, the run's own Gauss-Newton hold-outs are fitted in a thread while the
+    baselines calibrate; the baselines' after them, in the report's thread; the numbers are those of a report
+    that fits all of them in its own thread (calib report)."""
+    import threading
+
+    import calib.report.build as build_mod
+    from calib.report import build_report
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images", "report*", "compare"))
+    fitted = []
+    fast = build_mod._fast_holdouts
+
+    def recorded(m, *args, **kwargs):
+        fitted.append((m.method, threading.current_thread().name))
+        return fast(m, *args, **kwargs)
+
+    monkeypatch.setattr(build_mod, "_fast_holdouts", recorded)
+    first = build_report(run_dir, jobs=1, baseline_set="cheap").report
+    assert fitted[0] == ("subpixel-edge", "calib-report-holdout")
+    assert [t for _, t in fitted[1:]] == ["MainThread"] * (len(first["methods"]) - 1)
+    fitted.clear()
+    again = build_report(run_dir, detect=False, jobs=1).report  # every fit in the report's thread
+    assert all(t == "MainThread" for _, t in fitted) and len(fitted) == len(first["methods"])
+    for m in first["methods"]:
+        assert again["summary"][m]["holdout_rms_px"] == first["summary"][m]["holdout_rms_px"]
+    assert [v["methods"] for v in again["views"]] == [v["methods"] for v in first["views"]]

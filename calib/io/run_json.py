@@ -45,7 +45,11 @@ def to_jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         if value.dtype.kind == "f":  # a whole array at once (corners, residuals): NaN and inf -> None
             finite = np.isfinite(value)
-            return value.tolist() if finite.all() else np.where(finite, value, None).tolist()
+            if finite.all():
+                return value.tolist()
+            plain = value.astype(object)  # Python floats
+            plain[~finite] = None
+            return plain.tolist()
         if value.dtype.kind in "iub":
             return value.tolist()
         return to_jsonable(value.tolist())

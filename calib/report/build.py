@@ -191,6 +191,7 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
     try:
         early = None
         preview_call = None
+        meanwhile: _HoldoutsMeanwhile | None = None
         if baselines and detect and run_json.exists():
             payload = read_run_json(run_json)
             if payload.get("calibration") is not None:
@@ -201,6 +202,9 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                                      f"from the stored corners")
                 early = method_data(payload, RUN_JSON)
                 preview_call = drawer.submit_own(_own_figure_calls(early))
+                if early.lens is not None and len(early.views) >= 2:
+                    meanwhile = _HoldoutsMeanwhile(early, config.calibration)
+                    meanwhile.start()
                 t0 = time.perf_counter()
                 run_comparison(image_dir, config, run_dir,
                                methods=baseline_methods(config.detector.method, baseline_set),
@@ -223,8 +227,16 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
             from calib.report.truth import read_truth
 
             truth = read_truth(truth_path)
+        ready = {}
+        if meanwhile is not None:
+            fast = meanwhile.result()
+            # the run's own method as read here is the one the thread fitted (the same run.json, the same settings)
+            if (early is not None and methods[0].source == early.source
+                    and methods[0].payload.get("created") == early.payload.get("created")
+                    and methods[0].payload["config"] == early.payload["config"]):
+                ready[methods[0].method] = fast
         report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
-                                        progress=progress, notes=notes, timings=timings)
+                                        progress=progress, notes=notes, timings=timings, ready_holdouts=ready)
         report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
         t0 = time.perf_counter()
         # the preview is OpenCV's work alone: drawn here while the other process finishes its figures
@@ -357,6 +369,58 @@ def _thread_map(fn, items: list[tuple[str, tuple]], *, jobs: int) -> list:
         return list(pool.map(lambda item: fn(*item), items))
 
 
+def _holdout_config(calibration_config):
+    """The hold-out fits' calibration settings: the run's, without the outlier rounds (they train on what the
+    full calibration kept); None without settings."""
+    if calibration_config is None:
+        return None
+    return dataclasses.replace(calibration_config,
+                               outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
+
+
+def _fast_holdouts(m: MethodData, primary: MethodData, calibration_config, seconds: dict[str, float]) -> list:
+    """:func:`_gauss_newton_holdouts` of a method with at least 2 views and a lens, on the board and image size
+    of the run's method `primary` and on its used views' inlier corners, as :func:`compute_report` sets them up."""
+    from calib.observations import Board
+
+    p = primary.payload
+    cols, rows = (int(v) for v in p["pattern_size"])
+    board = Board.chessboard((cols, rows), float(p["square_size"]), str(p.get("unit") or "unit"))
+    image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
+    train_mask = (m.corner_status == "inlier") & m.used[:, None]
+    return _gauss_newton_holdouts(m, board.object_points, image_size, train_mask,
+                                  _holdout_config(calibration_config), seconds)
+
+
+class _HoldoutsMeanwhile(threading.Thread):
+    """:func:`_fast_holdouts` of the run's own method in a thread, started before the baselines calibrate.
+
+    OpenCV's solver releases the GIL, so the fits (numpy, one BLAS thread) run beside the baseline's
+    calibration instead of after it; :meth:`result` joins and hands them to :func:`compute_report`.
+    """
+
+    def __init__(self, m: MethodData, calibration_config) -> None:
+        super().__init__(name="calib-report-holdout", daemon=True)
+        self._args = (m, calibration_config)
+        self._out: tuple[list, float] | None = None
+        self._error: BaseException | None = None
+
+    def run(self) -> None:
+        seconds: collections.defaultdict[str, float] = collections.defaultdict(float)
+        try:
+            out = _fast_holdouts(self._args[0], self._args[0], self._args[1], seconds)
+            self._out = (out, seconds[self._args[0].method])
+        except BaseException as exc:  # noqa: BLE001 - raised again by result(), in the report's thread
+            self._error = exc
+
+    def result(self) -> tuple[list, float]:
+        self.join()
+        if self._error is not None:
+            raise self._error
+        assert self._out is not None
+        return self._out
+
+
 def _gauss_newton_holdouts(m: MethodData, object_points: NDArray, image_size: tuple[int, int], train_mask: NDArray,
                            config, seconds: dict[str, float]) -> list:
     """:func:`calib.report.holdout.gauss_newton_holdouts` for an OpenCV calibration: per view
@@ -408,6 +472,7 @@ def compute_report(
     progress: bool = False,
     notes: list[str] | None = None,
     timings: dict[str, float] | None = None,
+    ready_holdouts: dict[str, tuple[list, float]] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Every number of the report, from the methods' detections and calibrations.
 
@@ -426,6 +491,9 @@ def compute_report(
         Remarks carried into the report.
     timings : dict, optional
         Filled with seconds per stage.
+    ready_holdouts : dict, optional
+        method -> (:func:`_fast_holdouts` of that method, its seconds), computed beforehand from the same
+        MethodData (:func:`build_report` does the run's own while the baselines calibrate).
 
     Returns
     -------
@@ -452,10 +520,8 @@ def compute_report(
     # Hold-out calibrations (and the synthetic bound) in worker processes.  Each trains on what the
     # method's full calibration kept -- its used views' inlier corners -- with the same model and
     # backend, so the outlier rounds need not be redone for every left-out view.
-    holdout_config = None
-    if calibration_config is not None:
-        holdout_config = dataclasses.replace(
-            calibration_config, outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
+    holdout_config = _holdout_config(calibration_config)
+    ready_holdouts = ready_holdouts or {}
     items: list[tuple[str, tuple]] = []
     keys: list[tuple[str, Any]] = []
     holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
@@ -466,7 +532,11 @@ def compute_report(
             continue
         train_mask = (m.corner_status == "inlier") & m.used[:, None]
         # OpenCV's optimum without each view, by Gauss-Newton from the full one; what it cannot do is re-solved
-        fast = _gauss_newton_holdouts(m, object_points, image_size, train_mask, holdout_config, holdout_cpu)
+        if m.method in ready_holdouts:
+            fast, seconds = ready_holdouts[m.method]
+            holdout_cpu[m.method] += seconds
+        else:
+            fast = _fast_holdouts(m, primary, calibration_config, holdout_cpu)
         for i in range(len(m.views)):
             if fast[i] is not None:
                 holdout[m.method][i] = metrics.Holdout(*fast[i])
