@@ -400,7 +400,9 @@ class _HoldoutsMeanwhile(threading.Thread):
     """
 
     def __init__(self, m: MethodData, calibration_config) -> None:
-        super().__init__(name="calib-report-holdout", daemon=True)
+        # not a daemon: at exit (after a Ctrl-C too) the interpreter waits for the fits (a fraction of a second)
+        # instead of tearing down under a thread inside numpy's or OpenCV's C code
+        super().__init__(name="calib-report-holdout")
         self._args = (m, calibration_config)
         self._out: tuple[list, float] | None = None
         self._error: BaseException | None = None
