@@ -877,3 +877,30 @@ def test_the_runs_holdouts_are_fitted_beside_the_baselines_calibration(synthetic
     for m in first["methods"]:
         assert again["summary"][m]["holdout_rms_px"] == first["summary"][m]["holdout_rms_px"]
     assert [v["methods"] for v in again["views"]] == [v["methods"] for v in first["views"]]
+
+
+def test_the_per_view_charts_are_drawn_by_the_figure_process(synthetic_run, tmp_path, monkeypatch):
+    """With 3 methods or more the per-view bar charts go to the figure process too (they came to the figures'
+    assembly already drawn), not to matplotlib in calib's own process; the same bytes as drawn here."""
+    import calib.report.build as build_mod
+    from calib.report import build_report
+    from calib.report.figproc import draw_all, start_figure_process
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images", "report*"))
+    assert start_figure_process() is not None
+    seen = {}
+    figures = build_mod._figures
+
+    def recorded(methods, report, arrays, folder, prerendered=None):
+        seen.update(prerendered or {})
+        seen["report"] = report
+        return figures(methods, report, arrays, folder, prerendered)
+
+    monkeypatch.setattr(build_mod, "_figures", recorded)
+    build_report(run_dir, detect=False, jobs=1)
+    assert len(seen["report"]["methods"]) >= 3
+    assert isinstance(seen["view_errors"], bytes) and isinstance(seen["eq11_views"], bytes)
+    here = draw_all(build_mod._per_view_figure_calls(seen["report"]))
+    for name in ("view_errors", "eq11_views"):
+        assert here[name] == seen[name] == (run_dir / "report-figures" / f"{name}.png").read_bytes(), name

@@ -238,6 +238,9 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
         report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
                                         progress=progress, notes=notes, timings=timings, ready_holdouts=ready)
         report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
+        per_view = _per_view_figure_calls(report)
+        if per_view:  # 3 methods or more: drawn by the figure process too, while the preview is drawn here
+            drawer.submit(per_view)
         t0 = time.perf_counter()
         # the preview is OpenCV's work alone: drawn here while the other process finishes its figures
         drawn = draw_all({"undistorted": preview_call}) if preview_call is not None else {}
@@ -1182,6 +1185,27 @@ def _figure_drawer() -> _Prerender | _ProcessFigures:
     return drawer
 
 
+def _per_view_figure_calls(report: dict) -> dict[str, Call]:
+    """The per-view bar charts, drawn from the report's numbers when it compares
+    :data:`PER_VIEW_FIGURES_FROM` methods or more (else none), as name -> (function, args, kwargs)."""
+    from calib.report import plots
+
+    if len(report["methods"]) < PER_VIEW_FIGURES_FROM:
+        return {}
+    n = len(report["views"])
+
+    def per_view(key: str) -> dict[str, list]:
+        return {m: [report["views"][j]["methods"].get(m, {}).get(key) for j in range(n)] for m in report["methods"]}
+
+    views = [v["file"] for v in report["views"]]
+    unit = report["run"]["unit"]
+    return {
+        "view_errors": (plots.plot_view_errors, (views, per_view("rms_px"), per_view("holdout_rms_px")), {}),
+        "eq11_views": (plots.plot_view_values, (views, per_view("eq11_board_unit2")),
+                       {"ylabel": f"eq. (11), {unit}\u00b2", "log": True}),
+    }
+
+
 def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path,
              prerendered: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     from calib.report import plots
@@ -1189,7 +1213,6 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
     figs = []
     rep_run = report["run"]
     image_size = tuple(rep_run["image_size"])
-    views = [v["file"] for v in report["views"]]
     data_calls = _data_figure_calls(methods)
     prerendered = dict(prerendered or {})
 
@@ -1211,21 +1234,17 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
         if png is not None:
             figs.append({"name": name, "title": title, "caption": caption, "png": png})
 
-    per_view_rms = {m: [report["views"][j]["methods"].get(m, {}).get("rms_px") for j in range(len(views))]
-                    for m in report["methods"]}
-    per_view_ho = {m: [report["views"][j]["methods"].get(m, {}).get("holdout_rms_px") for j in range(len(views))]
-                   for m in report["methods"]}
-    if len(report["methods"]) >= PER_VIEW_FIGURES_FROM:
+    per_view = _per_view_figure_calls(report)
+    if per_view:
+        fn, args, kwargs = per_view["view_errors"]
         add("view_errors", "Per-view error for each method",
             "Top: RMS reprojection error of each view in the calibration (inlier corners). Bottom: hold-out error "
             "(intrinsics from the other views, pose refitted). Pixels; a missing bar means no board or no "
-            "calibration.", plots.plot_view_errors, views, per_view_rms, per_view_ho)
-        per_view_eq = {m: [report["views"][j]["methods"].get(m, {}).get("eq11_board_unit2")
-                           for j in range(len(views))] for m in report["methods"]}
+            "calibration.", fn, *args, **kwargs)
+        fn, args, kwargs = per_view["eq11_views"]
         add("eq11_views", "Eq. (11) corner-distance variance per view",
             f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent "
-            f"corners mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
-            ylabel=f"eq. (11), {rep_run['unit']}\u00b2", log=True)
+            f"corners mapped to the board plane, per view.", fn, *args, **kwargs)
     add("residual_vectors", "Residual vectors over the image",
         "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
         "and scaled per panel as its key says; outlier corners in red; rejected views are left out.")
