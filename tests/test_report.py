@@ -831,7 +831,8 @@ def test_figures_drawn_ahead_are_used_only_for_the_same_inputs(synthetic_run, tm
     submit_own_figures(ahead, payload)
     assert submitted == [["coverage"], ["uncertainty_map"]]
     build_report(dirs["same"], detect=False, jobs=1, ahead=ahead)
-    assert submitted[2:] == [["board_error", "residual_histogram", "residual_vectors"]]  # none drawn twice
+    assert submitted[2:] == [["board_error", "residual_histogram", "residual_vectors"],  # none drawn twice
+                             ["eq11_views", "view_errors"]]  # the per-view charts: 4 methods compared
     moved = json.loads(json.dumps(payload))
     for im in moved["images"]:
         if im.get("corners") is not None:
