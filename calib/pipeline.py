@@ -28,7 +28,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Callable, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -1001,6 +1001,7 @@ def run_calibration(
     progress: bool = False,
     check_pattern: bool = True,
     also: tuple[str, ...] = (),
+    on_detected: Callable[[list[ImageRecord], tuple[int, int] | None], None] | None = None,
 ) -> RunResult:
     """Detect, calibrate and write every output file of a run (the report is a step of its own).
 
@@ -1023,6 +1024,9 @@ def run_calibration(
     also : tuple of str
         The report's baselines that refine the board finder's coarse corners, refined in the detection's
         workers too (:func:`detect_images`); their records are :attr:`RunResult.refined`.
+    on_detected : callable, optional
+        Called with the records and the image size (width, height) once the detection is checked, before the
+        calibration (``calib run`` hands the report's coverage figure to its figure process there).
 
     Returns
     -------
@@ -1048,6 +1052,8 @@ def run_calibration(
     if check_pattern:
         mark_other_board_type(records, config)
     check_found(folder, records, config, check_pattern=check_pattern)
+    if on_detected is not None:
+        on_detected(records, size)
     t0 = time.perf_counter()
     found, result = calibrate_records(folder, records, config)
     timings["calibrate"] = time.perf_counter() - t0
@@ -1070,7 +1076,8 @@ def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> N
     run.files = {fmt: out_dir / name for fmt, name in names.items()}
 
 
-def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
+def write_run_files(run: RunResult, folder: str | Path, *, payload: dict[str, Any] | None = None
+                    ) -> dict[str, Path]:
     """Write a calibrated run's camera files straight into `folder` (a run's staging folder).
 
     ``calib run`` builds the whole run -- these files and the report -- in one
@@ -1084,6 +1091,9 @@ def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
         A run with its calibration (:func:`run_calibration` with ``out_dir=None``).
     folder : str or Path
         An existing folder.
+    payload : dict, optional
+        The run's run.json document, ``run.to_record("run")``, when the caller has built it already (``calib run``
+        hands it to the report's figures before the files are written); default built here.
 
     Returns
     -------
@@ -1093,14 +1103,14 @@ def write_run_files(run: RunResult, folder: str | Path) -> dict[str, Path]:
     folder = Path(folder)
     t0 = time.perf_counter()
     found = [r for r in run.records if r.status in (STATUS_USED, STATUS_REJECTED)]
-    names = write_camera_files(folder, run, found)
+    names = write_camera_files(folder, run, found, payload=payload)
     run.files = {fmt: folder / name for fmt, name in names.items()}
     run.timings_s["write"] = time.perf_counter() - t0
     return run.files
 
 
 def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *, prefix: str = "",
-                       camera_name: str | None = None) -> dict[str, str]:
+                       camera_name: str | None = None, payload: dict[str, Any] | None = None) -> dict[str, str]:
     """Write one camera's files (camera.yaml, camera_info.yaml, .cameramodel, corners.vnl, run.json) into `stage`.
 
     Parameters
@@ -1115,6 +1125,8 @@ def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *,
         Sub-folder of `stage` to write into (``"left/"`` for a rig's camera).
     camera_name : str, optional
         ROS camera_info's ``camera_name``; default ``output.camera_name``.
+    payload : dict, optional
+        The run.json document, ``run.to_record("run")``; default built here.
 
     Returns
     -------
@@ -1143,6 +1155,6 @@ def write_camera_files(stage: Path, run: RunResult, found: list[ImageRecord], *,
         names["cameramodel"] = prefix + OUTPUT_NAMES["cameramodel"]
         note = f"calib {result.backend} backend, RMS {result.rms_px:.3f} px (per point, OpenCV's definition)"
         write_cameramodel(stage / names["cameramodel"], result, note=note)
-    payload = run.to_record("run")
+    payload = run.to_record("run") if payload is None else payload
     names.update(_write_corner_files(stage, config, run.records, weights, payload, prefix=prefix))
     return names

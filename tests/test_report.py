@@ -802,3 +802,106 @@ def test_report_notes_a_preview_left_out_when_the_photos_are_gone(synthetic_run,
     assert notes == [f"the undistorted preview is left out: the run's image folder {images} is not found"]
     page = (out / "report.html").read_text()
     assert notes[0] in page or html.escape(notes[0]) in page
+
+
+def test_figures_drawn_ahead_are_used_only_for_the_same_inputs(synthetic_run, tmp_path, monkeypatch):
+    """build_report(ahead=...) takes the figures submitted before run.json was read when their inputs equal
+    run.json's, and draws them again when they do not (here: corners moved by 5 px)."""
+    from calib.report import build_report
+    from calib.report.build import figures_ahead, submit_own_figures
+    from calib.report.figproc import FigureProcess, start_figure_process
+
+    dirs = {}
+    for mode in ("plain", "same", "other"):
+        dirs[mode] = tmp_path / mode
+        shutil.copytree(synthetic_run.out_dir, dirs[mode], ignore=shutil.ignore_patterns("images", "report*"))
+    build_report(dirs["plain"], detect=False, jobs=1)
+    assert start_figure_process() is not None
+    payload = _load(dirs["same"] / "run.json")
+    submitted = []
+    submit = FigureProcess.submit
+
+    def recorded(self, calls):
+        submitted.append(sorted(calls))
+        return submit(self, calls)
+
+    monkeypatch.setattr(FigureProcess, "submit", recorded)
+    ahead = figures_ahead()
+    assert ahead is not None
+    submit_own_figures(ahead, payload)
+    assert submitted == [["coverage"], ["uncertainty_map"]]
+    build_report(dirs["same"], detect=False, jobs=1, ahead=ahead)
+    assert submitted[2:] == [["board_error", "residual_histogram", "residual_vectors"],  # none drawn twice
+                             ["eq11_views", "view_errors"]]  # the per-view charts: 4 methods compared
+    moved = json.loads(json.dumps(payload))
+    for im in moved["images"]:
+        if im.get("corners") is not None:
+            im["corners"] = [[x + 5.0, y] if x is not None else [x, y] for x, y in im["corners"]]
+    submitted.clear()
+    ahead = figures_ahead()
+    assert ahead is not None
+    submit_own_figures(ahead, moved)
+    build_report(dirs["other"], detect=False, jobs=1, ahead=ahead)
+    assert ["coverage"] in submitted[2:]  # drawn again, from run.json
+    assert ["uncertainty_map"] not in submitted[2:]  # the same inputs: not drawn again
+    for mode in ("same", "other"):
+        for name in ("coverage.png", "uncertainty_map.png", "residual_vectors.png"):
+            assert (dirs[mode] / "report-figures" / name).read_bytes() == \
+                (dirs["plain"] / "report-figures" / name).read_bytes(), (mode, name)
+
+
+def test_the_runs_holdouts_are_fitted_beside_the_baselines_calibration(synthetic_run, tmp_path, monkeypatch):
+    """With the baselines detected now, the run's own Gauss-Newton hold-outs are fitted in a thread while the
+    baselines calibrate; the baselines' after them, in the report's thread; the numbers are those of a report
+    that fits all of them in its own thread (calib report)."""
+    import threading
+
+    import calib.report.build as build_mod
+    from calib.report import build_report
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images", "report*", "compare"))
+    fitted = []
+    fast = build_mod._fast_holdouts
+
+    def recorded(m, *args, **kwargs):
+        fitted.append((m.method, threading.current_thread().name))
+        return fast(m, *args, **kwargs)
+
+    monkeypatch.setattr(build_mod, "_fast_holdouts", recorded)
+    first = build_report(run_dir, jobs=1, baseline_set="cheap").report
+    assert fitted[0] == ("subpixel-edge", "calib-report-holdout")
+    assert [t for _, t in fitted[1:]] == ["MainThread"] * (len(first["methods"]) - 1)
+    fitted.clear()
+    again = build_report(run_dir, detect=False, jobs=1).report  # every fit in the report's thread
+    assert all(t == "MainThread" for _, t in fitted) and len(fitted) == len(first["methods"])
+    for m in first["methods"]:
+        assert again["summary"][m]["holdout_rms_px"] == first["summary"][m]["holdout_rms_px"]
+    assert [v["methods"] for v in again["views"]] == [v["methods"] for v in first["views"]]
+
+
+def test_the_per_view_charts_are_drawn_by_the_figure_process(synthetic_run, tmp_path, monkeypatch):
+    """With 3 methods or more the per-view bar charts go to the figure process too (they came to the figures'
+    assembly already drawn), not to matplotlib in calib's own process; the same bytes as drawn here."""
+    import calib.report.build as build_mod
+    from calib.report import build_report
+    from calib.report.figproc import draw_all, start_figure_process
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(synthetic_run.out_dir, run_dir, ignore=shutil.ignore_patterns("images", "report*"))
+    assert start_figure_process() is not None
+    seen = {}
+    figures = build_mod._figures
+
+    def recorded(methods, report, arrays, folder, prerendered=None):
+        seen.update(prerendered or {})
+        seen["report"] = report
+        return figures(methods, report, arrays, folder, prerendered)
+
+    monkeypatch.setattr(build_mod, "_figures", recorded)
+    build_report(run_dir, detect=False, jobs=1)
+    assert len(seen["report"]["methods"]) >= 3
+    assert isinstance(seen["view_errors"], bytes) and isinstance(seen["eq11_views"], bytes)
+    here = draw_all(build_mod._per_view_figure_calls(seen["report"]))
+    for name in ("view_errors", "eq11_views"):
+        assert here[name] == seen[name] == (run_dir / "report-figures" / f"{name}.png").read_bytes(), name

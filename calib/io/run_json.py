@@ -43,6 +43,15 @@ def to_jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [to_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":  # a whole array at once (corners, residuals): NaN and inf -> None
+            finite = np.isfinite(value)
+            if finite.all():
+                return value.tolist()
+            plain = value.astype(object)  # Python floats
+            plain[~finite] = None
+            return plain.tolist()
+        if value.dtype.kind in "iub":
+            return value.tolist()
         return to_jsonable(value.tolist())
     if isinstance(value, (np.bool_, bool)):
         return bool(value)

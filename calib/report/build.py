@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import logging
 import math
 import queue
@@ -49,7 +50,11 @@ __all__ = [
     "build_report_or_reason",
     "compare_detectors",
     "compute_report",
+    "FiguresAhead",
+    "figures_ahead",
     "start_plotting_warm_up",
+    "submit_coverage_ahead",
+    "submit_own_figures",
 ]
 
 log = logging.getLogger("calib")
@@ -102,6 +107,7 @@ def build_report(
     baseline_set: str = "cheap",
     folder: str | Path | None = None,
     refined: dict[str, dict] | None = None,
+    ahead: FiguresAhead | None = None,
 ) -> ReportResult:
     """Write report.html, report.md and report.json for a run folder.
 
@@ -133,6 +139,11 @@ def build_report(
         The baselines' records made during the run's detection
         (:attr:`calib.pipeline.RunResult.refined`, ``run_calibration(also=...)``),
         so that `detect` does not read the images again.
+    ahead : FiguresAhead, optional
+        The run's own figures, already submitted to the figure process
+        (:func:`submit_own_figures`, before the run's files were written);
+        used if their inputs equal those of the run.json read here, else
+        drawn again.
 
     Returns
     -------
@@ -155,12 +166,12 @@ def build_report(
 
     with threadpool_limits(1):
         return _build_report(run_dir, baselines=baselines, detect=detect, jobs=jobs, progress=progress,
-                             baseline_set=baseline_set, folder=folder, refined=refined)
+                             baseline_set=baseline_set, folder=folder, refined=refined, ahead=ahead)
 
 
 def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: int | None, progress: bool,
-                  baseline_set: str, folder: str | Path | None, refined: dict[str, dict] | None = None
-                  ) -> ReportResult:
+                  baseline_set: str, folder: str | Path | None, refined: dict[str, dict] | None = None,
+                  ahead: FiguresAhead | None = None) -> ReportResult:
     from calib.io.run_json import read_run_json
     from calib.report.render import write_report
 
@@ -175,9 +186,12 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
     # a thread: the run's own as soon as its run.json is read (while the baselines refine and calibrate), the
     # comparison's once every method is loaded (while the hold-out fits run)
     drawer = _figure_drawer()
+    if ahead is not None and isinstance(drawer, _ProcessFigures):
+        drawer.adopt(ahead)
     try:
         early = None
         preview_call = None
+        meanwhile: _HoldoutsMeanwhile | None = None
         if baselines and detect and run_json.exists():
             payload = read_run_json(run_json)
             if payload.get("calibration") is not None:
@@ -188,16 +202,19 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
                                      f"from the stored corners")
                 early = method_data(payload, RUN_JSON)
                 preview_call = drawer.submit_own(_own_figure_calls(early))
+                if early.lens is not None and len(early.views) >= 2:
+                    meanwhile = _HoldoutsMeanwhile(early, config.calibration)
+                    meanwhile.start()
                 t0 = time.perf_counter()
                 run_comparison(image_dir, config, run_dir,
                                methods=baseline_methods(config.detector.method, baseline_set),
                                for_run=payload.get("created", ""), run_payload=payload, jobs=jobs, progress=progress,
-                               refined=refined)
+                               refined=refined, on_calibrated=functools.partial(_submit_comparison_ahead, drawer, early))
                 timings["baselines"] = time.perf_counter() - t0
         methods, notes = load_methods(run_dir, baselines=baselines)
         if early is None or methods[0].source != early.source:
             preview_call = drawer.submit_own(_own_figure_calls(methods[0]))
-        drawer.submit(_comparison_figure_calls(methods))
+        drawer.submit_checked(_comparison_figure_calls(methods))
         if baselines and len(methods) == 1:
             notes.append(f"no baseline detections are stored in {COMPARE_DIR}/ (the run was made with --no-report "
                          f"or --baselines none), so the detectors are not compared; calib run with the report on "
@@ -210,9 +227,20 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
             from calib.report.truth import read_truth
 
             truth = read_truth(truth_path)
+        ready = {}
+        if meanwhile is not None:
+            fast = meanwhile.result()
+            # the run's own method as read here is the one the thread fitted (the same run.json, the same settings)
+            if (early is not None and methods[0].source == early.source
+                    and methods[0].payload.get("created") == early.payload.get("created")
+                    and methods[0].payload["config"] == early.payload["config"]):
+                ready[methods[0].method] = fast
         report, arrays = compute_report(methods, calibration_config=config.calibration, truth=truth, jobs=jobs,
-                                        progress=progress, notes=notes, timings=timings)
+                                        progress=progress, notes=notes, timings=timings, ready_holdouts=ready)
         report["run"]["folder"] = str(Path(folder if folder is not None else run_dir).resolve())
+        per_view = _per_view_figure_calls(report)
+        if per_view:  # 3 methods or more: drawn by the figure process too, while the preview is drawn here
+            drawer.submit(per_view)
         t0 = time.perf_counter()
         # the preview is OpenCV's work alone: drawn here while the other process finishes its figures
         drawn = draw_all({"undistorted": preview_call}) if preview_call is not None else {}
@@ -344,6 +372,60 @@ def _thread_map(fn, items: list[tuple[str, tuple]], *, jobs: int) -> list:
         return list(pool.map(lambda item: fn(*item), items))
 
 
+def _holdout_config(calibration_config):
+    """The hold-out fits' calibration settings: the run's, without the outlier rounds (they train on what the
+    full calibration kept); None without settings."""
+    if calibration_config is None:
+        return None
+    return dataclasses.replace(calibration_config,
+                               outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
+
+
+def _fast_holdouts(m: MethodData, primary: MethodData, calibration_config, seconds: dict[str, float]) -> list:
+    """:func:`_gauss_newton_holdouts` of a method with at least 2 views and a lens, on the board and image size
+    of the run's method `primary` and on its used views' inlier corners, as :func:`compute_report` sets them up."""
+    from calib.observations import Board
+
+    p = primary.payload
+    cols, rows = (int(v) for v in p["pattern_size"])
+    board = Board.chessboard((cols, rows), float(p["square_size"]), str(p.get("unit") or "unit"))
+    image_size = (int(p["image_size"][0]), int(p["image_size"][1]))
+    train_mask = (m.corner_status == "inlier") & m.used[:, None]
+    return _gauss_newton_holdouts(m, board.object_points, image_size, train_mask,
+                                  _holdout_config(calibration_config), seconds)
+
+
+class _HoldoutsMeanwhile(threading.Thread):
+    """:func:`_fast_holdouts` of the run's own method in a thread, started before the baselines calibrate.
+
+    OpenCV's solver releases the GIL, so the fits (numpy, one BLAS thread) run beside the baseline's
+    calibration instead of after it; :meth:`result` joins and hands them to :func:`compute_report`.
+    """
+
+    def __init__(self, m: MethodData, calibration_config) -> None:
+        # not a daemon: at exit (after a Ctrl-C too) the interpreter waits for the fits (a fraction of a second)
+        # instead of tearing down under a thread inside numpy's or OpenCV's C code
+        super().__init__(name="calib-report-holdout")
+        self._args = (m, calibration_config)
+        self._out: tuple[list, float] | None = None
+        self._error: BaseException | None = None
+
+    def run(self) -> None:
+        seconds: collections.defaultdict[str, float] = collections.defaultdict(float)
+        try:
+            out = _fast_holdouts(self._args[0], self._args[0], self._args[1], seconds)
+            self._out = (out, seconds[self._args[0].method])
+        except BaseException as exc:  # noqa: BLE001 - raised again by result(), in the report's thread
+            self._error = exc
+
+    def result(self) -> tuple[list, float]:
+        self.join()
+        if self._error is not None:
+            raise self._error
+        assert self._out is not None
+        return self._out
+
+
 def _gauss_newton_holdouts(m: MethodData, object_points: NDArray, image_size: tuple[int, int], train_mask: NDArray,
                            config, seconds: dict[str, float]) -> list:
     """:func:`calib.report.holdout.gauss_newton_holdouts` for an OpenCV calibration: per view
@@ -395,6 +477,7 @@ def compute_report(
     progress: bool = False,
     notes: list[str] | None = None,
     timings: dict[str, float] | None = None,
+    ready_holdouts: dict[str, tuple[list, float]] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Every number of the report, from the methods' detections and calibrations.
 
@@ -413,6 +496,9 @@ def compute_report(
         Remarks carried into the report.
     timings : dict, optional
         Filled with seconds per stage.
+    ready_holdouts : dict, optional
+        method -> (:func:`_fast_holdouts` of that method, its seconds), computed beforehand from the same
+        MethodData (:func:`build_report` does the run's own while the baselines calibrate).
 
     Returns
     -------
@@ -439,10 +525,8 @@ def compute_report(
     # Hold-out calibrations (and the synthetic bound) in worker processes.  Each trains on what the
     # method's full calibration kept -- its used views' inlier corners -- with the same model and
     # backend, so the outlier rounds need not be redone for every left-out view.
-    holdout_config = None
-    if calibration_config is not None:
-        holdout_config = dataclasses.replace(
-            calibration_config, outliers=dataclasses.replace(calibration_config.outliers, enabled=False))
+    holdout_config = _holdout_config(calibration_config)
+    ready_holdouts = ready_holdouts or {}
     items: list[tuple[str, tuple]] = []
     keys: list[tuple[str, Any]] = []
     holdout: dict[str, list] = {m.method: [None] * len(m.views) for m in methods}
@@ -453,7 +537,11 @@ def compute_report(
             continue
         train_mask = (m.corner_status == "inlier") & m.used[:, None]
         # OpenCV's optimum without each view, by Gauss-Newton from the full one; what it cannot do is re-solved
-        fast = _gauss_newton_holdouts(m, object_points, image_size, train_mask, holdout_config, holdout_cpu)
+        if m.method in ready_holdouts:
+            fast, seconds = ready_holdouts[m.method]
+            holdout_cpu[m.method] += seconds
+        else:
+            fast = _fast_holdouts(m, primary, calibration_config, holdout_cpu)
         for i in range(len(m.views)):
             if fast[i] is not None:
                 holdout[m.method][i] = metrics.Holdout(*fast[i])
@@ -850,6 +938,133 @@ def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple,
     return {**_own_figure_calls(methods[0]), **_comparison_figure_calls(methods)}
 
 
+Call = tuple[Any, tuple, dict]
+
+
+@dataclass
+class FiguresAhead:
+    """Figures submitted to the figure process before the run's files are written, for :func:`build_report`
+    (``ahead=``): name -> the call as submitted, and name -> the future of its PNG bytes (one per figure).
+
+    :func:`figures_ahead` makes one; :func:`submit_coverage_ahead` (after the detection) and
+    :func:`submit_own_figures` (after the calibration) add to it.
+    """
+
+    process: FigureProcess
+    calls: dict[str, Call] = field(default_factory=dict)
+    futures: dict[str, Future] = field(default_factory=dict)
+
+    def submit(self, calls: dict[str, Call]) -> None:
+        """Submit each call not submitted yet, as a future of its own; one the process cannot take is left out
+        (the report draws it)."""
+        for name, call in calls.items():
+            if name not in self.calls:
+                future = self.process.submit({name: call})
+                if future is not None:
+                    self.calls[name], self.futures[name] = call, future
+
+    def discard(self) -> None:
+        """For a run that ends before its report took these figures: the process is stopped if it still draws
+        them (they would land nowhere: the figures reach ``--out`` only in the report's files)."""
+        self.process.discard(list(self.futures.values()))
+
+
+def figures_ahead() -> FiguresAhead | None:
+    """An empty :class:`FiguresAhead` on this process's running figure process; None if none is running."""
+    from calib.report.figproc import running_figure_process
+
+    process = running_figure_process()
+    return None if process is None else FiguresAhead(process)
+
+
+def submit_coverage_ahead(ahead: FiguresAhead, records: list, pattern_size: tuple[int, int],
+                          image_size: tuple[int, int] | None) -> None:
+    """Start drawing the coverage figure from the detection's records, before the calibration.
+
+    The coverage needs only the corners of the images that show the board (those the calibration then
+    uses or rejects), so ``calib run`` submits it as soon as the detection is done, and the figure process
+    draws it while this process calibrates.  Only for boards whose every found view has all its corners
+    (a chessboard): a partial view's corners are written by id (run.json), which :func:`submit_own_figures`
+    leaves to the record.
+
+    Parameters
+    ----------
+    ahead : FiguresAhead
+    records : list of ImageRecord
+        The detection's records; those with status ``found`` are the calibration's views, in order.
+    pattern_size : (int, int)
+        (cols, rows) of the board's inner corners.
+    image_size : (int, int) or None
+        (width, height), pixels.
+    """
+    from calib.observations import STATUS_FOUND
+    from calib.report import plots
+
+    cols, rows = int(pattern_size[0]), int(pattern_size[1])
+    found = [r.corners for r in records if r.status == STATUS_FOUND and r.corners is not None]
+    if image_size is None or not found or any(c.shape != (cols * rows, 2) for c in found):
+        return
+    corners = np.stack([np.asarray(c, dtype=np.float64) for c in found])
+    ahead.submit({"coverage": (plots.plot_coverage, (corners, (cols, rows),
+                                                      (int(image_size[0]), int(image_size[1]))), {})})
+
+
+def submit_own_figures(ahead: FiguresAhead, payload: dict[str, Any]) -> None:
+    """Start drawing the run's own figures from its run.json document, before run.json is written.
+
+    ``calib run`` calls it right after the calibration, so that the figure
+    process (:mod:`calib.report.figproc`) draws them while this process writes
+    the camera files and the report computes its baseline; without it they
+    were drawn after that, on the report's critical path.  A figure already in
+    `ahead` (the coverage, :func:`submit_coverage_ahead`) is not submitted again.
+
+    Parameters
+    ----------
+    ahead : FiguresAhead
+    payload : dict
+        ``RunResult.to_record("run")``, as :func:`calib.pipeline.write_run_files` will write it (it is made
+        JSON-plain here, as run.json reads back, so that the figures are drawn from the same arrays).
+    """
+    from calib.io.run_json import to_jsonable
+
+    if payload.get("calibration") is None:
+        return
+    calls = _own_figure_calls(method_data(to_jsonable(payload), RUN_JSON))
+    calls.pop("undistorted", None)  # OpenCV's, drawn by the report itself
+    ahead.submit(calls)
+
+
+def _submit_comparison_ahead(drawer: _Prerender | _ProcessFigures, primary: MethodData,
+                             payloads: dict[str, dict[str, Any]]) -> None:
+    """Hand the comparison's figures to the figure process as soon as the baselines are calibrated, from their
+    payloads (made JSON-plain, as compare/*.json read back), before those files are written and read again;
+    :meth:`_ProcessFigures.submit_checked` keeps them if they equal the ones the report then reads."""
+    from calib.io.run_json import to_jsonable
+
+    if not isinstance(drawer, _ProcessFigures):
+        return  # the thread draws in order anyway, after the report has read the files
+    methods = [primary]
+    for name, payload in payloads.items():
+        if name != primary.method:
+            m = method_data(to_jsonable(payload), f"{COMPARE_DIR}/{name}.json")
+            if m.files == primary.files:
+                methods.append(m)
+    drawer.submit_ahead(_comparison_figure_calls(methods))
+
+
+def _same_inputs(a: Any, b: Any) -> bool:
+    """Whether two figure calls' arguments are equal: arrays element for element (NaN equal to NaN) and of the
+    same dtype, containers item for item, the rest by ``==``."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
+                and a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_inputs(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same_inputs(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and bool(a == b)
+
+
 class _Prerender(threading.Thread):
     """Draws the figure calls given to :meth:`submit`, in order, in the background; :meth:`result` waits for them.
 
@@ -864,6 +1079,8 @@ class _Prerender(threading.Thread):
 
     def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         self._queue.put(calls)
+
+    submit_checked = submit
 
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
         """:meth:`submit` the run's own figures, the preview too; returns None (no call is held back)."""
@@ -900,22 +1117,56 @@ class _ProcessFigures:
         self._process = process
         self._futures: list[Future] = []
         self._out: dict[str, Any] = {}
+        self._ahead: dict[str, tuple[Call, Future]] = {}
 
-    def submit(self, calls: dict[str, tuple[Any, tuple, dict]]) -> None:
+    def adopt(self, ahead: FiguresAhead) -> None:
+        """Take figures submitted before the report (:func:`submit_own_figures`), as :meth:`submit_ahead`."""
+        if ahead.process is self._process:
+            for name, future in ahead.futures.items():
+                self._ahead[name] = (ahead.calls[name], future)
+                self._futures.append(future)
+
+    def submit_ahead(self, calls: dict[str, Call]) -> None:
+        """:meth:`submit` calls, one future each, before the report has read their inputs back from the run
+        folder: :meth:`submit_checked` uses them for the calls they equal; :meth:`close` stops the process if
+        the report ends while they are drawn."""
+        for name, call in calls.items():
+            future = self._process.submit({name: call})
+            if future is not None:
+                self._ahead[name] = (call, future)
+                self._futures.append(future)
+
+    def submit(self, calls: dict[str, Call]) -> None:
         future = self._process.submit(calls)
         if future is not None:
             self._futures.append(future)
 
+    def submit_checked(self, calls: dict[str, Call]) -> None:
+        """:meth:`submit` the calls but those submitted ahead with the same function and inputs; one submitted
+        ahead from other inputs is dropped from the result (and drawn again here)."""
+        rest = {}
+        for name, call in calls.items():
+            early = self._ahead.pop(name, None)
+            if early is not None:
+                if early[0][0] is call[0] and _same_inputs(early[0][1:], call[1:]):
+                    continue
+                self._futures.remove(early[1])  # drawn from other inputs: not this report's figure
+            rest[name] = call
+        if rest:
+            self.submit(rest)
+
     def submit_own(self, calls: dict[str, tuple[Any, tuple, dict]]) -> tuple[Any, tuple, dict] | None:
-        """:meth:`submit` all but the preview; returns the preview's call (None if there is none)."""
+        """:meth:`submit_checked` all but the preview; returns the preview's call (None if there is none)."""
         calls = dict(calls)
         preview = calls.pop("undistorted", None)
-        self.submit(calls)
+        self.submit_checked(calls)
         return preview
 
     def result(self) -> dict[str, Any]:
-        futures, self._futures = self._futures, []
+        unmatched = {id(future) for _, future in self._ahead.values()}  # submitted ahead, never asked for
+        futures = [f for f in self._futures if id(f) not in unmatched]
         self._out.update(self._process.collect(futures))
+        self._futures, self._ahead = [], {}  # an unmatched one is left to finish: the process stays for the next
         return self._out
 
     def close(self) -> None:
@@ -934,6 +1185,27 @@ def _figure_drawer() -> _Prerender | _ProcessFigures:
     return drawer
 
 
+def _per_view_figure_calls(report: dict) -> dict[str, Call]:
+    """The per-view bar charts, drawn from the report's numbers when it compares
+    :data:`PER_VIEW_FIGURES_FROM` methods or more (else none), as name -> (function, args, kwargs)."""
+    from calib.report import plots
+
+    if len(report["methods"]) < PER_VIEW_FIGURES_FROM:
+        return {}
+    n = len(report["views"])
+
+    def per_view(key: str) -> dict[str, list]:
+        return {m: [report["views"][j]["methods"].get(m, {}).get(key) for j in range(n)] for m in report["methods"]}
+
+    views = [v["file"] for v in report["views"]]
+    unit = report["run"]["unit"]
+    return {
+        "view_errors": (plots.plot_view_errors, (views, per_view("rms_px"), per_view("holdout_rms_px")), {}),
+        "eq11_views": (plots.plot_view_values, (views, per_view("eq11_board_unit2")),
+                       {"ylabel": f"eq. (11), {unit}\u00b2", "log": True}),
+    }
+
+
 def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Path,
              prerendered: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     from calib.report import plots
@@ -941,7 +1213,6 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
     figs = []
     rep_run = report["run"]
     image_size = tuple(rep_run["image_size"])
-    views = [v["file"] for v in report["views"]]
     data_calls = _data_figure_calls(methods)
     prerendered = dict(prerendered or {})
 
@@ -963,21 +1234,17 @@ def _figures(methods: list[MethodData], report: dict, arrays: dict, run_dir: Pat
         if png is not None:
             figs.append({"name": name, "title": title, "caption": caption, "png": png})
 
-    per_view_rms = {m: [report["views"][j]["methods"].get(m, {}).get("rms_px") for j in range(len(views))]
-                    for m in report["methods"]}
-    per_view_ho = {m: [report["views"][j]["methods"].get(m, {}).get("holdout_rms_px") for j in range(len(views))]
-                   for m in report["methods"]}
-    if len(report["methods"]) >= PER_VIEW_FIGURES_FROM:
+    per_view = _per_view_figure_calls(report)
+    if per_view:
+        fn, args, kwargs = per_view["view_errors"]
         add("view_errors", "Per-view error for each method",
             "Top: RMS reprojection error of each view in the calibration (inlier corners). Bottom: hold-out error "
             "(intrinsics from the other views, pose refitted). Pixels; a missing bar means no board or no "
-            "calibration.", plots.plot_view_errors, views, per_view_rms, per_view_ho)
-        per_view_eq = {m: [report["views"][j]["methods"].get(m, {}).get("eq11_board_unit2")
-                           for j in range(len(views))] for m in report["methods"]}
+            "calibration.", fn, *args, **kwargs)
+        fn, args, kwargs = per_view["eq11_views"]
         add("eq11_views", "Eq. (11) corner-distance variance per view",
             f"Board-plane form, {rep_run['unit']}\u00b2, log scale: variance of the distances between adjacent "
-            f"corners mapped to the board plane, per view.", plots.plot_view_values, views, per_view_eq,
-            ylabel=f"eq. (11), {rep_run['unit']}\u00b2", log=True)
+            f"corners mapped to the board plane, per view.", fn, *args, **kwargs)
     add("residual_vectors", "Residual vectors over the image",
         "Calibration residuals (observed minus projected) of the corners of the used views, drawn at the corner "
         "and scaled per panel as its key says; outlier corners in red; rejected views are left out.")
