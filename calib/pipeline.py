@@ -1055,7 +1055,8 @@ def run_calibration(
     if on_detected is not None:
         on_detected(records, size)
     t0 = time.perf_counter()
-    found, result = calibrate_records(folder, records, config)
+    with _single_blas_thread():
+        found, result = calibrate_records(folder, records, config)
     timings["calibrate"] = time.perf_counter() - t0
 
     out = None if out_dir is None else Path(out_dir)
@@ -1067,6 +1068,21 @@ def run_calibration(
     _write_outputs(run, out, found)
     timings["write"] = time.perf_counter() - t0
     return run
+
+
+def _single_blas_thread():
+    """numpy's BLAS on one thread while the calibration's small matrices are solved.
+
+    A calibration's matrices are small (normal equations and covariances of
+    tens of parameters); a multi-threaded OpenBLAS spins its threads on them,
+    and with ``calib run``'s figure process drawing on the other CPU the spinning
+    threads lost to it (bouguet's calibrate stage 0.05-0.08 s alone, 0.11-0.19 s
+    beside the figures).  The same limit as the report's
+    (:func:`calib.report.build.build_report`).
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
 
 
 def _write_outputs(run: RunResult, out_dir: Path, found: list[ImageRecord]) -> None:
