@@ -31,6 +31,7 @@ A configuration is a YAML mapping with five sections, all optional except
       focal_estimate: null   # px; seed for mrcal (default from OpenCV's initCameraMatrix2D)
       board_warp: true       # mrcal: solve for the board's flatness deviation
       regularization: true   # mrcal: light regularisation of the distortion
+      board_geometry: nominal  # nominal | columns_rows (OpenCV: each column's x, each row's y fitted)
       outliers: {enabled: true, corner_threshold: 4.0, view_threshold: 3.0,
                  min_corner_fraction: 0.5, max_iterations: 10}
     output:
@@ -112,6 +113,9 @@ PINHOLE_FIX = (
     "tauxy",
 )
 FISHEYE_FIX = ("principal_point", "k1", "k2", "k3", "k4")
+
+BOARD_GEOMETRIES = ("nominal", "columns_rows")
+"""Values of ``calibration.board_geometry``: the board's nominal grid, or each column's x and each row's y fitted."""
 
 _SPLINED_RE = re.compile(r"^LENSMODEL_SPLINED_STEREOGRAPHIC_order=(\d+)_Nx=(\d+)_Ny=(\d+)_fov_x_deg=(\d+)$")
 _OPENCVN_RE = re.compile(r"^LENSMODEL_OPENCV(\d+)$")
@@ -294,6 +298,10 @@ class CalibrationConfig:
         mrcal: also solve for the board's deviation from flat.
     regularization : bool
         mrcal: apply its light regularisation in the final solve.
+    board_geometry : {"nominal", "columns_rows"}
+        ``"columns_rows"``: every column of board points has its own x and
+        every row its own y, fitted with the camera
+        (:mod:`calib.calibrate.board_geometry`; OpenCV backend only).
     outliers : OutlierConfig
 
     Examples
@@ -314,8 +322,13 @@ class CalibrationConfig:
     board_warp: bool = True
     regularization: bool = True
     outliers: OutlierConfig = field(default_factory=OutlierConfig)
+    board_geometry: str = "nominal"
 
     def __post_init__(self) -> None:
+        if self.board_geometry not in BOARD_GEOMETRIES:
+            raise ValueError(f"board_geometry must be one of {', '.join(BOARD_GEOMETRIES)}; got {self.board_geometry!r}")
+        if self.board_geometry != "nominal" and self.backend != "opencv":
+            raise ValueError(f"board_geometry {self.board_geometry} works with the opencv backend only; got {self.backend!r}")
         m = _OPENCVN_RE.match(self.model) if isinstance(self.model, str) else None
         if m:
             implied = int(m.group(1))
@@ -926,6 +939,11 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
                 raise where.error(f"{p}.coefficients", f"a splined model takes no coefficients; got {coefficients!r}")
         if fix:
             raise where.error(f"{p}.fix", f"only the opencv backend can fix parameters; got {list(fix)!r}")
+    board_geometry = _choice(where, f"{p}.board_geometry", raw.get("board_geometry", d.board_geometry),
+                             BOARD_GEOMETRIES)
+    if board_geometry != "nominal" and backend != "opencv":
+        raise where.error(f"{p}.board_geometry", f"{board_geometry} works with the opencv backend only "
+                                                 "(mrcal fits its own board_warp); got backend mrcal")
 
     if coefficients is None:
         coefficients = default_coefficients(backend, model)
@@ -959,6 +977,7 @@ def _parse_calibration(where: _Where, raw) -> CalibrationConfig:
         board_warp=_bool(where, f"{p}.board_warp", raw.get("board_warp", d.board_warp)),
         regularization=_bool(where, f"{p}.regularization", raw.get("regularization", d.regularization)),
         outliers=_parse_outliers(where, raw.get("outliers")),
+        board_geometry=board_geometry,
     )
 
 

@@ -160,16 +160,20 @@ def calibrate(
     partial_views = board.kind == "charuco"
 
     fit: BackendFit
+    board_offsets = None
     if config.backend == "opencv":
         from calib.calibrate.opencv_backend import finish_opencv, solve_opencv
 
-        solve = functools.partial(solve_opencv, image_points, object_points, image_size, config=config,
-                                  guess=guess)
-        solution, view_used, reasons, outlier, iterations = reject_outliers(
-            solve, valid, weights, config=config.outliers, min_views=config.min_views, partial_views=partial_views
-        )
-        fit = finish_opencv(solution, image_points, object_points, image_size, config=config,
-                            uncertainty=uncertainty)
+        def solve_board(obj, final):
+            solve = functools.partial(solve_opencv, image_points, obj, image_size, config=config, guess=guess)
+            out = reject_outliers(solve, valid, weights, config=config.outliers, min_views=config.min_views,
+                                  partial_views=partial_views)
+            return out, finish_opencv(out[0], image_points, obj, image_size, config=config,
+                                      uncertainty=uncertainty and final)
+
+        if config.board_geometry == "columns_rows":
+            object_points, board_offsets = _fit_columns_rows(solve_board, image_points, board)
+        (solution, view_used, reasons, outlier, iterations), fit = solve_board(object_points, True)
     elif config.backend == "mrcal":
         from calib.calibrate.mrcal_backend import finish_mrcal, solve_mrcal
 
@@ -214,7 +218,48 @@ def calibrate(
         iterations=iterations,
         board_warp=fit.board_warp,
         cameramodel=fit.cameramodel,
+        board_points=None if board_offsets is None else object_points,
+        board_offsets=board_offsets,
     )
+
+
+def _fit_columns_rows(solve_board, image_points: NDArray, board) -> tuple[NDArray[np.float64], dict]:
+    """The board's column x and row y offsets fitted by alternation with `solve_board` (board_geometry.py).
+
+    Each round solves the camera on the current board (outlier rejection
+    included), then moves the columns and rows by their Gauss-Newton step
+    from that solve's inlier residuals; it stops after a round whose step
+    moves no column or row by more than :data:`~calib.calibrate.board_geometry.STEP_TOL`
+    squares, or after :data:`~calib.calibrate.board_geometry.MAX_ROUNDS`.
+
+    Returns
+    -------
+    object_points : (N, 3) float64 ndarray
+        The fitted board, board unit.
+    offsets : dict
+        ``columns_x`` (cols,) and ``rows_y`` (rows,) offsets from the nominal
+        board, board unit; ``rounds`` run; ``last_step`` the largest move of
+        the last round, board unit.
+    """
+    from calib.calibrate.board_geometry import MAX_ROUNDS, STEP_TOL, column_row_points, column_row_step
+
+    cols, rows = board.pattern
+    nominal = board.object_points
+    dx, dy = np.zeros(cols), np.zeros(rows)
+    obj = nominal
+    last = float("nan")
+    rounds = 0
+    for rounds in range(1, MAX_ROUNDS + 1):
+        (solution, view_used, _, outlier, _), fit = solve_board(obj, False)
+        inlier = np.isfinite(image_points).all(axis=-1) & view_used[:, None] & ~outlier
+        sx, sy = column_row_step(fit.lens, obj, image_points, fit.rvecs, fit.tvecs, inlier, board.pattern,
+                                 board.square_size)
+        dx, dy = dx + sx, dy + sy
+        obj = column_row_points(nominal, board.pattern, dx, dy)
+        last = float(max(np.abs(sx).max(), np.abs(sy).max()))
+        if last <= STEP_TOL * board.square_size:
+            break
+    return obj, {"columns_x": dx, "rows_y": dy, "rounds": rounds, "last_step": last}
 
 
 def _grid_record(image_size: tuple[int, int], sigma: NDArray | None) -> dict[str, NDArray[np.float64]] | None:

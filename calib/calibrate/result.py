@@ -103,6 +103,14 @@ class CalibrationResult:
         mrcal's board flatness deviation (``calobject_warp``), in the unit.
     cameramodel : mrcal.cameramodel or None
         The mrcal model with its optimisation inputs (mrcal backend).
+    board_points : (N, 3) float64 ndarray or None
+        The board points the solve fitted (``calibration.board_geometry:
+        columns_rows``), board unit; None for the nominal board.  Whatever
+        projects the board with this result uses :attr:`object_points`.
+    board_offsets : dict or None
+        With `board_points`: ``columns_x`` (cols,) and ``rows_y`` (rows,),
+        each column's x and each row's y less the nominal, board unit;
+        ``rounds`` and ``last_step`` (board unit) of the alternation.
     """
 
     backend: str
@@ -125,6 +133,12 @@ class CalibrationResult:
     iterations: int = 1
     board_warp: NDArray[np.float64] | None = None
     cameramodel: object = field(default=None, repr=False)
+    board_points: NDArray[np.float64] | None = None
+    board_offsets: dict | None = None
+
+    def object_points(self, nominal: NDArray) -> NDArray[np.float64]:
+        """(N, 3) board points to project with this result: the fitted ones, else `nominal`."""
+        return np.asarray(nominal if self.board_points is None else self.board_points, dtype=np.float64)
 
     @property
     def n_views_used(self) -> int:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from calib.config import BACKENDS, Config, load_config, parse_config, parse_pattern, parse_square_size
+from calib.config import BACKENDS, BOARD_GEOMETRIES, Config, load_config, parse_config, parse_pattern, parse_square_size
 from calib.errors import ConfigError
 from calib.methods import DETECTOR_METHODS
 from calib.parallel import default_jobs
@@ -110,6 +110,9 @@ def camera_model_options(f):
                      help="No tangential distortion, p1 = p2 = 0 (adds zero_tangent to calibration.fix)."),
         click.option("--fix-principal-point", "fix_principal_point", is_flag=True,
                      help="Keep cx, cy at the image centre (adds principal_point to calibration.fix)."),
+        click.option("--board-geometry", "board_geometry", type=click.Choice(BOARD_GEOMETRIES), default=None,
+                     help="nominal, or columns_rows: fit each board column's x and each row's y with the camera "
+                          "(a board on a screen or from a printer; overrides calibration.board_geometry)."),
         click.option("--camera-name", "camera_name", default=None, metavar="NAME",
                      help="camera_name in camera_info.yaml (overrides output.camera_name)."),
         click.option("--skip-odd-sizes", "skip_odd_sizes", is_flag=True,
@@ -120,13 +123,16 @@ def camera_model_options(f):
 
 
 def model_overrides(*, model=None, coefficients=None, fix_aspect_ratio=False, zero_tangent=False,
-                    fix_principal_point=False, camera_name=None, skip_odd_sizes=False) -> dict[str, tuple]:
+                    fix_principal_point=False, camera_name=None, skip_odd_sizes=False,
+                    board_geometry=None) -> dict[str, tuple]:
     """The config overrides of :func:`camera_model_options`: key -> (value, option); `fix_add` for calibration.fix."""
     out: dict[str, tuple] = {}
     if model is not None:
         out["calibration.model"] = (model, "--model")
     if coefficients is not None:
         out["calibration.coefficients"] = (coefficients, "--coefficients")
+    if board_geometry is not None:
+        out["calibration.board_geometry"] = (board_geometry, "--board-geometry")
     if camera_name is not None:
         out["output.camera_name"] = (camera_name, "--camera-name")
     if skip_odd_sizes:

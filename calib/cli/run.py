@@ -55,7 +55,7 @@ from calib.cli.options import (
 def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, min_move: float | None,
         pair_by: str, config_path: Path | None, out_dir: Path | None, jobs: int,
         backend, method, pattern, square_size, model, coefficients, fix_aspect_ratio, zero_tangent,
-        fix_principal_point, camera_name, skip_odd_sizes, ros: bool, no_report: bool, baselines: str,
+        fix_principal_point, board_geometry, camera_name, skip_odd_sizes, ros: bool, no_report: bool, baselines: str,
         no_baselines: bool) -> None:
     """Calibrate a camera, or a rig of cameras, from folders of board photos or a video.
 
@@ -99,7 +99,8 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
                           formats_option=" ".join(o for o, on in (("--ros", ros), ("--no-report", no_report)) if on),
                           more=model_overrides(model=model, coefficients=coefficients,
                                                fix_aspect_ratio=fix_aspect_ratio, zero_tangent=zero_tangent,
-                                               fix_principal_point=fix_principal_point, camera_name=camera_name,
+                                               fix_principal_point=fix_principal_point,
+                                               board_geometry=board_geometry, camera_name=camera_name,
                                                skip_odd_sizes=skip_odd_sizes) | source)
     out = out_dir or Path("calib-out")
     which = "none" if no_baselines else baselines
