@@ -127,7 +127,20 @@ def _image_fields(rec: ImageRecord, corners, sigma, status, reason) -> dict[str,
 
 
 def calibration_record(c: CalibrationResult) -> dict[str, Any]:
-    """run.json's ``calibration`` block; it carries every key of :meth:`calib.calibrate.Lens.to_dict`."""
+    """run.json's ``calibration`` block; it carries every key of :meth:`calib.calibrate.Lens.to_dict`.
+
+    With a fitted board (``calibration.board_geometry: columns_rows``) it
+    also has ``board_offsets``: ``columns_x`` and ``rows_y`` (board unit,
+    each column's x and each row's y less the nominal), ``rounds`` and
+    ``last_step``; the nominal board's record has no such key.
+    """
+    out = _calibration_fields(c)
+    if c.board_offsets is not None:
+        out["board_offsets"] = dict(c.board_offsets)
+    return out
+
+
+def _calibration_fields(c: CalibrationResult) -> dict[str, Any]:
     return {
         "backend": c.backend,
         "model": c.model,

@@ -134,7 +134,9 @@ def gauss_newton_holdouts(
         minus projected over the view's located corners (NaN elsewhere), the
         pose fitted with the hold-out intrinsics; or None where the fit did not
         converge, its normal equations were singular or worse conditioned than
-        :data:`MAX_CONDITION`, or the pose fit failed (the caller re-solves those).
+        :data:`MAX_CONDITION`, or the pose fit failed (the caller re-solves those);
+        all None for a config whose ``board_geometry`` is not ``nominal``
+        (the board is re-fitted with each hold-out's camera).
 
     Notes
     -----
@@ -148,6 +150,9 @@ def gauss_newton_holdouts(
     (a rejected view) has the full calibration as its hold-out fit.
     """
     corners = np.asarray(corners, dtype=np.float64)
+    if getattr(config, "board_geometry", "nominal") != "nominal":
+        # the board is fitted with the camera: each hold-out re-fits it without the view (calibrate)
+        return [None] * len(corners)
     obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
     train = np.asarray(train_mask, dtype=bool)
     model = lens.model

@@ -398,7 +398,9 @@ def holdout_view(
     with those intrinsics fixed (:meth:`calib.calibrate.Lens.fit_pose`), and the RMS of its
     reprojection residuals over all its located corners is the hold-out
     error.  No corner of the held-out view is rejected: a detector's outlier
-    counts against it.
+    counts against it.  With ``board_geometry: columns_rows`` the pose is
+    fitted to the board fitted on the training views: nothing of the
+    held-out view enters the board.
     """
     from calib.calibrate import calibrate
     from calib.errors import CalibrationError
@@ -416,7 +418,9 @@ def holdout_view(
     object_points = board.object_points
     try:
         observations = Observations.from_arrays(board, train, sigma_px=sigma, image_size=image_size)
-        lens = calibrate(observations, config=config, uncertainty=False, guess=guess).lens
+        fit = calibrate(observations, config=config, uncertainty=False, guess=guess)
+        lens = fit.lens
+        object_points = fit.object_points(object_points)  # a fitted board: the training views' (board_geometry)
     except (CalibrationError, cv2.error, np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
         # one view's hold-out must not stop the others: it becomes NaN with the reason
         return Holdout(float("nan"), nan, f"calibration without this view failed: {type(exc).__name__}: {exc}")
