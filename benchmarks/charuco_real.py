@@ -16,6 +16,10 @@ and the structure of the hold-out residuals (:func:`residual_structure`).
         --images ../shared/data/photonvision-lifecam1280-charuco8x8/images \\
         --config configs/charuco-8x8-photonvision.yaml
 
+The hold-out with ``calibration.board_geometry`` nominal and columns_rows,
+both corner sets and the paired sign test between them, is printed too: the
+cross-validation that chooses the board geometry (:func:`board_geometry_table`).
+
 ``--models all`` (or names of :func:`lens_models`) also runs the same hold-out
 for each lens model and backend, both corner sets, and prints one markdown
 table row per model: the cross-validation that chooses the model
@@ -364,6 +368,38 @@ def _config_focal(dets, both, board, image_size, config) -> float:
     return float(lens.K[0, 0]) if lens.K is not None else float(lens.intrinsics[0])
 
 
+def board_geometry_table(dets, both, board, image_size, config) -> list[str]:
+    """Markdown rows: the hold-out with ``board_geometry`` nominal and columns_rows, both corner sets, and the sign test.
+
+    The cross-validation that chooses ``calibration.board_geometry``: the
+    same leave-one-view-out hold-out (:func:`holdout_errors`, calib's corners
+    weighted by their sigma) with the config's solve and each board
+    geometry; with columns_rows every fold fits the board's columns and rows
+    to its training views only (:func:`calib.calibrate.calibrate`).  Each
+    corner set's columns_rows is compared with its nominal by issue 12's
+    paired sign test (:func:`calib.report.significance.paired_sign_test`).
+    """
+    import dataclasses
+
+    from calib.report.significance import paired_sign_test
+
+    runs = {}
+    for geometry in ("nominal", "columns_rows"):
+        cfg = dataclasses.replace(config, board_geometry=geometry)
+        runs[geometry] = {key: holdout_errors(dets[key][0][both], dets[key][1][both] if key == "calib" else None,
+                                              board, image_size, cfg) for key in ("opencv", "calib")}
+    rows = ["| board_geometry | hold-out OpenCV corners px | calib corners px | calib / OpenCV | "
+            "vs nominal: OpenCV corners (lower / higher, p) | calib corners (lower / higher, p) |", "|" + "---|" * 6]
+    for geometry, r in runs.items():
+        tests = []
+        for key in ("opencv", "calib"):
+            t = paired_sign_test(r[key], runs["nominal"][key])
+            tests.append(f"{t['a_lower']} / {t['b_lower']}, {t['p']:.2g}")
+        rows.append(f"| {geometry} | {np.nanmean(r['opencv']):.4f} | {np.nanmean(r['calib']):.4f} | "
+                    f"{np.nanmean(r['calib']) / np.nanmean(r['opencv']):.3f} | {tests[0]} | {tests[1]} |")
+    return rows
+
+
 def holdout_board_fit(points, board, image_size, config):
     """(V,) hold-out RMS of each view with the board's geometry fitted to the training views, pixels.
 
@@ -467,6 +503,9 @@ def main(argv=None) -> int:
     ref = np.nanmean(fitted["opencv CharucoDetector"])
     for label in ("calib", "calib, disc support"):
         print(f"  ratio {label} / opencv, board fitted: {np.nanmean(fitted[label]) / ref:.3f} (target <= 0.8)")
+    print(f"  board geometry (board_geometry_table; the config's: {config.calibration.board_geometry}):")
+    for row in board_geometry_table(dets, both, board, image_size, config.calibration):
+        print(row)
     if args.models:
         names = list(lens_models(config.calibration, image_size, 1000.0)) if args.models == ["all"] else args.models
         print(f"  lens models (the config's: {config.calibration.backend} {config.calibration.lensmodel}):")

@@ -33,7 +33,7 @@ __all__ = ["MAX_ROUNDS", "STEP_TOL", "column_row_points", "column_row_step", "ga
 MAX_ROUNDS = 10
 """Most solve-and-update rounds of the alternation."""
 
-STEP_TOL = 1e-5
+STEP_TOL = 1e-6
 """The alternation stops when no column or row moves by more than this many squares in a round."""
 
 _DIFF_STEP = 1e-3
