@@ -170,3 +170,14 @@ def test_config_default_is_nominal():
     assert c.calibration.board_geometry == "nominal"
     with pytest.raises(ValueError, match="opencv backend only"):
         CalibrationConfig(backend="mrcal", board_geometry="columns_rows")
+
+
+def test_a_rig_says_columns_rows_is_for_one_camera():
+    from calib.calibrate.rig import calibrate_rig
+    from calib.errors import CalibrationError
+
+    pts = _views(CHESS, CHESS.object_points, n_views=4)
+    obs = [Observations.from_arrays(CHESS, pts, image_size=SIZE, camera=c) for c in ("left", "right")]
+    with pytest.raises(CalibrationError, match=r"^calibration\.board_geometry: columns_rows is for one camera"):
+        calibrate_rig(Observations(CHESS, obs[0].views + obs[1].views),
+                      config=CalibrationConfig(board_geometry="columns_rows"))

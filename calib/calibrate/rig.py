@@ -522,6 +522,10 @@ def calibrate_rig(
         return calibrate_rig_mrcal(observations, config=config, mono=mono, unit=unit)
     if config.backend != "opencv":
         raise ValueError(f"config.backend must be 'opencv' or 'mrcal'; got {config.backend!r}")
+    if config.board_geometry != "nominal":
+        # the stereo solve (cv2.stereoCalibrate) and the rig's poses take the nominal board
+        raise CalibrationError(f"calibration.board_geometry: {config.board_geometry} is for one camera; "
+                               "a rig is solved on the nominal board")
     if mono is None:
         mono = calibrate_each_camera(observations, config=config)
     ref = cameras[0]
