@@ -164,16 +164,21 @@ def calibrate(
     if config.backend == "opencv":
         from calib.calibrate.opencv_backend import finish_opencv, solve_opencv
 
-        def solve_board(obj, final):
+        def reject(obj):
             solve = functools.partial(solve_opencv, image_points, obj, image_size, config=config, guess=guess)
-            out = reject_outliers(solve, valid, weights, config=config.outliers, min_views=config.min_views,
-                                  partial_views=partial_views)
-            return out, finish_opencv(out[0], image_points, obj, image_size, config=config,
-                                      uncertainty=uncertainty and final)
+            return reject_outliers(solve, valid, weights, config=config.outliers, min_views=config.min_views,
+                                   partial_views=partial_views)
+
+        def solve_fixed(obj, view_used, corner_ok):
+            st = solve_opencv(image_points, obj, image_size, view_used, corner_ok, config=config, guess=guess).state
+            lens = Lens(config.model, (int(w), int(h)), K=np.asarray(st["K"], dtype=np.float64), dist=st["dist"])
+            return lens, st["rvecs"], st["tvecs"]
 
         if config.board_geometry == "columns_rows":
-            object_points, board_offsets = _fit_columns_rows(solve_board, image_points, board)
-        (solution, view_used, reasons, outlier, iterations), fit = solve_board(object_points, True)
+            object_points, board_offsets = _fit_columns_rows(reject, solve_fixed, image_points, board)
+        solution, view_used, reasons, outlier, iterations = reject(object_points)
+        fit = finish_opencv(solution, image_points, object_points, image_size, config=config,
+                            uncertainty=uncertainty)
     elif config.backend == "mrcal":
         from calib.calibrate.mrcal_backend import finish_mrcal, solve_mrcal
 
@@ -223,14 +228,22 @@ def calibrate(
     )
 
 
-def _fit_columns_rows(solve_board, image_points: NDArray, board) -> tuple[NDArray[np.float64], dict]:
-    """The board's column x and row y offsets fitted by alternation with `solve_board` (board_geometry.py).
+def _fit_columns_rows(reject, solve_fixed, image_points: NDArray, board) -> tuple[NDArray[np.float64], dict]:
+    """The board's column x and row y offsets fitted with the camera (:mod:`calib.calibrate.board_geometry`).
 
-    Each round solves the camera on the current board (outlier rejection
-    included), then moves the columns and rows by their Gauss-Newton step
-    from that solve's inlier residuals; it stops after a round whose step
-    moves no column or row by more than :data:`~calib.calibrate.board_geometry.STEP_TOL`
-    squares, or after :data:`~calib.calibrate.board_geometry.MAX_ROUNDS`.
+    The outlier rejection on the nominal board (`reject`) fixes the inlier
+    corners; on them the camera is solved (`solve_fixed`) and the columns and
+    rows moved by their Gauss-Newton step from its residuals, in turn, until
+    no column or row moves by more than
+    :data:`~calib.calibrate.board_geometry.STEP_TOL` squares (at most
+    :data:`~calib.calibrate.board_geometry.MAX_ROUNDS` solves).  The caller's
+    final solve then rejects outliers again, on the fitted board.  The
+    inliers stay fixed during the alternation because with the rejection
+    inside it a corner near the threshold that comes and goes keeps the
+    board moving (on the LifeCam photos: steps of ~1e-3 mm for 10 rounds,
+    where a fixed set converges by ~2.3x a round), and rejecting again on
+    each fitted board keeps taking corners out (742, 701, 698, 692 inliers
+    of 749) as the board's residuals shrink.
 
     Returns
     -------
@@ -238,8 +251,8 @@ def _fit_columns_rows(solve_board, image_points: NDArray, board) -> tuple[NDArra
         The fitted board, board unit.
     offsets : dict
         ``columns_x`` (cols,) and ``rows_y`` (rows,) offsets from the nominal
-        board, board unit; ``rounds`` run; ``last_step`` the largest move of
-        the last round, board unit.
+        board, board unit; ``rounds``, the solves of the alternation;
+        ``last_step``, the largest move of its last round, board unit.
     """
     from calib.calibrate.board_geometry import MAX_ROUNDS, STEP_TOL, column_row_points, column_row_step
 
@@ -249,11 +262,11 @@ def _fit_columns_rows(solve_board, image_points: NDArray, board) -> tuple[NDArra
     obj = nominal
     last = float("nan")
     rounds = 0
+    solution, view_used, _, _, _ = reject(nominal)
+    inliers = solution.corner_ok & view_used[:, None]
     for rounds in range(1, MAX_ROUNDS + 1):
-        (solution, view_used, _, outlier, _), fit = solve_board(obj, False)
-        inlier = np.isfinite(image_points).all(axis=-1) & view_used[:, None] & ~outlier
-        sx, sy = column_row_step(fit.lens, obj, image_points, fit.rvecs, fit.tvecs, inlier, board.pattern,
-                                 board.square_size)
+        lens, rvecs, tvecs = solve_fixed(obj, view_used, solution.corner_ok)
+        sx, sy = column_row_step(lens, obj, image_points, rvecs, tvecs, inliers, board.pattern, board.square_size)
         dx, dy = dx + sx, dy + sy
         obj = column_row_points(nominal, board.pattern, dx, dy)
         last = float(max(np.abs(sx).max(), np.abs(sy).max()))

@@ -30,8 +30,9 @@ from calib.calibrate.lens import Lens
 
 __all__ = ["MAX_ROUNDS", "STEP_TOL", "column_row_points", "column_row_step", "gauge_basis"]
 
-MAX_ROUNDS = 10
-"""Most solve-and-update rounds of the alternation."""
+MAX_ROUNDS = 30
+"""Most solve-and-update rounds of the alternation on one inlier set (on the LifeCam photos each round
+takes the step down ~2.3x, on rendered views ~10x)."""
 
 STEP_TOL = 1e-6
 """The alternation stops when no column or row moves by more than this many squares in a round."""
