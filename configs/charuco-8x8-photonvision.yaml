@@ -21,6 +21,6 @@ calibration:
 # board_geometry_table; benchmarks/results/charuco.md): the board is shown on a screen, so its squares are
 # whole screen pixels wide and each column of corners has its own x and each row its own y.  Fitting them
 # with the camera (columns_rows: 10 numbers, each axis's mean and spacing nominal) lowers the hold-out in
-# the paired sign test with both corner sets: calib's 0.2182 -> 0.2011 px (15 of 16 views lower, p = 0.0005),
-# OpenCV's 0.2696 -> 0.2613 px (13 of 16, p = 0.02).
+# the paired sign test with both corner sets: calib's 0.2182 -> 0.1989 px (15 of 16 views lower, p = 0.0005),
+# OpenCV's 0.2696 -> 0.2611 px (13 of 16, p = 0.02); calib / OpenCV 0.809 -> 0.762.
   board_geometry: columns_rows
