@@ -160,14 +160,23 @@ def calibrate(
     partial_views = board.kind == "charuco"
 
     fit: BackendFit
+    board_offsets = None
     if config.backend == "opencv":
         from calib.calibrate.opencv_backend import finish_opencv, solve_opencv
 
-        solve = functools.partial(solve_opencv, image_points, object_points, image_size, config=config,
-                                  guess=guess)
-        solution, view_used, reasons, outlier, iterations = reject_outliers(
-            solve, valid, weights, config=config.outliers, min_views=config.min_views, partial_views=partial_views
-        )
+        def reject(obj):
+            solve = functools.partial(solve_opencv, image_points, obj, image_size, config=config, guess=guess)
+            return reject_outliers(solve, valid, weights, config=config.outliers, min_views=config.min_views,
+                                   partial_views=partial_views)
+
+        def solve_fixed(obj, view_used, corner_ok):
+            st = solve_opencv(image_points, obj, image_size, view_used, corner_ok, config=config, guess=guess).state
+            lens = Lens(config.model, (int(w), int(h)), K=np.asarray(st["K"], dtype=np.float64), dist=st["dist"])
+            return lens, st["rvecs"], st["tvecs"]
+
+        if config.board_geometry == "columns_rows":
+            object_points, board_offsets = _fit_columns_rows(reject, solve_fixed, image_points, board)
+        solution, view_used, reasons, outlier, iterations = reject(object_points)
         fit = finish_opencv(solution, image_points, object_points, image_size, config=config,
                             uncertainty=uncertainty)
     elif config.backend == "mrcal":
@@ -214,7 +223,56 @@ def calibrate(
         iterations=iterations,
         board_warp=fit.board_warp,
         cameramodel=fit.cameramodel,
+        board_points=None if board_offsets is None else object_points,
+        board_offsets=board_offsets,
     )
+
+
+def _fit_columns_rows(reject, solve_fixed, image_points: NDArray, board) -> tuple[NDArray[np.float64], dict]:
+    """The board's column x and row y offsets fitted with the camera (:mod:`calib.calibrate.board_geometry`).
+
+    The outlier rejection on the nominal board (`reject`) fixes the inlier
+    corners; on them the camera is solved (`solve_fixed`) and the columns and
+    rows moved by their Gauss-Newton step from its residuals, in turn, until
+    no column or row moves by more than
+    :data:`~calib.calibrate.board_geometry.STEP_TOL` squares (at most
+    :data:`~calib.calibrate.board_geometry.MAX_ROUNDS` solves).  The caller's
+    final solve then rejects outliers again, on the fitted board.  The
+    inliers stay fixed during the alternation because with the rejection
+    inside it a corner near the threshold that comes and goes keeps the
+    board moving (on the LifeCam photos: steps of ~1e-3 mm for 10 rounds,
+    where a fixed set converges by ~2.3x a round), and rejecting again on
+    each fitted board keeps taking corners out (742, 701, 698, 692 inliers
+    of 749) as the board's residuals shrink.
+
+    Returns
+    -------
+    object_points : (N, 3) float64 ndarray
+        The fitted board, board unit.
+    offsets : dict
+        ``columns_x`` (cols,) and ``rows_y`` (rows,) offsets from the nominal
+        board, board unit; ``rounds``, the solves of the alternation;
+        ``last_step``, the largest move of its last round, board unit.
+    """
+    from calib.calibrate.board_geometry import MAX_ROUNDS, STEP_TOL, column_row_points, column_row_step
+
+    cols, rows = board.pattern
+    nominal = board.object_points
+    dx, dy = np.zeros(cols), np.zeros(rows)
+    obj = nominal
+    last = float("nan")
+    rounds = 0
+    solution, view_used, _, _, _ = reject(nominal)
+    inliers = solution.corner_ok & view_used[:, None]
+    for rounds in range(1, MAX_ROUNDS + 1):
+        lens, rvecs, tvecs = solve_fixed(obj, view_used, solution.corner_ok)
+        sx, sy = column_row_step(lens, obj, image_points, rvecs, tvecs, inliers, board.pattern, board.square_size)
+        dx, dy = dx + sx, dy + sy
+        obj = column_row_points(nominal, board.pattern, dx, dy)
+        last = float(max(np.abs(sx).max(), np.abs(sy).max()))
+        if last <= STEP_TOL * board.square_size:
+            break
+    return obj, {"columns_x": dx, "rows_y": dy, "rounds": rounds, "last_step": last}
 
 
 def _grid_record(image_size: tuple[int, int], sigma: NDArray | None) -> dict[str, NDArray[np.float64]] | None:
