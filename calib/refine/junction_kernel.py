@@ -172,46 +172,40 @@ def _box_erf(sk, inv, sig):
     return e, ea - eb, (_SQRT_2_OVER_PI * sig) * (xa - xb)
 
 
+@njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
+def _curved_distances(xk, yk, cx, cy, c1, s1, c2, s2, kap0, kap1):
+    """Signed distances (pixels) of the pixel (xk, yk) to the two curved edges: ``s = a_c - kappa a_l^2``."""
+    dx = xk - cx
+    dy = yk - cy
+    al1 = c1 * dx + s1 * dy
+    al2 = c2 * dx + s2 * dy
+    return -s1 * dx + c1 * dy - kap0 * al1 * al1, -s2 * dx + c2 * dy - kap1 * al2 * al2
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
+def _store_profiles(prof, k, first, second):
+    """Column k of `prof` (6, P): the (E, dE/ds, dE/dlog sigma) of the first edge, then of the second."""
+    prof[0, k], prof[1, k], prof[2, k] = first
+    prof[3, k], prof[4, k], prof[5, k] = second
+
+
 @njit(cache=True, fastmath={"contract"}, nogil=True)
 def _profiles(x, y, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof):
     """The two edge profiles E, dE/ds, dE/dlog(sigma) at every band pixel, rows 0..2 and 3..5 of `prof` (6, P).
 
-    A loop of its own, without branches, that vectorises (4 pixels at a time
-    with AVX2); ``s = a_c - kappa a_l^2`` is the pixel's signed distance to
-    the curved edge, as in `_model_rows`.
+    One loop per pixel model, without branches, so that each vectorises (4
+    pixels at a time with AVX2); ``s = a_c - kappa a_l^2`` is the pixel's
+    signed distance to the curved edge (`_curved_distances`), as in
+    `_model_rows`.
     """
     if area:
         for k in range(npix):
-            dx = x[k] - cx
-            dy = y[k] - cy
-            al1 = c1 * dx + s1 * dy
-            sk1 = -s1 * dx + c1 * dy - kap0 * al1 * al1
-            al2 = c2 * dx + s2 * dy
-            sk2 = -s2 * dx + c2 * dy - kap1 * al2 * al2
-            e1, q1, l1 = _box_erf(sk1, inv, sig)
-            e2, q2, l2 = _box_erf(sk2, inv, sig)
-            prof[0, k] = e1
-            prof[1, k] = q1
-            prof[2, k] = l1
-            prof[3, k] = e2
-            prof[4, k] = q2
-            prof[5, k] = l2
+            sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
+            _store_profiles(prof, k, _box_erf(sk1, inv, sig), _box_erf(sk2, inv, sig))
     else:
         for k in range(npix):
-            dx = x[k] - cx
-            dy = y[k] - cy
-            al1 = c1 * dx + s1 * dy
-            sk1 = -s1 * dx + c1 * dy - kap0 * al1 * al1
-            al2 = c2 * dx + s2 * dy
-            sk2 = -s2 * dx + c2 * dy - kap1 * al2 * al2
-            e1, q1, l1 = _point_erf(sk1, inv, scale0)
-            e2, q2, l2 = _point_erf(sk2, inv, scale0)
-            prof[0, k] = e1
-            prof[1, k] = q1
-            prof[2, k] = l1
-            prof[3, k] = e2
-            prof[4, k] = q2
-            prof[5, k] = l2
+            sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
+            _store_profiles(prof, k, _point_erf(sk1, inv, scale0), _point_erf(sk2, inv, scale0))
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True)
