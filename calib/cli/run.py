@@ -173,7 +173,7 @@ def run(ctx, images: tuple[Path, ...], recursive: bool, frame_step: int | None, 
             publish_run(stage, out, owned=tuple(n for n in RUN_OWNED if n != FRAMES_DIR) if video else RUN_OWNED)
     finally:
         if ahead is not None:  # a run stopped before its report took them: the figure process stops drawing them
-            ahead.discard()
+            ahead.close()
     result.out_dir = out
     result.files = {fmt: out / path.name for fmt, path in result.files.items()}
     if video is not None:

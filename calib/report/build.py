@@ -185,9 +185,7 @@ def _build_report(run_dir: str | Path, *, baselines: bool, detect: bool, jobs: i
     # the figures that need no report numbers are drawn meanwhile, in another process (:mod:`figproc`) or else
     # a thread: the run's own as soon as its run.json is read (while the baselines refine and calibrate), the
     # comparison's once every method is loaded (while the hold-out fits run)
-    drawer = _figure_drawer()
-    if ahead is not None and isinstance(drawer, _ProcessFigures):
-        drawer.adopt(ahead)
+    drawer = _figure_drawer(ahead)
     try:
         early = None
         preview_call = None
@@ -941,34 +939,6 @@ def _data_figure_calls(methods: list[MethodData]) -> dict[str, tuple[Any, tuple,
 Call = tuple[Any, tuple, dict]
 
 
-@dataclass
-class FiguresAhead:
-    """Figures submitted to the figure process before the run's files are written, for :func:`build_report`
-    (``ahead=``): name -> the call as submitted, and name -> the future of its PNG bytes (one per figure).
-
-    :func:`figures_ahead` makes one; :func:`submit_coverage_ahead` (after the detection) and
-    :func:`submit_own_figures` (after the calibration) add to it.
-    """
-
-    process: FigureProcess
-    calls: dict[str, Call] = field(default_factory=dict)
-    futures: dict[str, Future] = field(default_factory=dict)
-
-    def submit(self, calls: dict[str, Call]) -> None:
-        """Submit each call not submitted yet, as a future of its own; one the process cannot take is left out
-        (the report draws it)."""
-        for name, call in calls.items():
-            if name not in self.calls:
-                future = self.process.submit({name: call})
-                if future is not None:
-                    self.calls[name], self.futures[name] = call, future
-
-    def discard(self) -> None:
-        """For a run that ends before its report took these figures: the process is stopped if it still draws
-        them (they would land nowhere: the figures reach ``--out`` only in the report's files)."""
-        self.process.discard(list(self.futures.values()))
-
-
 def figures_ahead() -> FiguresAhead | None:
     """An empty :class:`FiguresAhead` on this process's running figure process; None if none is running."""
     from calib.report.figproc import running_figure_process
@@ -1005,8 +975,8 @@ def submit_coverage_ahead(ahead: FiguresAhead, records: list, pattern_size: tupl
     if image_size is None or not found or any(c.shape != (cols * rows, 2) for c in found):
         return
     corners = np.stack([np.asarray(c, dtype=np.float64) for c in found])
-    ahead.submit({"coverage": (plots.plot_coverage, (corners, (cols, rows),
-                                                      (int(image_size[0]), int(image_size[1]))), {})})
+    ahead.submit_ahead({"coverage": (plots.plot_coverage, (corners, (cols, rows),
+                                                            (int(image_size[0]), int(image_size[1]))), {})})
 
 
 def submit_own_figures(ahead: FiguresAhead, payload: dict[str, Any]) -> None:
@@ -1031,17 +1001,17 @@ def submit_own_figures(ahead: FiguresAhead, payload: dict[str, Any]) -> None:
         return
     calls = _own_figure_calls(method_data(to_jsonable(payload), RUN_JSON))
     calls.pop("undistorted", None)  # OpenCV's, drawn by the report itself
-    ahead.submit(calls)
+    ahead.submit_ahead(calls)
 
 
-def _submit_comparison_ahead(drawer: _Prerender | _ProcessFigures, primary: MethodData,
+def _submit_comparison_ahead(drawer: _Prerender | FiguresAhead, primary: MethodData,
                              payloads: dict[str, dict[str, Any]]) -> None:
     """Hand the comparison's figures to the figure process as soon as the baselines are calibrated, from their
     payloads (made JSON-plain, as compare/*.json read back), before those files are written and read again;
-    :meth:`_ProcessFigures.submit_checked` keeps them if they equal the ones the report then reads."""
+    :meth:`FiguresAhead.submit_checked` keeps them if they equal the ones the report then reads."""
     from calib.io.run_json import to_jsonable
 
-    if not isinstance(drawer, _ProcessFigures):
+    if not isinstance(drawer, FiguresAhead):
         return  # the thread draws in order anyway, after the report has read the files
     methods = [primary]
     for name, payload in payloads.items():
@@ -1105,39 +1075,37 @@ class _Prerender(threading.Thread):
         return self._out
 
 
-class _ProcessFigures:
-    """The figure process (:mod:`calib.report.figproc`) behind :class:`_Prerender`'s methods.
+class FiguresAhead:
+    """The figure process (:mod:`calib.report.figproc`) behind :class:`_Prerender`'s methods, and the figures
+    submitted to it before the report has read their inputs back from the run folder.
 
-    The undistorted preview is OpenCV's work, not matplotlib's: :meth:`submit_own` holds it back, for the
-    report to draw while the process draws the rest.  Calls the process cannot take are left out of
-    :meth:`result`, and :func:`_figures` draws them in this process.
+    ``calib run`` makes one (:func:`figures_ahead`) before its detection; :func:`submit_coverage_ahead` (after
+    the detection) and :func:`submit_own_figures` (after the calibration) add to it, and :func:`build_report`
+    (``ahead=``) goes on with it.  The undistorted preview is OpenCV's work, not matplotlib's:
+    :meth:`submit_own` holds it back, for the report to draw while the process draws the rest.  Calls the
+    process cannot take are left out of :meth:`result`, and :func:`_figures` draws them in this process.
     """
 
     def __init__(self, process: FigureProcess) -> None:
-        self._process = process
+        self.process = process
         self._futures: list[Future] = []
         self._out: dict[str, Any] = {}
         self._ahead: dict[str, tuple[Call, Future]] = {}
 
-    def adopt(self, ahead: FiguresAhead) -> None:
-        """Take figures submitted before the report (:func:`submit_own_figures`), as :meth:`submit_ahead`."""
-        if ahead.process is self._process:
-            for name, future in ahead.futures.items():
-                self._ahead[name] = (ahead.calls[name], future)
-                self._futures.append(future)
-
     def submit_ahead(self, calls: dict[str, Call]) -> None:
-        """:meth:`submit` calls, one future each, before the report has read their inputs back from the run
-        folder: :meth:`submit_checked` uses them for the calls they equal; :meth:`close` stops the process if
-        the report ends while they are drawn."""
+        """Submit each call not already submitted ahead, one future each, before the report has read its
+        inputs back: :meth:`submit_checked` uses it if it equals the report's call; :meth:`close` stops the
+        process if the run ends while it is drawn (the figures reach ``--out`` only in the report's files)."""
         for name, call in calls.items():
-            future = self._process.submit({name: call})
+            if name in self._ahead:
+                continue
+            future = self.process.submit({name: call})
             if future is not None:
                 self._ahead[name] = (call, future)
                 self._futures.append(future)
 
     def submit(self, calls: dict[str, Call]) -> None:
-        future = self._process.submit(calls)
+        future = self.process.submit(calls)
         if future is not None:
             self._futures.append(future)
 
@@ -1163,23 +1131,25 @@ class _ProcessFigures:
         return preview
 
     def result(self) -> dict[str, Any]:
-        unmatched = {id(future) for _, future in self._ahead.values()}  # submitted ahead, never asked for
-        futures = [f for f in self._futures if id(f) not in unmatched]
-        self._out.update(self._process.collect(futures))
-        self._futures, self._ahead = [], {}  # an unmatched one is left to finish: the process stays for the next
+        unmatched = [future for _, future in self._ahead.values()]  # submitted ahead, never asked for
+        self._out.update(self.process.collect([f for f in self._futures if all(f is not u for u in unmatched)]))
+        self._futures, self._ahead = unmatched, {}  # left to finish; :meth:`close` stops the process for them
         return self._out
 
     def close(self) -> None:
-        """After :meth:`result`, nothing; before it (a failed or interrupted report), stop the process."""
+        """Forget the figures not collected: the process is stopped if it still draws one of them (after
+        :meth:`result`, those submitted ahead and never asked for; before it, a failed or interrupted report's
+        or run's)."""
         futures, self._futures = self._futures, []
-        self._process.discard(futures)
+        self.process.discard(futures)
 
 
-def _figure_drawer() -> _Prerender | _ProcessFigures:
-    """Where the figures are drawn meanwhile: the figure process, else (it cannot start) a thread, started."""
+def _figure_drawer(ahead: FiguresAhead | None = None) -> _Prerender | FiguresAhead:
+    """Where the figures are drawn meanwhile: the figure process (`ahead`, when it is on the running one),
+    else (it cannot start) a thread, started."""
     process = start_figure_process()
     if process is not None:
-        return _ProcessFigures(process)
+        return ahead if ahead is not None and ahead.process is process else FiguresAhead(process)
     drawer = _Prerender()
     drawer.start()
     return drawer
