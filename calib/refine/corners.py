@@ -24,7 +24,7 @@ from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
 from calib.refine.grid import check_corners, window_radius
 from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
-from calib.refine.junction import JunctionFit, fit_junctions
+from calib.refine.junction import P_GRADIENTS, JunctionFit, fit_junctions
 from calib.refine.relocate import corner_subpix_by_square, local_square_size
 from calib.refine.result import RefineResult
 from calib.refine.status import CornerStatus
@@ -69,6 +69,16 @@ clipped."""
 
 _CURVATURE_PASSES = 2
 """Passes with grid-line curvature, at most (see `_fit_junctions_to_grid`)."""
+
+PASS1_RADIUS = 32.0
+"""Largest window radius of the junction fit's first pass, pixels.
+
+The first pass only places the corners for the grid-line curvature and
+starts the later passes, which use the whole window (half the local square).
+At 32 px its window already holds about 950 band pixels: on 5- and 13-MP
+images (radii of 60 and 100 px) a whole window costs 2-4x the time for
+a start the later passes do not need, and the smaller window's corners
+carry less of the bias of the first pass's model, which has no curvature."""
 
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
@@ -131,12 +141,13 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     n = len(corners)
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
-    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
+    fitted_radius = _pass1_radius(radius)
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, fitted_radius, n_passes=1)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
         if grid:
-            good = _junction_checks(junction, corners, radius)[0]
+            good = _junction_checks(junction, corners, fitted_radius)[0]
             positions = np.where(good[:, None], junction.corners, corners)
             new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size, good), junction.theta)
             limit = _MAX_SAGITTA / radius[:, None] ** 2
@@ -146,9 +157,28 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
             kappa = new_kappa
             bend = np.abs(kappa).max(axis=1)
             radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
+        start = _start_for_radius(junction.params, fitted_radius, radius)
         junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                                 kappa=kappa, n_passes=1, start=junction.params, noise=junction.residual_rms)
+                                 kappa=kappa, n_passes=1, start=start, noise=junction.residual_rms)
+        fitted_radius = radius
     return junction, radius
+
+
+def _pass1_radius(radius: NDArray) -> NDArray:
+    """The window radius of the junction fit's first pass, pixels: at most `PASS1_RADIUS`."""
+    return np.minimum(radius, PASS1_RADIUS)
+
+
+def _start_for_radius(params: NDArray, old_radius: NDArray, new_radius: NDArray) -> NDArray:
+    """Junction parameters fitted on windows of `old_radius`, for windows of `new_radius` (pixels).
+
+    The illumination gradients (:data:`calib.refine.junction.P_GRADIENTS`)
+    are grey levels per window radius, so they scale with it; the other
+    parameters do not depend on the window.
+    """
+    start = params.copy()
+    start[:, P_GRADIENTS] *= (new_radius / old_radius)[:, None]
+    return start
 
 
 def refine_corners(
@@ -257,14 +287,17 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
     outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
 
     if method == "paper":
-        edges = refine_by_edges(gray, corners, radius, PAPER)
+        edge_radius = radius
+        edges = refine_by_edges(gray, corners, edge_radius, PAPER)
     else:
         # The edge stage only seeds the junction fit: a radius of 10 px gives
         # seeds to a few hundredths of a pixel at a fraction of the cost.
-        edges = refine_by_edges(gray, corners, np.minimum(radius, _SEED_RADIUS), IMPROVED)
+        edge_radius = np.minimum(radius, _SEED_RADIUS)
+        edges = refine_by_edges(gray, corners, edge_radius, IMPROVED)
     edge_ok = np.isfinite(edges.corners).all(axis=1)
     moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
-    edge_ok &= moved <= radius
+    # a corner beyond the pixels the edge stage looked at is not one it found
+    edge_ok &= moved <= edge_radius
 
     if method == "paper":
         refined = np.where(edge_ok[:, None], edges.corners, np.nan)
