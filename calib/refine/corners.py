@@ -118,7 +118,8 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     """The junction fit in two passes, seeded by the edge stage.
 
     Pass 1 starts from the edge-stage corners and angles (the coarse corner
-    and histogram angles where the edge stage failed), with the same step
+    and histogram angles where the edge stage failed), on a window of at most
+    `PASS1_RADIUS`, with the same step
     tolerance as the later passes (:data:`calib.refine.junction.STEP_TOL`):
     a looser stop there (0.02 px) took 22 % off the LM's time on the speed
     images and kept the gate within 0.2 %, but on a noise-free axis-aligned

@@ -1,0 +1,73 @@
+"""The junction fit's passes in :func:`calib.refine.refine_corners`: their seeds and windows."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import calib.refine.corners as corners_module
+from calib.refine import refine_corners
+from calib.refine.edge_method import IMPROVED, refine_by_edges
+from calib.refine.grid import window_radius
+from calib.refine.junction import P_GRADIENTS, fit_junctions
+from calib.synth import Board, Camera, match_to_truth, pose_looking_at, render_board
+
+
+def _large_squares(blur, seed):
+    """A (5, 4) board of 170-px squares, low contrast (27 / 85), noise 5 levels: the 10-px edge stage can fail."""
+    camera = Camera.from_fov((1280, 960), 60.0)
+    board = Board((5, 4), 25.0, 1.0)
+    rvec, tvec = pose_looking_at(board, camera, distance=camera.K[0, 0] * 25.0 / 170, tilt_deg=20,
+                                 tilt_axis_deg=40, roll_deg=5)
+    shot = render_board(camera, rvec, tvec, board, rng=seed, blur_sigma=blur, noise_sigma=5.0, black=27, white=85)
+    found, coarse = cv2.findChessboardCorners(shot.image, board.pattern_size)
+    assert found
+    return shot, coarse.reshape(-1, 2).astype(np.float64), board.pattern_size
+
+
+@pytest.mark.parametrize("blur, seed", [(2.0, 2), (2.5, 2), (2.5, 3)])
+def test_an_edge_stage_corner_beyond_its_own_radius_does_not_seed_the_fit(blur, seed):
+    shot, coarse, pattern = _large_squares(blur, seed)
+    radius = window_radius(coarse, pattern_size=pattern)
+    edges = refine_by_edges(shot.image, coarse, np.minimum(radius, 10.0), IMPROVED)
+    moved = np.linalg.norm(edges.corners - coarse, axis=1)
+    assert np.nanmax(moved) > 10.0  # the scene does make the 10-px edge stage fail somewhere
+    result = refine_corners(shot.image, coarse, pattern_size=pattern)
+    # seeded from its coarse corner instead, every corner converges in the first round: none re-located
+    assert not result.relocated.any()
+    err = np.linalg.norm(match_to_truth(result.corners, shot.corners, pattern), axis=1)
+    assert np.isfinite(err).all()
+    assert np.sqrt(np.mean(err**2)) < 0.05 and err.max() < 0.11
+
+
+def test_the_first_pass_uses_a_window_of_at_most_pass1_radius(monkeypatch):
+    shot, coarse, pattern = _large_squares(1.5, 1)
+    radii = []
+
+    def recording(gray, seed, theta, sigma, radius, **kwargs):
+        radii.append(np.array(radius))
+        return fit_junctions(gray, seed, theta, sigma, radius, **kwargs)
+
+    monkeypatch.setattr(corners_module, "fit_junctions", recording)
+    result = refine_corners(shot.image, coarse, pattern_size=pattern)
+    full = window_radius(coarse, pattern_size=pattern)
+    assert full.min() > 2 * corners_module.PASS1_RADIUS  # the scene's windows are larger than the cap
+    np.testing.assert_array_equal(radii[0], corners_module.PASS1_RADIUS)
+    assert all(np.all(r > 2 * corners_module.PASS1_RADIUS) for r in radii[1:]) and len(radii) >= 2
+    # the same accuracy as a first pass on the whole window
+    monkeypatch.setattr(corners_module, "fit_junctions", fit_junctions)
+    monkeypatch.setattr(corners_module, "PASS1_RADIUS", np.inf)
+    whole = refine_corners(shot.image, coarse, pattern_size=pattern)
+    rms = [np.sqrt(np.mean(np.sum(match_to_truth(r.corners, shot.corners, pattern) ** 2, axis=1)))
+           for r in (result, whole)]
+    assert rms[0] == pytest.approx(rms[1], rel=0.01)
+
+
+def test_the_start_of_a_larger_window_scales_the_illumination_gradients():
+    params = np.arange(22.0).reshape(2, 11)
+    start = corners_module._start_for_radius(params, np.array([32.0, 20.0]), np.array([64.0, 10.0]))
+    expected = params.copy()
+    expected[0, P_GRADIENTS] *= 2.0
+    expected[1, P_GRADIENTS] *= 0.5
+    np.testing.assert_array_equal(start, expected)
