@@ -93,19 +93,49 @@ On the barrel-distortion scenario this takes the error from 1.5x to 1.0x
 the fit's own uncertainty."""
 
 
+def _edge_corner_ok(edges: EdgeResult, coarse: NDArray, edge_radius: NDArray, *, seed: bool) -> NDArray[np.bool_]:
+    """Which edge-stage corners are corners it found: the paper method's result, or the junction fit's seeds.
+
+    A corner is not one the edge stage found when it is not finite or lies
+    beyond the pixels the stage looked at (farther than `edge_radius` from
+    its coarse corner).  A seed must also have its two edge lines at least
+    `_MIN_EDGE_ANGLE` apart (else they are two lines of one edge, not an X).
+    On low-contrast, noisy, blurred boards of large squares the 10-px
+    seeding stage returns such corners, some hundreds of pixels away; a
+    junction fit started from them walks for several passes, or ends on a
+    poor fit that passes its checks.  Such a corner's fit starts from its
+    coarse corner and the edge-orientation histogram's angles instead.
+    """
+    ok = np.isfinite(edges.corners).all(axis=1)
+    moved = np.linalg.norm(np.where(ok[:, None], edges.corners - coarse, 0.0), axis=1)
+    ok &= moved <= edge_radius
+    if seed:
+        ok &= _edge_angle(edges.theta) >= _MIN_EDGE_ANGLE
+    return ok
+
+
+_MIN_EDGE_ANGLE = np.deg2rad(15.0)
+"""Smallest angle between the two edges of a corner, radians."""
+
+
+def _edge_angle(theta: NDArray) -> NDArray:
+    """The angle between two lines of tangent angles ``theta[:, 0]`` and ``theta[:, 1]``, radians in [0, pi/2]."""
+    return np.abs(np.mod(theta[:, 0] - theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+
+
 def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     """Which junction fits describe a checkerboard X-junction, and why not.
 
     Returns the boolean of good fits and the list of (failed, reason) pairs.
     """
     refined = junction.corners
-    angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+    angle = _edge_angle(junction.theta)
     shift = np.linalg.norm(refined - coarse, axis=1)
     level = np.abs(junction.level) + junction.contrast  # grey level, for a floor on the contrast
     checks = [
         (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
         (~(shift <= radius), "junction fit moved out of the window"),
-        (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
+        (~(angle >= _MIN_EDGE_ANGLE), "edges less than 15 degrees apart"),
         (~(junction.contrast >= np.maximum(4.0 * junction.residual_rms, 1e-3 * level)),
          "contrast below 4x the residual"),
         (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
@@ -295,10 +325,7 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
         # seeds to a few hundredths of a pixel at a fraction of the cost.
         edge_radius = np.minimum(radius, _SEED_RADIUS)
         edges = refine_by_edges(gray, corners, edge_radius, IMPROVED)
-    edge_ok = np.isfinite(edges.corners).all(axis=1)
-    moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
-    # a corner beyond the pixels the edge stage looked at is not one it found
-    edge_ok &= moved <= edge_radius
+    edge_ok = _edge_corner_ok(edges, corners, edge_radius, seed=method != "paper")
 
     if method == "paper":
         refined = np.where(edge_ok[:, None], edges.corners, np.nan)
