@@ -43,10 +43,11 @@ def test_an_edge_stage_corner_beyond_its_own_radius_does_not_seed_the_fit(blur, 
 
 def test_the_first_pass_uses_a_window_of_at_most_pass1_radius(monkeypatch):
     shot, coarse, pattern = _large_squares(1.5, 1)
-    radii = []
+    radii, step_tols = [], []
 
     def recording(gray, seed, theta, sigma, radius, **kwargs):
         radii.append(np.array(radius))
+        step_tols.append(kwargs.get("step_tol"))
         return fit_junctions(gray, seed, theta, sigma, radius, **kwargs)
 
     monkeypatch.setattr(corners_module, "fit_junctions", recording)
@@ -55,6 +56,8 @@ def test_the_first_pass_uses_a_window_of_at_most_pass1_radius(monkeypatch):
     assert full.min() > 2 * corners_module.PASS1_RADIUS  # the scene's windows are larger than the cap
     np.testing.assert_array_equal(radii[0], corners_module.PASS1_RADIUS)
     assert all(np.all(r > 2 * corners_module.PASS1_RADIUS) for r in radii[1:]) and len(radii) >= 2
+    # the first pass stops at the fit's own tolerance, the later ones (started close) at the looser one
+    assert step_tols == [None] + [corners_module.REFIT_STEP_TOL] * (len(radii) - 1)
     # the same accuracy as a first pass on the whole window
     monkeypatch.setattr(corners_module, "fit_junctions", fit_junctions)
     monkeypatch.setattr(corners_module, "PASS1_RADIUS", np.inf)

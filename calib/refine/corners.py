@@ -80,6 +80,19 @@ images (radii of 60 and 100 px) a whole window costs 2-4x the time for
 a start the later passes do not need, and the smaller window's corners
 carry less of the bias of the first pass's model, which has no curvature."""
 
+REFIT_STEP_TOL = 0.01
+"""Corner step below which the passes after the first stop, pixels.
+
+They start from the first pass's fit, within about 0.01 px of their own
+optimum, and their last step (below this) is taken without evaluating the
+model there (:data:`calib.refine.junction.FAST_STOP`): a Gauss-Newton step
+from that close leaves an error of second order, ~1e-4 px at 1 px of blur.
+Against :data:`calib.refine.junction.STEP_TOL` (1e-3 px) it saves one
+evaluation of about half the corners: 7 / 12 / 13 % of ``refine_corners`` at
+0.7 / 5 / 13 MP; the chessboard gate moves by -0.3 % to +0.8 % per group
+(geometric mean +0.04 %), the noise-free sharp-focus corners stay below
+5e-5 px (``tests/test_sharp_focus.py``)."""
+
 _KAPPA_TOL = 0.005
 """Change of curvature, as sag over the window radius in pixels, below which
 the curvature passes stop."""
@@ -149,8 +162,9 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
 
     Pass 1 starts from the edge-stage corners and angles (the coarse corner
     and histogram angles where the edge stage failed), on a window of at most
-    `PASS1_RADIUS`, with the same step
-    tolerance as the later passes (:data:`calib.refine.junction.STEP_TOL`):
+    `PASS1_RADIUS`, with the junction fit's own step tolerance
+    (:data:`calib.refine.junction.STEP_TOL`, a tenth of the later passes'
+    `REFIT_STEP_TOL`):
     a looser stop there (0.02 px) took 22 % off the LM's time on the speed
     images and kept the gate within 0.2 %, but on a noise-free axis-aligned
     board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst corner
@@ -190,7 +204,8 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
             radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
         start = _start_for_radius(junction.params, fitted_radius, radius)
         junction = fit_junctions(gray, junction.corners, junction.theta, junction.sigma_blur, radius,
-                                 kappa=kappa, n_passes=1, start=start, noise=junction.residual_rms)
+                                 kappa=kappa, n_passes=1, start=start, noise=junction.residual_rms,
+                                 step_tol=REFIT_STEP_TOL)
         fitted_radius = radius
     return junction, radius
 
