@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import calib
+import calib.refine.corners as corners_module
 from calib.refine import junction
 from calib.synth import make_scenario
 
@@ -135,8 +136,9 @@ def test_arctan_profiles_same_with_both_backends():
 
 @pytest.mark.parametrize("name", ["frontal", "small"])
 def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
-    """The last step taken unevaluated: the same corners, sigma_px within 2 %."""
+    """The last step taken unevaluated: the same corners, sigma_px within 2 % (all passes at STEP_TOL)."""
     scene, coarse = scenes[name]
+    monkeypatch.setattr(corners_module, "REFIT_STEP_TOL", junction.STEP_TOL)
     results = {}
     for fast in (False, True):
         monkeypatch.setattr(junction, "FAST_STOP", fast)
@@ -144,6 +146,20 @@ def test_fast_stop_keeps_the_corners(scenes, name, monkeypatch):
     np.testing.assert_allclose(results[True].corners, results[False].corners, rtol=0, atol=1e-9)
     np.testing.assert_allclose(results[True].sigma_px, results[False].sigma_px, rtol=0.02)
     assert list(results[True].status) == list(results[False].status)
+
+
+@pytest.mark.parametrize("name", ["frontal", "small"])
+def test_looser_refit_stop_keeps_the_corners_and_their_sigma(scenes, name, monkeypatch):
+    """Passes after the first stop at REFIT_STEP_TOL: corners within 5e-4 px, sigma_px within 1.5 % on average."""
+    scene, coarse = scenes[name]
+    results = {}
+    for tol in (junction.STEP_TOL, corners_module.REFIT_STEP_TOL):
+        monkeypatch.setattr(corners_module, "REFIT_STEP_TOL", tol)
+        results[tol] = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    tight, loose = results[junction.STEP_TOL], results[corners_module.REFIT_STEP_TOL]
+    assert list(loose.status) == list(tight.status)
+    assert np.max(np.linalg.norm(loose.corners - tight.corners, axis=1)) < 5e-4
+    assert np.mean(loose.sigma_px / tight.sigma_px) == pytest.approx(1.0, abs=0.015)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])

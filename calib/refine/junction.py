@@ -797,16 +797,11 @@ def fit_junctions(
                                                               step_tol=step_tol, pixel_model=pixel_model,
                                                               fast_stop=FAST_STOP,
                                                               prior_scale=prior_scale, prior_mean=prior_mean)
-        noise = np.sqrt(cost / np.maximum(s.w.sum(axis=1) + s.n_plateau - N_PARAMS, 1.0))
-    n_used = s.w.sum(axis=1) + s.n_plateau
+        n_used = s.w.sum(axis=1) + s.n_plateau
+        noise = np.sqrt(cost / np.maximum(n_used - N_PARAMS, 1.0))
     dof = np.maximum(n_used - N_PARAMS, 1.0)
     resid_var = cost / dof
-    with np.errstate(invalid="ignore"):
-        try:
-            cov_full = np.linalg.inv(h)
-        except np.linalg.LinAlgError:
-            cov_full = np.linalg.pinv(h)
-    cov = cov_full[:, 0:2, 0:2] * resid_var[:, None, None]
+    cov = _corner_covariance(h, backend) * resid_var[:, None, None]
     return JunctionFit(
         corners=params[:, P_CORNER].copy(),
         theta=params[:, P_THETA].copy(),
@@ -818,6 +813,23 @@ def fit_junctions(
         converged=converged,
         params=params,
     )
+
+
+def _corner_covariance(h: NDArray, backend: Backend) -> NDArray:
+    """``inv(h)[:, 0:2, 0:2]`` for (N, 11, 11) normal matrices; a singular one's block by the pseudo-inverse."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if backend == "numba":
+            from calib.refine.junction_kernel import corner_covariance
+
+            block = corner_covariance(np.ascontiguousarray(h, dtype=np.float64))
+            bad = ~np.isfinite(block).all(axis=(1, 2)) & np.isfinite(h).all(axis=(1, 2))
+            if bad.any():
+                block[bad] = np.linalg.pinv(h[bad])[:, 0:2, 0:2]
+            return block
+        try:
+            return np.linalg.inv(h)[:, 0:2, 0:2]
+        except np.linalg.LinAlgError:
+            return np.linalg.pinv(h)[:, 0:2, 0:2]
 
 
 def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel,

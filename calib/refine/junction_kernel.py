@@ -50,7 +50,7 @@ from numba import config, njit
 
 from calib.refine.junction import erf_table
 
-__all__ = ["lm_fit"]
+__all__ = ["corner_covariance", "lm_fit"]
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # OpenMP's spinning workers collapse on a loaded machine (4x slower than
@@ -561,3 +561,35 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
         cost[i] = c
         conv[i] = ok
     return out, cost, h, conv
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def corner_covariance(h):
+    """The corner block of the inverse of every normal matrix.
+
+    Parameters
+    ----------
+    h : (N, 11, 11) float64 ndarray
+        Normal matrices (``lm_fit``'s `h`).
+
+    Returns
+    -------
+    (N, 2, 2) float64 ndarray
+        ``inv(h[i])[0:2, 0:2]``, from two solves by elimination with partial
+        pivoting (:func:`_solve`); not finite where ``h[i]`` is singular.
+    """
+    n = h.shape[0]
+    out = np.empty((n, 2, 2))
+    a = np.empty((_NP, _NP))
+    b = np.empty(_NP)
+    x = np.empty(_NP)
+    for i in range(n):
+        for k in range(2):
+            for r in range(_NP):
+                for c in range(_NP):
+                    a[r, c] = h[i, r, c]
+                b[r] = 1.0 if r == k else 0.0
+            _solve(a, b, x)
+            out[i, 0, k] = x[0]
+            out[i, 1, k] = x[1]
+    return out
