@@ -124,6 +124,27 @@ window of a re-location (40 px there) cost 4 ms per image and gave seeds
 within 0.05 px of these."""
 
 
+FAST_SEARCH_SIDE = 800
+"""Longest side, pixels, of the copy a large image's board search tries first.
+
+An image larger than `COARSE_MAX_SIDE` is first searched on a copy
+downscaled to at most this size (1/4 at 5 MP, 1/6 at 13 MP); only when no
+board is found there is it searched on the `COARSE_MAX_SIDE` copy, so a
+board too small for the first copy is still found.  OpenCV's search time
+grows with the pixels it scans: on the 5- and 13-MP images of
+``benchmarks/speed.py`` the first copy's search, downscale and
+full-resolution ``cv2.cornerSubPix`` take about half the time of the search
+at 1/2 and 1/3."""
+
+FAST_SEARCH_SUBPIX_HALF = 12
+"""Half-window, pixels, of the full-resolution ``cv2.cornerSubPix`` after a
+search on the first copy.  Its corners are within 0.4 / 0.7 full-size pixels
+of the refined ones at 1/4 (5 MP) and 1/6 (13 MP); a 12-px window takes them
+to 0.05 px, and the refined corners end within 4e-4 px of those refined from
+OpenCV's full-resolution corners (larger windows, up to 36 px, gave the
+same, for up to 7x the time)."""
+
+
 def _search(gray8: NDArray, pattern_size, coarse: str, flags: int | None, *, fast: bool):
     """One OpenCV board search on an 8-bit grey image; (found, corners as OpenCV returns them)."""
     if coarse == "classic":
@@ -156,12 +177,31 @@ def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic
     Notes
     -----
     Images of at most `COARSE_MAX_SIDE` pixels on the longer side are
-    searched exactly as OpenCV does; see `COARSE_MAX_SIDE` for larger ones.
+    searched exactly as OpenCV does; larger ones first on a copy of at most
+    `FAST_SEARCH_SIDE` pixels, then, if no board is found there, on one of
+    at most `COARSE_MAX_SIDE` (see both).
     """
     h, w = gray8.shape[:2]
     factor = -(-max(h, w) // COARSE_MAX_SIDE)
     if factor <= 1:
         return _search(gray8, pattern_size, coarse, flags, fast=False)
+    first = -(-max(h, w) // FAST_SEARCH_SIDE)
+    if first > factor:
+        found, corners = _search_downscaled(gray8, pattern_size, coarse, flags, first, FAST_SEARCH_SUBPIX_HALF)
+        if found and corners is not None:
+            return found, corners
+    return _search_downscaled(gray8, pattern_size, coarse, flags, factor, COARSE_SUBPIX_HALF_PER_FACTOR * factor)
+
+
+def _search_downscaled(gray8: NDArray[np.uint8], pattern_size, coarse: str, flags: int | None, factor: int,
+                       subpix_half: int):
+    """OpenCV's board search on a copy downscaled by `factor` (>= 2), its corners brought back to full size.
+
+    The corners found on the copy are mapped to full-size pixel centres and
+    refined there by ``cv2.cornerSubPix`` (half-window 0.4 square, at most
+    `subpix_half` pixels).  Returns (found, corners) as :func:`find_board`.
+    """
+    h, w = gray8.shape[:2]
     # cropped to whole blocks of factor x factor pixels: OpenCV's area resize then takes its integer-scale
     # path (13 MP to 1/3: 17 -> 6 ms CPU), and pixel centres map exactly as below.  From 1/3 on, the same
     # block means come from a compiled pass, bit for bit (5.2 -> 3.0 ms CPU at 13 MP)
@@ -181,8 +221,7 @@ def find_board(gray8: NDArray[np.uint8], pattern_size, *, coarse: str = "classic
     shape = corners.shape
     full = factor * (corners.reshape(-1, 2).astype(np.float64) + 0.5) - 0.5  # pixel centres map to centres
     cols, rows = (int(v) for v in pattern_size)
-    full, _ = corner_subpix_by_square(gray8, full, local_square_size(full, (cols, rows)),
-                                      max_half=COARSE_SUBPIX_HALF_PER_FACTOR * factor)
+    full, _ = corner_subpix_by_square(gray8, full, local_square_size(full, (cols, rows)), max_half=subpix_half)
     return True, full.astype(np.float32).reshape(shape)
 
 

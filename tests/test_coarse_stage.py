@@ -48,14 +48,19 @@ def test_corner_subpix_half_window_is_bounded_by_max_half():
     assert np.linalg.norm(refined - s.corners, axis=1).max() < 0.2
 
 
-def test_large_image_search_brings_corners_to_full_resolution():
-    # 2592x1944: searched at 1/2, then cornerSubPix at full size with half-window 2 * 6 px
+def test_large_image_search_brings_corners_to_full_resolution(monkeypatch):
+    # 2592x1944 searched on the second copy alone (1/2), then cornerSubPix at full size with half-window 2 * 6 px
+    import calib.detect as detect
+
+    monkeypatch.setattr(detect, "FAST_SEARCH_SIDE", detect.COARSE_MAX_SIDE)
+    sizes = _record_search_sizes(monkeypatch)
     s = make_scenario("5mp", seed=0)
     assert COARSE_SUBPIX_HALF_PER_FACTOR * 2 < 0.4 * np.median(local_square_size(s.corners, s.pattern_size))
     found, corners = find_board(s.image, tuple(s.pattern_size))
     assert found
     err = np.linalg.norm(corners.reshape(-1, 2) - s.corners, axis=1)
     assert err.max() < 0.1  # measured 0.053 px (0.037 px with the 0.4-square window)
+    assert sizes == [(972, 1296)]
 
 
 def test_grid_predictions_are_exact_on_polynomial_lines():
@@ -81,3 +86,46 @@ def test_grid_predictions_are_exact_on_polynomial_lines():
     assert enough.sum() > 60
     np.testing.assert_allclose(prediction[enough, 0], corners[enough], atol=1e-8)
     np.testing.assert_allclose(tangent[enough, 0], row_slope[enough], atol=1e-10)
+
+
+def _record_search_sizes(monkeypatch):
+    import calib.detect as detect
+
+    sizes = []
+    search = detect._search
+
+    def recording(gray8, *args, **kwargs):
+        sizes.append(gray8.shape)
+        return search(gray8, *args, **kwargs)
+
+    monkeypatch.setattr(detect, "_search", recording)
+    return sizes
+
+
+def test_a_large_image_is_searched_first_on_its_smallest_copy(monkeypatch):
+    from calib.detect import FAST_SEARCH_SIDE, FAST_SEARCH_SUBPIX_HALF
+
+    s = make_scenario("5mp", seed=0)  # 2592x1944, squares of ~160 px
+    sizes = _record_search_sizes(monkeypatch)
+    found, corners = find_board(s.image, tuple(s.pattern_size))
+    assert found
+    assert sizes == [(486, 648)]  # 1/4: at most FAST_SEARCH_SIDE px, and nothing else searched
+    assert max(sizes[0]) <= FAST_SEARCH_SIDE
+    assert FAST_SEARCH_SUBPIX_HALF < 0.4 * np.median(local_square_size(s.corners, s.pattern_size))
+    err = np.linalg.norm(corners.reshape(-1, 2) - s.corners, axis=1)
+    assert err.max() < 0.1
+
+
+def test_a_board_too_small_for_the_first_copy_is_found_on_the_second(monkeypatch):
+    from calib.synth import Board, Camera, match_to_truth, pose_looking_at, render_board
+
+    camera = Camera.from_fov((2592, 1944), 60.0)
+    board = Board((9, 6), 25.0, margin=1.0)
+    rvec, tvec = pose_looking_at(board, camera, distance=camera.K[0, 0] * 25.0 / 32.0, tilt_deg=15.0)
+    shot = render_board(camera, rvec, tvec, board, blur_sigma=1.0, noise_sigma=2.0, rng=0)  # squares of ~32 px
+    sizes = _record_search_sizes(monkeypatch)
+    found, corners = find_board(shot.image, board.pattern_size)
+    assert sizes == [(486, 648), (972, 1296)]  # not found at 1/4 (8-px squares), then found at 1/2
+    assert found
+    err = np.linalg.norm(match_to_truth(corners.reshape(-1, 2), shot.corners, board.pattern_size), axis=1)
+    assert err.max() < 0.1
