@@ -189,10 +189,10 @@ def test_erf_and_gauss_are_erf_and_exp_to_rounding():
     z = np.linspace(-8.0, 8.0, 1_600_001)
     e, g = junction.erf_and_gauss(z)
     assert np.abs(e - erf(z)).max() <= 3.4e-16
-    assert np.abs(g - np.exp(-z * z)).max() <= 8.9e-16  # 4 ulp of exp near |z| = 1/4 (degree 9)
+    assert np.abs(g - np.exp(-z * z)).max() <= 3.8e-14  # the derivative of degree 6 on intervals of 1/64, at z = 0
     assert (e[z >= junction.ERF_FAR] == 1.0).all() and (g[np.abs(z) >= junction.ERF_FAR] == 0.0).all()
     e_neg, g_neg = junction.erf_and_gauss(-z)
-    nonzero = z != 0.0  # erf(0) from the series about 1/32, for both signs of zero
+    nonzero = z != 0.0  # erf(0) from the series about 1/128, for both signs of zero
     np.testing.assert_array_equal(e_neg[nonzero], -e[nonzero])  # odd
     np.testing.assert_array_equal(g_neg, g)  # even
 

@@ -538,9 +538,9 @@ def _gradient_prior(params, radius, noise_var, scale):
     return prec
 
 
-ERF_STEP = 0.0625
-"""Width of the intervals of ``|z|`` on which :func:`erf_and_gauss` is one polynomial."""
-ERF_DEGREE = 9
+ERF_STEP = 0.015625
+"""Width of the intervals of ``|z|`` on which :func:`erf_and_gauss` is one polynomial (1/64)."""
+ERF_DEGREE = 6
 """Degree of those polynomials (Taylor series of erf about each interval's centre)."""
 ERF_FAR = 6.0
 """Beyond ``|z| = 6``, erf(z) = +-1 and exp(-z^2) = 0 (both within 2.3e-16)."""
@@ -555,14 +555,15 @@ def erf_table() -> NDArray[np.float64]:
     H_(n-1)(c) exp(-c^2)`` (physicists' Hermite polynomials, by their
     recurrence).  On ``|z - c_i| <= ERF_STEP / 2`` the truncated series is
     within 3.4e-16 of erf and its derivative, times sqrt(pi) / 2, within
-    8.9e-16 of exp(-z^2) (``tests/test_junction_kernel.py``): a few units
-    in the last place of doubles near 1.  Degree 9 on intervals of 1/16
-    takes 18 multiply-adds per z (degree 11 on 1/8: 22), and the kernel's
-    model pass 5-8 % less time.
+    5e-14 of exp(-z^2) (``tests/test_junction_kernel.py``).  The compiled
+    kernel's time per z goes mostly to gathering a row's coefficients for
+    its lanes, not to the 12 multiply-adds: degree 6 on intervals of 1/64
+    (7 coefficients) took the kernel's evaluations 20-25 % less time than
+    degree 9 on intervals of 1/16 (10 coefficients; 3.4e-16 and 8.9e-16).
 
     Returns
     -------
-    (96, 10) float64 ndarray
+    (384, 7) float64 ndarray
         Read-only; shared by both backends (the kernel holds it as a constant).
     """
     n_int = int(round(ERF_FAR / ERF_STEP))

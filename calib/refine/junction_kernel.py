@@ -66,14 +66,14 @@ exp(-z^2) < 3e-16: the edge term is a constant and its derivatives are
 zero (as in the reference, :data:`calib.refine.junction.ERF_FAR`), from the
 last row of `_ERF_ROWS` rather than a branch."""
 _NP = 11
-_ERF_STEP = 0.0625  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 9 (the erf table's intervals, degree)
-_ERF_LAST = 96  # the last row of _ERF_ROWS: the constant 1, for |z| >= 6
+_ERF_STEP = 0.015625  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 6 (the erf table's intervals, degree)
+_ERF_LAST = 384  # the last row of _ERF_ROWS: the constant 1, for |z| >= 6
 _ERF_INV_STEP = 1.0 / _ERF_STEP
 _HALF_SQRT_PI = 0.5 * math.sqrt(math.pi)
-if erf_table().shape != (96, 10):  # the unrolled polynomial below, and _ERF_STEP
-    raise ValueError(f"junction kernel: erf table of shape (96, 10) expected, got {erf_table().shape}")
-_ERF_ROWS = np.ascontiguousarray(np.vstack([erf_table(), np.eye(1, 10)]))
-""":func:`calib.refine.junction.erf_table` (96 intervals of degree 9) and a
+if erf_table().shape != (384, 7):  # the unrolled polynomial below, and _ERF_STEP
+    raise ValueError(f"junction kernel: erf table of shape (384, 7) expected, got {erf_table().shape}")
+_ERF_ROWS = np.ascontiguousarray(np.vstack([erf_table(), np.eye(1, 7)]))
+""":func:`calib.refine.junction.erf_table` (384 intervals of degree 6) and a
 last row, the polynomial 1, for ``|z| >= 6``: it gives erf = +-1 and
 exp(-z^2) = 0 there exactly, without a branch, so that the loop over pixels
 vectorises (gathers from the rows).  A global array is a constant of the
@@ -125,14 +125,8 @@ def _erf_gauss(z):
     az = abs(z)
     i = min(int(az * _ERF_INV_STEP), _ERF_LAST)
     u = az - (i + 0.5) * _ERF_STEP
-    p = _ERF_ROWS[i, 9]
+    p = _ERF_ROWS[i, 6]
     d = p
-    p = p * u + _ERF_ROWS[i, 8]
-    d = d * u + p
-    p = p * u + _ERF_ROWS[i, 7]
-    d = d * u + p
-    p = p * u + _ERF_ROWS[i, 6]
-    d = d * u + p
     p = p * u + _ERF_ROWS[i, 5]
     d = d * u + p
     p = p * u + _ERF_ROWS[i, 4]
