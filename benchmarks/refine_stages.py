@@ -4,7 +4,7 @@ On the images of ``benchmarks/speed.py`` (0.7, 5 and 13 MP, cached in
 ``benchmarks/.cache/``), every library on one thread, median of
 ``--repeats`` alternating runs after a warm-up:
 
-- the edge stage (``refine_by_edges`` with the options and 10-px radius that
+- the edge stage (``refine_by_edges`` with the options and radius that
   seed the junction fit) by the compiled kernels and by the numpy reference;
 - ``refine_corners`` reading the uint8 image in place and, as before, from a
   float64 copy of the whole image;
@@ -120,7 +120,7 @@ def main() -> int:
             continue
         c = coarse.reshape(-1, 2).astype(np.float64)
         n = len(c)
-        seed_radius = np.minimum(window_radius(c, pattern_size=speed.PATTERN), 10.0)
+        seed_radius = np.minimum(window_radius(c, pattern_size=speed.PATTERN), corners_module._SEED_RADIUS)
 
         def refine(convert):
             def run():

@@ -45,3 +45,18 @@ def test_blur_start_fits_the_same_edges_in_fewer_iterations():
     _, _, ok5_p = fit_arctan_profiles(y, max_iter=5)
     _, _, ok5_b = fit_arctan_profiles(y, max_iter=5, start=start)
     assert ok5_b.mean() > 0.99 and ok5_p.mean() < 0.2
+
+
+def test_compiled_blur_start_is_numpys():
+    """The compiled blur start: numpy's values to rounding (its sums run in sample order), NaN profiles alike."""
+    rng = np.random.default_rng(5)
+    for n in (5, 7, 11):
+        _, y, _ = _profiles(rng, m=400, n=n)
+        y[:3] = 50.0  # flat: no step, the edge at the middle
+        y[3, 1] = np.nan
+        blur = rng.uniform(0.5, 3.0, len(y))
+        ref = blur_start(y, blur, backend="numpy")
+        fast = blur_start(y, blur, backend="numba")
+        np.testing.assert_allclose(fast, ref, rtol=1e-13, atol=1e-12)
+        np.testing.assert_array_equal(np.isnan(fast), np.isnan(ref))
+        np.testing.assert_array_equal(fast[:3, 2], -fast[:3, 1] * 0.5 * (1.0 + n))

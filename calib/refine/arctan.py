@@ -51,7 +51,9 @@ def _initial_guess(y: NDArray, x: NDArray) -> NDArray:
     return np.stack([a1, a2, a3, a4], axis=1)
 
 
-def blur_start(profiles: NDArray, blur: NDArray, x: NDArray | None = None) -> NDArray[np.float64]:
+def blur_start(
+    profiles: NDArray, blur: NDArray, x: NDArray | None = None, *, backend: str | None = None
+) -> NDArray[np.float64]:
     """Start values for eq. (7) from a known blur: fewer iterations than the paper's start.
 
     ``a1`` and ``a4`` as the paper's start (the profile's range), ``a2`` the
@@ -70,6 +72,10 @@ def blur_start(profiles: NDArray, blur: NDArray, x: NDArray | None = None) -> ND
     blur : (M,) ndarray
         Gaussian blur sigma of each profile's edge, in units of x (pixels).
     x : (N,) ndarray, optional
+    backend : {"numba", "numpy"}, optional
+        The compiled loop (:func:`calib.refine.arctan_kernel.blur_start`; its
+        sums in sample order, so the last bits may differ) or this numpy
+        reference; default :data:`calib.refine.junction.BACKEND`.
 
     Returns
     -------
@@ -78,6 +84,14 @@ def blur_start(profiles: NDArray, blur: NDArray, x: NDArray | None = None) -> ND
     """
     y = np.asarray(profiles, dtype=np.float64)
     x = np.arange(1.0, y.shape[1] + 1.0) if x is None else np.asarray(x, dtype=np.float64)
+    if backend is None:
+        from calib.refine.junction import BACKEND as backend
+    if backend == "numba" and len(y) and y.shape[1] >= 2:
+        from calib.refine.arctan_kernel import blur_start as kernel  # here: numba loads on the first fit only
+
+        start: Any = kernel  # a numba dispatcher
+        return start(np.ascontiguousarray(x), np.ascontiguousarray(y),
+                     np.ascontiguousarray(np.broadcast_to(np.asarray(blur, dtype=np.float64), len(y))))
     params = _initial_guess(y, x)
     step = np.abs(np.diff(y, axis=1))
     total = step.sum(axis=1)

@@ -16,7 +16,7 @@ from numba import njit
 
 from calib.refine.junction_kernel import _solve  # also sets the threading layer
 
-__all__ = ["arctan_lm", "initial_guess"]
+__all__ = ["arctan_lm", "blur_start", "initial_guess"]
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -94,6 +94,46 @@ def initial_guess(x, y):
         out[i, 0] = (y_hi - y_lo) / math.pi
         out[i, 1] = 2.0
         out[i, 2] = -2.0 * (0.5 * (x[k] + x[k + 1]))
+        out[i, 3] = 0.5 * (y_lo + y_hi)
+    return out
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def blur_start(x, y, blur):
+    """Start values from a known blur (see ``arctan.blur_start``; the same arithmetic, sums in sample order).
+
+    Parameters
+    ----------
+    x : (N,) float64 ndarray
+        Abscissae, pixels.
+    y : (M, N) float64 ndarray
+        Profiles.
+    blur : (M,) float64 ndarray
+        Gaussian blur sigma of each profile's edge, pixels.
+
+    Returns
+    -------
+    (M, 4) float64 ndarray
+        ``a1, a2, a3, a4``: half the range over pi, ``sqrt(pi / 2) / blur``,
+        the edge at the centroid of the absolute steps, the mid level.
+    """
+    m, n = y.shape
+    out = np.empty((m, 4))
+    slope = math.sqrt(math.pi / 2.0)
+    for i in range(m):
+        y_lo = (y[i, 0] + y[i, 1]) / 2.0
+        y_hi = (y[i, n - 2] + y[i, n - 1]) / 2.0
+        total = 0.0
+        moment = 0.0
+        for j in range(n - 1):
+            step = abs(y[i, j + 1] - y[i, j])
+            total += step
+            moment += step * (0.5 * (x[j] + x[j + 1]))
+        edge = moment / total if total > 0.0 else 0.5 * (x[0] + x[n - 1])
+        a2 = slope / blur[i]
+        out[i, 0] = (y_hi - y_lo) / math.pi
+        out[i, 1] = a2
+        out[i, 2] = -a2 * edge
         out[i, 3] = 0.5 * (y_lo + y_hi)
     return out
 

@@ -75,15 +75,20 @@ class EdgeOptions:
 PAPER = EdgeOptions()
 """The paper's method as published."""
 
-IMPROVED = EdgeOptions(n_samples=None, min_distance=None, robust=True, weight_by_fit=True)
-"""calib's improved edge stage (seed of the junction fit).
+IMPROVED = EdgeOptions(n_samples=None, min_distance=None, robust=True, weight_by_fit=True, arctan_start="blur",
+                       arctan_tol=1e-3)
+"""calib's improved edge stage, in its role as the seed of the junction fit.
 
-It keeps the paper's arctan start: ``arctan_start="blur"`` takes the fits
-on the 0.7-MP speed image from 6.3 to 3.7 iterations per profile (the
-edge stage from 116 to 87 us per corner of CPU), but any change of the
-seed, even a tighter arctan stop (1e-5 px), moves random scene 15 of
-``benchmarks/random_scenes.py`` by +1.2 to +1.5 % RMS: its worst-seeded
-corners (edge-stage errors of several pixels) are re-located differently."""
+Its arctan fits start from the window's blur (``arctan_start="blur"``) and
+stop when a step moves the edge by less than 1e-3 px: the junction fit
+re-fits the corner from the pixels, so the seed needs hundredths of a pixel,
+not the paper's 1e-4 px.  On the 0.7-MP speed image this takes the fits
+from 6.3 to 2.9 iterations per profile, and with the 8-px seed radius of
+:func:`calib.refine.corners.refine_corners` the edge stage from 88 to 55 us
+per corner of CPU, with the junction fit's time unchanged (s13e notes).
+Changing the seed moves the corners of the hardest random scenes (13 and 14
+of ``benchmarks/random_scenes.py``, corner sigma 0.08-0.1 px) by up to
+0.07 px, within their own uncertainty: their RMS moves by -4.2 and +0.9 %."""
 
 
 @dataclass
@@ -270,7 +275,7 @@ def refine_by_edges(
     theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
     if options.arctan_start not in ("paper", "blur"):
         raise ValueError(f"arctan_start must be 'paper' or 'blur'; got {options.arctan_start!r}")
-    start = blur_start(prof, blur[c]) if options.arctan_start == "blur" else None
+    start = blur_start(prof, blur[c], backend=backend) if options.arctan_start == "blur" else None
     params, rms, good = fit_arctan_profiles(prof, edge_tol=options.arctan_tol, start=start, backend=backend)
     offset = -params[:, 2] / params[:, 1] - (n_samples + 1) / 2.0  # eq. (10), from the centre pixel
     good &= np.abs(offset) <= 1.0
