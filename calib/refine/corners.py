@@ -59,11 +59,8 @@ def _edge_covariance(edges: EdgeResult) -> NDArray[np.float64]:
     return cov
 
 
-_SEED_RADIUS = 8.0
-"""Largest radius of the edge stage when it seeds the junction fit, pixels
-(10 until session 6: 8 px takes the seed from 25 to 17 edge points per
-corner and a third off the stage's time, the junction fit re-fits the corner
-from the whole window)."""
+_SEED_RADIUS = 10.0
+"""Largest radius of the edge stage when it seeds the junction fit, pixels."""
 
 _MAX_SAGITTA = 2.0
 """Largest plausible sag of an edge over the window radius, pixels
@@ -86,29 +83,19 @@ On the barrel-distortion scenario this takes the error from 1.5x to 1.0x
 the fit's own uncertainty."""
 
 
-_MIN_EDGE_ANGLE = np.deg2rad(15.0)
-"""Least angle between a corner's two edges, radians (the junction fit's check; an
-edge-stage result with its two lines closer is not used as a seed)."""
-
-
-def _edge_angle(theta: NDArray) -> NDArray:
-    """Angle between the two edges of each corner, radians in [0, pi/2]; NaN stays NaN."""
-    return np.abs(np.mod(theta[:, 0] - theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
-
-
 def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     """Which junction fits describe a checkerboard X-junction, and why not.
 
     Returns the boolean of good fits and the list of (failed, reason) pairs.
     """
     refined = junction.corners
-    angle = _edge_angle(junction.theta)
+    angle = np.abs(np.mod(junction.theta[:, 0] - junction.theta[:, 1] + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
     shift = np.linalg.norm(refined - coarse, axis=1)
     level = np.abs(junction.level) + junction.contrast  # grey level, for a floor on the contrast
     checks = [
         (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
         (~(shift <= radius), "junction fit moved out of the window"),
-        (~(angle >= _MIN_EDGE_ANGLE), "edges less than 15 degrees apart"),
+        (~(angle >= np.deg2rad(15.0)), "edges less than 15 degrees apart"),
         (~(junction.contrast >= np.maximum(4.0 * junction.residual_rms, 1e-3 * level)),
          "contrast below 4x the residual"),
         (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
@@ -270,17 +257,14 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
     outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
 
     if method == "paper":
-        edge_radius = radius
         edges = refine_by_edges(gray, corners, radius, PAPER)
     else:
-        # The edge stage only seeds the junction fit: a radius of 8 px gives
+        # The edge stage only seeds the junction fit: a radius of 10 px gives
         # seeds to a few hundredths of a pixel at a fraction of the cost.
-        edge_radius = np.minimum(radius, _SEED_RADIUS)
-        edges = refine_by_edges(gray, corners, edge_radius, IMPROVED)
+        edges = refine_by_edges(gray, corners, np.minimum(radius, _SEED_RADIUS), IMPROVED)
     edge_ok = np.isfinite(edges.corners).all(axis=1)
     moved = np.linalg.norm(np.where(edge_ok[:, None], edges.corners - corners, 0.0), axis=1)
-    edge_ok &= moved <= edge_radius  # not a corner of the disc the edge stage looked at
-    edge_ok &= _edge_angle(edges.theta) >= _MIN_EDGE_ANGLE  # the two lines found are two edges, not one
+    edge_ok &= moved <= radius
 
     if method == "paper":
         refined = np.where(edge_ok[:, None], edges.corners, np.nan)
