@@ -83,15 +83,15 @@ Its arctan fits start from the window's blur (``arctan_start="blur"``) and
 stop when a step moves the edge by less than 1e-3 px, not the paper's
 1e-4 px: the junction fit re-fits the corner from the pixels.  On the
 0.7-MP speed image this takes the fits from 6.3 to 2.9 iterations per
-profile and the edge stage from 88 to 75 us per corner of CPU (10-px seed
-radius), with the junction fit's time unchanged.  Either change alone moved
-random scene 15 of ``benchmarks/random_scenes.py`` by +1.5 % (blur start at
-1e-4 px) or scene 13 by +0.8 % (1e-3 px from the paper's start); both
-together, +0.25 % at most.  A smaller seed radius (8 or 9 px) took another
-20-30 us off the stage but lost corners whose seed it placed several pixels
-off (``tests/test_accuracy.py``'s distorted board; random scenes 13 and
-22), and every other edge pixel moved scene 13 by +3.8 to +6 % (s13e
-notes)."""
+profile, the edge stage from 87 to 71 us per corner of CPU (10-px seed
+radius) and ``refine_corners`` from 250 to 232, the junction fit's time
+unchanged.  Either change alone moved random scene 15 of
+``benchmarks/random_scenes.py`` by +1.5 % (blur start at 1e-4 px) or
+scene 13 by +0.8 % (1e-3 px from the paper's start); both together,
++0.25 % at most.  A smaller seed radius (8 or 9 px) took another 20 us
+off the stage but lost corners whose seed it placed several pixels off
+(``tests/test_accuracy.py``'s distorted board; random scenes 13 and 22),
+and every other edge pixel moved scene 13 by +3.8 to +6 % (s13e notes)."""
 
 
 @dataclass
