@@ -75,15 +75,23 @@ class EdgeOptions:
 PAPER = EdgeOptions()
 """The paper's method as published."""
 
-IMPROVED = EdgeOptions(n_samples=None, min_distance=None, robust=True, weight_by_fit=True)
-"""calib's improved edge stage (seed of the junction fit).
+IMPROVED = EdgeOptions(n_samples=None, min_distance=None, robust=True, weight_by_fit=True, arctan_start="blur",
+                       arctan_tol=1e-3)
+"""calib's improved edge stage, in its role as the seed of the junction fit.
 
-It keeps the paper's arctan start: ``arctan_start="blur"`` takes the fits
-on the 0.7-MP speed image from 6.3 to 3.7 iterations per profile (the
-edge stage from 116 to 87 us per corner of CPU), but any change of the
-seed, even a tighter arctan stop (1e-5 px), moves random scene 15 of
-``benchmarks/random_scenes.py`` by +1.2 to +1.5 % RMS: its worst-seeded
-corners (edge-stage errors of several pixels) are re-located differently."""
+Its arctan fits start from the window's blur (``arctan_start="blur"``) and
+stop when a step moves the edge by less than 1e-3 px, not the paper's
+1e-4 px: the junction fit re-fits the corner from the pixels.  On the
+0.7-MP speed image this takes the fits from 6.3 to 2.9 iterations per
+profile, the edge stage from 87 to 71 us per corner of CPU (10-px seed
+radius) and ``refine_corners`` from 250 to 232, the junction fit's time
+unchanged.  Either change alone moved random scene 15 of
+``benchmarks/random_scenes.py`` by +1.5 % (blur start at 1e-4 px) or
+scene 13 by +0.8 % (1e-3 px from the paper's start); both together,
++0.25 % at most.  A smaller seed radius (8 or 9 px) took another 20 us
+off the stage but lost corners whose seed it placed several pixels off
+(``tests/test_accuracy.py``'s distorted board; random scenes 13 and 22),
+and every other edge pixel moved scene 13 by +3.8 to +6 % (s13e notes)."""
 
 
 @dataclass
@@ -270,7 +278,7 @@ def refine_by_edges(
     theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
     if options.arctan_start not in ("paper", "blur"):
         raise ValueError(f"arctan_start must be 'paper' or 'blur'; got {options.arctan_start!r}")
-    start = blur_start(prof, blur[c]) if options.arctan_start == "blur" else None
+    start = blur_start(prof, blur[c], backend=backend) if options.arctan_start == "blur" else None
     params, rms, good = fit_arctan_profiles(prof, edge_tol=options.arctan_tol, start=start, backend=backend)
     offset = -params[:, 2] / params[:, 1] - (n_samples + 1) / 2.0  # eq. (10), from the centre pixel
     good &= np.abs(offset) <= 1.0
