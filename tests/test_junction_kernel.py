@@ -99,12 +99,15 @@ def test_backend_is_checked():
 
 @pytest.mark.parametrize("name", ["frontal", "barrel", "small"])
 @pytest.mark.parametrize("with_linear", [False, True])
-def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear):
+@pytest.mark.parametrize("gap", [True, False])
+def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear, gap):
     scene, coarse = scenes[name]
     fit = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
     j = fit.junction
     gray = scene.image.astype(np.float64)
-    kw = dict(linear=j.params[:, 5:], noise=j.residual_rms) if with_linear else {}
+    kw: dict = dict(linear=j.params[:, 5:], noise=j.residual_rms) if with_linear else {}
+    if not gap:
+        kw["fit_sigmas"] = None
     a, b = (junction.select_junction_pixels(gray, j.corners, j.theta, j.sigma_blur, fit.radius, backend=be, **kw)
             for be in ("numpy", "numba"))
     assert a.x.shape == b.x.shape
@@ -117,6 +120,42 @@ def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear):
     np.testing.assert_allclose(b.hp, a.hp, rtol=0, atol=1e-12 * np.abs(a.hp).max())
     np.testing.assert_allclose(b.bp, a.bp, rtol=0, atol=1e-12 * np.abs(a.bp).max())
     np.testing.assert_allclose(b.vvp, a.vvp, rtol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_band_pixels_stop_at_the_fitted_band_and_the_plateau_starts_beyond_the_band(scenes, backend):
+    """The gap: band pixels within 2 sigma + 0.5 of an edge, none between that and the band, the plateau unchanged."""
+    scene, coarse = scenes["barrel"]
+    fit = calib.refine_corners(scene.image, coarse, pattern_size=(9, 6))
+    j = fit.junction
+    gray = scene.image.astype(np.float64)
+    kw = dict(linear=j.params[:, 5:], noise=j.residual_rms, backend=backend)
+    sigma = j.sigma_blur
+    whole = junction.select_junction_pixels(gray, j.corners, j.theta, sigma, fit.radius, fit_sigmas=None, **kw)
+    gapped = junction.select_junction_pixels(gray, j.corners, j.theta, sigma, fit.radius, **kw)
+    band = np.maximum(1.5, 2.5 * sigma) + 1.0
+    band_fit = np.minimum(band, 2.0 * sigma + 0.5)
+    assert (band_fit < band - 0.9).all()  # a real gap at this blur (sigma 1.0 px: 2.5 against 3.5 px)
+
+    def band_pixels(s, i):
+        """Corner i's band pixels (x, y) and their distance to the nearer edge line, pixels."""
+        used = s.w[i] > 0
+        x, y = s.x[i, used], s.y[i, used]
+        normals = np.stack([-np.sin(j.theta[i]), np.cos(j.theta[i])], axis=1)  # (2 edges, 2 xy)
+        d = np.abs(normals @ np.stack([x - j.corners[i, 0], y - j.corners[i, 1]])).min(axis=0)
+        return list(zip(x, y)), d
+
+    for i in range(len(coarse)):
+        px_whole, d_whole = band_pixels(whole, i)
+        px_gap, d_gap = band_pixels(gapped, i)
+        assert d_gap.max() <= band_fit[i]
+        # the fitted band is exactly the whole band's pixels within band_fit: none lost, none added
+        assert set(px_gap) == {p for p, d in zip(px_whole, d_whole) if d <= band_fit[i]}
+        assert len(px_gap) < 0.8 * len(px_whole)
+    np.testing.assert_array_equal(gapped.n_plateau, whole.n_plateau)
+    np.testing.assert_array_equal(gapped.hp, whole.hp)
+    np.testing.assert_array_equal(gapped.bp, whole.bp)
+    np.testing.assert_array_equal(gapped.vvp, whole.vvp)
 
 
 def test_arctan_profiles_same_with_both_backends():

@@ -230,6 +230,30 @@ def _band_candidates(centre, theta, band, radius, shape):
     return np.clip(x, 0, w - 1).astype(np.intp), np.clip(y, 0, h - 1).astype(np.intp), use
 
 
+FIT_BAND_SIGMAS = 2.0
+"""Band pixels are those within ``FIT_BAND_SIGMAS * sigma + FIT_BAND_OFFSET`` px
+of an edge (at most the band; :func:`select_junction_pixels`).
+
+For one straight edge under the area model, the fraction of the band's
+Fisher information lost beyond ``2 sigma + 0.5`` (position and angle: density
+``(erf(z_+) - erf(z_-))^2``; blur: ``(exp(-z_+^2) - exp(-z_-^2))^2``) is, at
+sigma = 0.3 / 0.5 / 1 / 1.5 / 2 / 3 px: 0.009 / 0.021 / 0.068 / 0.12 / 0.16 /
+0.22 % of the position information and 0.25 / 0.37 / 0.91 / 1.5 / 1.9 / 2.4 %
+of the blur's, while the band keeps 44 / 60 / 71 / 74 / 75 / 77 % of its
+width (``/work/out-s13b/fisher1d.py`` of session 6)."""
+FIT_BAND_OFFSET = 0.5
+"""See :data:`FIT_BAND_SIGMAS`, pixels."""
+
+
+def _bands(sigma, band_sigmas, band_min, fit_sigmas, fit_offset):
+    """The band (N, 1), where the plateau starts, and the fitted band (N,) within it, pixels."""
+    sigma = np.asarray(sigma, dtype=np.float64)
+    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    if fit_sigmas is None:
+        return band, band[:, 0].copy()
+    return band, np.minimum(band[:, 0], fit_sigmas * sigma + fit_offset)
+
+
 def select_junction_pixels(
     gray: NDArray,
     centre: NDArray,
@@ -239,6 +263,8 @@ def select_junction_pixels(
     *,
     band_sigmas: float = 2.5,
     band_min: float = 1.5,
+    fit_sigmas: float | None = FIT_BAND_SIGMAS,
+    fit_offset: float = FIT_BAND_OFFSET,
     plateau_extent: float = 1.5,
     linear: NDArray | None = None,
     noise: NDArray | None = None,
@@ -261,11 +287,21 @@ def select_junction_pixels(
     radius : (N,) ndarray
         Disc radius, pixels.
     band_sigmas, band_min : float
-        A pixel is used if its distance to either edge line is at most
-        ``max(band_min, band_sigmas * sigma) + 1`` pixels: farther pixels
-        carry almost no information on the corner position (the Fisher
-        information density falls like ``exp(-s^2 / sigma^2)``, below 0.2 %
-        of its peak at 2.5 sigma; the plateau pins the grey levels).
+        The band: ``band = max(band_min, band_sigmas * sigma) + 1`` pixels
+        from either edge line.  The plateau (below) starts beyond it, where
+        the model is ``E1 E2 = +-1`` to within 1e-3 at any sigma.
+    fit_sigmas, fit_offset : float
+        A pixel is a band pixel (the full model) if its distance to either
+        edge line is at most ``band_fit = min(band, fit_sigmas * sigma +
+        fit_offset)`` pixels; the pixels between ``band_fit`` and ``band``
+        are not used.  They carry almost nothing on the corner and the
+        angles: the Fisher information density of a pixel at distance s
+        goes like ``(erf(z_+) - erf(z_-))^2`` (module docstring, B2), and
+        the default ``2 sigma + 0.5`` keeps all but 0.01-0.22 % of the
+        band's position information for sigma 0.3-3 px (1-D area model;
+        the blur's own information loses 0.25-2.4 %; see
+        :data:`FIT_BAND_SIGMAS`).  ``fit_sigmas=None``: no gap, the whole
+        band is fitted.
     plateau_extent : float
         Plateau pixels (farther than the band from both edges) are taken
         within ``plateau_extent * radius`` of the corner, and only inside
@@ -286,11 +322,12 @@ def select_junction_pixels(
         or this numpy reference; the same pixels.  Default :data:`BACKEND`.
     """
     n = len(centre)
-    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    band, band_fit = _bands(sigma, band_sigmas, band_min, fit_sigmas, fit_offset)
     if (BACKEND if backend is None else backend) == "numba" and n:
-        return _select_compiled(gray, centre, theta, band[:, 0], radius, plateau_extent, linear, noise,
+        return _select_compiled(gray, centre, theta, band[:, 0], band_fit, radius, plateau_extent, linear, noise,
                                 outlier_sigmas)
-    return _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas)[0]
+    return _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
+                         outlier_sigmas)[0]
 
 
 def junction_pixels(
@@ -302,6 +339,8 @@ def junction_pixels(
     *,
     band_sigmas: float = 2.5,
     band_min: float = 1.5,
+    fit_sigmas: float | None = FIT_BAND_SIGMAS,
+    fit_offset: float = FIT_BAND_OFFSET,
     plateau_extent: float = 1.5,
     linear: NDArray | None = None,
     noise: NDArray | None = None,
@@ -322,9 +361,9 @@ def junction_pixels(
         Integer (x, y) pixel coordinates of each corner's pixels (pixel
         centres, OpenCV convention), band pixels first, then plateau ones.
     """
-    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
-    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear,
-                                                    noise, outlier_sigmas)
+    band, band_fit = _bands(sigma, band_sigmas, band_min, fit_sigmas, fit_offset)
+    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent,
+                                                    linear, noise, outlier_sigmas)
     out = []
     for i in range(len(centre)):
         used = samples.w[i] > 0
@@ -335,7 +374,7 @@ def junction_pixels(
     return out
 
 
-def _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas):
+def _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
     """The numpy reference of :func:`select_junction_pixels`; also the plateau mask (N, W, W) and its grid."""
     h, w = gray.shape
     n = len(centre)
@@ -367,8 +406,8 @@ def _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear, noi
     r3 = r[:, :, None]
     band3 = band[:, :, None]
 
-    # Band: every pixel of the disc near an edge, found along the edges.
-    bx_all, by_all, use = _band_candidates(centre, theta, band[:, 0], radius, (h, w))
+    # Band pixels: every pixel of the disc within band_fit of an edge, found along the edges.
+    bx_all, by_all, use = _band_candidates(centre, theta, band_fit, radius, (h, w))
     use &= ~np.isnan(gray[by_all, bx_all])  # NaN: masked out
 
     # Plateau: inside the four squares that meet at the corner, on a grid of
@@ -444,7 +483,8 @@ def _select_numpy(gray, centre, theta, band, radius, plateau_extent, linear, noi
     return samples, plateau, p_off, x0, y0
 
 
-def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, noise, outlier_sigmas) -> _Samples:
+def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
+                     outlier_sigmas) -> _Samples:
     """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums).
 
     uint8, uint16 and float64 images go to the kernel as they are (one
@@ -462,16 +502,16 @@ def _select_compiled(gray, centre, theta, band, radius, plateau_extent, linear, 
     half_p = int(np.ceil(extent * radius.max())) + 1
     stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR))
     half = np.ceil(radius) + 1
-    reach = np.ceil(np.sqrt(2.0) * band) + 1
+    reach = np.ceil(np.sqrt(2.0) * band_fit) + 1
     max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
     lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
     scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
     select: Any = select_pixels  # a numba dispatcher
     image = _kernel_image(gray)
-    c, t, b, r = (np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, radius))
-    parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], r[lo:hi], max_band, half_p, stride,
-                                             float(extent), linear is not None, lin[lo:hi], scale[lo:hi],
-                                             float(outlier_sigmas)), n, min_rows=12)
+    c, t, b, bf, r = (np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, band_fit, radius))
+    parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band,
+                                             half_p, stride, float(extent), linear is not None, lin[lo:hi],
+                                             scale[lo:hi], float(outlier_sigmas)), n, min_rows=12)
     bx, by, v, bw, ux, uy = _pad_slots([part[:6] for part in parts], c)
     hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (7, 8, 9, 10))
     return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau)

@@ -2,8 +2,9 @@
 
 The same selection as :func:`calib.refine.junction.select_junction_pixels`
 (its docstring says which pixels and why), without the (N, W, W) window
-arrays: each corner scans its two edges for band pixels and its plateau
-grid for the moment sums directly.  The grid's half size and stride are
+arrays: each corner scans its two edges for band pixels (within the fitted
+band) and its plateau grid (beyond the whole band) for the moment sums
+directly.  The grid's half size and stride are
 passed in, as the reference takes them from the largest radius of the batch.
 
 Coordinates are (x, y) pixels, integer values pixel centres; ``gray`` is
@@ -24,7 +25,8 @@ __all__ = ["select_pixels"]
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
-    """Band pixels of one corner into bx, by, bv (in the reference's order); returns their count."""
+    """Band pixels of one corner (within `band` of an edge, here the fitted band) into bx, by, bv
+    (in the reference's order); returns their count."""
     h, w = gray.shape
     half = int(math.ceil(radius)) + 1
     reach = int(math.ceil(math.sqrt(2.0) * band)) + 1
@@ -146,17 +148,19 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, extent, has_linear, linear,
-                  scale, outlier_sigmas):
+def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p, stride, extent, has_linear,
+                  linear, scale, outlier_sigmas):
     """Band pixels and plateau sums of every corner (serially, without the GIL), packed as the fit reads them.
 
     Parameters
     ----------
     gray : (H, W) uint8, uint16 or float64 ndarray
         Grey values (read as float64).
-    centre : (N, 2), theta : (N, 2), band : (N,), radius : (N,) float64 ndarrays
-        Corner (x, y) pixels, edge angles (radians), band half width and
-        disc radius (pixels).
+    centre : (N, 2), theta : (N, 2), band : (N,), band_fit : (N,), radius : (N,) float64 ndarrays
+        Corner (x, y) pixels, edge angles (radians), the band's half width
+        (the plateau starts beyond it), the half width of the band pixels
+        within it (at most `band`; the pixels between are not used) and
+        the disc radius (pixels).
     max_band : int
         Slots per corner of the scan (an upper bound of the band pixels).
     half_p, stride : int
@@ -189,7 +193,7 @@ def select_pixels(gray, centre, theta, band, radius, max_band, half_p, stride, e
     vvp = np.zeros(n)
     n_plateau = np.zeros(n)
     for i in range(n):
-        count[i] = _band_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
+        count[i] = _band_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band_fit[i], radius[i],
                              sx[i], sy[i], sv[i])
         vv, npl = _plateau_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
                                half_p, stride, extent, has_linear, linear[i], scale[i], outlier_sigmas, hp[i], bp[i])
