@@ -240,7 +240,9 @@ Fisher information lost beyond ``2 sigma + 0.5`` (position and angle: density
 sigma = 0.3 / 0.5 / 1 / 1.5 / 2 / 3 px: 0.009 / 0.021 / 0.068 / 0.12 / 0.16 /
 0.22 % of the position information and 0.25 / 0.37 / 0.91 / 1.5 / 1.9 / 2.4 %
 of the blur's, while the band keeps 44 / 60 / 71 / 74 / 75 / 77 % of its
-width (``/work/out-s13b/fisher1d.py`` of session 6)."""
+width.  On whole corners (the CRLB of the fit's pixels with and without the
+gap, radius 12-50 px) the position loses at most 0.22 % of its information
+(``benchmarks/band_information.py``, ``benchmarks/results/band_information.md``)."""
 FIT_BAND_OFFSET = 0.5
 """See :data:`FIT_BAND_SIGMAS`, pixels."""
 
