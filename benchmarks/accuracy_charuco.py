@@ -14,9 +14,7 @@ the ids each found, the CRLB (RMS over the corners calib placed of the
 bound for exactly the pixels the junction fit selects,
 :func:`calib.refine.junction.junction_pixels`: at the true corner, edge
 angles and blur, in the radius each corner was fitted in (``radius_px``,
-per seed), the band pixels near the two edges -- the whole band, also the
-pixels between the fitted band and the plateau that the fit leaves out
-(``fit_sigmas=None``: the bound does not rise with that gap) -- and the plateau pixels out to
+per seed), the band pixels near the two edges and the plateau pixels out to
 1.5 radii, in the image, in the fit's own marker mask
 (:func:`calib.charuco.fit_support`: the detected and placed markers with
 the clearance for the first fit's blur); no outlier rejection, the pattern
@@ -110,7 +108,7 @@ def run_scenario(name: str, seeds: int, jpeg: int | None = None) -> dict:
                             blur)] = np.nan  # the fit's own marker mask
         masked[~clear] = np.nan
         chosen = junction_pixels(masked, truth[ids], theta[ids], np.full(len(ids), float(synthetic.blur_sigma)),
-                                 fit_radius, linear=np.zeros((len(ids), 6)), fit_sigmas=None)
+                                 fit_radius, linear=np.zeros((len(ids), 6)))
         pixels = [np.zeros((0, 2), np.intp)] * len(truth)
         for i, p in zip(ids, chosen):
             pixels[i] = p

@@ -216,21 +216,14 @@ def test_bound_for_the_fits_pixels_lies_between_its_disc_and_the_plateaus_disc()
     c, theta, r = np.array([[60.3, 59.6]]), np.array([[0.1, 0.1 + np.pi / 2]]), np.array([12.0])
     args = dict(low=30.0, high=220.0, blur_sigma=1.0, noise_sigma=2.0, quantization_step=1.0)
     gray = _x_junction_image(c[0], theta[0])
-    # the benchmark's pixels: the whole band (fit_sigmas=None), also the gap the fit leaves out
-    fit = junction_pixels(gray, c, theta, np.ones(1), r, linear=np.zeros((1, 6)), fit_sigmas=None)
+    fit = junction_pixels(gray, c, theta, np.ones(1), r, linear=np.zeros((1, 6)))
     disc = corner_crlb(c, theta[0, 0], theta[0, 1], radius=12.0, **args)
     wide = corner_crlb(c, theta[0, 0], theta[0, 1], radius=18.0, **args)
     ours = corner_crlb(c, theta[0, 0], theta[0, 1], radius=12.0, pixels=fit, **args)
-    # those pixels hold the 12 px disc (band + plateau) and lie in the 18 px one
+    # the fit's pixels hold the 12 px disc (band + plateau) and lie in the 18 px one
     assert wide[0] < ours[0] < disc[0]
     # the plateau pins grey levels, not the corner: it buys almost nothing (5e-6 relative here)
     assert ours[0] > 0.999 * disc[0]
-    # the fit's own pixels leave out the gap between 2 sigma + 0.5 and the band (1.5 + 1 px from the edges here):
-    # 0.055 % of the position information (0.028 % on the bound), 8 % of the pixels (785 of 853)
-    gap = junction_pixels(gray, c, theta, np.ones(1), r, linear=np.zeros((1, 6)))
-    assert len(gap[0]) < 0.93 * len(fit[0])
-    mine = corner_crlb(c, theta[0, 0], theta[0, 1], radius=12.0, pixels=gap, **args)
-    assert disc[0] < mine[0] < 1.0005 * disc[0]
     # the pixel path gives the disc's bound back for the disc's own pixels
     ys, xs = np.mgrid[40:80, 40:80]
     in_disc = np.hypot(xs - c[0, 0], ys - c[0, 1]) <= 12.0

@@ -106,8 +106,8 @@ def test_select_junction_pixels_same_pixels_and_sums(scenes, name, with_linear, 
     j = fit.junction
     gray = scene.image.astype(np.float64)
     kw: dict = dict(linear=j.params[:, 5:], noise=j.residual_rms) if with_linear else {}
-    if not gap:
-        kw["fit_sigmas"] = None
+    if gap:
+        kw["fit_sigmas"] = junction.FIT_BAND_SIGMAS
     a, b = (junction.select_junction_pixels(gray, j.corners, j.theta, j.sigma_blur, fit.radius, backend=be, **kw)
             for be in ("numpy", "numba"))
     assert a.x.shape == b.x.shape
@@ -131,11 +131,12 @@ def test_band_pixels_stop_at_the_fitted_band_and_the_plateau_starts_beyond_the_b
     gray = scene.image.astype(np.float64)
     kw = dict(linear=j.params[:, 5:], noise=j.residual_rms, backend=backend)
     sigma = j.sigma_blur
-    whole = junction.select_junction_pixels(gray, j.corners, j.theta, sigma, fit.radius, fit_sigmas=None, **kw)
-    gapped = junction.select_junction_pixels(gray, j.corners, j.theta, sigma, fit.radius, **kw)
+    whole = junction.select_junction_pixels(gray, j.corners, j.theta, sigma, fit.radius, **kw)
+    gapped = junction.select_junction_pixels(gray, j.corners, j.theta, sigma, fit.radius, fit_sigmas=2.0, **kw)
     band = np.maximum(1.5, 2.5 * sigma) + 1.0
     band_fit = np.minimum(band, 2.0 * sigma + 0.5)
     assert (band_fit < band - 0.9).all()  # a real gap at this blur (sigma 1.0 px: 2.5 against 3.5 px)
+    assert (fit.radius >= 4.0 * band).all()  # windows of at least 4 bands: the gap applies
 
     def band_pixels(s, i):
         """Corner i's band pixels (x, y) and their distance to the nearer edge line, pixels."""
@@ -156,6 +157,18 @@ def test_band_pixels_stop_at_the_fitted_band_and_the_plateau_starts_beyond_the_b
     np.testing.assert_array_equal(gapped.hp, whole.hp)
     np.testing.assert_array_equal(gapped.bp, whole.bp)
     np.testing.assert_array_equal(gapped.vvp, whole.vvp)
+
+
+def test_no_gap_in_small_windows():
+    """Below 4 bands of radius the whole band is fitted even when a gap is asked for; at 4 bands the gap applies."""
+    gray = np.zeros((80, 80))
+    centre, theta, sigma = np.array([[40.2, 39.7]] * 2), np.array([[0.1, 1.7]] * 2), np.ones(2)
+    radius = np.array([13.9, 14.0])  # the band is 3.5 px at sigma 1
+    for backend in ("numpy", "numba"):
+        whole = junction.select_junction_pixels(gray, centre, theta, sigma, radius, backend=backend)
+        gapped = junction.select_junction_pixels(gray, centre, theta, sigma, radius, fit_sigmas=2.0, backend=backend)
+        assert gapped.w[0].sum() == whole.w[0].sum()
+        assert gapped.w[1].sum() < 0.8 * whole.w[1].sum()
 
 
 def test_arctan_profiles_same_with_both_backends():

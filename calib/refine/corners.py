@@ -24,7 +24,7 @@ from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
 from calib.refine.grid import check_corners, window_radius
 from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
-from calib.refine.junction import JunctionFit, fit_junctions
+from calib.refine.junction import FIT_BAND_SIGMAS, JunctionFit, fit_junctions
 from calib.refine.relocate import corner_subpix_by_square, local_square_size
 from calib.refine.result import RefineResult
 from calib.refine.status import CornerStatus
@@ -113,7 +113,11 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     a looser stop there (0.02 px) took 22 % off the LM's time on the speed
     images and kept the gate within 0.2 %, but on a noise-free axis-aligned
     board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst corner
-    went from 2.4e-7 to 5.4e-4 px, for a cause not found.  Pass 2 re-centres
+    went from 2.4e-7 to 5.4e-4 px, for a cause not found.  Pass 1 fits only
+    the band pixels within 2 sigma + 0.5 px of an edge (the gap of
+    :data:`calib.refine.junction.FIT_BAND_SIGMAS`, in windows of at least 4
+    bands): a quarter fewer band pixels, 7 % less CPU time a corner at 0.7
+    MP; the later passes fit the whole band.  Pass 2 re-centres
     the window on the fitted corner and, for a whole board, fixes each
     edge's curvature from the grid lines through the pass-1 corners (those
     that passed the checks; the others are left out of the line fits),
@@ -131,7 +135,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     n = len(corners)
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
-    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1)
+    junction = fit_junctions(gray, seed, seed_theta, edges.blur, radius, n_passes=1, fit_sigmas=FIT_BAND_SIGMAS)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):

@@ -231,29 +231,40 @@ def _band_candidates(centre, theta, band, radius, shape):
 
 
 FIT_BAND_SIGMAS = 2.0
-"""Band pixels are those within ``FIT_BAND_SIGMAS * sigma + FIT_BAND_OFFSET`` px
-of an edge (at most the band; :func:`select_junction_pixels`).
+"""The gap (:func:`select_junction_pixels` ``fit_sigmas``): band pixels within
+``FIT_BAND_SIGMAS * sigma + FIT_BAND_OFFSET`` px of an edge (at most the band),
+in windows of at least :data:`GAP_MIN_BANDS` bands.
 
-For one straight edge under the area model, the fraction of the band's
-Fisher information lost beyond ``2 sigma + 0.5`` (position and angle: density
-``(erf(z_+) - erf(z_-))^2``; blur: ``(exp(-z_+^2) - exp(-z_-^2))^2``) is, at
-sigma = 0.3 / 0.5 / 1 / 1.5 / 2 / 3 px: 0.009 / 0.021 / 0.068 / 0.12 / 0.16 /
-0.22 % of the position information and 0.25 / 0.37 / 0.91 / 1.5 / 1.9 / 2.4 %
-of the blur's, while the band keeps 44 / 60 / 71 / 74 / 75 / 77 % of its
-width.  On whole corners (the CRLB of the fit's pixels with and without the
-gap, radius 12-50 px) the position loses at most 0.22 % of its information
-(``benchmarks/band_information.py``, ``benchmarks/results/band_information.md``)."""
+It is for a fit that only seeds another one (the first pass of
+:func:`calib.refine.corners.refine_corners`).  On the corner and the angles
+alone, the pixels it leaves out carry almost nothing: for one straight edge
+under the area model, 0.009 / 0.021 / 0.068 / 0.12 / 0.16 / 0.22 % of the
+band's position information at sigma = 0.3 / 0.5 / 1 / 1.5 / 2 / 3 px, and
+0.25-2.4 % of the blur's.  But they also pin the illumination gradients,
+which the plateau's sparse grid (stride ``R // 12``) and the gradient prior
+pin only loosely, and a gradient trades against the corner: with the four
+gradients unknown under the fit's prior, the corner loses 0.3-0.6 % of its
+information at radius 12 px, 0.5-1.9 % at 30 px and 2.7-5.6 % at 80 px
+(sigma 0.5-2 px; ``benchmarks/band_information.py``), and a final fit with
+the gap moved the accuracy gate by up to +2.9 % RMS (the ``5mp`` scenario)."""
 FIT_BAND_OFFSET = 0.5
 """See :data:`FIT_BAND_SIGMAS`, pixels."""
+GAP_MIN_BANDS = 4.0
+"""The gap applies only where the window radius is at least this many bands
+(``radius >= 4 band``).  In smaller windows the plateau is too small to pin
+the grey levels without the gap's pixels: in a 6 px window at 1.7 px blur the
+first pass's blur ran away (5.3 px) and the corner was lost; in a 7 px one at
+1.4 px the final corner moved by half its ``sigma_px``."""
 
 
-def _bands(sigma, band_sigmas, band_min, fit_sigmas, fit_offset):
+def _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset):
     """The band (N, 1), where the plateau starts, and the fitted band (N,) within it, pixels."""
     sigma = np.asarray(sigma, dtype=np.float64)
     band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
     if fit_sigmas is None:
         return band, band[:, 0].copy()
-    return band, np.minimum(band[:, 0], fit_sigmas * sigma + fit_offset)
+    narrow = np.minimum(band[:, 0], fit_sigmas * sigma + fit_offset)
+    return band, np.where(np.asarray(radius, dtype=np.float64) >= GAP_MIN_BANDS * band[:, 0], narrow, band[:, 0])
 
 
 def select_junction_pixels(
@@ -265,7 +276,7 @@ def select_junction_pixels(
     *,
     band_sigmas: float = 2.5,
     band_min: float = 1.5,
-    fit_sigmas: float | None = FIT_BAND_SIGMAS,
+    fit_sigmas: float | None = None,
     fit_offset: float = FIT_BAND_OFFSET,
     plateau_extent: float = 1.5,
     linear: NDArray | None = None,
@@ -292,18 +303,13 @@ def select_junction_pixels(
         The band: ``band = max(band_min, band_sigmas * sigma) + 1`` pixels
         from either edge line.  The plateau (below) starts beyond it, where
         the model is ``E1 E2 = +-1`` to within 1e-3 at any sigma.
-    fit_sigmas, fit_offset : float
-        A pixel is a band pixel (the full model) if its distance to either
-        edge line is at most ``band_fit = min(band, fit_sigmas * sigma +
-        fit_offset)`` pixels; the pixels between ``band_fit`` and ``band``
-        are not used.  They carry almost nothing on the corner and the
-        angles: the Fisher information density of a pixel at distance s
-        goes like ``(erf(z_+) - erf(z_-))^2`` (module docstring, B2), and
-        the default ``2 sigma + 0.5`` keeps all but 0.01-0.22 % of the
-        band's position information for sigma 0.3-3 px (1-D area model;
-        the blur's own information loses 0.25-2.4 %; see
-        :data:`FIT_BAND_SIGMAS`).  ``fit_sigmas=None``: no gap, the whole
-        band is fitted.
+    fit_sigmas, fit_offset : float, optional
+        A gap: if `fit_sigmas` is given, the band pixels (the full model)
+        are only those within ``band_fit = min(band, fit_sigmas * sigma +
+        fit_offset)`` pixels of an edge line, in windows of radius at least
+        :data:`GAP_MIN_BANDS` bands, and the pixels between ``band_fit`` and
+        ``band`` are not used (:data:`FIT_BAND_SIGMAS` says what that
+        costs).  None (the default): the whole band is fitted.
     plateau_extent : float
         Plateau pixels (farther than the band from both edges) are taken
         within ``plateau_extent * radius`` of the corner, and only inside
@@ -324,7 +330,7 @@ def select_junction_pixels(
         or this numpy reference; the same pixels.  Default :data:`BACKEND`.
     """
     n = len(centre)
-    band, band_fit = _bands(sigma, band_sigmas, band_min, fit_sigmas, fit_offset)
+    band, band_fit = _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset)
     if (BACKEND if backend is None else backend) == "numba" and n:
         return _select_compiled(gray, centre, theta, band[:, 0], band_fit, radius, plateau_extent, linear, noise,
                                 outlier_sigmas)
@@ -341,7 +347,7 @@ def junction_pixels(
     *,
     band_sigmas: float = 2.5,
     band_min: float = 1.5,
-    fit_sigmas: float | None = FIT_BAND_SIGMAS,
+    fit_sigmas: float | None = None,
     fit_offset: float = FIT_BAND_OFFSET,
     plateau_extent: float = 1.5,
     linear: NDArray | None = None,
@@ -363,7 +369,7 @@ def junction_pixels(
         Integer (x, y) pixel coordinates of each corner's pixels (pixel
         centres, OpenCV convention), band pixels first, then plateau ones.
     """
-    band, band_fit = _bands(sigma, band_sigmas, band_min, fit_sigmas, fit_offset)
+    band, band_fit = _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset)
     samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent,
                                                     linear, noise, outlier_sigmas)
     out = []
@@ -737,6 +743,7 @@ def fit_junctions(
     gradient_prior_scale: NDArray | None = None,
     gradient_prior_mean: NDArray | None = None,
     step_tol: float | None = None,
+    fit_sigmas: float | None = None,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -790,6 +797,12 @@ def fit_junctions(
         Corner step below which a corner's fit stops, pixels (see
         `_levenberg_marquardt`); default :data:`STEP_TOL`.  A looser stop
         suits a fit that only seeds another one.
+    fit_sigmas : float, optional
+        Fit only the band pixels within ``fit_sigmas * sigma + 0.5`` px of an
+        edge, with a gap before the plateau
+        (:func:`select_junction_pixels`; what it costs:
+        :data:`FIT_BAND_SIGMAS`); for a fit that only seeds another one.
+        None (the default): the whole band.
     """
     backend = BACKEND if backend is None else backend
     step_tol = STEP_TOL if step_tol is None else float(step_tol)
@@ -827,7 +840,7 @@ def fit_junctions(
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, P_LINEAR]
         s = select_junction_pixels(gray, params[:, P_CORNER], params[:, P_THETA], np.exp(params[:, P_LOG_SIGMA]),
-                                   radius, linear=linear, noise=noise, backend=backend)
+                                   radius, linear=linear, noise=noise, backend=backend, fit_sigmas=fit_sigmas)
         linear_start = i_pass == 0 and start is None
         if backend == "numba":
             params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model,
