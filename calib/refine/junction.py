@@ -240,13 +240,15 @@ It is for a fit that only seeds another one (the first pass of
 alone, the pixels it leaves out carry almost nothing: for one straight edge
 under the area model, 0.009 / 0.021 / 0.068 / 0.12 / 0.16 / 0.22 % of the
 band's position information at sigma = 0.3 / 0.5 / 1 / 1.5 / 2 / 3 px, and
-0.25-2.4 % of the blur's.  But they also pin the illumination gradients,
-which the plateau's sparse grid (stride ``R // 12``) and the gradient prior
-pin only loosely, and a gradient trades against the corner: with the four
-gradients unknown under the fit's prior, the corner loses 0.3-0.6 % of its
-information at radius 12 px, 0.5-1.9 % at 30 px and 2.7-5.6 % at 80 px
-(sigma 0.5-2 px; ``benchmarks/band_information.py``), and a final fit with
-the gap moved the accuracy gate by up to +2.9 % RMS (the ``5mp`` scenario)."""
+0.25-2.4 % of the blur's.  But they also pin the four illumination
+gradients, which the plateau (in the disc only in a first pass, on a grid
+of stride ``R // 12``) and the gradient prior pin only loosely, and a
+gradient trades against the corner: with the gradients unknown under the
+fit's prior, the corner of a first pass loses 5-17 % of its information
+(radius 12-80 px, sigma 0.3-3 px), that of a later pass 0.3-7.5 %
+(``benchmarks/band_information.py``).  A gap in every pass moved the
+accuracy gate by up to +2.9 % RMS (the ``5mp`` scenario); in the first pass
+only, by at most +0.9 % (``barrel``)."""
 FIT_BAND_OFFSET = 0.5
 """See :data:`FIT_BAND_SIGMAS`, pixels."""
 GAP_MIN_BANDS = 4.0
