@@ -116,7 +116,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     went from 2.4e-7 to 5.4e-4 px, for a cause not found.  Pass 1 fits only
     the band pixels within 2 sigma + 0.5 px of an edge (the gap of
     :data:`calib.refine.junction.FIT_BAND_SIGMAS`, in windows of at least 4
-    bands): a quarter fewer band pixels in that pass, 5-14 % less CPU time
+    bands): a quarter fewer band pixels in that pass, 5-15 % less CPU time
     a corner at 0.7-13 MP, the accuracy gate within 0.9 %; the later passes
     fit the whole band (a gap there moved the gate by 2.9 %).  Pass 2 re-centres
     the window on the fitted corner and, for a whole board, fixes each
