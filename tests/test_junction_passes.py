@@ -56,8 +56,8 @@ def test_the_first_pass_uses_a_window_of_at_most_pass1_radius(monkeypatch):
     assert full.min() > 2 * corners_module.PASS1_RADIUS  # the scene's windows are larger than the cap
     np.testing.assert_array_equal(radii[0], corners_module.PASS1_RADIUS)
     assert all(np.all(r > 2 * corners_module.PASS1_RADIUS) for r in radii[1:]) and len(radii) >= 2
-    # the first pass stops at the fit's own tolerance, the later ones (started close) at the looser one
-    assert step_tols == [None] + [corners_module.REFIT_STEP_TOL] * (len(radii) - 1)
+    # the first pass stops at its own tolerance, the later ones (started close) at the looser one
+    assert step_tols == [corners_module.PASS1_STEP_TOL] + [corners_module.REFIT_STEP_TOL] * (len(radii) - 1)
     # the same accuracy as a first pass on the whole window
     monkeypatch.setattr(corners_module, "fit_junctions", fit_junctions)
     monkeypatch.setattr(corners_module, "PASS1_RADIUS", np.inf)

@@ -80,6 +80,20 @@ images (radii of 60 and 100 px) a whole window costs 2-4x the time for
 a start the later passes do not need, and the smaller window's corners
 carry less of the bias of the first pass's model, which has no curvature."""
 
+PASS1_STEP_TOL = 0.003
+"""Corner step below which the first junction pass stops, pixels.
+
+Its last step (below this) is taken without evaluating the model there
+(:data:`calib.refine.junction.FAST_STOP`).  The later passes' window is
+centred on this pass's corners, and on a noise-free axis-aligned board at
+0.5 px blur (``tests/test_sharp_focus.py``) the worst corner's error
+depends on how close: 2.4e-7 px with a stop at 1e-3 px
+(:data:`calib.refine.junction.STEP_TOL`), 1.2e-5 px at 2e-3 to 5e-3, 1.2e-4 at
+1e-2 and 5.4e-4 at 2e-2 (against a noise bound of 2.7e-3 px at 1.5 grey
+levels).  At 3e-3 px the first pass takes 3-4 % off ``refine_corners`` at
+0.7 and 5 MP and the chessboard gate is unchanged (every group within
+-0.3 % and +0.01 %)."""
+
 REFIT_STEP_TOL = 0.01
 """Corner step below which the passes after the first stop, pixels.
 
@@ -162,13 +176,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
 
     Pass 1 starts from the edge-stage corners and angles (the coarse corner
     and histogram angles where the edge stage failed), on a window of at most
-    `PASS1_RADIUS`, with the junction fit's own step tolerance
-    (:data:`calib.refine.junction.STEP_TOL`, a tenth of the later passes'
-    `REFIT_STEP_TOL`):
-    a looser stop there (0.02 px) took 22 % off the LM's time on the speed
-    images and kept the gate within 0.2 %, but on a noise-free axis-aligned
-    board at 0.5 px blur (``tests/test_sharp_focus.py``) the worst corner
-    went from 2.4e-7 to 5.4e-4 px, for a cause not found.  Pass 1 fits only
+    `PASS1_RADIUS`, and stops at `PASS1_STEP_TOL`.  Pass 1 fits only
     the band pixels within 2 sigma + 0.5 px of an edge (the gap of
     :data:`calib.refine.junction.FIT_BAND_SIGMAS`, in windows of at least 4
     bands): a quarter fewer band pixels in that pass, 5-15 % less CPU time
@@ -194,7 +202,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
     fitted_radius = _pass1_radius(radius)
     junction = fit_junctions(gray, seed, seed_theta, edges.blur, fitted_radius, n_passes=1,
-                             fit_sigmas=FIT_BAND_SIGMAS)
+                             fit_sigmas=FIT_BAND_SIGMAS, step_tol=PASS1_STEP_TOL)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
