@@ -605,11 +605,13 @@ def erf_table() -> NDArray[np.float64]:
     H_(n-1)(c) exp(-c^2)`` (physicists' Hermite polynomials, by their
     recurrence).  On ``|z - c_i| <= ERF_STEP / 2`` the truncated series is
     within 3.4e-16 of erf and its derivative, times sqrt(pi) / 2, within
-    5e-14 of exp(-z^2) (``tests/test_junction_kernel.py``).  The compiled
+    3.8e-14 of exp(-z^2) (``tests/test_junction_kernel.py``).  The compiled
     kernel's time per z goes mostly to gathering a row's coefficients for
     its lanes, not to the 12 multiply-adds: degree 6 on intervals of 1/64
-    (7 coefficients) took the kernel's evaluations 20-25 % less time than
-    degree 9 on intervals of 1/16 (10 coefficients; 3.4e-16 and 8.9e-16).
+    (7 coefficients) took the junction fit's Levenberg-Marquardt 10-13 %
+    less time on the speed images' fits than degree 9 on intervals of 1/16
+    (10 coefficients; 3.4e-16 and 8.9e-16); degree 5 (6 coefficients,
+    8e-12) gained 2-4 % more.
 
     Returns
     -------
