@@ -271,3 +271,22 @@ def test_a_looser_step_tolerance_stops_near_the_tight_fit(scenes):
     assert 0 < gap.max() < 2.5e-3  # 1.7e-3 px at most here, under the corners' own sigma (3.9e-3 px median)
     with pytest.raises(ValueError, match="step_tol"):
         junction.fit_junctions(*args, step_tol=0.0)
+
+
+def test_corner_covariance_is_the_inverse_block_and_survives_singular_matrices():
+    from calib.refine.junction_kernel import corner_covariance
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(6, 11, 11))
+    h = a @ a.transpose(0, 2, 1) + 1e-3 * np.eye(11)
+    want = np.linalg.inv(h)[:, 0:2, 0:2]
+    np.testing.assert_allclose(corner_covariance(h), want, rtol=1e-10, atol=0)
+    h[2] = 0.0  # a corner without pixels
+    h[4, 7, :] = h[4, :, 7] = 0.0  # a parameter without information
+    block = corner_covariance(h)
+    assert not np.isfinite(block[2]).all() and not np.isfinite(block[4]).all()  # no exception
+    # fit_junctions's covariance takes the pseudo-inverse's block there, as numpy's inv path does
+    got = junction._corner_covariance(h, "numba")
+    np.testing.assert_allclose(got[[0, 1, 3, 5]], want[[0, 1, 3, 5]], rtol=1e-10, atol=0)
+    np.testing.assert_allclose(got[[2, 4]], np.linalg.pinv(h[[2, 4]])[:, 0:2, 0:2], rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(junction._corner_covariance(h, "numpy")[[2, 4]], got[[2, 4]], rtol=1e-12, atol=1e-300)
