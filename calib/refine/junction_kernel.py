@@ -81,9 +81,13 @@ compiled code (and of numba's disk cache): :func:`calib.refine.warm.kernel_cache
 digests it, so that a changed table recompiles the kernels."""
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _solve(a, b, out):
-    """Solve ``a x = b`` in place (a, b are destroyed) by elimination with partial pivoting."""
+    """Solve ``a x = b`` in place (a, b are destroyed) by elimination with partial pivoting.
+
+    A zero pivot (a singular ``a``) gives inf / NaN in ``out``, numpy's way,
+    not an exception.
+    """
     n = b.shape[0]
     for col in range(n):
         piv = col
@@ -569,52 +573,22 @@ def corner_covariance(h):
     Returns
     -------
     (N, 2, 2) float64 ndarray
-        ``inv(h[i])[0:2, 0:2]``: the first two columns of the inverse, by
-        elimination with partial pivoting on both at once (as :func:`_solve`);
-        not finite where ``h[i]`` is singular (a zero pivot divides by zero,
-        numpy's way: no exception).
+        ``inv(h[i])[0:2, 0:2]``, from two solves by elimination with partial
+        pivoting (:func:`_solve`); not finite where ``h[i]`` is singular (a
+        zero pivot divides by zero numpy's way, without an exception).
     """
     n = h.shape[0]
     out = np.empty((n, 2, 2))
     a = np.empty((_NP, _NP))
-    b = np.empty((_NP, 2))
-    x = np.empty((_NP, 2))
+    b = np.empty(_NP)
+    x = np.empty(_NP)
     for i in range(n):
-        for r in range(_NP):
-            for c in range(_NP):
-                a[r, c] = h[i, r, c]
-            b[r, 0] = 1.0 if r == 0 else 0.0
-            b[r, 1] = 1.0 if r == 1 else 0.0
-        for col in range(_NP):
-            piv = col
-            best = abs(a[col, col])
-            for r in range(col + 1, _NP):
-                if abs(a[r, col]) > best:
-                    best = abs(a[r, col])
-                    piv = r
-            if piv != col:
-                for c in range(_NP):
-                    t = a[col, c]
-                    a[col, c] = a[piv, c]
-                    a[piv, c] = t
-                for k in range(2):
-                    t = b[col, k]
-                    b[col, k] = b[piv, k]
-                    b[piv, k] = t
-            d = a[col, col]
-            for r in range(col + 1, _NP):
-                f = a[r, col] / d
-                if f != 0.0:
-                    for c in range(col, _NP):
-                        a[r, c] -= f * a[col, c]
-                    for k in range(2):
-                        b[r, k] -= f * b[col, k]
         for k in range(2):
-            for r in range(_NP - 1, -1, -1):
-                acc = b[r, k]
-                for c in range(r + 1, _NP):
-                    acc -= a[r, c] * x[c, k]
-                x[r, k] = acc / a[r, r]
-            out[i, 0, k] = x[0, k]
-            out[i, 1, k] = x[1, k]
+            for r in range(_NP):
+                for c in range(_NP):
+                    a[r, c] = h[i, r, c]
+                b[r] = 1.0 if r == k else 0.0
+            _solve(a, b, x)
+            out[i, 0, k] = x[0]
+            out[i, 1, k] = x[1]
     return out
