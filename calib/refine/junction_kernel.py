@@ -48,7 +48,7 @@ import os
 import numpy as np
 from numba import config, njit
 
-from calib.refine.junction import erf_table
+from calib.refine.junction import ERF_STEP, erf_table
 
 __all__ = ["corner_covariance", "lm_fit"]
 
@@ -66,12 +66,12 @@ exp(-z^2) < 3e-16: the edge term is a constant and its derivatives are
 zero (as in the reference, :data:`calib.refine.junction.ERF_FAR`), from the
 last row of `_ERF_ROWS` rather than a branch."""
 _NP = 11
-_ERF_STEP = 0.015625  # calib.refine.junction.ERF_STEP, ERF_DEGREE = 6 (the erf table's intervals, degree)
-_ERF_LAST = 384  # the last row of _ERF_ROWS: the constant 1, for |z| >= 6
+_ERF_STEP = ERF_STEP  # the erf table's intervals (a compile-time constant of the kernels)
+_ERF_LAST = erf_table().shape[0]  # the last row of _ERF_ROWS: the constant 1, for |z| >= 6
 _ERF_INV_STEP = 1.0 / _ERF_STEP
 _HALF_SQRT_PI = 0.5 * math.sqrt(math.pi)
-if erf_table().shape != (384, 7):  # the unrolled polynomial below, and _ERF_STEP
-    raise ValueError(f"junction kernel: erf table of shape (384, 7) expected, got {erf_table().shape}")
+if erf_table().shape[1] != 7:  # the polynomial of `_erf_gauss`, unrolled for degree 6
+    raise ValueError(f"junction kernel: erf table of degree 6 (7 coefficients) expected, got {erf_table().shape}")
 _ERF_ROWS = np.ascontiguousarray(np.vstack([erf_table(), np.eye(1, 7)]))
 """:func:`calib.refine.junction.erf_table` (384 intervals of degree 6) and a
 last row, the polynomial 1, for ``|z| >= 6``: it gives erf = +-1 and
