@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from calib.refine.arctan import blur_start, fit_arctan_profiles
 from calib.refine.edge_pixels import find_edge_pixels
 from calib.refine.intersect import arms_collinear, corner_from_arm_lines, intersect_lines
-from calib.refine.lines import fit_lines_tls
+from calib.refine.lines import MIN_SCALE, N_ITER, TUKEY_C, fit_lines_tls
 from calib.refine.normals import edge_normals_5x5
 from calib.refine.orientation import estimate_edge_angles
 from calib.refine.profiles import sample_normal_profiles
@@ -256,9 +256,12 @@ def refine_by_edges(
         :data:`PAPER` or :data:`IMPROVED` or a variant.
     backend : {"numba", "numpy"}, optional
         Steps 1-3 (windows, edge angles, blur, edge pixels, 5x5 normals,
-        virtual pixels) by the compiled kernels of
-        :mod:`calib.refine.edge_kernel` or by the numpy reference modules;
-        the same results (``tests/test_edge_kernel.py``).  Default
+        virtual pixels), the arctan fits and steps 5-6 (edge points, lines,
+        corner) by the compiled kernels of :mod:`calib.refine.edge_kernel`,
+        :mod:`calib.refine.arctan_kernel` and
+        :mod:`calib.refine.edge_corner_kernel`, or by the numpy reference
+        modules; the same results (``tests/test_edge_kernel.py``,
+        ``tests/test_edge_corner_kernel.py``).  Default
         :data:`calib.refine.junction.BACKEND`.
 
     Returns
@@ -272,16 +275,37 @@ def refine_by_edges(
         z = np.zeros
         return EdgeResult(z((0, 2)), z(0, np.intp), z((0, 2)), z((0, 2)), z((0, 2, 2)), z((0, 2)), z((0, 2, 2, 2)),
                           z((0, 2, 2)), z(0), z(0, np.intp), z(0), z(0), z((0, 2)), z(0, np.intp), z(0, np.intp), z(0))
-    half = int(np.ceil(radius.max())) + 2
     backend = _backend(backend)
+    steps = _steps_1_to_4(gray, corners, radius, options, backend)
+    if backend == "numba":
+        return _steps_5_and_6_compiled(corners, options, *steps)
+    return _steps_5_and_6(corners, options, *steps, backend=backend)
+
+
+def _steps_1_to_4(gray, corners, radius, options, backend):
+    """Steps 1-3 (:func:`_steps_1_to_3` or its compiled twin) and the arctan fits of step 4 (eqs. 7-9).
+
+    Returns ``theta0, blur, min_distance_px, n_samples, c, e, xy, normals,
+    params, rms, good``: the inputs of steps 5 and 6.
+    """
+    half = int(np.ceil(radius.max())) + 2
     steps = _steps_1_to_3_compiled if backend == "numba" else _steps_1_to_3
     theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
     if options.arctan_start not in ("paper", "blur"):
         raise ValueError(f"arctan_start must be 'paper' or 'blur'; got {options.arctan_start!r}")
     start = blur_start(prof, blur[c], backend=backend) if options.arctan_start == "blur" else None
     params, rms, good = fit_arctan_profiles(prof, edge_tol=options.arctan_tol, start=start, backend=backend)
+    return theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params, rms, good
+
+def _steps_5_and_6(corners, options, theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params, rms, good,
+                   *, backend):
+    """Edge points (eq. 10), arm and edge lines (step 5), Fig. 4 corner (step 6): the numpy reference.
+
+    `backend` is the line fits' (:func:`calib.refine.lines.fit_lines_tls`).
+    """
+    n = len(corners)
     offset = -params[:, 2] / params[:, 1] - (n_samples + 1) / 2.0  # eq. (10), from the centre pixel
-    good &= np.abs(offset) <= 1.0
+    good = good & (np.abs(offset) <= 1.0)
     points = xy + offset[:, None] * normals
     amp = np.pi * np.abs(params[:, 0])
 
@@ -337,4 +361,28 @@ def refine_by_edges(
     return EdgeResult(
         refined, form, theta, theta0, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, blur,
         contrast, pts, pc, pe, edge_fit.weight,
+    )
+
+
+def _steps_5_and_6_compiled(corners, options, theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params,
+                            rms, good):
+    """`_steps_5_and_6` by :func:`calib.refine.edge_corner_kernel.edge_corners` (the same results).
+
+    The angles' cosines and sines and the final ``arctan2`` stay in numpy, as
+    in the reference (numpy's vectorised functions may round differently).
+    """
+    from calib.refine.edge_corner_kernel import edge_corners  # here: numba loads on the first fit only
+
+    kernel: Any = edge_corners  # a numba dispatcher
+    (refined, form, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, contrast, pts, pc, pe,
+     weight) = kernel(params, rms, good, xy, normals, c.astype(np.int64), e.astype(np.int64), corners,
+                      np.cos(theta0), np.sin(theta0), np.ascontiguousarray(min_distance_px),
+                      options.min_distance is None, bool(options.weight_by_fit), int(n_samples),
+                      N_ITER if options.robust else 0, TUKEY_C, MIN_SCALE,
+                      float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
+    theta = np.mod(np.arctan2(-edge_normal[..., 0], edge_normal[..., 1]), np.pi)
+    theta = np.where(np.isfinite(edge_rho), theta, theta0)
+    return EdgeResult(
+        refined, form.astype(np.intp), theta, theta0, edge_normal, edge_rho, arm_normal, arm_rho, line_rms,
+        n_points.astype(np.intp), blur, contrast, pts, pc.astype(np.intp), pe.astype(np.intp), weight,
     )

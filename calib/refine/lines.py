@@ -15,7 +15,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LineFits", "fit_lines_tls"]
+__all__ = ["LineFits", "fit_lines_tls", "MIN_SCALE", "N_ITER", "TUKEY_C"]
+
+N_ITER = 4
+"""Tukey re-weighting passes of a robust fit."""
+
+TUKEY_C = 4.685
+"""Tukey's constant, in units of the robust scale (95 % efficiency at Gaussian residuals)."""
+
+MIN_SCALE = 0.02
+"""Floor of the robust scale, pixels."""
 
 
 @dataclass(frozen=True)
@@ -73,9 +82,9 @@ def fit_lines_tls(
     *,
     weights: NDArray | None = None,
     robust: bool = True,
-    n_iter: int = 4,
-    tukey_c: float = 4.685,
-    min_scale: float = 0.02,
+    n_iter: int = N_ITER,
+    tukey_c: float = TUKEY_C,
+    min_scale: float = MIN_SCALE,
     backend: str | None = None,
 ) -> LineFits:
     """Fit one straight line to each group of points.
