@@ -124,3 +124,24 @@ def test_angle_modulo_pi_is_pythons_bit_for_bit():
                                                  math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0)]
     for a in angles:
         assert np.float64(_mod_pi(a)).tobytes() == np.float64(a % math.pi).tobytes(), a
+
+
+def test_blur_on_integer_images_by_counting_is_the_selections():
+    """uint8 windows: the grey percentiles by a histogram of the levels and the peak gradient from the
+    squared gradients give the same angles, blur and windows as the selections over all used pixels."""
+    from calib.refine.edge_kernel import edge_windows
+
+    rng = np.random.default_rng(13)
+    image = np.clip(rng.normal(128, 60, (120, 160)), 0, 255).astype(np.uint8)
+    image[:40, :50] = 77  # flat: every gradient 0 (no square above 0 to select by)
+    image[40:80, 60:100] = np.where(np.add.outer(np.arange(40), np.arange(40)) % 7 < 3, 10, 250)  # ties of squares
+    image[80:, :] = np.round(np.linspace(0, 255, 160))[None, :]  # one gradient everywhere: all tied
+    centres = np.array([[20.0, 20.0], [80.2, 60.4], [130.0, 100.0], [3.0, 117.0], [159.0, 0.0], [70.0, 30.0],
+                        [40.5, 40.5]])
+    radius = np.array([10.0, 10.0, 10.0, 10.0, 6.0, 3.0, 10.0])
+    half = 12
+    counted = edge_windows(image, centres, radius, half, 20.0, 256)
+    selected = edge_windows(image, centres, radius, half, 20.0, 0)
+    for a, b in zip(counted, selected):
+        np.testing.assert_array_equal(a, b)
+    assert len(np.unique(counted[6])) >= 4  # the blur differs between the windows: the test sees it

@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from calib.refine import junction_kernel as _junction_kernel  # noqa: F401  (sets the threading layer)
-from calib.refine.quickselect import kth_smallest_with_fill
+from calib.refine.quickselect import kth_smallest, kth_smallest_with_fill
 
 __all__ = ["edge_maps", "edge_windows", "normals_and_profiles"]
 
@@ -88,9 +88,11 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
             phi = _mod_pi(math.atan2(gy[r, c], gx[r, c]))
             pos = phi / _PI * _N_BINS
             fl = math.floor(pos)
-            lo = int(fl) % _N_BINS
+            lo = int(fl)
+            if lo >= _N_BINS or lo < 0:  # pos = N (phi just below pi), or NaN gradients: the reference's ``% N``
+                lo %= _N_BINS
             frac = pos - fl
-            hi = (lo + 1) % _N_BINS
+            hi = lo + 1 if lo + 1 < _N_BINS else 0
             h_lo[lo] += weight * (1 - frac)
             h_hi[hi] += weight * frac
     hist = h_lo + h_hi
@@ -122,18 +124,43 @@ def _angles_one(gx, gy, inside, half, radius, sep, theta):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
+def _blur_one(values, gx, gy, inside, half, radius, levels, work_g, work_v, work_x, work_y, counts):
     """Blur sigma of one window (see ``edge_method._estimate_blur``).
 
     The reference takes percentiles of all W*W window pixels, the unused ones
     (outside the disc or the image) standing in as gradient 0 and grey value
     the centre's; here only the used pixels are selected from, with the
     unused ones counted in (:func:`calib.refine.quickselect.kth_smallest_with_fill`): the same values.
+    On an integer image (``levels > 0``: grey values 0 .. levels - 1) the
+    grey percentiles are counted in a histogram of the levels
+    (:func:`_kth_level`) and the peak gradient is selected by
+    :func:`_peak_gradient`: the same values again, in less time.
     """
     size = 2 * half + 1
     m = size * size
     centre = values[half, half]
     lim = (radius - 1) ** 2
+    k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
+    if levels > 0:  # integer grey values: no NaN, exact squared gradients
+        for j in range(levels):
+            counts[j] = 0
+        k = 0
+        for r in range(size):
+            dy = float(r - half)
+            for c in range(size):
+                dx = float(c - half)
+                if inside[r, c] and dx**2 + dy**2 <= lim:
+                    work_x[k] = gx[r, c]
+                    work_y[k] = gy[r, c]
+                    work_g[k] = gx[r, c] * gx[r, c] + gy[r, c] * gy[r, c]
+                    counts[int(values[r, c])] += 1
+                    k += 1
+        counts[int(centre)] += m - k
+        g_peak = _peak_gradient(work_g, work_x, work_y, k, m - k_g, work_v) if m - k_g <= k else 0.0
+        v_lo = _kth_level(counts, levels, k_lo)
+        v_hi = _kth_level(counts, levels, k_hi)
+        sigma = (v_hi - v_lo) / (math.sqrt(2 * _PI) * max(g_peak, 1e-9))
+        return min(max(sigma, 0.5), 8.0)
     k = 0
     finite = not math.isnan(centre)
     for r in range(size):
@@ -145,7 +172,6 @@ def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
                 work_v[k] = values[r, c]
                 finite = finite and not (math.isnan(work_g[k]) or math.isnan(work_v[k]))
                 k += 1
-    k_lo, k_hi, k_g = int(0.05 * m), int(0.95 * m), int(0.99 * m)
     if finite:
         g_peak = kth_smallest_with_fill(work_g, k, m - k, 0.0, k_g)
         v_hi = kth_smallest_with_fill(work_v, k, m - k, centre, k_hi)
@@ -169,7 +195,44 @@ def _blur_one(values, gx, gy, inside, half, radius, work_g, work_v):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def edge_windows(gray, centres, radius, half, min_separation_deg):
+def _kth_level(counts, levels, k):
+    """The k-th smallest (0-based) grey level of a histogram ``counts[:levels]``, as a float."""
+    seen = 0
+    for j in range(levels):
+        seen += counts[j]
+        if seen > k:
+            return float(j)
+    return math.nan  # k beyond the count: not reached by the callers
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def _peak_gradient(sq, gx, gy, n, t, work):
+    """The t-th largest ``hypot(gx, gy)`` of n gradients (``1 <= t <= n``) whose squares ``sq`` are exact.
+
+    ``math.hypot`` is only computed for the gradients whose square is
+    within 1e-12 (relative) of the t-th largest square: every other one is
+    smaller than each of the t largest by far more than hypot's rounding,
+    so the t-th largest of these few is the t-th largest of all, the same
+    value as selecting among all n hypots.  Reorders nothing but `work`.
+    """
+    for j in range(n):
+        work[j] = sq[j]
+    s_t = kth_smallest(work, n, n - t)
+    if not s_t > 1e-200 or math.isinf(s_t):  # underflow or overflow: select among all
+        for j in range(n):
+            work[j] = math.hypot(gx[j], gy[j])
+        return kth_smallest(work, n, n - t)
+    floor = s_t * (1.0 - 1e-12)
+    nc = 0
+    for j in range(n):
+        if sq[j] >= floor:
+            work[nc] = math.hypot(gx[j], gy[j])
+            nc += 1
+    return kth_smallest(work, nc, nc - t)
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def edge_windows(gray, centres, radius, half, min_separation_deg, levels):
     """Windows, gradients, edge angles and blur of every corner.
 
     Parameters
@@ -183,6 +246,10 @@ def edge_windows(gray, centres, radius, half, min_separation_deg):
         Half side of the windows (one for all corners), pixels.
     min_separation_deg : float
         Least angle between the two edges.
+    levels : int
+        Grey levels of an integer image (256 for uint8, 65536 for uint16),
+        0 for a float image: the blur's percentiles are then counted in a
+        histogram of the levels (the same values).
 
     Returns
     -------
@@ -208,12 +275,16 @@ def edge_windows(gray, centres, radius, half, min_separation_deg):
     sep = int(math.ceil(min_separation_deg / 180.0 * _N_BINS))
     work_g = np.empty(size * size)
     work_v = np.empty(size * size)
+    work_x = np.empty(size * size)
+    work_y = np.empty(size * size)
+    counts = np.empty(max(levels, 1), dtype=np.int64)
     for i in range(n):
         ox, oy = _window_one(gray, centres[i, 0], centres[i, 1], half, values[i], inside[i], gx[i], gy[i])
         origin[i, 0] = ox
         origin[i, 1] = oy
         _angles_one(gx[i], gy[i], inside[i], half, radius[i], sep, theta[i])
-        blur[i] = _blur_one(values[i], gx[i], gy[i], inside[i], half, radius[i], work_g, work_v)
+        blur[i] = _blur_one(values[i], gx[i], gy[i], inside[i], half, radius[i], levels, work_g, work_v, work_x, work_y,
+                            counts)
     return values, gx, gy, inside, origin, theta, blur
 
 

@@ -223,8 +223,10 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     image = _kernel_image(gray)
     kernels: Any = edge_kernel  # numba dispatchers
     centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)
+    levels = 256 if image.dtype == np.uint8 else 0  # a uint16 image's 65536 levels: selection, not counting
     _, gx, gy, inside, origin, theta0, blur = in_chunks(
-        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0), len(centres), min_rows=8)
+        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels), len(centres),
+        min_rows=8)
     min_distance_px = _min_distance(options, blur)
     d_min = float(min_distance_px.min())
     maps = in_chunks(lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi],
