@@ -20,19 +20,23 @@ __all__ = ["arctan_lm", "blur_start", "initial_guess"]
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def _cost_grad(p, x, y, h, g):
-    """Cost of eq. (7) at p; fills h = J^T J (4, 4) and g = J^T r (4,)."""
-    a1, a2, a3, a4 = p[0], p[1], p[2], p[3]
-    for i in range(4):
-        g[i] = 0.0
-        for j in range(4):
-            h[i, j] = 0.0
+def _cost_grad(a1, a2, a3, a4, x, y, row, h, g):
+    """Cost of eq. (7) at ``a1..a4`` for profile ``y[row]``; fills h = J^T J (4, 4) and g = J^T r (4,).
+
+    The parameters come as numbers and the profile as its row index, not as
+    array views: each view or array argument costs an atomic reference
+    count in and out, which was a sixth of the fit's time.
+    """
+    for a in range(4):
+        g[a] = 0.0
+        for b in range(4):
+            h[a, b] = 0.0
     cost = 0.0
     for k in range(x.shape[0]):
         u = a2 * x[k] + a3
         at = math.atan(u)
         du = a1 / (1.0 + u * u)
-        r = a1 * at + a4 - y[k]
+        r = a1 * at + a4 - y[row, k]
         cost += r * r
         j0 = at
         j1 = du * x[k]
@@ -53,9 +57,9 @@ def _cost_grad(p, x, y, h, g):
         h[2, 3] += j2 * j3
         h[3, 3] += j3 * j3
     # the lower triangle: the same products summed in the same order (a * b == b * a)
-    for i in range(1, 4):
-        for j in range(i):
-            h[i, j] = h[j, i]
+    for a in range(1, 4):
+        for b in range(a):
+            h[a, b] = h[b, a]
     return cost
 
 
@@ -173,38 +177,34 @@ def arctan_lm(start, x, y, max_iter, edge_tol):
         step = np.empty(4)
         trial = np.empty(4)
         for i in range(i_chunk * chunk, min(m, (i_chunk + 1) * chunk)):
-            _fit_profile(params[i], x, y[i], max_iter, edge_tol, h, g, ht, gt, damped, rhs, step, trial, cost, conv, i)
+            # Levenberg-Marquardt of profile i in place on params[i] (the loop here, not in a
+            # function of a dozen array arguments: their reference counts cost more than its solves)
+            c = _cost_grad(params[i, 0], params[i, 1], params[i, 2], params[i, 3], x, y, i, h, g)
+            lam = 1e-3
+            for _ in range(max_iter):
+                for a in range(4):
+                    for b in range(4):
+                        damped[a, b] = h[a, b]
+                    damped[a, a] += lam * h[a, a] + 1e-9
+                    rhs[a] = -g[a]
+                _solve(damped, rhs, step)
+                for a in range(4):
+                    trial[a] = params[i, a] + step[a]
+                ct = _cost_grad(trial[0], trial[1], trial[2], trial[3], x, y, i, ht, gt)
+                better = ct <= c
+                moved = abs(trial[2] / trial[1] - params[i, 2] / params[i, 1])
+                if better:
+                    for a in range(4):
+                        params[i, a] = trial[a]
+                        g[a] = gt[a]
+                        for b in range(4):
+                            h[a, b] = ht[a, b]
+                    c = ct
+                    lam = max(lam / 3.0, 1e-12)
+                else:
+                    lam = lam * 4.0
+                if (better and moved < edge_tol) or lam > 1e8:
+                    conv[i] = True
+                    break
+            cost[i] = c
     return params, cost, conv
-
-
-@njit(cache=True, fastmath=False, nogil=True)
-def _fit_profile(p, x, y, max_iter, edge_tol, h, g, ht, gt, damped, rhs, step, trial, cost, conv, i):
-    """Levenberg-Marquardt of profile i in place on p; cost[i], conv[i] receive the result."""
-    c = _cost_grad(p, x, y, h, g)
-    lam = 1e-3
-    for _ in range(max_iter):
-        for a in range(4):
-            for b in range(4):
-                damped[a, b] = h[a, b]
-            damped[a, a] += lam * h[a, a] + 1e-9
-            rhs[a] = -g[a]
-        _solve(damped, rhs, step)
-        for a in range(4):
-            trial[a] = p[a] + step[a]
-        ct = _cost_grad(trial, x, y, ht, gt)
-        better = ct <= c
-        moved = abs(trial[2] / trial[1] - p[2] / p[1])
-        if better:
-            for a in range(4):
-                p[a] = trial[a]
-                g[a] = gt[a]
-                for b in range(4):
-                    h[a, b] = ht[a, b]
-            c = ct
-            lam = max(lam / 3.0, 1e-12)
-        else:
-            lam = lam * 4.0
-        if (better and moved < edge_tol) or lam > 1e8:
-            conv[i] = True
-            break
-    cost[i] = c
