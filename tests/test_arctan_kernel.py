@@ -60,3 +60,18 @@ def test_compiled_blur_start_is_numpys():
         np.testing.assert_allclose(fast, ref, rtol=1e-13, atol=1e-12)
         np.testing.assert_array_equal(np.isnan(fast), np.isnan(ref))
         np.testing.assert_array_equal(fast[:3, 2], -fast[:3, 1] * 0.5 * (1.0 + n))
+
+
+def test_usable_fits_are_numpys_test():
+    """Converged, finite and a2 != 0, as ``converged & isfinite(params).all(axis=1) & (params[:, 1] != 0)``."""
+    from calib.refine.arctan_kernel import usable
+
+    rng = np.random.default_rng(21)
+    params = rng.normal(size=(400, 4))
+    params[rng.random((400, 4)) < 0.05] = np.nan
+    params[rng.random((400, 4)) < 0.03] = np.inf
+    params[rng.random(400) < 0.05, 1] = 0.0
+    converged = rng.random(400) < 0.8
+    expected = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
+    assert 200 < expected.sum() < 350
+    np.testing.assert_array_equal(usable(params, converged), expected)

@@ -145,3 +145,18 @@ def test_blur_on_integer_images_by_counting_is_the_selections():
     for a, b in zip(counted, selected):
         np.testing.assert_array_equal(a, b)
     assert len(np.unique(counted[6])) >= 4  # the blur differs between the windows: the test sees it
+
+
+def test_edge_map_indices_are_numpys_nonzero(scenes):
+    """The edge pixels' indices from the maps kernel: np.nonzero(maps) in its order, corners counted from `first`."""
+    from calib.refine.edge_kernel import edge_maps, edge_windows
+
+    scene, coarse, radius = scenes["barrel"]
+    radius = np.minimum(radius, 10.0)
+    _, gx, gy, inside, _, theta, _ = edge_windows(scene.image, coarse, radius, 12, 20.0, 256)
+    maps, *index = edge_maps(gx, gy, inside, theta, radius, 2.5, 2.0, 0.25, 7)
+    expected = np.nonzero(maps)
+    assert len(expected[0]) > 20 * len(coarse)
+    np.testing.assert_array_equal(index[0], expected[0] + 7)
+    for got, want in zip(index[1:], expected[1:]):
+        np.testing.assert_array_equal(got, want)

@@ -169,7 +169,7 @@ def fit_arctan_profiles(
     if backend is None:
         from calib.refine.junction import BACKEND as backend
     if backend == "numba" and len(y):
-        from calib.refine.arctan_kernel import arctan_lm, initial_guess  # here: numba loads on the first fit only
+        from calib.refine.arctan_kernel import arctan_lm, initial_guess, usable  # numba loads on the first fit only
         from calib.refine.chunks import in_chunks
 
         fit: Any = arctan_lm  # numba dispatchers
@@ -179,8 +179,8 @@ def fit_arctan_profiles(
         params, cost, converged = in_chunks(
             lambda lo, hi: fit(first(lo, hi), xs, ys[lo:hi], int(max_iter), float(edge_tol)), len(y), min_rows=128)
         rms = np.sqrt(cost / n)
-        ok = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
-        return params, rms, ok
+        use: Any = usable
+        return params, rms, use(params, converged)  # numpy's isfinite(...).all(axis=1) took 20 us here
     params = _initial_guess(y, x) if start is None else start
     model, jac = _model_and_jacobian(params, x)
     res = model - y

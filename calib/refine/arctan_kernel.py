@@ -16,7 +16,7 @@ from numba import njit
 
 from calib.refine.junction_kernel import _solve  # also sets the threading layer
 
-__all__ = ["arctan_lm", "blur_start", "initial_guess"]
+__all__ = ["arctan_lm", "blur_start", "initial_guess", "usable"]
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -208,3 +208,16 @@ def arctan_lm(start, x, y, max_iter, edge_tol):
                     break
             cost[i] = c
     return params, cost, conv
+
+
+@njit(cache=True, fastmath=False, nogil=True)
+def usable(params, converged):
+    """``converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)``: the fits to use (one pass)."""
+    m = params.shape[0]
+    ok = np.empty(m, dtype=np.bool_)
+    for i in range(m):
+        good = converged[i] and params[i, 1] != 0
+        for a in range(4):
+            good = good and math.isfinite(params[i, a])
+        ok[i] = good
+    return ok

@@ -289,8 +289,8 @@ def edge_windows(gray, centres, radius, half, min_separation_deg, levels):
 
 
 @njit(cache=True, fastmath=False, nogil=True)
-def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold):
-    """Step 1: thin edge pixels of both edges of every corner (see `find_edge_pixels`).
+def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold, first):
+    """Step 1: thin edge pixels of both edges of every corner (see `find_edge_pixels`), and their indices.
 
     Parameters
     ----------
@@ -303,14 +303,21 @@ def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold):
         Disc radius, pixels.
     band, min_distance, rel_threshold : float
         As `find_edge_pixels`.
+    first : int
+        Index of the first of these corners among all (the chunk's start).
 
     Returns
     -------
     maps : (N, 2, W, W) bool ndarray
+    corner, edge, row, col : (M,) int64 ndarrays
+        The edge pixels, ``np.nonzero(maps)`` in its order (row-major), the
+        corner counted from `first`.
     """
     n, size, _ = gx.shape
     half = size // 2
     maps = np.zeros((n, 2, size, size), dtype=np.bool_)
+    idx = np.empty((4, n * 2 * size * size), dtype=np.int64)
+    m = 0
     for i in range(n):
         mag = np.empty((size, size))
         near = np.empty((size, size), dtype=np.bool_)
@@ -343,8 +350,14 @@ def edge_maps(gx, gy, inside, theta, radius, band, min_distance, rel_threshold):
                     rf, cf, rb, cb = r + oy, c + ox, r - oy, c - ox
                     fwd = mag[rf, cf] if 0 <= rf < size and 0 <= cf < size else 0.0
                     bwd = mag[rb, cb] if 0 <= rb < size and 0 <= cb < size else 0.0
-                    maps[i, e, r, c] = mag[r, c] >= fwd and mag[r, c] > bwd
-    return maps
+                    if mag[r, c] >= fwd and mag[r, c] > bwd:
+                        maps[i, e, r, c] = True
+                        idx[0, m] = first + i
+                        idx[1, m] = e
+                        idx[2, m] = r
+                        idx[3, m] = c
+                        m += 1
+    return maps, idx[0, :m].copy(), idx[1, :m].copy(), idx[2, :m].copy(), idx[3, :m].copy()
 
 
 @njit(cache=True, fastmath=False, nogil=True)

@@ -229,10 +229,10 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
         min_rows=8)
     min_distance_px = _min_distance(options, blur)
     d_min = float(min_distance_px.min())
-    maps = in_chunks(lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi],
-                                                      2.5, d_min, 0.25), len(centres), min_rows=64)
-    # the same indices as np.nonzero(maps), in the same order, in a fifth of its time
-    c, e, row, col = np.unravel_index(np.flatnonzero(maps), maps.shape)
+    # the maps and the same indices as np.nonzero(maps), in the same order
+    maps, c, e, row, col = in_chunks(
+        lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi], 2.5, d_min,
+                                         0.25, lo), len(centres), min_rows=64)
     n_samples = _n_samples(options, blur)
     xy, _, normals, prof = in_chunks(
         lambda lo, hi: kernels.normals_and_profiles(image, maps, gx, gy, origin, theta0, c[lo:hi], e[lo:hi],
