@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from calib._image import check_image, fill_gray_float, gray_in_place
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
-from calib.refine.grid import check_corners, window_radius
+from calib.refine.grid import check_corners, vector_lengths, window_radius
 from calib.refine.grid_check import GRID_REJECT_SQUARE, grid_disagreement
 from calib.refine.junction import FIT_BAND_SIGMAS, P_GRADIENTS, JunctionFit, fit_junctions
 from calib.refine.relocate import corner_subpix_by_square, local_square_size
@@ -134,7 +134,7 @@ def _edge_corner_ok(edges: EdgeResult, coarse: NDArray, edge_radius: NDArray, *,
     coarse corner and the edge-orientation histogram's angles instead.
     """
     ok = np.isfinite(edges.corners).all(axis=1)
-    moved = np.linalg.norm(np.where(ok[:, None], edges.corners - coarse, 0.0), axis=1)
+    moved = vector_lengths(np.where(ok[:, None], edges.corners - coarse, 0.0))
     ok &= moved <= edge_radius
     if seed:
         ok &= _edge_angle(edges.theta) >= _MIN_EDGE_ANGLE
@@ -157,18 +157,18 @@ def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
     """
     refined = junction.corners
     angle = _edge_angle(junction.theta)
-    shift = np.linalg.norm(refined - coarse, axis=1)
+    shift = vector_lengths(refined - coarse)
     level = np.abs(junction.level) + junction.contrast  # grey level, for a floor on the contrast
     checks = [
-        (~np.isfinite(refined).all(axis=1) | ~junction.converged, "junction fit did not converge"),
+        (~(np.isfinite(refined).all(axis=1) & junction.converged), "junction fit did not converge"),
         (~(shift <= radius), "junction fit moved out of the window"),
         (~(angle >= _MIN_EDGE_ANGLE), "edges less than 15 degrees apart"),
         (~(junction.contrast >= np.maximum(4.0 * junction.residual_rms, 1e-3 * level)),
          "contrast below 4x the residual"),
         (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
     ]
-    good = ~np.any([bad for bad, _ in checks], axis=0)
-    return good, checks
+    bad = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0] | checks[4][0]
+    return ~bad, checks
 
 
 def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
@@ -195,7 +195,9 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     most `_CURVATURE_PASSES` in all; on a strongly distorted demo view the
     third pass took the last column from 0.15 to 0.01 px).
 
-    Returns the final fit and the radii it used.
+    Returns the final fit, the radii it used, and its `_junction_checks`
+    (None where they were not computed: without a whole board, or when the
+    last pass ran).
     """
     n = len(corners)
     seed = np.where(edge_ok[:, None], edges.corners, corners)
@@ -207,13 +209,14 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):
         if grid:
-            good = _junction_checks(junction, corners, fitted_radius)[0]
+            good, checks = _junction_checks(junction, corners, fitted_radius)
             positions = np.where(good[:, None], junction.corners, corners)
             new_kappa = curvature_per_edge(*grid_line_curvature(positions, pattern_size, good), junction.theta)
-            limit = _MAX_SAGITTA / radius[:, None] ** 2
-            new_kappa = np.clip(new_kappa, -limit, limit)
-            if kappa is not None and np.max(np.abs(new_kappa - kappa) * radius[:, None] ** 2) < _KAPPA_TOL:
-                break
+            r2 = radius[:, None] ** 2
+            limit = _MAX_SAGITTA / r2
+            new_kappa = np.minimum(np.maximum(new_kappa, -limit), limit)  # np.clip's values
+            if kappa is not None and (np.abs(new_kappa - kappa) * r2).max() < _KAPPA_TOL:
+                return junction, radius, checks  # the checks of this fit, on its own radius
             kappa = new_kappa
             bend = np.abs(kappa).max(axis=1)
             radius = np.maximum(np.minimum(radius, np.sqrt(_FIT_SAGITTA / np.maximum(bend, 1e-12))), 3.0)
@@ -222,7 +225,7 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
                                  kappa=kappa, n_passes=1, start=start, noise=junction.residual_rms,
                                  step_tol=REFIT_STEP_TOL)
         fitted_radius = radius
-    return junction, radius
+    return junction, radius, None
 
 
 def _pass1_radius(radius: NDArray) -> NDArray:
@@ -365,14 +368,15 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
         reason[~edge_ok] = "too few edge points, or the corner outside the window"
         junction = None
     else:
-        junction, radius = _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size)
+        junction, radius, checks = _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size)
         refined = junction.corners.copy()
         residual = junction.residual_rms
-        _, checks = _junction_checks(junction, corners, radius)
+        if checks is None:
+            checks = _junction_checks(junction, corners, radius)[1]
+        failed = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0] | checks[4][0]
+        status[failed] = CornerStatus.NOT_JUNCTION
         for bad, why in reversed(checks):
-            status[bad] = CornerStatus.NOT_JUNCTION
             reason[bad] = why
-        failed = status != CornerStatus.OK
         refined[failed] = np.nan
         cov = np.where(failed[:, None, None], np.nan, junction.covariance)
 
@@ -441,7 +445,7 @@ def _relocate_and_refit(gray, source, corners, result: RefineResult, pattern_siz
     distance, predicted, disagrees = grid_disagreement(positions, pattern_size, trusted, square)
     search = (~ok | disagrees) & ~outside
     # a good fit far from the window's centre: the window saw the corner off-centre; centre it there
-    recentre = ok & ~search & (np.linalg.norm(result.corners - corners, axis=1) > _RECENTRE_FRACTION * result.radius)
+    recentre = ok & ~search & (vector_lengths(result.corners - corners) > _RECENTRE_FRACTION * result.radius)
     redo = search | recentre
     if not redo.any():
         result.grid_distance = distance

@@ -9,7 +9,24 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["check_corners", "infer_grid", "window_radius"]
+__all__ = ["check_corners", "infer_grid", "neighbour_distances", "vector_lengths", "window_radius"]
+
+
+def vector_lengths(d: NDArray) -> NDArray:
+    """Lengths of vectors along the last axis of length 2 (x, y): ``np.linalg.norm(d, axis=-1)``, to the bit.
+
+    The same sums in the same order (``x * x + y * y``), in three numpy calls instead of norm's eight.
+    """
+    x, y = d[..., 0], d[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
+def neighbour_distances(grid: NDArray) -> tuple[NDArray, NDArray]:
+    """Distances between neighbours of a (rows, cols, 2) grid of corners, pixels.
+
+    Returns the (rows, cols - 1) distances along the rows and the (rows - 1, cols) ones along the columns.
+    """
+    return vector_lengths(grid[:, 1:] - grid[:, :-1]), vector_lengths(grid[1:] - grid[:-1])
 
 
 def check_corners(corners) -> NDArray[np.float64]:
@@ -91,17 +108,14 @@ def window_radius(
     n = len(corners)
     if pattern_size is not None and n == pattern_size[0] * pattern_size[1] and n > 1:
         cols, rows = pattern_size
-        g = corners.reshape(rows, cols, 2)
-        big = np.full((rows, cols), np.inf)
-        near = big.copy()
+        dc, dr = neighbour_distances(corners.reshape(rows, cols, 2))
+        near = np.full((rows, cols), np.inf)
         if cols > 1:
-            dc = np.linalg.norm(np.diff(g, axis=1), axis=2)
-            near[:, :-1] = np.minimum(near[:, :-1], dc)
-            near[:, 1:] = np.minimum(near[:, 1:], dc)
+            near[:, :-1] = dc
+            np.minimum(near[:, 1:], dc, out=near[:, 1:])
         if rows > 1:
-            dr = np.linalg.norm(np.diff(g, axis=0), axis=2)
-            near[:-1] = np.minimum(near[:-1], dr)
-            near[1:] = np.minimum(near[1:], dr)
+            np.minimum(near[:-1], dr, out=near[:-1])
+            np.minimum(near[1:], dr, out=near[1:])
         radius = 0.5 * near.reshape(-1)
     elif n > 1:
         d2 = ((corners[:, None, :] - corners[None, :, :]) ** 2).sum(-1)
@@ -109,8 +123,14 @@ def window_radius(
         radius = 0.5 * np.sqrt(d2.min(axis=1))
     else:
         radius = np.full(n, np.inf)
-    cap = None if half_window is None else np.broadcast_to(np.asarray(half_window, dtype=np.float64), (n,))
-    if cap is not None:
+    if half_window is None:
+        cap = None
+    else:
+        cap = np.asarray(half_window, dtype=np.float64)
+        if cap.shape != (n,):
+            cap = np.broadcast_to(cap, (n,))
         radius = np.minimum(radius, cap)
-    radius = np.where(np.isfinite(radius), radius, 5.0 if cap is None else cap)
+    finite = np.isfinite(radius)
+    if not finite.all():
+        radius = np.where(finite, radius, 5.0 if cap is None else cap)
     return np.maximum(radius, min_radius)

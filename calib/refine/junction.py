@@ -175,6 +175,13 @@ class _Samples:
     bp: NDArray  # (N, 6)
     vvp: NDArray  # (N,)
     n_plateau: NDArray  # (N,)
+    n_band: NDArray | None = None  # (N,) int64: the band pixels in use (the leading slots); None: count `w`
+
+    def band_count(self) -> NDArray:
+        """(N,) int64: the band pixels in use per corner (the slots of weight 1, at the front of each row)."""
+        if self.n_band is not None:
+            return self.n_band
+        return np.count_nonzero(self.w, axis=1).astype(np.int64) if self.w.shape[1] else np.zeros(len(self.w), np.int64)
 
 
 def _band_candidates(centre, theta, band, radius, shape):
@@ -488,7 +495,7 @@ def _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, l
     by = np.where(bw > 0, by, centre[:, 1:2])
     samples = _Samples(
         bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r,
-        hp, bp, vvp, n_plateau,
+        hp, bp, vvp, n_plateau, count.astype(np.int64),
     )
     return samples, plateau, p_off, x0, y0
 
@@ -522,9 +529,11 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
     parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band,
                                              half_p, stride, float(extent), linear is not None, lin[lo:hi],
                                              scale[lo:hi], float(outlier_sigmas)), n, min_rows=12)
+    if len(parts) == 1:
+        return _Samples(*parts[0][:6], *parts[0][7:], n_band=parts[0][6])
     bx, by, v, bw, ux, uy = _pad_slots([part[:6] for part in parts], c)
-    hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (7, 8, 9, 10))
-    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau)
+    count, hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (6, 7, 8, 9, 10))
+    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
 
 
 def _pad_slots(parts: list, centre: NDArray) -> tuple[NDArray, ...]:
@@ -833,14 +842,15 @@ def fit_junctions(
             raise ValueError(f"gradient_prior_mean must be ({n}, 4) finite numbers; got shape {mean4.shape}")
         prior_mean[:, P_GRADIENTS] = mean4
     params = np.zeros((n, N_PARAMS))
-    params[:, P_CORNER] = seed_corners
-    params[:, P_THETA] = seed_theta
-    seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
-    if pixel_model == "area":
-        seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
-    params[:, P_LOG_SIGMA] = np.log(np.maximum(seed_sigma, 0.3))
     if start is not None:
         params[:] = start
+    else:
+        params[:, P_CORNER] = seed_corners
+        params[:, P_THETA] = seed_theta
+        seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
+        if pixel_model == "area":
+            seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
+        params[:, P_LOG_SIGMA] = np.log(np.maximum(seed_sigma, 0.3))
     converged = np.zeros(n, dtype=bool)
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, P_LINEAR]
@@ -857,9 +867,10 @@ def fit_junctions(
                                                               step_tol=step_tol, pixel_model=pixel_model,
                                                               fast_stop=FAST_STOP,
                                                               prior_scale=prior_scale, prior_mean=prior_mean)
-        n_used = s.w.sum(axis=1) + s.n_plateau
-        noise = np.sqrt(cost / np.maximum(n_used - N_PARAMS, 1.0))
-    dof = np.maximum(n_used - N_PARAMS, 1.0)
+        n_used = s.band_count() + s.n_plateau
+        dof = np.maximum(n_used - N_PARAMS, 1.0)
+        if i_pass + 1 < n_passes:
+            noise = np.sqrt(cost / dof)
     resid_var = cost / dof
     cov = _corner_covariance(h, backend) * resid_var[:, None, None]
     return JunctionFit(
@@ -882,6 +893,8 @@ def _corner_covariance(h: NDArray, backend: Backend) -> NDArray:
             from calib.refine.junction_kernel import corner_covariance
 
             block = corner_covariance(np.ascontiguousarray(h, dtype=np.float64))
+            if np.isfinite(block).all():  # the usual case: no corner to look at
+                return block
             bad = ~np.isfinite(block).all(axis=(1, 2)) & np.isfinite(h).all(axis=(1, 2))
             if bad.any():
                 block[bad] = np.linalg.pinv(h[bad])[:, 0:2, 0:2]
@@ -900,7 +913,7 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
 
     f64 = np.float64
     arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
-    npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
+    npix = s.band_count()
     lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
     fit: Any = lm_fit  # a numba dispatcher
     rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
@@ -913,7 +926,7 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
 
 
 def _subset(s: _Samples, idx) -> _Samples:
-    return _Samples(*(getattr(s, f)[idx] for f in s.__dataclass_fields__))
+    return _Samples(*(None if getattr(s, f) is None else getattr(s, f)[idx] for f in s.__dataclass_fields__))
 
 
 def _plateau_terms(params, s: _Samples):

@@ -18,6 +18,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.refine.grid import neighbour_distances
+
 __all__ = ["SEARCH_FRACTION", "local_square_size", "search_half_window", "corner_subpix_by_square"]
 
 SEARCH_FRACTION = 0.4
@@ -48,13 +50,11 @@ def local_square_size(corners: NDArray, pattern_size: tuple[int, int]) -> NDArra
     (N,) float64 ndarray
     """
     cols, rows = pattern_size
-    g = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
+    dc, dr = neighbour_distances(np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2))
     steps = np.full((rows, cols, 4), np.nan)
     if cols > 1:
-        dc = np.linalg.norm(np.diff(g, axis=1), axis=2)
         steps[:, 1:, 0], steps[:, :-1, 1] = dc, dc
     if rows > 1:
-        dr = np.linalg.norm(np.diff(g, axis=0), axis=2)
         steps[1:, :, 2], steps[:-1, :, 3] = dr, dr
     # the median of the finite steps (np.nanmedian's value; it takes 1 ms through masked arrays): NaN sorts last
     steps = np.sort(steps.reshape(-1, 4), axis=1)
