@@ -203,8 +203,9 @@ def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
     seed = np.where(edge_ok[:, None], edges.corners, corners)
     seed_theta = np.where(edge_ok[:, None], edges.theta, edges.theta_initial)
     fitted_radius = _pass1_radius(radius)
+    # its covariance is not needed: a later pass always follows
     junction = fit_junctions(gray, seed, seed_theta, edges.blur, fitted_radius, n_passes=1,
-                             fit_sigmas=FIT_BAND_SIGMAS, step_tol=PASS1_STEP_TOL)
+                             fit_sigmas=FIT_BAND_SIGMAS, step_tol=PASS1_STEP_TOL, covariance=False)
     grid = pattern_size is not None and n == pattern_size[0] * pattern_size[1]
     kappa = None
     for i_pass in range(1 + (_CURVATURE_PASSES if grid else 0)):

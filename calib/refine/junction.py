@@ -758,6 +758,7 @@ def fit_junctions(
     gradient_prior_mean: NDArray | None = None,
     step_tol: float | None = None,
     fit_sigmas: float | None = None,
+    covariance: bool = True,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -817,6 +818,10 @@ def fit_junctions(
         (:func:`select_junction_pixels`; what it costs:
         :data:`FIT_BAND_SIGMAS`); for a fit that only seeds another one.
         None (the default): the whole band.
+    covariance : bool
+        False: ``JunctionFit.covariance`` is left NaN, not computed (for a
+        fit that only starts another one: the covariance's solves cost
+        about 2.5 us a corner).
     """
     backend = BACKEND if backend is None else backend
     step_tol = STEP_TOL if step_tol is None else float(step_tol)
@@ -871,8 +876,10 @@ def fit_junctions(
         dof = np.maximum(n_used - N_PARAMS, 1.0)
         if i_pass + 1 < n_passes:
             noise = np.sqrt(cost / dof)
-    resid_var = cost / dof
-    cov = _corner_covariance(h, backend) * resid_var[:, None, None]
+    if covariance:
+        cov = _corner_covariance(h, backend) * (cost / dof)[:, None, None]
+    else:
+        cov = np.full((n, 2, 2), np.nan)
     return JunctionFit(
         corners=params[:, P_CORNER].copy(),
         theta=params[:, P_THETA].copy(),
