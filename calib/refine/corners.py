@@ -381,9 +381,10 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
         refined[failed] = np.nan
         cov = np.where(failed[:, None, None], np.nan, junction.covariance)
 
-    status[outside] = CornerStatus.OUTSIDE
-    reason[outside] = "the coarse corner lies outside the image"
-    refined[outside] = np.nan
+    if outside.any():
+        status[outside] = CornerStatus.OUTSIDE
+        reason[outside] = "the coarse corner lies outside the image"
+        refined[outside] = np.nan
     sigma = np.sqrt(0.5 * (cov[:, 0, 0] + cov[:, 1, 1]))
     return RefineResult(refined, sigma, cov, status, reason, edges.form, residual, radius, method, edges, junction)
 

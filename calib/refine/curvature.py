@@ -196,7 +196,8 @@ def grid_line_curvature(
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
     finite = np.isfinite(grid).all(axis=2)
     ok = finite if valid is None else finite & np.asarray(valid, dtype=bool).reshape(rows, cols)
-    grid = np.where(finite[..., None], grid, 0.0)
+    if not finite.all():
+        grid = np.where(finite[..., None], grid, 0.0)
     if backend is None:
         from calib.refine.junction import BACKEND as backend
     fit = _line_curvature_compiled if backend == "numba" else _line_curvature

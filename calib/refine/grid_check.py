@@ -146,11 +146,12 @@ def grid_predictions(
     if backend is None:
         from calib.refine.junction import BACKEND as backend
     fit = _line_predictions_compiled if backend == "numba" else _line_predictions
-    row_p, row_t = fit(grid, ok)
-    col_p, col_t = (a.transpose(1, 0, 2) for a in fit(grid.transpose(1, 0, 2), ok.T))
-    prediction = np.stack([row_p.reshape(-1, 2), col_p.reshape(-1, 2)], axis=1)
-    tangent = np.stack([row_t.reshape(-1, 2), col_t.reshape(-1, 2)], axis=1)
-    return prediction, tangent
+    prediction = np.empty((rows, cols, 2, 2))  # [:, :, 0]: from the row, [:, :, 1]: from the column
+    tangent = np.empty((rows, cols, 2, 2))
+    prediction[:, :, 0], tangent[:, :, 0] = fit(grid, ok)
+    col_p, col_t = fit(grid.transpose(1, 0, 2), ok.T)
+    prediction[:, :, 1], tangent[:, :, 1] = col_p.transpose(1, 0, 2), col_t.transpose(1, 0, 2)
+    return prediction.reshape(-1, 2, 2), tangent.reshape(-1, 2, 2)
 
 
 def grid_disagreement(
@@ -202,8 +203,9 @@ def grid_disagreement(
 
         n = len(corners)
         distance, predicted, disagrees = np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        square = square_px if square_px.shape == (n,) else np.broadcast_to(square_px, (n,))
         disagreement(np.ascontiguousarray(corners), prediction, tangent,
-                     np.ascontiguousarray(np.broadcast_to(square_px, (n,))), GRID_TOL_PX, float(tol_square),
+                     np.ascontiguousarray(square), GRID_TOL_PX, float(tol_square),
                      GRID_ALONG_TOL_SQUARE, distance, predicted, disagrees)
         return distance, predicted, disagrees
     normal = np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # (N, 2, 2)

@@ -267,13 +267,16 @@ first pass's blur ran away (5.3 px) and the corner was lost; in a 7 px one at
 
 
 def _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset):
-    """The band (N, 1), where the plateau starts, and the fitted band (N,) within it, pixels."""
+    """The band (N,), where the plateau starts, and the fitted band (N,) within it, pixels.
+
+    Without a gap (`fit_sigmas` None) the two are the same array.
+    """
     sigma = np.asarray(sigma, dtype=np.float64)
-    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    band = np.maximum(band_min, band_sigmas * sigma) + 1.0
     if fit_sigmas is None:
-        return band, band[:, 0].copy()
-    narrow = np.minimum(band[:, 0], fit_sigmas * sigma + fit_offset)
-    return band, np.where(np.asarray(radius, dtype=np.float64) >= GAP_MIN_BANDS * band[:, 0], narrow, band[:, 0])
+        return band, band
+    narrow = np.minimum(band, fit_sigmas * sigma + fit_offset)
+    return band, np.where(np.asarray(radius, dtype=np.float64) >= GAP_MIN_BANDS * band, narrow, band)
 
 
 def select_junction_pixels(
@@ -341,9 +344,9 @@ def select_junction_pixels(
     n = len(centre)
     band, band_fit = _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset)
     if (BACKEND if backend is None else backend) == "numba" and n:
-        return _select_compiled(gray, centre, theta, band[:, 0], band_fit, radius, plateau_extent, linear, noise,
+        return _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
                                 outlier_sigmas)
-    return _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
+    return _select_numpy(gray, centre, theta, band[:, None], band_fit, radius, plateau_extent, linear, noise,
                          outlier_sigmas)[0]
 
 
@@ -379,7 +382,8 @@ def junction_pixels(
         centres, OpenCV convention), band pixels first, then plateau ones.
     """
     band, band_fit = _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset)
-    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent,
+    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band[:, None], band_fit, radius,
+                                                    plateau_extent,
                                                     linear, noise, outlier_sigmas)
     out = []
     for i in range(len(centre)):
@@ -516,8 +520,9 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
     f64 = np.float64
     n = len(centre)
     extent = 1.0 if linear is None else plateau_extent
-    half_p = int(np.ceil(extent * radius.max())) + 1
-    stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR))
+    r_max = radius.max()
+    half_p = int(np.ceil(extent * r_max)) + 1
+    stride = max(1, int(r_max // PLATEAU_STRIDE_DIVISOR))
     half = np.ceil(radius) + 1
     reach = np.ceil(np.sqrt(2.0) * band_fit) + 1
     max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
