@@ -91,6 +91,8 @@ def thread_count() -> int:
     global _others
     import numba
 
+    if numba.config.NUMBA_NUM_THREADS <= 1:  # numba's count cannot exceed it: no need to ask (about 1 us)
+        return 1
     n = int(numba.get_num_threads())
     if n <= 1:
         return n
@@ -146,7 +148,8 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
     if threads <= 1 or n_chunks <= 1:
         return [call(0, n)]
-    bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64).tolist()
+    step = n / n_chunks  # np.linspace(0, n, n_chunks + 1).round()'s bounds, without its 10 us
+    bounds = [round(i * step) for i in range(n_chunks)] + [n]
     results: list[Any] = [_PENDING] * n_chunks
     started = [0.0] * n_chunks  # perf_counter when a chunk was taken
     done = [threading.Lock() for _ in range(n_chunks)]  # held until the chunk's first result

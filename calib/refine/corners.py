@@ -442,9 +442,9 @@ def _relocate_and_refit(gray, source, corners, result: RefineResult, pattern_siz
     ok = result.status == CornerStatus.OK
     positions = np.where(ok[:, None], result.corners, corners)
     square = local_square_size(positions, pattern_size)
-    _, _, disagrees = grid_disagreement(positions, pattern_size, ok, square)
-    trusted = ok & ~disagrees
-    distance, predicted, disagrees = grid_disagreement(positions, pattern_size, trusted, square)
+    distance, predicted, disagrees = grid_disagreement(positions, pattern_size, ok, square)
+    if (ok & disagrees).any():  # else the second check, with the same neighbours (the good fits), is the first
+        distance, predicted, disagrees = grid_disagreement(positions, pattern_size, ok & ~disagrees, square)
     search = (~ok | disagrees) & ~outside
     # a good fit far from the window's centre: the window saw the corner off-centre; centre it there
     recentre = ok & ~search & (vector_lengths(result.corners - corners) > _RECENTRE_FRACTION * result.radius)
