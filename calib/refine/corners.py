@@ -340,8 +340,10 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
     """One refinement of all corners from their coarse positions (see :func:`refine_corners`)."""
     n = len(corners)
     radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
-    status = np.full(n, CornerStatus.OK, dtype=object)
-    reason = np.full(n, "", dtype=object)
+    status = np.empty(n, dtype=object)
+    status.fill(CornerStatus.OK)
+    reason = np.empty(n, dtype=object)
+    reason.fill("")
     if n == 0:
         empty = np.zeros((0, 2))
         edges = refine_by_edges(gray, empty, np.zeros(0))
@@ -349,7 +351,7 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
                             np.zeros(0), radius, method, edges)
 
     h, w = gray.shape
-    outside = (corners[:, 0] < 0) | (corners[:, 1] < 0) | (corners[:, 0] > w - 1) | (corners[:, 1] > h - 1)
+    outside = ((corners < 0.0) | (corners > (w - 1.0, h - 1.0))).any(axis=1)
 
     if method == "paper":
         edge_radius = radius
@@ -375,11 +377,14 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
         if checks is None:
             checks = _junction_checks(junction, corners, radius)[1]
         failed = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0] | checks[4][0]
-        status[failed] = CornerStatus.NOT_JUNCTION
-        for bad, why in reversed(checks):
-            reason[bad] = why
-        refined[failed] = np.nan
-        cov = np.where(failed[:, None, None], np.nan, junction.covariance)
+        if failed.any():
+            status[failed] = CornerStatus.NOT_JUNCTION
+            for bad, why in reversed(checks):
+                reason[bad] = why
+            refined[failed] = np.nan
+            cov = np.where(failed[:, None, None], np.nan, junction.covariance)
+        else:
+            cov = junction.covariance.copy()
 
     if outside.any():
         status[outside] = CornerStatus.OUTSIDE

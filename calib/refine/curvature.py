@@ -25,7 +25,9 @@ def _line_degrees(valid: NDArray, per_line: bool) -> NDArray[np.int64]:
     n_valid = valid.sum(axis=1)
     if per_line:
         return np.clip(n_valid - 1, 2, min(4, m - 1)).astype(np.int64)
-    return np.full(len(n_valid), min(4, m - 1, max(int(n_valid.min()) - 1, 2)), dtype=np.int64)
+    degrees = np.empty(len(n_valid), dtype=np.int64)
+    degrees.fill(min(4, m - 1, max(int(n_valid.min()) - 1, 2)))
+    return degrees
 
 
 def _line_curvature_compiled(points: NDArray, valid: NDArray, per_line: bool = False) -> tuple[NDArray, NDArray]:
