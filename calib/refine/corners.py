@@ -340,10 +340,8 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
     """One refinement of all corners from their coarse positions (see :func:`refine_corners`)."""
     n = len(corners)
     radius = window_radius(corners, pattern_size=pattern_size, half_window=half_window)
-    status = np.empty(n, dtype=object)
-    status.fill(CornerStatus.OK)
-    reason = np.empty(n, dtype=object)
-    reason.fill("")
+    status = np.full(n, CornerStatus.OK, dtype=object)
+    reason = np.full(n, "", dtype=object)
     if n == 0:
         empty = np.zeros((0, 2))
         edges = refine_by_edges(gray, empty, np.zeros(0))
