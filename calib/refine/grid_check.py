@@ -203,7 +203,11 @@ def grid_disagreement(
 
         n = len(corners)
         distance, predicted, disagrees = np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.bool_)
-        square = square_px if square_px.shape == (n,) else np.broadcast_to(square_px, (n,))
+        if square_px.shape == (n,):  # a read-only view, as np.broadcast_to gives (the kernel's compiled type)
+            square = square_px.view()
+            square.flags.writeable = False
+        else:
+            square = np.broadcast_to(square_px, (n,))
         disagreement(np.ascontiguousarray(corners), prediction, tangent,
                      np.ascontiguousarray(square), GRID_TOL_PX, float(tol_square),
                      GRID_ALONG_TOL_SQUARE, distance, predicted, disagrees)
