@@ -91,7 +91,7 @@ def thread_count() -> int:
     global _others
     import numba
 
-    if numba.config.NUMBA_NUM_THREADS <= 1:  # numba's count cannot exceed it: no need to ask (about 1 us)
+    if getattr(numba.config, "NUMBA_NUM_THREADS", 2) <= 1:  # numba's count cannot exceed it: no need to ask (1 us)
         return 1
     n = int(numba.get_num_threads())
     if n <= 1:

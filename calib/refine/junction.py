@@ -534,8 +534,9 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
     parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band,
                                              half_p, stride, float(extent), linear is not None, lin[lo:hi],
                                              scale[lo:hi], float(outlier_sigmas)), n, min_rows=12)
-    if len(parts) == 1:
-        return _Samples(*parts[0][:6], *parts[0][7:], n_band=parts[0][6])
+    if len(parts) == 1:  # the kernel's arrays as they are
+        bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = parts[0]
+        return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
     bx, by, v, bw, ux, uy = _pad_slots([part[:6] for part in parts], c)
     count, hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (6, 7, 8, 9, 10))
     return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
@@ -938,7 +939,8 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
 
 
 def _subset(s: _Samples, idx) -> _Samples:
-    return _Samples(*(None if getattr(s, f) is None else getattr(s, f)[idx] for f in s.__dataclass_fields__))
+    fields: list[Any] = [None if getattr(s, f) is None else getattr(s, f)[idx] for f in s.__dataclass_fields__]
+    return _Samples(*fields)
 
 
 def _plateau_terms(params, s: _Samples):
