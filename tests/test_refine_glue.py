@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import cv2
 import numpy as np
 import pytest
@@ -60,3 +62,17 @@ def test_a_fit_without_covariance_is_the_same_fit_with_a_nan_covariance(barrel):
     assert np.isfinite(full.covariance).all() and (full.covariance[:, 0, 0] > 0).all()
     for name in ("corners", "theta", "sigma_blur", "contrast", "residual_rms", "n_pixels", "converged", "params"):
         np.testing.assert_array_equal(getattr(bare, name), getattr(full, name))
+
+
+def test_the_runnable_count_survives_a_descriptor_closed_under_it(monkeypatch):
+    from calib.refine import chunks
+
+    if chunks._runnable_now() is None:
+        pytest.skip("no /proc/loadavg (not Linux)")
+    fd = os.open(os.devnull, os.O_RDONLY)
+    os.close(fd)
+    monkeypatch.setattr(chunks, "_runnable_fd", fd)  # closed: the read fails
+    assert chunks._runnable_now() is None
+    assert chunks._runnable_fd == -1  # forgotten, not closed (it may be another file's by now)
+    running = chunks._runnable_now()  # opened each time from then on
+    assert running is not None and running >= 1

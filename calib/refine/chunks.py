@@ -56,12 +56,27 @@ _pool_size = 0
 _pool_lock = threading.Lock()
 
 
+_runnable_fd: int | None = None
+"""`_RUNNABLE_FILE` kept open (None before the first call, -1 after a failure: then it is opened each time).
+
+A read at offset 0 makes Linux write the file anew: 1 us, against 6 us to open, read and close it."""
+
+
 def _runnable_now() -> int | None:
     """Threads of the machine running or waiting for a CPU at this moment, the caller included; None if unknown."""
+    global _runnable_fd
     try:
-        with open(_RUNNABLE_FILE, "rb") as f:
-            return int(f.read().split()[3].split(b"/")[0])
-    except (OSError, ValueError, IndexError):  # not Linux
+        if _runnable_fd is None:
+            _runnable_fd = os.open(_RUNNABLE_FILE, os.O_RDONLY)
+        if _runnable_fd >= 0:
+            data = os.pread(_runnable_fd, 128, 0)
+        else:
+            with open(_RUNNABLE_FILE, "rb") as f:
+                data = f.read()
+        return int(data.split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError, AttributeError):  # not Linux (Windows has no pread)
+        # never closed here: after a failure the descriptor may no longer be ours
+        _runnable_fd = -1
         return None
 
 
