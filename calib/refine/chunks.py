@@ -56,12 +56,27 @@ _pool_size = 0
 _pool_lock = threading.Lock()
 
 
+_runnable_fd: int | None = None
+"""`_RUNNABLE_FILE` kept open (None before the first call, -1 after a failure: then it is opened each time).
+
+A read at offset 0 makes Linux write the file anew: 1 us, against 6 us to open, read and close it."""
+
+
 def _runnable_now() -> int | None:
     """Threads of the machine running or waiting for a CPU at this moment, the caller included; None if unknown."""
+    global _runnable_fd
     try:
-        with open(_RUNNABLE_FILE, "rb") as f:
-            return int(f.read().split()[3].split(b"/")[0])
-    except (OSError, ValueError, IndexError):  # not Linux
+        if _runnable_fd is None:
+            _runnable_fd = os.open(_RUNNABLE_FILE, os.O_RDONLY)
+        if _runnable_fd >= 0:
+            data = os.pread(_runnable_fd, 128, 0)
+        else:
+            with open(_RUNNABLE_FILE, "rb") as f:
+                data = f.read()
+        return int(data.split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError, AttributeError):  # not Linux (Windows has no pread)
+        # never closed here: after a failure the descriptor may no longer be ours
+        _runnable_fd = -1
         return None
 
 
@@ -91,6 +106,8 @@ def thread_count() -> int:
     global _others
     import numba
 
+    if getattr(numba.config, "NUMBA_NUM_THREADS", 2) <= 1:  # numba's count cannot exceed it: no need to ask (1 us)
+        return 1
     n = int(numba.get_num_threads())
     if n <= 1:
         return n
@@ -146,7 +163,8 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
     if threads <= 1 or n_chunks <= 1:
         return [call(0, n)]
-    bounds = np.linspace(0, n, n_chunks + 1).round().astype(np.int64).tolist()
+    step = n / n_chunks  # np.linspace(0, n, n_chunks + 1).round()'s bounds, without its 10 us
+    bounds = [round(i * step) for i in range(n_chunks)] + [n]
     results: list[Any] = [_PENDING] * n_chunks
     started = [0.0] * n_chunks  # perf_counter when a chunk was taken
     done = [threading.Lock() for _ in range(n_chunks)]  # held until the chunk's first result

@@ -25,7 +25,9 @@ def _line_degrees(valid: NDArray, per_line: bool) -> NDArray[np.int64]:
     n_valid = valid.sum(axis=1)
     if per_line:
         return np.clip(n_valid - 1, 2, min(4, m - 1)).astype(np.int64)
-    return np.full(len(n_valid), min(4, m - 1, max(int(n_valid.min()) - 1, 2)), dtype=np.int64)
+    degrees = np.empty(len(n_valid), dtype=np.int64)
+    degrees.fill(min(4, m - 1, max(int(n_valid.min()) - 1, 2)))
+    return degrees
 
 
 def _line_curvature_compiled(points: NDArray, valid: NDArray, per_line: bool = False) -> tuple[NDArray, NDArray]:
@@ -196,7 +198,8 @@ def grid_line_curvature(
     grid = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
     finite = np.isfinite(grid).all(axis=2)
     ok = finite if valid is None else finite & np.asarray(valid, dtype=bool).reshape(rows, cols)
-    grid = np.where(finite[..., None], grid, 0.0)
+    if not finite.all():
+        grid = np.where(finite[..., None], grid, 0.0)
     if backend is None:
         from calib.refine.junction import BACKEND as backend
     fit = _line_curvature_compiled if backend == "numba" else _line_curvature

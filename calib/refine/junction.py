@@ -175,6 +175,13 @@ class _Samples:
     bp: NDArray  # (N, 6)
     vvp: NDArray  # (N,)
     n_plateau: NDArray  # (N,)
+    n_band: NDArray | None = None  # (N,) int64: the band pixels in use (the leading slots); None: count `w`
+
+    def band_count(self) -> NDArray:
+        """(N,) int64: the band pixels in use per corner (the slots of weight 1, at the front of each row)."""
+        if self.n_band is not None:
+            return self.n_band
+        return np.count_nonzero(self.w, axis=1).astype(np.int64) if self.w.shape[1] else np.zeros(len(self.w), np.int64)
 
 
 def _band_candidates(centre, theta, band, radius, shape):
@@ -260,13 +267,16 @@ first pass's blur ran away (5.3 px) and the corner was lost; in a 7 px one at
 
 
 def _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset):
-    """The band (N, 1), where the plateau starts, and the fitted band (N,) within it, pixels."""
+    """The band (N,), where the plateau starts, and the fitted band (N,) within it, pixels.
+
+    Without a gap (`fit_sigmas` None) the two are the same array.
+    """
     sigma = np.asarray(sigma, dtype=np.float64)
-    band = np.maximum(band_min, band_sigmas * sigma)[:, None] + 1.0
+    band = np.maximum(band_min, band_sigmas * sigma) + 1.0
     if fit_sigmas is None:
-        return band, band[:, 0].copy()
-    narrow = np.minimum(band[:, 0], fit_sigmas * sigma + fit_offset)
-    return band, np.where(np.asarray(radius, dtype=np.float64) >= GAP_MIN_BANDS * band[:, 0], narrow, band[:, 0])
+        return band, band
+    narrow = np.minimum(band, fit_sigmas * sigma + fit_offset)
+    return band, np.where(np.asarray(radius, dtype=np.float64) >= GAP_MIN_BANDS * band, narrow, band)
 
 
 def select_junction_pixels(
@@ -334,9 +344,9 @@ def select_junction_pixels(
     n = len(centre)
     band, band_fit = _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset)
     if (BACKEND if backend is None else backend) == "numba" and n:
-        return _select_compiled(gray, centre, theta, band[:, 0], band_fit, radius, plateau_extent, linear, noise,
+        return _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
                                 outlier_sigmas)
-    return _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
+    return _select_numpy(gray, centre, theta, band[:, None], band_fit, radius, plateau_extent, linear, noise,
                          outlier_sigmas)[0]
 
 
@@ -372,7 +382,8 @@ def junction_pixels(
         centres, OpenCV convention), band pixels first, then plateau ones.
     """
     band, band_fit = _bands(sigma, radius, band_sigmas, band_min, fit_sigmas, fit_offset)
-    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent,
+    samples, plateau, p_off, x0, y0 = _select_numpy(gray, centre, theta, band[:, None], band_fit, radius,
+                                                    plateau_extent,
                                                     linear, noise, outlier_sigmas)
     out = []
     for i in range(len(centre)):
@@ -488,7 +499,7 @@ def _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, l
     by = np.where(bw > 0, by, centre[:, 1:2])
     samples = _Samples(
         bx, by, v, bw, (bx - centre[:, 0:1]) / r, (by - centre[:, 1:2]) / r,
-        hp, bp, vvp, n_plateau,
+        hp, bp, vvp, n_plateau, count.astype(np.int64),
     )
     return samples, plateau, p_off, x0, y0
 
@@ -509,8 +520,9 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
     f64 = np.float64
     n = len(centre)
     extent = 1.0 if linear is None else plateau_extent
-    half_p = int(np.ceil(extent * radius.max())) + 1
-    stride = max(1, int(radius.max() // PLATEAU_STRIDE_DIVISOR))
+    r_max = radius.max()
+    half_p = int(np.ceil(extent * r_max)) + 1
+    stride = max(1, int(r_max // PLATEAU_STRIDE_DIVISOR))
     half = np.ceil(radius) + 1
     reach = np.ceil(np.sqrt(2.0) * band_fit) + 1
     max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
@@ -522,9 +534,12 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
     parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band,
                                              half_p, stride, float(extent), linear is not None, lin[lo:hi],
                                              scale[lo:hi], float(outlier_sigmas)), n, min_rows=12)
+    if len(parts) == 1:  # the kernel's arrays as they are
+        bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = parts[0]
+        return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
     bx, by, v, bw, ux, uy = _pad_slots([part[:6] for part in parts], c)
-    hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (7, 8, 9, 10))
-    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau)
+    count, hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (6, 7, 8, 9, 10))
+    return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
 
 
 def _pad_slots(parts: list, centre: NDArray) -> tuple[NDArray, ...]:
@@ -749,6 +764,7 @@ def fit_junctions(
     gradient_prior_mean: NDArray | None = None,
     step_tol: float | None = None,
     fit_sigmas: float | None = None,
+    covariance: bool = True,
 ) -> JunctionFit:
     """Fit the blurred X-junction model at every corner (see module docstring).
 
@@ -808,6 +824,10 @@ def fit_junctions(
         (:func:`select_junction_pixels`; what it costs:
         :data:`FIT_BAND_SIGMAS`); for a fit that only seeds another one.
         None (the default): the whole band.
+    covariance : bool
+        False: ``JunctionFit.covariance`` is left NaN, not computed (for a
+        fit that only starts another one: the covariance's solves cost
+        about 2.5 us a corner).
     """
     backend = BACKEND if backend is None else backend
     step_tol = STEP_TOL if step_tol is None else float(step_tol)
@@ -833,14 +853,15 @@ def fit_junctions(
             raise ValueError(f"gradient_prior_mean must be ({n}, 4) finite numbers; got shape {mean4.shape}")
         prior_mean[:, P_GRADIENTS] = mean4
     params = np.zeros((n, N_PARAMS))
-    params[:, P_CORNER] = seed_corners
-    params[:, P_THETA] = seed_theta
-    seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
-    if pixel_model == "area":
-        seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
-    params[:, P_LOG_SIGMA] = np.log(np.maximum(seed_sigma, 0.3))
     if start is not None:
         params[:] = start
+    else:
+        params[:, P_CORNER] = seed_corners
+        params[:, P_THETA] = seed_theta
+        seed_sigma = np.asarray(seed_sigma, dtype=np.float64)
+        if pixel_model == "area":
+            seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
+        params[:, P_LOG_SIGMA] = np.log(np.maximum(seed_sigma, 0.3))
     converged = np.zeros(n, dtype=bool)
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, P_LINEAR]
@@ -857,11 +878,14 @@ def fit_junctions(
                                                               step_tol=step_tol, pixel_model=pixel_model,
                                                               fast_stop=FAST_STOP,
                                                               prior_scale=prior_scale, prior_mean=prior_mean)
-        n_used = s.w.sum(axis=1) + s.n_plateau
-        noise = np.sqrt(cost / np.maximum(n_used - N_PARAMS, 1.0))
-    dof = np.maximum(n_used - N_PARAMS, 1.0)
-    resid_var = cost / dof
-    cov = _corner_covariance(h, backend) * resid_var[:, None, None]
+        n_used = s.band_count() + s.n_plateau
+        dof = np.maximum(n_used - N_PARAMS, 1.0)
+        if i_pass + 1 < n_passes:
+            noise = np.sqrt(cost / dof)
+    if covariance:
+        cov = _corner_covariance(h, backend) * (cost / dof)[:, None, None]
+    else:
+        cov = np.full((n, 2, 2), np.nan)
     return JunctionFit(
         corners=params[:, P_CORNER].copy(),
         theta=params[:, P_THETA].copy(),
@@ -882,6 +906,8 @@ def _corner_covariance(h: NDArray, backend: Backend) -> NDArray:
             from calib.refine.junction_kernel import corner_covariance
 
             block = corner_covariance(np.ascontiguousarray(h, dtype=np.float64))
+            if np.isfinite(block).all():  # the usual case: no corner to look at
+                return block
             bad = ~np.isfinite(block).all(axis=(1, 2)) & np.isfinite(h).all(axis=(1, 2))
             if bad.any():
                 block[bad] = np.linalg.pinv(h[bad])[:, 0:2, 0:2]
@@ -900,7 +926,7 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
 
     f64 = np.float64
     arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
-    npix = np.count_nonzero(s.w, axis=1).astype(np.int64) if s.w.shape[1] else np.zeros(len(params), np.int64)
+    npix = s.band_count()
     lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
     fit: Any = lm_fit  # a numba dispatcher
     rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
@@ -913,7 +939,8 @@ def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pix
 
 
 def _subset(s: _Samples, idx) -> _Samples:
-    return _Samples(*(getattr(s, f)[idx] for f in s.__dataclass_fields__))
+    fields: list[Any] = [None if getattr(s, f) is None else getattr(s, f)[idx] for f in s.__dataclass_fields__]
+    return _Samples(*fields)
 
 
 def _plateau_terms(params, s: _Samples):
