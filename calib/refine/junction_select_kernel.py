@@ -74,7 +74,13 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
 @njit(cache=True, fastmath=False, nogil=True)
 def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has_linear, lin, scale,
                  outlier_sigmas, hp, bp):
-    """Plateau sums of one corner: fills hp (6, 6), bp (6); returns (vvp, n_plateau)."""
+    """Plateau sums of one corner: fills hp (6, 6), bp (6); returns (vvp, n_plateau).
+
+    The moments ``sum uy^b ux^a`` (b + a <= 2) and ``sum v uy^b ux^a``
+    (b + a <= 1) of each side (S = +1, -1) are summed in scalars, pixel by
+    pixel in grid order; the grid's columns and rows are clipped to the
+    image and to the plateau's disc beforehand (the exact tests stay).
+    """
     h, w = gray.shape
     x0 = np.rint(cx)
     y0 = np.rint(cy)
@@ -84,12 +90,20 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
     lim = spacing - band
     ext2 = (extent * radius) ** 2
     thresh = outlier_sigmas * max(scale, 0.5)
-    # moments m[sign][b][a] = sum uy^b ux^a (sign 0: S = +1, 1: S = -1), vm the same times v
-    mom = np.zeros((2, 3, 3))
-    vmom = np.zeros((2, 3, 3))
+    l0, l1, l2, l3, l4, l5 = lin[0], lin[1], lin[2], lin[3], lin[4], lin[5]
+    # the side S = +1 (p) and S = -1 (m): counts, sums of ux, uy, ux^2, ux uy, uy^2, and of v, v ux, v uy
+    pc = px_ = py_ = pxx = pxy = pyy = pv0 = pvx = pvy = 0.0
+    mc = mx_ = my_ = mxx = mxy = myy = mv0 = mvx = mvy = 0.0
     vv = 0.0
     n_off = (2 * half) // stride + 1
-    for iy in range(n_off):
+    gx0 = int(x0) - half  # the grid's first column and row, pixels
+    gy0 = int(y0) - half
+    # grid columns and rows inside the image: 0 <= g0 + i * stride < w
+    ix_img_lo = max(0, -(gx0 // stride))
+    ix_img_hi = min(n_off - 1, (w - 1 - gx0) // stride)
+    iy_img_lo = max(0, -(gy0 // stride))
+    iy_img_hi = min(n_off - 1, (h - 1 - gy0) // stride)
+    for iy in range(iy_img_lo, iy_img_hi + 1):
         yy = y0 - half + iy * stride
         dy = yy - cy
         if dy * dy > ext2:
@@ -97,13 +111,12 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
         uy = dy / radius
         # columns that can be in the disc (the exact test is below)
         reach_x = math.sqrt(ext2 - dy * dy) + 1.0
-        ix_lo = max(0, int(math.floor((cx - reach_x - (x0 - half)) / stride)))
-        ix_hi = min(n_off - 1, int(math.ceil((cx + reach_x - (x0 - half)) / stride)))
+        ix_lo = max(ix_img_lo, int(math.floor((cx - reach_x - (x0 - half)) / stride)))
+        ix_hi = min(ix_img_hi, int(math.ceil((cx + reach_x - (x0 - half)) / stride)))
+        row = int(yy)
         for ix in range(ix_lo, ix_hi + 1):
             xx = x0 - half + ix * stride
             dx = xx - cx
-            if not (xx >= 0 and xx < w and yy >= 0 and yy < h):
-                continue
             s1 = n1x * dx + n1y * dy
             s2 = n2x * dx + n2y * dy
             if abs(s1) <= band or abs(s2) <= band:
@@ -112,39 +125,48 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
                 continue
             same = (s1 > 0) == (s2 > 0)
             ux = dx / radius
-            pv = float(gray[int(yy), int(xx)])
+            pv = float(gray[row, int(xx)])
             if math.isnan(pv):  # masked out
                 continue
             if has_linear:
                 sign = 1.0 if same else -1.0
-                level = lin[0] + lin[1] * ux + lin[2] * uy
-                gain = lin[3] + lin[4] * ux + lin[5] * uy
+                level = l0 + l1 * ux + l2 * uy
+                gain = l3 + l4 * ux + l5 * uy
                 if not abs(level + sign * gain - pv) <= thresh:
                     continue
-            sg = 0 if same else 1
-            py = 1.0
-            for b in range(3):
-                px = py
-                for a in range(3 - b):
-                    mom[sg, b, a] += px
-                    vmom[sg, b, a] += px * pv
-                    px *= ux
-                py *= uy
+            if same:
+                pc += 1.0
+                px_ += ux
+                pxx += ux * ux
+                py_ += uy
+                pxy += uy * ux
+                pyy += uy * uy
+                pv0 += pv
+                pvx += ux * pv
+                pvy += uy * pv
+            else:
+                mc += 1.0
+                mx_ += ux
+                mxx += ux * ux
+                my_ += uy
+                mxy += uy * ux
+                myy += uy * uy
+                mv0 += pv
+                mvx += ux * pv
+                mvy += uy * pv
             vv += pv * pv
-    ab_a = (0, 1, 0)
-    ab_b = (0, 0, 1)
+    # hp[i, j] (i, j over the basis 1, ux, uy): the moment of their product, plain (+ +) and signed (+ -)
+    plain = ((pc + mc, px_ + mx_, py_ + my_), (px_ + mx_, pxx + mxx, pxy + mxy), (py_ + my_, pxy + mxy, pyy + myy))
+    signed = ((pc - mc, px_ - mx_, py_ - my_), (px_ - mx_, pxx - mxx, pxy - mxy), (py_ - my_, pxy - mxy, pyy - myy))
     for i in range(3):
         for j in range(3):
-            a_, b_ = ab_a[i] + ab_a[j], ab_b[i] + ab_b[j]
-            plain = mom[0, b_, a_] + mom[1, b_, a_]
-            signed = mom[0, b_, a_] - mom[1, b_, a_]
-            hp[i, j] = plain
-            hp[i + 3, j + 3] = plain
-            hp[i, j + 3] = signed
-            hp[i + 3, j] = signed
-        bp[i] = vmom[0, ab_b[i], ab_a[i]] + vmom[1, ab_b[i], ab_a[i]]
-        bp[i + 3] = vmom[0, ab_b[i], ab_a[i]] - vmom[1, ab_b[i], ab_a[i]]
-    return vv, mom[0, 0, 0] + mom[1, 0, 0]
+            hp[i, j] = plain[i][j]
+            hp[i + 3, j + 3] = plain[i][j]
+            hp[i, j + 3] = signed[i][j]
+            hp[i + 3, j] = signed[i][j]
+    bp[0], bp[1], bp[2] = pv0 + mv0, pvx + mvx, pvy + mvy
+    bp[3], bp[4], bp[5] = pv0 - mv0, pvx - mvx, pvy - mvy
+    return vv, pc + mc
 
 
 @njit(cache=True, fastmath=False, nogil=True)
