@@ -23,10 +23,22 @@ from calib.refine import junction_kernel as _junction_kernel  # noqa: F401  (set
 __all__ = ["select_pixels"]
 
 
+_MARGIN = 1e-6
+"""Slack of the precomputed scan bounds, pixels: far above the rounding of the exact tests (~1e-12 px),
+so a pixel left out by a bound fails its exact test too."""
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
     """Band pixels of one corner (within `band` of an edge, here the fitted band) into bx, by, bv
-    (in the reference's order); returns their count."""
+    (in the reference's order); returns their count.
+
+    Each edge is scanned along its major axis (x for an edge nearer the x
+    axis); at each step ``u`` the pixels across it run over the offsets
+    ``-reach .. reach`` from the line, of which only those within `band`
+    of the line (plus :data:`_MARGIN`) are visited: the others fail the
+    band test.
+    """
     h, w = gray.shape
     half = int(math.ceil(radius)) + 1
     reach = int(math.ceil(math.sqrt(2.0) * band)) + 1
@@ -40,13 +52,24 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
         along_x = abs(ct) >= abs(st)
         if along_x:
             c_major, c_minor, slope = cx, cy, st / ct
+            # the distance to this edge: a_major (m - c_major) + a_minor (q - c_minor)
+            a_major, a_minor = -st, ct
         else:
             c_major, c_minor, slope = cy, cx, ct / st
+            a_major, a_minor = ct, -st
+        inv_minor = 1.0 / abs(a_minor)
         base = np.rint(c_major)
         for u in range(-half, half + 1):
             m = base + u
             q0 = np.rint(c_minor + (m - c_major) * slope)
-            for vv in range(-reach, reach + 1):
+            # q - c_minor within (-+band - a_major (m - c_major)) / a_minor: the offsets that can pass
+            mid = c_minor - a_major * (m - c_major) / a_minor - q0
+            span = band * inv_minor + _MARGIN
+            lo_f = mid - span
+            hi_f = mid + span
+            v_lo = int(math.ceil(lo_f)) if lo_f > -reach else -reach
+            v_hi = int(math.floor(hi_f)) if hi_f < reach else reach
+            for vv in range(v_lo, v_hi + 1):
                 q = q0 + vv
                 x = m if along_x else q
                 y = q if along_x else m
@@ -232,17 +255,21 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
     uy = np.empty((n, p))
     for i in range(n):
         cx, cy, r = centre[i, 0], centre[i, 1], radius[i]
-        for j in range(p):
-            if j < count[i]:
-                x, y = sx[i, j], sy[i, j]
-                bv[i, j] = sv[i, j]
-                bw[i, j] = 1.0
-            else:
-                x, y = cx, cy
-                bv[i, j] = 0.0
-                bw[i, j] = 0.0
+        c = count[i]
+        zero = (cx - cx) / r  # the padding's offsets
+        for j in range(c):  # the pixels, then the padding: two loops without a branch (vectorised)
+            x, y = sx[i, j], sy[i, j]
             bx[i, j] = x
             by[i, j] = y
+            bv[i, j] = sv[i, j]
+            bw[i, j] = 1.0
             ux[i, j] = (x - cx) / r
             uy[i, j] = (y - cy) / r
+        for j in range(c, p):
+            bx[i, j] = cx
+            by[i, j] = cy
+            bv[i, j] = 0.0
+            bw[i, j] = 0.0
+            ux[i, j] = zero
+            uy[i, j] = zero
     return bx, by, bv, bw, ux, uy, count, hp, bp, vvp, n_plateau
