@@ -96,13 +96,11 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
 
 @njit(cache=True, fastmath=False, nogil=True)
 def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has_linear, lin, scale,
-                 outlier_sigmas, hp, bp):
-    """Plateau sums of one corner: fills hp (6, 6), bp (6); returns (vvp, n_plateau).
+                 outlier_sigmas, buf):
+    """Plateau pixels of one corner into buf's columns (rows ux, uy, grey value, side S = +-1); returns their count.
 
-    The moments ``sum uy^b ux^a`` (b + a <= 2) and ``sum v uy^b ux^a``
-    (b + a <= 1) of each side (S = +1, -1) are summed in scalars, pixel by
-    pixel in grid order; the grid's columns and rows are clipped to the
-    image and to the plateau's disc beforehand (the exact tests stay).
+    The grid's columns and rows are clipped to the image and to the
+    plateau's disc beforehand; the exact tests stay.
     """
     h, w = gray.shape
     x0 = np.rint(cx)
@@ -114,10 +112,7 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
     ext2 = (extent * radius) ** 2
     thresh = outlier_sigmas * max(scale, 0.5)
     l0, l1, l2, l3, l4, l5 = lin[0], lin[1], lin[2], lin[3], lin[4], lin[5]
-    # the side S = +1 (p) and S = -1 (m): counts, sums of ux, uy, ux^2, ux uy, uy^2, and of v, v ux, v uy
-    pc = px_ = py_ = pxx = pxy = pyy = pv0 = pvx = pvy = 0.0
-    mc = mx_ = my_ = mxx = mxy = myy = mv0 = mvx = mvy = 0.0
-    vv = 0.0
+    count = 0
     n_off = (2 * half) // stride + 1
     gx0 = int(x0) - half  # the grid's first column and row, pixels
     gy0 = int(y0) - half
@@ -146,50 +141,67 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
                 continue
             if not (abs(s1) <= lim and abs(s2) <= lim and dx * dx + dy * dy <= ext2):
                 continue
-            same = (s1 > 0) == (s2 > 0)
+            sign = 1.0 if (s1 > 0) == (s2 > 0) else -1.0
             ux = dx / radius
             pv = float(gray[row, int(xx)])
             if math.isnan(pv):  # masked out
                 continue
             if has_linear:
-                sign = 1.0 if same else -1.0
                 level = l0 + l1 * ux + l2 * uy
                 gain = l3 + l4 * ux + l5 * uy
                 if not abs(level + sign * gain - pv) <= thresh:
                     continue
-            if same:
-                pc += 1.0
-                px_ += ux
-                pxx += ux * ux
-                py_ += uy
-                pxy += uy * ux
-                pyy += uy * uy
-                pv0 += pv
-                pvx += ux * pv
-                pvy += uy * pv
-            else:
-                mc += 1.0
-                mx_ += ux
-                mxx += ux * ux
-                my_ += uy
-                mxy += uy * ux
-                myy += uy * uy
-                mv0 += pv
-                mvx += ux * pv
-                mvy += uy * pv
-            vv += pv * pv
-    # hp[i, j] (i, j over the basis 1, ux, uy): the moment of their product, plain (+ +) and signed (+ -)
-    plain = ((pc + mc, px_ + mx_, py_ + my_), (px_ + mx_, pxx + mxx, pxy + mxy), (py_ + my_, pxy + mxy, pyy + myy))
-    signed = ((pc - mc, px_ - mx_, py_ - my_), (px_ - mx_, pxx - mxx, pxy - mxy), (py_ - my_, pxy - mxy, pyy - myy))
+            buf[0, count] = ux
+            buf[1, count] = uy
+            buf[2, count] = pv
+            buf[3, count] = sign
+            count += 1
+    return count
+
+
+@njit(cache=True, fastmath={"reassoc"}, nogil=True)
+def _plateau_sums(buf, count, hp, bp):
+    """The plateau sums of the `count` pixels in buf (:func:`_plateau_one`): fills hp (6, 6), bp (6); returns vvp.
+
+    Summed in any order (vectorised): the sums differ from the pixel-order
+    sums by rounding only (~1e-16 relative).
+    """
+    c = s_x = s_y = s_xx = s_xy = s_yy = s_v = s_vx = s_vy = 0.0  # sum of S uy^b ux^a, and of S v ...
+    p_x = p_y = p_xx = p_xy = p_yy = p_v = p_vx = p_vy = vv = 0.0  # the plain sums
+    for j in range(count):
+        ux, uy, pv, sg = buf[0, j], buf[1, j], buf[2, j], buf[3, j]
+        xx, xy, yy = ux * ux, uy * ux, uy * uy
+        vx, vy = ux * pv, uy * pv
+        c += sg
+        p_x += ux
+        p_y += uy
+        p_xx += xx
+        p_xy += xy
+        p_yy += yy
+        p_v += pv
+        p_vx += vx
+        p_vy += vy
+        s_x += sg * ux
+        s_y += sg * uy
+        s_xx += sg * xx
+        s_xy += sg * xy
+        s_yy += sg * yy
+        s_v += sg * pv
+        s_vx += sg * vx
+        s_vy += sg * vy
+        vv += pv * pv
+    n = float(count)
+    plain = ((n, p_x, p_y), (p_x, p_xx, p_xy), (p_y, p_xy, p_yy))
+    signed = ((c, s_x, s_y), (s_x, s_xx, s_xy), (s_y, s_xy, s_yy))
     for i in range(3):
         for j in range(3):
             hp[i, j] = plain[i][j]
             hp[i + 3, j + 3] = plain[i][j]
             hp[i, j + 3] = signed[i][j]
             hp[i + 3, j] = signed[i][j]
-    bp[0], bp[1], bp[2] = pv0 + mv0, pvx + mvx, pvy + mvy
-    bp[3], bp[4], bp[5] = pv0 - mv0, pvx - mvx, pvy - mvy
-    return vv, pc + mc
+    bp[0], bp[1], bp[2] = p_v, p_vx, p_vy
+    bp[3], bp[4], bp[5] = s_v, s_vx, s_vy
+    return vv
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -237,11 +249,13 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
     bp = np.zeros((n, 6))
     vvp = np.zeros(n)
     n_plateau = np.zeros(n)
+    buf = np.empty((4, ((2 * half_p) // stride + 1) ** 2))  # one corner's plateau pixels
     for i in range(n):
         count[i] = _band_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band_fit[i], radius[i],
                              sx[i], sy[i], sv[i])
-        vv, npl = _plateau_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
-                               half_p, stride, extent, has_linear, linear[i], scale[i], outlier_sigmas, hp[i], bp[i])
+        npl = _plateau_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
+                           half_p, stride, extent, has_linear, linear[i], scale[i], outlier_sigmas, buf)
+        vv = _plateau_sums(buf, npl, hp[i], bp[i])
         vvp[i] = vv
         n_plateau[i] = npl
     p = 0
