@@ -290,3 +290,40 @@ def test_corner_covariance_is_the_inverse_block_and_survives_singular_matrices()
     np.testing.assert_allclose(got[[0, 1, 3, 5]], want[[0, 1, 3, 5]], rtol=1e-10, atol=0)
     np.testing.assert_allclose(got[[2, 4]], np.linalg.pinv(h[[2, 4]])[:, 0:2, 0:2], rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(junction._corner_covariance(h, "numpy")[[2, 4]], got[[2, 4]], rtol=1e-12, atol=1e-300)
+
+
+@pytest.mark.parametrize("with_linear", [False, True])
+def test_select_pixels_on_awkward_geometry_same_as_numpy(with_linear):
+    """Edges at 0, 45, 90 degrees and at random angles, centres on pixel centres, half pixels and near the
+    border, a masked patch: the compiled selection keeps the reference's band pixels in its order of scan
+    (the same set) and its plateau sums to 1e-12."""
+    rng = np.random.default_rng(3)
+    gray = rng.uniform(0, 255, (120, 150))
+    gray[30:38, 40:52] = np.nan  # a masked patch (ChArUco marker)
+    n = 40
+    centre = np.column_stack([rng.uniform(5, 145, n), rng.uniform(5, 115, n)])
+    centre[:8] = np.round(centre[:8])  # on a pixel centre
+    centre[8:16] = np.round(centre[8:16]) + 0.5  # half way between
+    centre[16:20] = [[2.0, 60.0], [147.5, 3.0], [44.0, 34.0], [75.0, 118.0]]  # by the border, in the mask
+    theta = rng.uniform(0, np.pi, n)[:, None] + np.column_stack([np.zeros(n), rng.uniform(0.6, np.pi - 0.6, n)])
+    theta[:6] = [[0.0, np.pi / 2], [np.pi / 4, 3 * np.pi / 4], [-np.pi / 4, np.pi / 4],
+                 [np.pi / 4, 0.0], [np.arctan(0.5), np.pi / 2 + np.arctan(2.0)], [1.0, 2.5]]
+    sigma = rng.uniform(0.3, 2.0, n)
+    radius = rng.uniform(6.0, 30.0, n)
+    kw: dict = dict(fit_sigmas=junction.FIT_BAND_SIGMAS)
+    if with_linear:
+        kw.update(linear=np.column_stack([np.full(n, 128.0), rng.normal(0, 5, (n, 2)), np.full(n, 60.0),
+                                          rng.normal(0, 5, (n, 2))]), noise=np.full(n, 20.0))
+    a, b = (junction.select_junction_pixels(gray, centre, theta, sigma, radius, backend=be, **kw)
+            for be in ("numpy", "numba"))
+    assert a.x.shape == b.x.shape
+    for i in range(n):
+        used_a, used_b = a.w[i] > 0, b.w[i] > 0
+        assert sorted(zip(a.x[i][used_a], a.y[i][used_a])) == sorted(zip(b.x[i][used_b], b.y[i][used_b]))
+        np.testing.assert_array_equal(np.isnan(b.v[i][used_b]), False)
+    assert (b.w.sum(axis=1) > 0).sum() >= n - 1  # (the corner inside the mask may have none)
+    np.testing.assert_array_equal(b.n_plateau, a.n_plateau)
+    assert (b.n_plateau > 0).sum() >= 0.9 * n  # not vacuous: most corners have plateau pixels
+    np.testing.assert_allclose(b.hp, a.hp, rtol=0, atol=1e-12 * np.abs(a.hp).max())
+    np.testing.assert_allclose(b.bp, a.bp, rtol=0, atol=1e-12 * np.abs(a.bp).max())
+    np.testing.assert_allclose(b.vvp, a.vvp, rtol=1e-12)
