@@ -94,6 +94,28 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
     return count
 
 
+_STRIP_MARGIN = 1e-4
+"""Slack of the band strips skipped in the plateau scan, pixels (only pixels this far inside a band are skipped)."""
+
+
+@njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _strip(nx, ny, dy, band, cx, gx0, stride, ix_lo, ix_hi):
+    """Grid columns ``lo..hi`` of a plateau row (``dy`` from the corner) surely within `band` of an edge
+    (normal (nx, ny)), which the exact test rejects; ``lo > hi``: none."""
+    none = (ix_hi + 1, ix_hi)
+    if not abs(nx) > 0.0:  # an edge along x (or NaN): no interval
+        return none
+    mid = -(ny * dy) / nx + cx - gx0  # the edge's column on this row, from the grid's first column
+    span = (band - _STRIP_MARGIN) / abs(nx)
+    lo_f = (mid - span) / stride
+    hi_f = (mid + span) / stride
+    if not (lo_f <= ix_hi and hi_f >= ix_lo):  # (also NaN)
+        return none
+    lo = max(ix_lo, int(math.ceil(lo_f)) if lo_f > ix_lo else ix_lo)
+    hi = min(ix_hi, int(math.floor(hi_f)) if hi_f < ix_hi else ix_hi)
+    return (lo, hi) if lo <= hi else none
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has_linear, lin, scale,
                  outlier_sigmas, buf):
@@ -132,30 +154,45 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
         ix_lo = max(ix_img_lo, int(math.floor((cx - reach_x - (x0 - half)) / stride)))
         ix_hi = min(ix_img_hi, int(math.ceil((cx + reach_x - (x0 - half)) / stride)))
         row = int(yy)
-        for ix in range(ix_lo, ix_hi + 1):
-            xx = x0 - half + ix * stride
-            dx = xx - cx
-            s1 = n1x * dx + n1y * dy
-            s2 = n2x * dx + n2y * dy
-            if abs(s1) <= band or abs(s2) <= band:
-                continue
-            if not (abs(s1) <= lim and abs(s2) <= lim and dx * dx + dy * dy <= ext2):
-                continue
-            sign = 1.0 if (s1 > 0) == (s2 > 0) else -1.0
-            ux = dx / radius
-            pv = float(gray[row, int(xx)])
-            if math.isnan(pv):  # masked out
-                continue
-            if has_linear:
-                level = l0 + l1 * ux + l2 * uy
-                gain = l3 + l4 * ux + l5 * uy
-                if not abs(level + sign * gain - pv) <= thresh:
+        # the row in up to three runs of columns, without those surely in a band (the exact tests stay)
+        a_lo, a_hi = _strip(n1x, n1y, dy, band, cx, x0 - half, stride, ix_lo, ix_hi)
+        b_lo, b_hi = _strip(n2x, n2y, dy, band, cx, x0 - half, stride, ix_lo, ix_hi)
+        if b_lo < a_lo:
+            a_lo, a_hi, b_lo, b_hi = b_lo, b_hi, a_lo, a_hi
+        r0_lo, r0_hi = ix_lo, a_lo - 1
+        if b_lo <= a_hi + 1:  # overlapping strips
+            r1_lo, r1_hi = max(a_hi, b_hi) + 1, ix_hi
+            r2_lo, r2_hi = ix_hi + 1, ix_hi
+        else:
+            r1_lo, r1_hi = a_hi + 1, b_lo - 1
+            r2_lo, r2_hi = b_hi + 1, ix_hi
+        for run in range(3):
+            run_lo = r0_lo if run == 0 else (r1_lo if run == 1 else r2_lo)
+            run_hi = r0_hi if run == 0 else (r1_hi if run == 1 else r2_hi)
+            for ix in range(run_lo, run_hi + 1):
+                xx = x0 - half + ix * stride
+                dx = xx - cx
+                s1 = n1x * dx + n1y * dy
+                s2 = n2x * dx + n2y * dy
+                if abs(s1) <= band or abs(s2) <= band:
                     continue
-            buf[0, count] = ux
-            buf[1, count] = uy
-            buf[2, count] = pv
-            buf[3, count] = sign
-            count += 1
+                if not (abs(s1) <= lim and abs(s2) <= lim and dx * dx + dy * dy <= ext2):
+                    continue
+                sign = 1.0 if (s1 > 0) == (s2 > 0) else -1.0
+                ux = dx / radius
+                pv = float(gray[row, int(xx)])
+                if math.isnan(pv):  # masked out
+                    continue
+                if has_linear:
+                    level = l0 + l1 * ux + l2 * uy
+                    gain = l3 + l4 * ux + l5 * uy
+                    if not abs(level + sign * gain - pv) <= thresh:
+                        continue
+                buf[0, count] = ux
+                buf[1, count] = uy
+                buf[2, count] = pv
+                buf[3, count] = sign
+                count += 1
     return count
 
 
