@@ -34,14 +34,16 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
     (in the reference's order); returns their count.
 
     Each edge is scanned along its major axis (x for an edge nearer the x
-    axis); at each step ``u`` the pixels across it run over the offsets
-    ``-reach .. reach`` from the line, of which only those within `band`
-    of the line (plus :data:`_MARGIN`) are visited: the others fail the
-    band test.
+    axis); at each step ``m`` the pixels ``q`` across it are visited in
+    increasing order, only those within `band` of the line (plus
+    :data:`_MARGIN`): the others fail the band test.  (The reference scans
+    ``q0 - reach .. q0 + reach``, q0 the line's rounded crossing and
+    ``reach = ceil(sqrt(2) band) + 1``, which holds every pixel within
+    `band` with at least half a pixel to spare: the same pixels.)
     """
     h, w = gray.shape
     half = int(math.ceil(radius)) + 1
-    reach = int(math.ceil(math.sqrt(2.0) * band)) + 1
+    n_cap = 2 * (int(math.ceil(math.sqrt(2.0) * band)) + 1) + 1  # the reference's offsets per step (a bound)
     n0x, n0y = -math.sin(th0), math.cos(th0)
     n1x, n1y = -math.sin(th1), math.cos(th1)
     r2 = radius * radius
@@ -51,26 +53,21 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
         ct, st = math.cos(th), math.sin(th)
         along_x = abs(ct) >= abs(st)
         if along_x:
-            c_major, c_minor, slope = cx, cy, st / ct
-            # the distance to this edge: a_major (m - c_major) + a_minor (q - c_minor)
-            a_major, a_minor = -st, ct
+            c_major, c_minor, slope, a_minor = cx, cy, st / ct, ct
         else:
-            c_major, c_minor, slope = cy, cx, ct / st
-            a_major, a_minor = ct, -st
-        inv_minor = 1.0 / abs(a_minor)
+            c_major, c_minor, slope, a_minor = cy, cx, ct / st, st
+        # the distance to this edge is a_minor ((q - c_minor) - slope (m - c_major)), up to its sign
+        span = band / abs(a_minor) + _MARGIN
         base = np.rint(c_major)
         for u in range(-half, half + 1):
             m = base + u
-            q0 = np.rint(c_minor + (m - c_major) * slope)
-            # q - c_minor within (-+band - a_major (m - c_major)) / a_minor: the offsets that can pass
-            mid = c_minor - a_major * (m - c_major) / a_minor - q0
-            span = band * inv_minor + _MARGIN
-            lo_f = mid - span
-            hi_f = mid + span
-            v_lo = int(math.ceil(lo_f)) if lo_f > -reach else -reach
-            v_hi = int(math.floor(hi_f)) if hi_f < reach else reach
-            for vv in range(v_lo, v_hi + 1):
-                q = q0 + vv
+            mid = c_minor + (m - c_major) * slope  # the line's crossing
+            if not abs(mid - c_minor) <= radius + span:  # no pixel of the disc (or NaN)
+                continue
+            q_lo = np.ceil(mid - span)
+            q_hi = np.floor(mid + span)
+            for iq in range(min(int(q_hi - q_lo) + 1, n_cap)):
+                q = q_lo + iq
                 x = m if along_x else q
                 y = q if along_x else m
                 dx, dy = x - cx, y - cy
