@@ -84,8 +84,8 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
                 value = float(gray[int(y), int(x)])
                 if math.isnan(value):  # masked out (e.g. a ChArUco marker)
                     continue
-                bx[count] = x
-                by[count] = y
+                bx[count] = int(x)
+                by[count] = int(y)
                 bv[count] = value
                 count += 1
     return count
@@ -275,8 +275,8 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
     """
     n = centre.shape[0]
     # scratch rows: only the slots a corner fills are written and read (no memset of N x max_band)
-    sx = np.empty((n, max_band))
-    sy = np.empty((n, max_band))
+    sx = np.empty((n, max_band), dtype=np.int32)  # pixel columns and rows (within the image)
+    sy = np.empty((n, max_band), dtype=np.int32)
     sv = np.empty((n, max_band))
     count = np.zeros(n, dtype=np.int64)
     hp = np.zeros((n, 6, 6))
@@ -306,7 +306,7 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
         c = count[i]
         zero = (cx - cx) / r  # the padding's offsets
         for j in range(c):  # the pixels, then the padding: two loops without a branch (vectorised)
-            x, y = sx[i, j], sy[i, j]
+            x, y = float(sx[i, j]), float(sy[i, j])
             bx[i, j] = x
             by[i, j] = y
             bv[i, j] = sv[i, j]
