@@ -58,18 +58,26 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
             c_major, c_minor, slope, a_minor = cy, cx, ct / st, st
         # the distance to this edge is a_minor ((q - c_minor) - slope (m - c_major)), up to its sign
         span = band / abs(a_minor) + _MARGIN
+        major_size, minor_size = (w, h) if along_x else (h, w)
         base = np.rint(c_major)
         for u in range(-half, half + 1):
             m = base + u
-            mid = c_minor + (m - c_major) * slope  # the line's crossing
+            d_major = m - c_major
+            # outside the image or the disc: every pixel of this step fails the exact tests below
+            if not (m >= 0 and m < major_size and d_major * d_major <= r2):
+                continue
+            mid = c_minor + d_major * slope  # the line's crossing
             if not abs(mid - c_minor) <= radius + span:  # no pixel of the disc (or NaN)
                 continue
-            q_lo = np.ceil(mid - span)
-            q_hi = np.floor(mid + span)
+            q_lo = max(np.ceil(mid - span), 0.0)
+            q_hi = min(np.floor(mid + span), minor_size - 1.0)
+            mi = int(m)
             for iq in range(min(int(q_hi - q_lo) + 1, n_cap)):
                 q = q_lo + iq
-                x = m if along_x else q
-                y = q if along_x else m
+                if along_x:
+                    x, y = m, q
+                else:
+                    x, y = q, m
                 dx, dy = x - cx, y - cy
                 s0 = abs(n0x * dx + n0y * dy)
                 if k == 0:
@@ -79,13 +87,15 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
                     s1 = abs(n1x * dx + n1y * dy)
                     if not (s1 <= band and s0 > band):
                         continue
-                if not (dx * dx + dy * dy <= r2 and x >= 0 and x < w and y >= 0 and y < h):
+                if not dx * dx + dy * dy <= r2:
                     continue
-                value = float(gray[int(y), int(x)])
+                qi = int(q)
+                xi, yi = (mi, qi) if along_x else (qi, mi)
+                value = float(gray[yi, xi])
                 if math.isnan(value):  # masked out (e.g. a ChArUco marker)
                     continue
-                bx[count] = int(x)
-                by[count] = int(y)
+                bx[count] = xi
+                by[count] = yi
                 bv[count] = value
                 count += 1
     return count
