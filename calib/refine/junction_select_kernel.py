@@ -126,7 +126,7 @@ def _strip(nx, ny, dy, band, cx, gx0, stride, ix_lo, ix_hi):
 @njit(cache=True, fastmath=False, nogil=True)
 def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has_linear, lin, scale,
                  outlier_sigmas, buf):
-    """Plateau pixels of one corner into buf's columns (rows ux, uy, grey value, side S = +-1); returns their count.
+    """Plateau pixels of one corner into buf's columns (rows x - cx, uy, grey value, side S = +-1); returns their count.
 
     The grid's columns and rows are clipped to the image and to the
     plateau's disc beforehand; the exact tests stay.
@@ -176,26 +176,29 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
         for run in range(3):
             run_lo = r0_lo if run == 0 else (r1_lo if run == 1 else r2_lo)
             run_hi = r0_hi if run == 0 else (r1_hi if run == 1 else r2_hi)
-            for ix in range(run_lo, run_hi + 1):
-                xx = x0 - half + ix * stride
+            xi = gx0 + run_lo * stride  # the column, as an index and as a coordinate (exact integers)
+            xx = x0 - half + run_lo * stride
+            for _ in range(run_lo, run_hi + 1):
                 dx = xx - cx
                 s1 = n1x * dx + n1y * dy
                 s2 = n2x * dx + n2y * dy
+                pv = float(gray[row, xi])  # read first: every column of a run is in the image
+                xi += stride
+                xx += stride
                 if abs(s1) <= band or abs(s2) <= band:
                     continue
                 if not (abs(s1) <= lim and abs(s2) <= lim and dx * dx + dy * dy <= ext2):
                     continue
                 sign = 1.0 if (s1 > 0) == (s2 > 0) else -1.0
-                ux = dx / radius
-                pv = float(gray[row, int(xx)])
                 if math.isnan(pv):  # masked out
                     continue
                 if has_linear:
+                    ux = dx / radius
                     level = l0 + l1 * ux + l2 * uy
                     gain = l3 + l4 * ux + l5 * uy
                     if not abs(level + sign * gain - pv) <= thresh:
                         continue
-                buf[0, count] = ux
+                buf[0, count] = dx
                 buf[1, count] = uy
                 buf[2, count] = pv
                 buf[3, count] = sign
@@ -204,7 +207,7 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
 
 
 @njit(cache=True, fastmath={"reassoc"}, nogil=True)
-def _plateau_sums(buf, count, hp, bp):
+def _plateau_sums(buf, count, radius, hp, bp):
     """The plateau sums of the `count` pixels in buf (:func:`_plateau_one`): fills hp (6, 6), bp (6); returns vvp.
 
     Summed in any order (vectorised): the sums differ from the pixel-order
@@ -213,7 +216,7 @@ def _plateau_sums(buf, count, hp, bp):
     c = s_x = s_y = s_xx = s_xy = s_yy = s_v = s_vx = s_vy = 0.0  # sum of S uy^b ux^a, and of S v ...
     p_x = p_y = p_xx = p_xy = p_yy = p_v = p_vx = p_vy = vv = 0.0  # the plain sums
     for j in range(count):
-        ux, uy, pv, sg = buf[0, j], buf[1, j], buf[2, j], buf[3, j]
+        ux, uy, pv, sg = buf[0, j] / radius, buf[1, j], buf[2, j], buf[3, j]
         xx, xy, yy = ux * ux, uy * ux, uy * uy
         vx, vy = ux * pv, uy * pv
         c += sg
@@ -299,7 +302,7 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
                              sx[i], sy[i], sv[i])
         npl = _plateau_one(gray, centre[i, 0], centre[i, 1], theta[i, 0], theta[i, 1], band[i], radius[i],
                            half_p, stride, extent, has_linear, linear[i], scale[i], outlier_sigmas, buf)
-        vv = _plateau_sums(buf, npl, hp[i], bp[i])
+        vv = _plateau_sums(buf, npl, radius[i], hp[i], bp[i])
         vvp[i] = vv
         n_plateau[i] = npl
     p = 0
