@@ -91,12 +91,13 @@ def _band_one(gray, cx, cy, th0, th1, band, radius, bx, by, bv):
                     continue
                 qi = int(q)
                 xi, yi = (mi, qi) if along_x else (qi, mi)
-                value = float(gray[yi, xi])
+                raw = gray[yi, xi]
+                value = float(raw)
                 if math.isnan(value):  # masked out (e.g. a ChArUco marker)
                     continue
                 bx[count] = xi
                 by[count] = yi
-                bv[count] = value
+                bv[count] = raw
                 count += 1
     return count
 
@@ -290,7 +291,7 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
     # scratch rows: only the slots a corner fills are written and read (no memset of N x max_band)
     sx = np.empty((n, max_band), dtype=np.int32)  # pixel columns and rows (within the image)
     sy = np.empty((n, max_band), dtype=np.int32)
-    sv = np.empty((n, max_band))
+    sv = np.empty((n, max_band), dtype=gray.dtype)  # grey values as the image holds them
     count = np.zeros(n, dtype=np.int64)
     hp = np.zeros((n, 6, 6))
     bp = np.zeros((n, 6))
@@ -322,7 +323,7 @@ def select_pixels(gray, centre, theta, band, band_fit, radius, max_band, half_p,
             x, y = float(sx[i, j]), float(sy[i, j])
             bx[i, j] = x
             by[i, j] = y
-            bv[i, j] = sv[i, j]
+            bv[i, j] = float(sv[i, j])
             bw[i, j] = 1.0
             ux[i, j] = (x - cx) / r
             uy[i, j] = (y - cy) / r
