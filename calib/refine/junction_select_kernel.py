@@ -7,6 +7,12 @@ band) and its plateau grid (beyond the whole band) for the moment sums
 directly.  The grid's half size and stride are
 passed in, as the reference takes them from the largest radius of the batch.
 
+The band pixels and the plateau pixels are the reference's (the exact tests
+of both are kept; bounds computed beforehand only skip pixels that fail
+them by a margin).  The plateau sums are added in a vectorised loop, in
+another order than the reference's: they equal its sums to rounding, at most
+6e-15 of the largest sum on the speed images (1e-12 is what the tests ask).
+
 Coordinates are (x, y) pixels, integer values pixel centres; ``gray`` is
 indexed ``gray[y, x]``.  NaN grey values are masked out: never selected.
 """
@@ -211,8 +217,10 @@ def _plateau_one(gray, cx, cy, th0, th1, band, radius, half, stride, extent, has
 def _plateau_sums(buf, count, radius, hp, bp):
     """The plateau sums of the `count` pixels in buf (:func:`_plateau_one`): fills hp (6, 6), bp (6); returns vvp.
 
-    Summed in any order (vectorised): the sums differ from the pixel-order
-    sums by rounding only (~1e-16 relative).
+    Summed in any order (``fastmath`` reassociation only, so the loop is
+    vectorised): the sums differ from the pixel-order sums by rounding,
+    ~1e-15 of the largest.  ``ux = (x - cx) / R`` is the same division as
+    in the scan's outlier test.
     """
     c = s_x = s_y = s_xx = s_xy = s_yy = s_v = s_vx = s_vy = 0.0  # sum of S uy^b ux^a, and of S v ...
     p_x = p_y = p_xx = p_xy = p_yy = p_v = p_vx = p_vy = vv = 0.0  # the plain sums
