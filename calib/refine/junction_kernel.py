@@ -5,15 +5,17 @@ The same estimator as the numpy reference in :mod:`calib.refine.junction`
 corner.  One evaluation of the model at a point is two stages of loops
 over the corner's band pixels, with no (N, 11, P) array ever formed:
 
-1. `_model_rows`: the edge profiles (`_profiles`, the only loop with
+1. `_model_rows`: the edge profiles (`_profiles`, the only loops with
    ``erf`` and ``exp``, both from one polynomial per interval of
    :func:`calib.refine.junction.erf_table`, held as the constant
-   `_ERF_ROWS`), then the residuals and the weighted Jacobian rows, one
-   (11, P) array per corner, in loops of few arrays each: all of them
-   vectorise, and the LM is 1.15-1.25x faster than with the one loop of
-   before (on the fits of the speed images of ``benchmarks/speed.py``);
-2. `_normal_sums`: ``H = J^T J`` and ``g = J^T r`` as dot products of those
-   rows, which vectorise; the six sums of the level basis alone are taken
+   `_ERF_ROWS`; in chunks of pixels, an edge whose table values are its
+   constant over a whole chunk is not looked up there), then the residuals
+   and the weighted Jacobian rows, one (11, P) array per corner, in loops
+   of few arrays each: all of them vectorise;
+2. `_normal_sums`: ``H = J^T J`` and ``g = J r`` in four passes over the
+   pixels, each taking the sums of a block of rows at once (15-20 sums in
+   registers; 63 separate dot products load two rows per multiply-add and
+   took 2.6x as long); the six sums of the level basis alone are taken
    once per corner and three duplicate sums are copied.
 
 Every evaluation fills the normal equations at once, so an accepted step
@@ -27,8 +29,9 @@ converged.  The 11x11 (and 6x6) systems are solved by Gaussian elimination with 
 The arithmetic is the reference's, term by term, up to summation order;
 ``tests/test_junction_kernel.py`` checks the corners agree to 1e-9 px.
 fastmath is off except for FMA contraction and the reassociation of the
-pixel sums in `_dot` (relative changes of about 1e-15); the
-other fastmath flags (no NaN/inf, approximate functions) are not used.
+pixel sums (`_dot`, the normal sums and the sums of squares; relative
+changes of about 1e-15); the other fastmath flags (no NaN/inf,
+approximate functions) are not used.
 
 numba is imported here only: :mod:`calib.refine.junction` imports this
 module on the first fit, so ``import calib`` and ``calib --help`` do not pay
@@ -188,22 +191,121 @@ def _store_profiles(prof, k, first, second):
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True)
-def _profiles(x, y, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof):
-    """The two edge profiles E, dE/ds, dE/dlog(sigma) at every band pixel, rows 0..2 and 3..5 of `prof` (6, P).
+def _profiles_both(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof):
+    """The two edge profiles at the band pixels ``k0..k1-1``: rows 0..2 and 3..5 of `prof` (6, P).
 
-    One loop per pixel model, without branches, so that each vectorises (4
-    pixels at a time with AVX2); ``s = a_c - kappa a_l^2`` is the pixel's
-    signed distance to the curved edge (`_curved_distances`), as in
-    `_model_rows`.
+    E, dE/ds, dE/dlog(sigma) of each edge; ``s = a_c - kappa a_l^2`` is the
+    pixel's signed distance to the curved edge (`_curved_distances`), as in
+    `_model_rows`.  One loop per pixel model, without branches, so that each
+    vectorises; the pixel index is unsigned (no wraparound test, which
+    would keep LLVM from bounding the accesses).
     """
     if area:
-        for k in range(npix):
+        for k in range(np.uint64(k0), np.uint64(k1)):
             sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
             _store_profiles(prof, k, _box_erf(sk1, inv, sig), _box_erf(sk2, inv, sig))
     else:
-        for k in range(npix):
+        for k in range(np.uint64(k0), np.uint64(k1)):
             sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
             _store_profiles(prof, k, _point_erf(sk1, inv, scale0), _point_erf(sk2, inv, scale0))
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True, inline="always")
+def _far_box(sk, inv):
+    """Whether the pixel box lies wholly beyond ``|z| = 6`` of an edge (1 or 0), and its E there (+-1).
+
+    Exactly where `_box_erf` takes E = +-1 by its select; its derivatives
+    are then 0 to the bit (both ends on the table's constant last row).
+    """
+    za = (sk + 0.5) * inv
+    zb = (sk - 0.5) * inv
+    return (1 if zb > _FAR else (1 if za < -_FAR else 0)), (1.0 if zb > _FAR else -1.0)
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _count_far(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv):
+    """How many of the band pixels ``k0..k1-1`` lie beyond ``|z| = 6`` of the first edge, and of the second (box profile)."""
+    n1 = 0
+    n2 = 0
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
+        n1 += _far_box(sk1, inv)[0]
+        n2 += _far_box(sk2, inv)[0]
+    return n1, n2
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _profiles_far2(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, prof):
+    """`_profiles_both` (box profile) where every pixel is beyond ``|z| = 6`` of the second edge.
+
+    Rows 3..5 get that edge's constant profile (E = +-1, derivatives 0, the
+    values of `_box_erf` there), without the table.  Returns whether every
+    pixel is indeed that far (the loop's count of them also makes LLVM
+    interleave it by two, which hides the latency of the table's gathers:
+    3-5 % of the fit without it).
+    """
+    n_far = 0
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
+        prof[0, k], prof[1, k], prof[2, k] = _box_erf(sk1, inv, sig)
+        far, prof[3, k] = _far_box(sk2, inv)
+        n_far += far
+        prof[4, k] = 0.0
+        prof[5, k] = 0.0
+    return n_far == k1 - k0
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _profiles_far1(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, prof):
+    """`_profiles_far2` with the edges' roles swapped (rows 0..2 constant)."""
+    n_far = 0
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        sk1, sk2 = _curved_distances(x[k], y[k], cx, cy, c1, s1, c2, s2, kap0, kap1)
+        far, prof[0, k] = _far_box(sk1, inv)
+        n_far += far
+        prof[1, k] = 0.0
+        prof[2, k] = 0.0
+        prof[3, k], prof[4, k], prof[5, k] = _box_erf(sk2, inv, sig)
+    return n_far == k1 - k0
+
+
+_CHUNK = 32
+"""Band pixels per test of the far edges in `_profiles` (16: 1-2 µs/corner
+more at 5 and 13 MP, the tests' overhead; 64: fewer chunks wholly far)."""
+
+
+@njit(cache=True, fastmath={"contract"}, nogil=True)
+def _profiles(x, y, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof):
+    """The two edge profiles E, dE/ds, dE/dlog(sigma) at every band pixel, rows 0..2 and 3..5 of `prof` (6, P).
+
+    The box profile goes by chunks of `_CHUNK` pixels (in the caller's
+    order, rows of the window): where every pixel of a chunk lies beyond
+    ``|z| = 6`` of one edge (most of the band away from the corner: 35-90 %
+    of the pixels on the speed images), that edge's profile is its constant,
+    the same bits as from the table, and only the other edge is taken from
+    the table, whose gathers are most of the loop's time.  The point-sampled
+    profile takes both edges everywhere.
+    """
+    if not area:
+        _profiles_both(x, y, 0, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof)
+        return
+    for k0 in range(0, npix, _CHUNK):
+        k1 = min(k0 + _CHUNK, npix)
+        n1, n2 = _count_far(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv)
+        if n2 == k1 - k0 and _profiles_far2(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, prof):
+            continue
+        if n1 == k1 - k0 and _profiles_far1(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, prof):
+            continue
+        _profiles_both(x, y, k0, k1, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, scale0, area, prof)
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _dot(a, b, n):
+    """``sum(a[:n] * b[:n])`` (reassociated: vectorised)."""
+    acc = 0.0
+    for k in range(n):
+        acc += a[k] * b[k]
+    return acc
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True)
@@ -215,8 +317,8 @@ def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r):
     `prof` (6, P) is work space for the edge profiles (`_profiles`).  The
     rows are filled in three loops of few arrays each, which LLVM
     vectorises (one loop of all of them needs more run-time alias checks
-    than it allows); the sum of squares is taken in pixel order, as before
-    the split.
+    than it allows); the sum of squares is reassociated (`_dot`: vectorised;
+    in pixel order it was a chain of dependent adds, 1.5 ns per pixel).
     """
     cx, cy, th1, th2 = p[0], p[1], p[2], p[3]
     sig = math.exp(p[4])
@@ -257,19 +359,7 @@ def _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r):
         jac[3, k] = -d2 * (al2 + k2 * ac2)
     for k in range(npix):
         jac[4, k] = (c + ex * ux[k] + ey * uy[k]) * w[k] * (prof[3, k] * prof[2, k] + prof[0, k] * prof[5, k])
-    cost = 0.0
-    for k in range(npix):
-        cost += r[k] * r[k]
-    return cost
-
-
-@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
-def _dot(a, b, n):
-    """``sum(a[:n] * b[:n])`` (reassociated: vectorised)."""
-    acc = 0.0
-    for k in range(n):
-        acc += a[k] * b[k]
-    return acc
+    return _dot(r, r, npix)
 
 
 @njit(cache=True, fastmath={"contract"}, nogil=True)
@@ -281,16 +371,13 @@ def _regain(p, ux, uy, v, w, npix, jac, r):
     squared residuals.
     """
     a, bx, by, c, ex, ey = p[5], p[6], p[7], p[8], p[9], p[10]
-    cost = 0.0
     for k in range(npix):
         uxk, uyk = ux[k], uy[k]
         gain = c + ex * uxk + ey * uyk
-        rk = (a + bx * uxk + by * uyk - v[k]) * w[k] + gain * jac[8, k]
-        r[k] = rk
-        cost += rk * rk
+        r[k] = (a + bx * uxk + by * uyk - v[k]) * w[k] + gain * jac[8, k]
         for i in range(5):
             jac[i, k] *= gain
-    return cost
+    return _dot(r, r, npix)
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -305,27 +392,225 @@ def _constant_rows(ux, uy, w, npix, jac, h_const):
             h_const[i - 5, j - 5] = _dot(jac[i], jac[j], npix)
 
 
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _sums_geometry(jac, r, npix, h, g):
+    """``h[i, j]`` for the geometric rows ``0 <= i <= j <= 4``: 15 sums in one pass over the pixels."""
+    s00 = s01 = s02 = s03 = s04 = s11 = s12 = s13 = s14 = s22 = 0.0
+    s23 = s24 = s33 = s34 = s44 = 0.0
+    for k in range(npix):
+        j0 = jac[0, k]
+        j1 = jac[1, k]
+        j2 = jac[2, k]
+        j3 = jac[3, k]
+        j4 = jac[4, k]
+        s00 += j0 * j0
+        s01 += j0 * j1
+        s02 += j0 * j2
+        s03 += j0 * j3
+        s04 += j0 * j4
+        s11 += j1 * j1
+        s12 += j1 * j2
+        s13 += j1 * j3
+        s14 += j1 * j4
+        s22 += j2 * j2
+        s23 += j2 * j3
+        s24 += j2 * j4
+        s33 += j3 * j3
+        s34 += j3 * j4
+        s44 += j4 * j4
+    h[0, 0] = s00
+    h[0, 1] = s01
+    h[0, 2] = s02
+    h[0, 3] = s03
+    h[0, 4] = s04
+    h[1, 1] = s11
+    h[1, 2] = s12
+    h[1, 3] = s13
+    h[1, 4] = s14
+    h[2, 2] = s22
+    h[2, 3] = s23
+    h[2, 4] = s24
+    h[3, 3] = s33
+    h[3, 4] = s34
+    h[4, 4] = s44
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _sums_geometry_levels(jac, r, npix, h, g):
+    """``h[i, j]`` for the geometric rows ``i <= 4`` and ``j = 5..8``: 20 sums in one pass."""
+    s05 = s06 = s07 = s08 = s15 = s16 = s17 = s18 = s25 = s26 = 0.0
+    s27 = s28 = s35 = s36 = s37 = s38 = s45 = s46 = s47 = s48 = 0.0
+    for k in range(npix):
+        j0 = jac[0, k]
+        j1 = jac[1, k]
+        j2 = jac[2, k]
+        j3 = jac[3, k]
+        j4 = jac[4, k]
+        j5 = jac[5, k]
+        j6 = jac[6, k]
+        j7 = jac[7, k]
+        j8 = jac[8, k]
+        s05 += j0 * j5
+        s06 += j0 * j6
+        s07 += j0 * j7
+        s08 += j0 * j8
+        s15 += j1 * j5
+        s16 += j1 * j6
+        s17 += j1 * j7
+        s18 += j1 * j8
+        s25 += j2 * j5
+        s26 += j2 * j6
+        s27 += j2 * j7
+        s28 += j2 * j8
+        s35 += j3 * j5
+        s36 += j3 * j6
+        s37 += j3 * j7
+        s38 += j3 * j8
+        s45 += j4 * j5
+        s46 += j4 * j6
+        s47 += j4 * j7
+        s48 += j4 * j8
+    h[0, 5] = s05
+    h[0, 6] = s06
+    h[0, 7] = s07
+    h[0, 8] = s08
+    h[1, 5] = s15
+    h[1, 6] = s16
+    h[1, 7] = s17
+    h[1, 8] = s18
+    h[2, 5] = s25
+    h[2, 6] = s26
+    h[2, 7] = s27
+    h[2, 8] = s28
+    h[3, 5] = s35
+    h[3, 6] = s36
+    h[3, 7] = s37
+    h[3, 8] = s38
+    h[4, 5] = s45
+    h[4, 6] = s46
+    h[4, 7] = s47
+    h[4, 8] = s48
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _sums_geometry_contrast(jac, r, npix, h, g):
+    """``h[i, 9]``, ``h[i, 10]`` and ``g[i]`` for the geometric rows ``i <= 4``: 15 sums in one pass."""
+    s09 = s0a = s0r = s19 = s1a = s1r = s29 = s2a = s2r = s39 = 0.0
+    s3a = s3r = s49 = s4a = s4r = 0.0
+    for k in range(npix):
+        j0 = jac[0, k]
+        j1 = jac[1, k]
+        j2 = jac[2, k]
+        j3 = jac[3, k]
+        j4 = jac[4, k]
+        j9 = jac[9, k]
+        ja = jac[10, k]
+        jr = r[k]
+        s09 += j0 * j9
+        s0a += j0 * ja
+        s0r += j0 * jr
+        s19 += j1 * j9
+        s1a += j1 * ja
+        s1r += j1 * jr
+        s29 += j2 * j9
+        s2a += j2 * ja
+        s2r += j2 * jr
+        s39 += j3 * j9
+        s3a += j3 * ja
+        s3r += j3 * jr
+        s49 += j4 * j9
+        s4a += j4 * ja
+        s4r += j4 * jr
+    h[0, 9] = s09
+    h[0, 10] = s0a
+    g[0] = s0r
+    h[1, 9] = s19
+    h[1, 10] = s1a
+    g[1] = s1r
+    h[2, 9] = s29
+    h[2, 10] = s2a
+    g[2] = s2r
+    h[3, 9] = s39
+    h[3, 10] = s3a
+    g[3] = s3r
+    h[4, 9] = s49
+    h[4, 10] = s4a
+    g[4] = s4r
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
+def _sums_levels(jac, r, npix, h, g):
+    """The grey-level rows 5..10: ``h`` but the constant block 5..7 and its three duplicates, and ``g[5:11]``: 18 sums in one pass."""
+    s58 = s68 = s78 = s69 = s79 = s7a = s88 = s89 = s8a = s99 = 0.0
+    s9a = saa = s5r = s6r = s7r = s8r = s9r = sar = 0.0
+    for k in range(npix):
+        j5 = jac[5, k]
+        j6 = jac[6, k]
+        j7 = jac[7, k]
+        j8 = jac[8, k]
+        j9 = jac[9, k]
+        ja = jac[10, k]
+        jr = r[k]
+        s58 += j5 * j8
+        s68 += j6 * j8
+        s78 += j7 * j8
+        s69 += j6 * j9
+        s79 += j7 * j9
+        s7a += j7 * ja
+        s88 += j8 * j8
+        s89 += j8 * j9
+        s8a += j8 * ja
+        s99 += j9 * j9
+        s9a += j9 * ja
+        saa += ja * ja
+        s5r += j5 * jr
+        s6r += j6 * jr
+        s7r += j7 * jr
+        s8r += j8 * jr
+        s9r += j9 * jr
+        sar += ja * jr
+    h[5, 8] = s58
+    h[6, 8] = s68
+    h[7, 8] = s78
+    h[6, 9] = s69
+    h[7, 9] = s79
+    h[7, 10] = s7a
+    h[8, 8] = s88
+    h[8, 9] = s89
+    h[8, 10] = s8a
+    h[9, 9] = s99
+    h[9, 10] = s9a
+    h[10, 10] = saa
+    g[5] = s5r
+    g[6] = s6r
+    g[7] = s7r
+    g[8] = s8r
+    g[9] = s9r
+    g[10] = sar
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def _normal_sums(jac, r, npix, h_const, h, g, lo):
-    """``h = J J^T`` (full) and ``g = J r`` from rows ``lo..10`` of `jac` (``h``, ``g`` from ``lo`` on).
+    """``h = J J^T`` (full) and ``g = J r`` from rows ``lo..10`` of `jac` (``lo`` 0 or 5; ``h``, ``g`` from ``lo`` on).
 
-    The 3x3 block of rows 5..7 is `h_const`; three sums of the level basis
-    times the contrast basis are duplicates (``w . ux P w = ux w . P w``, ...).
+    Four passes over the pixels, each a block of sums held in registers
+    (`_sums_geometry`, ...: about 0.5 loads per multiply-add, against 2 for
+    separate dot products).  The 3x3 block of rows 5..7 is `h_const`; three
+    sums of the level basis times the contrast basis are duplicates
+    (``w . ux P w = ux w . P w``, ...).
     """
-    for i in range(_NP - 1, lo - 1, -1):  # rows 6, 7 before 5: the duplicates
-        g[i] = _dot(jac[i], r, npix)
-        for j in range(i, _NP):
-            if i >= 5 and j < 8:
-                hij = h_const[i - 5, j - 5]
-            elif i == 5 and j == 9:
-                hij = h[6, 8]
-            elif i == 5 and j == 10:
-                hij = h[7, 8]
-            elif i == 6 and j == 10:
-                hij = h[7, 9]
-            else:
-                hij = _dot(jac[i], jac[j], npix)
-            h[i, j] = h[j, i] = hij
+    if lo == 0:
+        _sums_geometry(jac, r, npix, h, g)
+        _sums_geometry_levels(jac, r, npix, h, g)
+        _sums_geometry_contrast(jac, r, npix, h, g)
+    _sums_levels(jac, r, npix, h, g)
+    h[5, 9], h[5, 10], h[6, 10] = h[6, 8], h[7, 8], h[7, 9]
+    for i in range(5, 8):
+        for j in range(i, 8):
+            h[i, j] = h_const[i - 5, j - 5]
+    for i in range(lo, _NP):
+        for j in range(i + 1, _NP):
+            h[j, i] = h[i, j]
 
 
 @njit(cache=True, fastmath=False, nogil=True)
