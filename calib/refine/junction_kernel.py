@@ -380,16 +380,25 @@ def _regain(p, ux, uy, v, w, npix, jac, r):
     return _dot(r, r, npix)
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
 def _constant_rows(ux, uy, w, npix, jac, h_const):
-    """Jacobian rows 5..7 (the level's basis ``w, ux w, uy w``) and their 3x3 block of ``J J^T``."""
+    """Jacobian rows 5..7 (the level's basis ``w, ux w, uy w``) and their 3x3 block of ``J J^T`` (one pass)."""
+    s55 = s56 = s57 = s66 = s67 = s77 = 0.0
     for k in range(npix):
-        jac[5, k] = w[k]
-        jac[6, k] = ux[k] * w[k]
-        jac[7, k] = uy[k] * w[k]
-    for i in range(5, 8):
-        for j in range(i, 8):
-            h_const[i - 5, j - 5] = _dot(jac[i], jac[j], npix)
+        j5 = w[k]
+        j6 = ux[k] * w[k]
+        j7 = uy[k] * w[k]
+        jac[5, k] = j5
+        jac[6, k] = j6
+        jac[7, k] = j7
+        s55 += j5 * j5
+        s56 += j5 * j6
+        s57 += j5 * j7
+        s66 += j6 * j6
+        s67 += j6 * j7
+        s77 += j7 * j7
+    h_const[0, 0], h_const[0, 1], h_const[0, 2] = s55, s56, s57
+    h_const[1, 1], h_const[1, 2], h_const[2, 2] = s66, s67, s77
 
 
 @njit(cache=True, fastmath={"contract", "reassoc"}, nogil=True)
@@ -634,24 +643,43 @@ def _plateau(p, hp, bp, vvp, grad):
     return max(cost, 0.0)
 
 
+_SMALL_WORK = 4 * _NP * _NP + 36 + 9 + 7 * _NP + 4 * 6
+"""Length of `_fit_one`'s work space of small arrays."""
+
+
+@njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _take(buf, start, rows, cols):
+    """``buf[start:start + rows * cols]`` as a (rows, cols) array, and the offset after it."""
+    end = start + rows * cols
+    return buf[start:end].reshape((rows, cols)), end
+
+
 @njit(cache=True, fastmath=False, nogil=True)
 def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radius, prior_scale, pm,
-             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_tol):
+             linear_start, max_iter, step_tol, ls_lo, ls_hi, h_out, area, fast_tol, work, small):
     """Linear start (optional) and Levenberg-Marquardt of one corner, in place on ``p``.
 
     Returns (data cost, converged); ``h_out`` receives the final normal matrix
-    (data and prior), as the reference's.
+    (data and prior), as the reference's.  `work` (at least 18 * npix) and
+    `small` (`_SMALL_WORK`) are work space, allocated once per call of `lm_fit`.
     """
     # Per-pixel work arrays (shared by every evaluation), and the normal
     # equations of the accepted point (h, g) and of the trial (swapped on acceptance).
-    jac = np.empty((_NP, npix))
-    prof = np.empty((6, npix))
-    r = np.empty(npix)
-    h, h_t = np.empty((_NP, _NP)), np.empty((_NP, _NP))
-    g, g_t = np.empty(_NP), np.empty(_NP)
-    h_const = np.empty((3, 3))
+    jac, o = _take(work, 0, _NP, npix)
+    prof, o = _take(work, o, 6, npix)
+    r, o = _take(work, o, 1, npix)
+    r = r[0]
+    h, o = _take(small, 0, _NP, _NP)
+    h_t, o = _take(small, o, _NP, _NP)
+    damped, o = _take(small, o, _NP, _NP)
+    full, o = _take(small, o, _NP, _NP)
+    a6, o = _take(small, o, 6, 6)
+    h_const, o = _take(small, o, 3, 3)
+    vec, o = _take(small, o, 7, _NP)
+    g, g_t, prior, rhs, step, trial, grad_full = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6]
+    vec6, o = _take(small, o, 4, 6)
+    grad_p, grad_t, b6, lin = vec6[0], vec6[1], vec6[2], vec6[3]
     _constant_rows(ux, uy, w, npix, jac, h_const)
-    grad_p = np.empty(6)
     if linear_start:
         # The grey-level parameters for the start geometry: least squares on
         # the basis (1, ux, uy, prod, ux prod, uy prod) = the Jacobian rows
@@ -661,16 +689,13 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
             p[i] = 0.0
         p[8] = 1.0
         _model_rows(p, kap0, kap1, x, y, v, w, ux, uy, npix, area, prof, jac, r)
-        _normal_sums(jac, r, npix, h_const, h, g, 5)  # rows 5..10 only; g is unused
         for k in range(npix):
             r[k] = v[k] * w[k]
-        a6 = np.empty((6, 6))
-        b6 = np.empty(6)
+        _normal_sums(jac, r, npix, h_const, h, g, 5)  # rows 5..10 only: the basis' sums, and g its sums with v w
         for i in range(6):
             for j in range(6):
                 a6[i, j] = h[5 + i, 5 + j] + hp[i, j] + (1e-9 if i == j else 0.0)
-            b6[i] = _dot(jac[5 + i], r, npix) + bp[i]
-        lin = np.empty(6)
+            b6[i] = g[5 + i] + bp[i]
         _solve(a6, b6, lin)
         for i in range(6):
             p[5 + i] = lin[i]
@@ -685,7 +710,7 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     _normal_sums(jac, r, npix, h_const, h, g, 0)
     data_cost += _plateau(p, hp, bp, vvp, grad_p)
     noise_var = data_cost / max(n_data - _NP, 1.0)
-    prior = np.zeros(_NP)
+    prior[:] = 0.0
     level = abs(p[5]) + abs(p[8])
     sd_level = max(1e-3 * radius * level * prior_scale, 1e-3)
     sd_contrast = max(1e-3 * radius * abs(p[8]) * prior_scale, 1e-3)
@@ -697,13 +722,6 @@ def _fit_one(p, kap0, kap1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, ra
     lam = 1e-3
     last_move = np.inf
     converged = False
-    damped = np.empty((_NP, _NP))
-    rhs = np.empty(_NP)
-    step = np.empty(_NP)
-    trial = np.empty(_NP)
-    grad_t = np.empty(6)
-    full = np.empty((_NP, _NP))
-    grad_full = np.empty(_NP)
     for _ in range(max_iter):
         # Normal equations at the accepted point: band (h, g) + plateau + prior.
         for i in range(_NP):
@@ -837,10 +855,12 @@ def lm_fit(params, kappa, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau, radi
     cost = np.zeros(n)
     h = np.zeros((n, _NP, _NP))
     conv = np.zeros(n, dtype=np.bool_)
+    work = np.empty((_NP + 7) * x.shape[1])  # per-pixel work space of every corner's fit (jac, prof, r)
+    small = np.empty(_SMALL_WORK)
     for i in range(n):
         c, ok = _fit_one(out[i], kappa[i, 0], kappa[i, 1], x[i], y[i], v[i], w[i], ux[i], uy[i], npix[i],
                          hp[i], bp[i], vvp[i], n_plateau[i], radius[i], prior_scale[i], prior_mean[i], linear_start, max_iter, step_tol,
-                         ls_lo, ls_hi, h[i], area, fast_tol)
+                         ls_lo, ls_hi, h[i], area, fast_tol, work, small)
         cost[i] = c
         conv[i] = ok
     return out, cost, h, conv
