@@ -290,3 +290,60 @@ def test_corner_covariance_is_the_inverse_block_and_survives_singular_matrices()
     np.testing.assert_allclose(got[[0, 1, 3, 5]], want[[0, 1, 3, 5]], rtol=1e-10, atol=0)
     np.testing.assert_allclose(got[[2, 4]], np.linalg.pinv(h[[2, 4]])[:, 0:2, 0:2], rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(junction._corner_covariance(h, "numpy")[[2, 4]], got[[2, 4]], rtol=1e-12, atol=1e-300)
+
+
+def _band_pixels(half=40):
+    """Integer pixels of a 2*half+1 window, in rows, around a corner at (0.3, -0.2) with edges at 0.4 and 2.1 rad."""
+    ys, xs = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
+    return xs.ravel().copy(), ys.ravel().copy(), (0.3, -0.2, 0.4, 2.1)
+
+
+def test_far_chunks_give_the_table_profiles_to_the_bit():
+    """`_profiles` takes an edge wholly beyond |z| = 6 of a chunk as its constant: the same bits as the table loop."""
+    from calib.refine import junction_kernel as jk
+
+    x, y, (cx, cy, th1, th2) = _band_pixels()
+    npix = len(x)
+    kap0, kap1 = 2e-3, -1.5e-3
+    c1, s1, c2, s2 = np.cos(th1), np.sin(th1), np.cos(th2), np.sin(th2)
+    seen = np.zeros(3, int)  # chunks wholly far from the first edge, from the second, near both
+    for sig in (0.4, 1.1, 2.7):
+        inv = 1.0 / (np.sqrt(2.0) * sig)
+        got, want = np.full((6, npix), np.nan), np.full((6, npix), np.nan)
+        jk._profiles(x, y, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, 0.0, True, got)
+        jk._profiles_both(x, y, 0, npix, cx, cy, c1, s1, c2, s2, kap0, kap1, inv, sig, 0.0, True, want)
+        np.testing.assert_array_equal(got, want)
+        counts = [jk._count_far(x, y, k0, min(k0 + jk._CHUNK, npix), cx, cy, c1, s1, c2, s2, kap0, kap1, inv)
+                  for k0 in range(0, npix, jk._CHUNK)]
+        size = [min(jk._CHUNK, npix - k0) for k0 in range(0, npix, jk._CHUNK)]
+        far1 = sum(n1 == m for (n1, _), m in zip(counts, size))
+        far2 = sum(n2 == m for (_, n2), m in zip(counts, size))
+        near = sum(n1 < m and n2 < m for (n1, n2), m in zip(counts, size))
+        seen += (far1, far2, near)
+    assert (seen > 10).all(), seen  # the test sees both kinds of far chunk, and chunks near both edges
+
+
+def test_blocked_normal_sums_are_the_matrix_products():
+    """`_normal_sums`: ``J J^T`` and ``J r`` to 1e-13 relative (rows 5..7 from `_constant_rows`, as in the fit)."""
+    from calib.refine import junction_kernel as jk
+
+    rng = np.random.default_rng(11)
+    npix = 1003
+    ux, uy, w = rng.uniform(-1, 1, npix), rng.uniform(-1, 1, npix), rng.uniform(0.5, 1.5, npix)
+    jac = rng.normal(size=(11, npix))
+    r = rng.normal(size=npix)
+    h_const = np.empty((3, 3))
+    jk._constant_rows(ux, uy, w, npix, jac, h_const)
+    jac[9] = ux * jac[8]  # the contrast basis, so that the three copied duplicates are the sums
+    jac[10] = uy * jac[8]
+    h, g = np.full((11, 11), np.nan), np.full(11, np.nan)
+    jk._normal_sums(jac, r, npix, h_const, h, g, 0)
+    scale = np.sqrt(np.outer(np.diag(jac @ jac.T), np.diag(jac @ jac.T)))
+    np.testing.assert_array_less(np.abs(h - jac @ jac.T) / scale, 1e-13)
+    np.testing.assert_allclose(g, jac @ r, rtol=1e-12, atol=1e-12 * np.abs(jac).sum(axis=1).max())
+    np.testing.assert_array_equal(h, h.T)
+    h5, g5 = np.full((11, 11), np.nan), np.full(11, np.nan)
+    jk._normal_sums(jac, r, npix, h_const, h5, g5, 5)  # the linear start's rows 5..10 only
+    np.testing.assert_array_equal(h5[5:, 5:], h[5:, 5:])
+    np.testing.assert_array_equal(g5[5:], g[5:])
+    assert np.isnan(h5[:5, :5]).all()
