@@ -37,7 +37,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 import calib  # noqa: E402
 import calib.refine.corners as corners_module  # noqa: E402
-import calib.refine.junction as junction_module  # noqa: E402
+import calib.refine.junction_select_kernel as select_kernel_module  # noqa: E402
 from calib._image import as_gray_float, gray_in_place  # noqa: E402
 from calib.refine.edge_method import IMPROVED, refine_by_edges  # noqa: E402
 from calib.refine.grid import window_radius  # noqa: E402
@@ -62,7 +62,7 @@ def medians(fns: dict[str, Callable], repeats: int) -> dict[str, float]:
 # (module, function name, stage): the functions refine_corners calls, wrapped by a CPU timer in stage_shares
 _STAGES = [
     (corners_module, "fit_junctions", "junction"),
-    (junction_module, "_select_compiled", "selection"),
+    (select_kernel_module, "select_pixels", "selection"),
     (corners_module, "refine_by_edges", "edge"),
     (corners_module, "grid_line_curvature", "grid"),
     (corners_module, "curvature_per_edge", "grid"),

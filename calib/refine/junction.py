@@ -258,6 +258,14 @@ accuracy gate by up to +2.9 % RMS (the ``5mp`` scenario); in the first pass
 only, by at most +0.9 % (``barrel``)."""
 FIT_BAND_OFFSET = 0.5
 """See :data:`FIT_BAND_SIGMAS`, pixels."""
+BAND_SIGMAS = 2.5
+"""The band of :func:`select_junction_pixels` (``band_sigmas``): ``max(BAND_MIN, BAND_SIGMAS * sigma) + 1`` px."""
+BAND_MIN = 1.5
+"""See :data:`BAND_SIGMAS`, pixels."""
+PLATEAU_EXTENT = 1.5
+"""Plateau pixels lie within this many window radii of the corner when a previous fit is given (``plateau_extent``)."""
+OUTLIER_SIGMAS = 4.0
+"""Plateau pixels farther than this many noise levels from a previous fit's model are left out (``outlier_sigmas``)."""
 GAP_MIN_BANDS = 4.0
 """The gap applies only where the window radius is at least this many bands
 (``radius >= 4 band``).  In smaller windows the plateau is too small to pin
@@ -286,14 +294,14 @@ def select_junction_pixels(
     sigma: NDArray,
     radius: NDArray,
     *,
-    band_sigmas: float = 2.5,
-    band_min: float = 1.5,
+    band_sigmas: float = BAND_SIGMAS,
+    band_min: float = BAND_MIN,
     fit_sigmas: float | None = None,
     fit_offset: float = FIT_BAND_OFFSET,
-    plateau_extent: float = 1.5,
+    plateau_extent: float = PLATEAU_EXTENT,
     linear: NDArray | None = None,
     noise: NDArray | None = None,
-    outlier_sigmas: float = 4.0,
+    outlier_sigmas: float = OUTLIER_SIGMAS,
     backend: Backend | None = None,
 ) -> _Samples:
     """Pixels of each corner's disc that lie near one of its two edges.
@@ -357,14 +365,14 @@ def junction_pixels(
     sigma: NDArray,
     radius: NDArray,
     *,
-    band_sigmas: float = 2.5,
-    band_min: float = 1.5,
+    band_sigmas: float = BAND_SIGMAS,
+    band_min: float = BAND_MIN,
     fit_sigmas: float | None = None,
     fit_offset: float = FIT_BAND_OFFSET,
-    plateau_extent: float = 1.5,
+    plateau_extent: float = PLATEAU_EXTENT,
     linear: NDArray | None = None,
     noise: NDArray | None = None,
-    outlier_sigmas: float = 4.0,
+    outlier_sigmas: float = OUTLIER_SIGMAS,
 ) -> list[NDArray[np.intp]]:
     """The pixels :func:`select_junction_pixels` takes for each corner, as coordinates.
 
@@ -504,15 +512,16 @@ def _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, l
     return samples, plateau, p_off, x0, y0
 
 
-def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
-                     outlier_sigmas) -> _Samples:
-    """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums).
+def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
+    """The compiled selection as ``call(lo, hi)``: the kernel's outputs for corners ``lo:hi``.
 
-    uint8, uint16 and float64 images go to the kernel as they are (one
-    compiled version each, read as float64 values): converting a whole
-    13-MP image to float64 costs more than the fit of its 54 corners.
+    The window, grid and band sizes the kernel is given (``max_band``,
+    ``half_p``, ``stride``) come from the whole batch, so a corner's pixels
+    do not depend on the chunk it lies in.  uint8, uint16 and float64 images
+    go to the kernel as they are (one compiled version each, read as float64
+    values): converting a whole 13-MP image to float64 costs more than the
+    fit of its 54 corners.
     """
-    from calib.refine.chunks import map_chunks
     from calib.refine.heap import keep_heap
     from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
 
@@ -531,9 +540,18 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
     select: Any = select_pixels  # a numba dispatcher
     image = _kernel_image(gray)
     c, t, b, bf, r = (np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, band_fit, radius))
-    parts = map_chunks(lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band,
-                                             half_p, stride, float(extent), linear is not None, lin[lo:hi],
-                                             scale[lo:hi], float(outlier_sigmas)), n, min_rows=12)
+    return lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band, half_p, stride,
+                                 float(extent), linear is not None, lin[lo:hi], scale[lo:hi], float(outlier_sigmas))
+
+
+def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
+                     outlier_sigmas) -> _Samples:
+    """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums), corners in chunks over threads."""
+    from calib.refine.chunks import map_chunks
+
+    c = np.ascontiguousarray(centre, dtype=np.float64)
+    parts = map_chunks(_select_chunks(gray, c, theta, band, band_fit, radius, plateau_extent, linear, noise,
+                                      outlier_sigmas), len(c), min_rows=12)
     if len(parts) == 1:  # the kernel's arrays as they are
         bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = parts[0]
         return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
@@ -865,20 +883,23 @@ def fit_junctions(
     converged = np.zeros(n, dtype=bool)
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, P_LINEAR]
-        s = select_junction_pixels(gray, params[:, P_CORNER], params[:, P_THETA], np.exp(params[:, P_LOG_SIGMA]),
-                                   radius, linear=linear, noise=noise, backend=backend, fit_sigmas=fit_sigmas)
         linear_start = i_pass == 0 and start is None
-        if backend == "numba":
-            params, cost, h, converged = _lm_compiled(params, kappa, s, max_iter, radius, linear_start, pixel_model,
-                                                       prior_scale, prior_mean, step_tol)
+        if backend == "numba" and n:
+            params, cost, h, converged, n_band, n_plateau = _pass_compiled(
+                gray, params, kappa, radius, fit_sigmas=fit_sigmas, linear=linear, noise=noise, max_iter=max_iter,
+                linear_start=linear_start, pixel_model=pixel_model, prior_scale=prior_scale, prior_mean=prior_mean,
+                step_tol=step_tol)
         else:
+            s = select_junction_pixels(gray, params[:, P_CORNER], params[:, P_THETA], np.exp(params[:, P_LOG_SIGMA]),
+                                       radius, linear=linear, noise=noise, backend=backend, fit_sigmas=fit_sigmas)
+            n_band, n_plateau = s.band_count(), s.n_plateau
             if linear_start:
                 params = _linear_start(params, kappa, s, pixel_model)
             params, cost, h, converged = _levenberg_marquardt(params, kappa, s, max_iter, radius,
                                                               step_tol=step_tol, pixel_model=pixel_model,
                                                               fast_stop=FAST_STOP,
                                                               prior_scale=prior_scale, prior_mean=prior_mean)
-        n_used = s.band_count() + s.n_plateau
+        n_used = n_band + n_plateau
         dof = np.maximum(n_used - N_PARAMS, 1.0)
         if i_pass + 1 < n_passes:
             noise = np.sqrt(cost / dof)
@@ -918,24 +939,59 @@ def _corner_covariance(h: NDArray, backend: Backend) -> NDArray:
             return np.linalg.pinv(h)[:, 0:2, 0:2]
 
 
-def _lm_compiled(params, kappa, s: _Samples, max_iter, radius, linear_start, pixel_model: PixelModel,
-                 prior_scale, prior_mean, step_tol: float):
-    """`_linear_start` (optional) and `_levenberg_marquardt` by the compiled kernel."""
-    from calib.refine.chunks import in_chunks
+def _lm_chunks(params, kappa, max_iter, radius, linear_start, pixel_model: PixelModel, prior_scale, prior_mean,
+               step_tol: float):
+    """The compiled fit as ``call(lo, hi, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau)`` on corners ``lo:hi``.
+
+    The pixel arrays are those of corners ``lo:hi`` (the selection kernel's
+    outputs, :func:`_select_chunks`); returns ``(params, cost, h,
+    converged)`` of those corners.
+    """
     from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
 
     f64 = np.float64
-    arrays = [np.ascontiguousarray(a, dtype=f64) for a in (s.x, s.y, s.v, s.w, s.ux, s.uy)]
-    npix = s.band_count()
-    lo, hi = LOG_SIGMA_BOUNDS[pixel_model]
+    lo_sigma, hi_sigma = LOG_SIGMA_BOUNDS[pixel_model]
     fit: Any = lm_fit  # a numba dispatcher
-    rows = [np.ascontiguousarray(a, dtype=f64) for a in (params, kappa)] + arrays + [npix] + [
-        np.ascontiguousarray(a, dtype=f64) for a in (s.hp, s.bp, s.vvp, s.n_plateau, radius)] + [
-        np.ascontiguousarray(prior_scale, dtype=f64), np.ascontiguousarray(prior_mean, dtype=f64)]
-    # corners in chunks over threads (calib.refine.chunks): each corner's fit is the same whatever its chunk
-    return in_chunks(lambda r0, r1: fit(*(a[r0:r1] for a in rows), linear_start, int(max_iter), step_tol, lo, hi,
-                                        pixel_model == "area", step_tol if FAST_STOP else 0.0),
-                     len(params), min_rows=4)
+    p, k, r, ps, pm = (np.ascontiguousarray(a, dtype=f64) for a in (params, kappa, radius, prior_scale, prior_mean))
+    fast_tol = step_tol if FAST_STOP else 0.0
+
+    def call(r0, r1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau):
+        pixels = (np.ascontiguousarray(a, dtype=f64) for a in (x, y, v, w, ux, uy))
+        sums = (np.ascontiguousarray(a, dtype=f64) for a in (hp, bp, vvp, n_plateau))
+        return fit(p[r0:r1], k[r0:r1], *pixels, npix, *sums, r[r0:r1], ps[r0:r1], pm[r0:r1], linear_start,
+                   int(max_iter), step_tol, lo_sigma, hi_sigma, pixel_model == "area", fast_tol)
+
+    return call
+
+
+def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, max_iter, linear_start,
+                   pixel_model: PixelModel, prior_scale, prior_mean, step_tol: float):
+    """One pass of :func:`fit_junctions` by the compiled kernels: pixel selection, then the fit, per chunk of corners.
+
+    The same pixels and fit as :func:`select_junction_pixels` followed by
+    the compiled fit on all corners at once, but each chunk of corners is selected and fitted
+    in one thread, one after the other: the selection's (N, P) pixel arrays
+    are never gathered from the chunks into one (with two threads that
+    copy, about 0.3 ms a pass at 0.7 MP, took what the threads gained), and
+    they are fitted on the core that wrote them.
+
+    Returns ``(params, cost, h, converged, band pixels, plateau pixels)``, per corner.
+    """
+    from calib.refine.chunks import in_chunks
+
+    n = len(params)
+    centre = np.ascontiguousarray(params[:, P_CORNER])
+    sigma = np.exp(params[:, P_LOG_SIGMA])
+    band, band_fit = _bands(sigma, radius, BAND_SIGMAS, BAND_MIN, fit_sigmas, FIT_BAND_OFFSET)
+    select = _select_chunks(gray, centre, params[:, P_THETA], band, band_fit, radius, PLATEAU_EXTENT, linear, noise,
+                            OUTLIER_SIGMAS)
+    fit = _lm_chunks(params, kappa, max_iter, radius, linear_start, pixel_model, prior_scale, prior_mean, step_tol)
+
+    def select_and_fit(lo, hi):
+        bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = select(lo, hi)
+        return (*fit(lo, hi, bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau), count, n_plateau)
+
+    return in_chunks(select_and_fit, n, min_rows=12)
 
 
 def _subset(s: _Samples, idx) -> _Samples:
