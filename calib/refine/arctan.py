@@ -111,11 +111,15 @@ def _model_and_jacobian(params: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
     return a1 * at + a4, jac
 
 
+ARCTAN_MAX_ITER = 30
+"""Levenberg-Marquardt iterations of an arctan profile fit at most (eq. 7)."""
+
+
 def fit_arctan_profiles(
     profiles: NDArray,
     x: NDArray | None = None,
     *,
-    max_iter: int = 30,
+    max_iter: int = ARCTAN_MAX_ITER,
     edge_tol: float = 1e-4,
     start: NDArray | None = None,
     backend: str | None = None,

@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.refine.arctan import blur_start, fit_arctan_profiles
+from calib.refine.arctan import ARCTAN_MAX_ITER, blur_start, fit_arctan_profiles
 from calib.refine.edge_pixels import find_edge_pixels
 from calib.refine.intersect import arms_collinear, corner_from_arm_lines, intersect_lines
 from calib.refine.lines import MIN_SCALE, N_ITER, TUKEY_C, fit_lines_tls
@@ -278,10 +278,80 @@ def refine_by_edges(
         return EdgeResult(z((0, 2)), z(0, np.intp), z((0, 2)), z((0, 2)), z((0, 2, 2)), z((0, 2)), z((0, 2, 2, 2)),
                           z((0, 2, 2)), z(0), z(0, np.intp), z(0), z(0), z((0, 2)), z(0, np.intp), z(0, np.intp), z(0))
     backend = _backend(backend)
-    steps = _steps_1_to_4(gray, corners, radius, options, backend)
+    if options.arctan_start not in ("paper", "blur"):
+        raise ValueError(f"arctan_start must be 'paper' or 'blur'; got {options.arctan_start!r}")
     if backend == "numba":
-        return _steps_5_and_6_compiled(corners, options, *steps)
+        return _edges_by_chunks(gray, corners, radius, options)
+    steps = _steps_1_to_4(gray, corners, radius, options, backend)
     return _steps_5_and_6(corners, options, *steps, backend=backend)
+
+
+def _edges_by_chunks(gray, corners, radius, options) -> EdgeResult:
+    """Steps 1-6 by the compiled kernels, each chunk of corners in one thread from its edge pixels to its corner.
+
+    The same results as ``_steps_5_and_6_compiled(corners, options,
+    *_steps_1_to_4(..., "numba"))`` (``tests/test_edge_corner_kernel.py``).
+    The windows, edge angles and blur of all corners come first (the
+    profile length and the least edge-point distance of step 1 are the
+    whole image's: :func:`_n_samples`, :func:`_min_distance`); then each
+    chunk of corners (:func:`calib.refine.chunks.in_chunks`) runs its edge
+    pixels, 5x5 normals, virtual pixels, arctan fits and steps 5-6 in one
+    thread.  The per-pixel arrays of a chunk are never gathered into
+    arrays of the whole image, and they are used on the core that wrote
+    them: with two threads, the staged path's copies between its kernels
+    took what the threads gained.
+    """
+    from calib.refine import arctan_kernel, edge_corner_kernel, edge_kernel  # numba loads on the first fit only
+    from calib.refine.chunks import in_chunks
+    from calib.refine.heap import keep_heap
+    from calib.refine.junction import _kernel_image
+
+    keep_heap()  # the kernels' arrays stay in the heap between calls: no page faults
+    kernels: Any = edge_kernel  # numba dispatchers
+    fits: Any = arctan_kernel
+    steps_5_and_6: Any = edge_corner_kernel.edge_corners
+    image = _kernel_image(gray)
+    half = int(np.ceil(radius.max())) + 2
+    centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)
+    levels = 256 if image.dtype == np.uint8 else 0  # a uint16 image's 65536 levels: selection, not counting
+    _, gx, gy, inside, origin, theta0, blur = in_chunks(
+        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels), len(centres),
+        min_rows=8)
+    min_distance_px = np.ascontiguousarray(_min_distance(options, blur))
+    d_min = float(min_distance_px.min())
+    n_samples = _n_samples(options, blur)
+    x = np.arange(1.0, n_samples + 1.0)
+    cos_t, sin_t = np.cos(theta0), np.sin(theta0)
+    line_args = (options.min_distance is None, bool(options.weight_by_fit), int(n_samples),
+                 N_ITER if options.robust else 0, TUKEY_C, MIN_SCALE, float(np.cos(np.deg2rad(options.angle_tol_deg))),
+                 float(options.offset_tol))
+
+    def chunk(lo, hi):
+        maps, c, e, row, col = kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi], 2.5,
+                                                 d_min, 0.25, 0)
+        xy, _, normals, prof = kernels.normals_and_profiles(image, maps, gx[lo:hi], gy[lo:hi], origin[lo:hi],
+                                                            theta0[lo:hi], c, e, row, col, n_samples, 1.0)
+        if len(prof) == 0:
+            start = np.zeros((0, 4))
+        elif options.arctan_start == "blur":
+            start = fits.blur_start(x, prof, np.ascontiguousarray(blur[lo:hi][c]))
+        else:
+            start = fits.initial_guess(x, prof)
+        params, cost, converged = fits.arctan_lm(start, x, prof, ARCTAN_MAX_ITER, float(options.arctan_tol))
+        good = fits.usable(params, converged)
+        out = steps_5_and_6(params, np.sqrt(cost / n_samples), good, xy, normals, c.astype(np.int64),
+                            e.astype(np.int64), centres[lo:hi], cos_t[lo:hi], sin_t[lo:hi], min_distance_px[lo:hi],
+                            *line_args)
+        return out[:10] + (out[10] + lo,) + out[11:]  # point_corner: the chunk's corners from lo
+
+    (refined, form, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, contrast, pts, pc, pe,
+     weight) = in_chunks(chunk, len(centres), min_rows=8)
+    theta = np.mod(np.arctan2(-edge_normal[..., 0], edge_normal[..., 1]), np.pi)
+    theta = np.where(np.isfinite(edge_rho), theta, theta0)
+    return EdgeResult(
+        refined, form.astype(np.intp), theta, theta0, edge_normal, edge_rho, arm_normal, arm_rho, line_rms,
+        n_points.astype(np.intp), blur, contrast, pts, pc.astype(np.intp), pe.astype(np.intp), weight,
+    )
 
 
 def _steps_1_to_4(gray, corners, radius, options, backend):
@@ -293,10 +363,9 @@ def _steps_1_to_4(gray, corners, radius, options, backend):
     half = int(np.ceil(radius.max())) + 2
     steps = _steps_1_to_3_compiled if backend == "numba" else _steps_1_to_3
     theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
-    if options.arctan_start not in ("paper", "blur"):
-        raise ValueError(f"arctan_start must be 'paper' or 'blur'; got {options.arctan_start!r}")
     start = blur_start(prof, blur[c], backend=backend) if options.arctan_start == "blur" else None
-    params, rms, good = fit_arctan_profiles(prof, edge_tol=options.arctan_tol, start=start, backend=backend)
+    params, rms, good = fit_arctan_profiles(prof, max_iter=ARCTAN_MAX_ITER, edge_tol=options.arctan_tol, start=start,
+                                            backend=backend)
     return theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params, rms, good
 
 def _steps_5_and_6(corners, options, theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params, rms, good,
