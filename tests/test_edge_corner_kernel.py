@@ -84,3 +84,22 @@ def test_compiled_steps_5_and_6_on_degenerate_corners(scenes):
     assert np.isnan(ref.corners[[0, 1, 5]]).all() and (ref.form[[0, 1, 5]] == 0).all()
     assert np.isfinite(ref.corners[6:]).all()
     _assert_same(fast, ref)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("options", [IMPROVED, PAPER], ids=["improved", "paper"])
+def test_chunked_edge_stage_is_the_staged_one(scenes, monkeypatch, options: EdgeOptions, threads):
+    """`refine_by_edges` runs steps 1-6 per chunk of corners (``_edges_by_chunks``): the staged kernels' results
+    to the bit, in one chunk and in four (two threads), on a frontal and a barrel-distorted board."""
+    from calib.refine import chunks
+    from calib.refine.edge_method import refine_by_edges
+
+    monkeypatch.setattr(chunks, "thread_count", lambda: threads)
+    for name in ("frontal", "barrel"):
+        coarse, steps = _inputs(scenes, name, options)
+        image, _, radius = scenes[name]
+        if options is not PAPER:
+            radius = np.minimum(radius, 10.0)
+        staged = _steps_5_and_6_compiled(coarse, options, *steps)
+        assert np.isfinite(staged.corners).all(axis=1).sum() >= 45  # not vacuous
+        _assert_same(refine_by_edges(image, coarse, radius, options, backend="numba"), staged)

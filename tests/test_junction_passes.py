@@ -93,3 +93,30 @@ def test_edge_corners_that_seed_the_fit_need_two_edges_an_x_apart():
     # the paper method's own result is judged by its position only
     paper_ok = corners_module._edge_corner_ok(edges, coarse, edge_radius, seed=False)
     assert not paper_ok[i[3]] and paper_ok[i[[0, 1, 2, 4]]].all()
+
+
+def test_a_pass_in_chunks_is_the_pass_in_one(monkeypatch):
+    """Each pass selects and fits a chunk of corners in one thread (``junction._pass_compiled``): four chunks
+    (two threads) give one chunk's fit to the bit, with and without a previous fit's grey levels."""
+    from calib.refine import chunks
+    from calib.synth import make_scenario
+
+    scene = make_scenario("barrel")
+    pattern = tuple(scene.pattern_size)
+    found, coarse = cv2.findChessboardCorners(scene.image, pattern)
+    assert found
+    coarse = coarse.reshape(-1, 2).astype(np.float64)
+    radius = window_radius(coarse, pattern_size=pattern)
+    edges = refine_by_edges(scene.image, coarse, np.minimum(radius, 10.0), IMPROVED)
+    fits = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(chunks, "thread_count", lambda t=threads: t)
+        first = fit_junctions(scene.image, edges.corners, edges.theta, edges.blur, radius, n_passes=1)
+        again = fit_junctions(scene.image, first.corners, first.theta, first.sigma_blur, radius, n_passes=1,
+                              start=first.params, noise=first.residual_rms)
+        fits[threads] = (first, again)
+    assert np.isfinite(fits[1][1].corners).all()  # not vacuous
+    assert np.abs(fits[1][1].corners - fits[1][0].corners).max() > 0  # the second pass fitted something
+    for one, four in zip(fits[1], fits[2]):
+        for field in ("corners", "theta", "sigma_blur", "covariance", "residual_rms", "n_pixels", "converged", "params"):
+            np.testing.assert_array_equal(getattr(four, field), getattr(one, field), err_msg=field)
