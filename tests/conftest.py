@@ -80,6 +80,34 @@ def scenario():
     return get
 
 
+def _scenarios_with_coarse_corners(names):
+    """``{name: (scene, coarse corners (N, 2) float64, window radius (N,))}`` of the named accuracy scenarios.
+
+    The coarse corners are ``cv2.findChessboardCorners``'s (x, y) pixels, the
+    radius :func:`calib.refine.grid.window_radius`'s for the whole board.
+    """
+    import cv2
+
+    from calib.refine.grid import window_radius
+    from calib.synth import make_scenario
+
+    out = {}
+    for name in names:
+        scene = make_scenario(name)
+        pattern = tuple(scene.pattern_size)
+        found, coarse = cv2.findChessboardCorners(scene.image, pattern)
+        assert found, name
+        coarse = coarse.reshape(-1, 2).astype(np.float64)
+        out[name] = (scene, coarse, window_radius(coarse, pattern_size=pattern))
+    return out
+
+
+@pytest.fixture(scope="session")
+def scenarios_with_coarse_corners():
+    """The function ``names -> {name: (scene, coarse corners, window radius)}`` (:func:`_scenarios_with_coarse_corners`)."""
+    return _scenarios_with_coarse_corners
+
+
 @pytest.fixture(scope="session")
 def data_dir():
     """The shared real-photo folder; tests using it skip when it is absent."""

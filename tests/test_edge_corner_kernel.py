@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import cv2
 import numpy as np
 import pytest
 
@@ -16,24 +15,15 @@ from calib.refine.edge_method import (
     _steps_5_and_6,
     _steps_5_and_6_compiled,
 )
-from calib.refine.grid import window_radius
-from calib.synth import make_scenario
 
 SCENES = ("frontal", "barrel", "small", "lowcontrast")
 PLAIN = dataclasses.replace(IMPROVED, robust=False, weight_by_fit=False, min_distance=1.5)
 
 
 @pytest.fixture(scope="module")
-def scenes():
-    out = {}
-    for name in SCENES:
-        scene = make_scenario(name)
-        pattern = tuple(scene.pattern_size)
-        found, coarse = cv2.findChessboardCorners(scene.image, pattern)
-        assert found
-        coarse = coarse.reshape(-1, 2).astype(np.float64)
-        out[name] = (scene.image, coarse, window_radius(coarse, pattern_size=pattern))
-    return out
+def scenes(scenarios_with_coarse_corners):
+    return {name: (scene.image, coarse, radius)
+            for name, (scene, coarse, radius) in scenarios_with_coarse_corners(SCENES).items()}
 
 
 def _inputs(scenes, name, options):

@@ -2,28 +2,17 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
 from calib.refine.edge_method import IMPROVED, PAPER, refine_by_edges
-from calib.refine.grid import window_radius
-from calib.synth import make_scenario
 
 SCENES = ("frontal", "barrel", "small", "lowcontrast", "sharp05", "wide")
 
 
 @pytest.fixture(scope="module")
-def scenes():
-    out = {}
-    for name in SCENES:
-        scene = make_scenario(name)
-        pattern = tuple(scene.pattern_size)
-        found, coarse = cv2.findChessboardCorners(scene.image, pattern)
-        assert found
-        coarse = coarse.reshape(-1, 2).astype(np.float64)
-        out[name] = (scene, coarse, window_radius(coarse, pattern_size=pattern))
-    return out
+def scenes(scenarios_with_coarse_corners):
+    return scenarios_with_coarse_corners(SCENES)
 
 
 @pytest.mark.parametrize("name", SCENES)
