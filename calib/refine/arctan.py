@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ArctanFit", "blur_start", "fit_arctan_edge", "fit_arctan_profiles"]
+__all__ = ["ArctanFit", "blur_start", "fit_arctan_compiled", "fit_arctan_edge", "fit_arctan_profiles"]
 
 
 @dataclass(frozen=True)
@@ -173,18 +173,11 @@ def fit_arctan_profiles(
     if backend is None:
         from calib.refine.junction import BACKEND as backend
     if backend == "numba" and len(y):
-        from calib.refine.arctan_kernel import arctan_lm, initial_guess, usable  # numba loads on the first fit only
         from calib.refine.chunks import in_chunks
 
-        fit: Any = arctan_lm  # numba dispatchers
-        guess: Any = initial_guess
         xs, ys = np.ascontiguousarray(x), np.ascontiguousarray(y)
-        first = (lambda lo, hi: guess(xs, ys[lo:hi])) if start is None else (lambda lo, hi: start[lo:hi])
-        params, cost, converged = in_chunks(
-            lambda lo, hi: fit(first(lo, hi), xs, ys[lo:hi], int(max_iter), float(edge_tol)), len(y), min_rows=128)
-        rms = np.sqrt(cost / n)
-        use: Any = usable
-        return params, rms, use(params, converged)  # numpy's isfinite(...).all(axis=1) took 20 us here
+        return in_chunks(lambda lo, hi: fit_arctan_compiled(xs, ys[lo:hi], None if start is None else start[lo:hi],
+                                                            max_iter, edge_tol), len(y), min_rows=128)
     params = _initial_guess(y, x) if start is None else start
     model, jac = _model_and_jacobian(params, x)
     res = model - y
@@ -224,6 +217,23 @@ def fit_arctan_profiles(
     rms = np.sqrt(cost / n)
     ok = converged & np.isfinite(params).all(axis=1) & (params[:, 1] != 0)
     return params, rms, ok
+
+
+def fit_arctan_compiled(x: NDArray, y: NDArray, start: NDArray | None, max_iter: int,
+                        edge_tol: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`fit_arctan_profiles` by the compiled kernel on one thread: profiles `y` (M, N) at abscissae `x` (N,).
+
+    `x` and `y` are C-contiguous float64 arrays; `start` is (M, 4) or None
+    (the paper's start, :func:`_initial_guess`).  Returns ``params, rms,
+    converged`` as :func:`fit_arctan_profiles`.
+    """
+    from calib.refine.arctan_kernel import arctan_lm, initial_guess, usable  # numba loads on the first fit only
+
+    fit: Any = arctan_lm  # numba dispatchers
+    guess: Any = initial_guess
+    use: Any = usable
+    params, cost, converged = fit(guess(x, y) if start is None else start, x, y, int(max_iter), float(edge_tol))
+    return params, np.sqrt(cost / y.shape[1]), use(params, converged)  # numpy's isfinite(...).all(axis=1): 20 us
 
 
 def fit_arctan_edge(profile: NDArray) -> ArctanFit:

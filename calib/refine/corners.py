@@ -167,8 +167,15 @@ def _junction_checks(junction: JunctionFit, coarse: NDArray, radius: NDArray):
          "contrast below 4x the residual"),
         (~(junction.sigma_blur <= 0.5 * radius), "blur wider than half the window"),
     ]
-    bad = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0] | checks[4][0]
-    return ~bad, checks
+    return ~_any_failed(checks), checks
+
+
+def _any_failed(checks) -> NDArray[np.bool_]:
+    """Where any check of `_junction_checks`' (failed, reason) pairs failed (an OR, not np.any of a stacked list: 10 us)."""
+    failed = checks[0][0].copy()
+    for bad, _ in checks[1:]:
+        failed |= bad
+    return failed
 
 
 def _fit_junctions_to_grid(gray, corners, edges, edge_ok, radius, pattern_size):
@@ -374,7 +381,7 @@ def _refine_once(gray, corners, method, half_window, pattern_size) -> RefineResu
         residual = junction.residual_rms
         if checks is None:
             checks = _junction_checks(junction, corners, radius)[1]
-        failed = checks[0][0] | checks[1][0] | checks[2][0] | checks[3][0] | checks[4][0]
+        failed = _any_failed(checks)
         if failed.any():
             status[failed] = CornerStatus.NOT_JUNCTION
             for bad, why in reversed(checks):

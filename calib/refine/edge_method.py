@@ -16,12 +16,12 @@ robust line fits.  Its result then seeds the junction-model fit
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.refine.arctan import ARCTAN_MAX_ITER, blur_start, fit_arctan_profiles
+from calib.refine.arctan import ARCTAN_MAX_ITER, blur_start, fit_arctan_compiled, fit_arctan_profiles
 from calib.refine.edge_pixels import find_edge_pixels
 from calib.refine.intersect import arms_collinear, corner_from_arm_lines, intersect_lines
 from calib.refine.lines import MIN_SCALE, N_ITER, TUKEY_C, fit_lines_tls
@@ -197,6 +197,11 @@ def _min_distance(options: EdgeOptions, blur: NDArray) -> NDArray:
     return np.full(len(blur), float(options.min_distance))
 
 
+def _window_half(radius: NDArray) -> int:
+    """Half side of every corner's window, pixels: the largest radius and 2 pixels of stencil."""
+    return int(np.ceil(radius.max())) + 2
+
+
 def _steps_1_to_3(gray, corners, radius, half, options):
     """Windows, edge angles, blur, edge pixels (step 1), 5x5 normals (step 2), virtual pixels (step 3): numpy."""
     windows = gather_windows(gray, corners, half)
@@ -212,8 +217,29 @@ def _steps_1_to_3(gray, corners, radius, half, options):
     return theta0, blur, min_distance_px, n_samples, c, e, pixels.xy, normals, prof
 
 
-def _steps_1_to_3_compiled(gray, corners, radius, half, options):
-    """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
+class _CompiledWindows(NamedTuple):
+    """What the compiled edge paths share before the edge pixels: the windows, angles and blur of all corners."""
+
+    image: NDArray  # the image as the kernels read it (:func:`calib.refine.junction._kernel_image`)
+    centres: NDArray  # (N, 2) coarse corners, pixels
+    radius: NDArray  # (N,) edge-pixel radius, pixels
+    gx: NDArray  # window gradients
+    gy: NDArray
+    inside: NDArray  # window pixels inside the image
+    origin: NDArray  # window origins, pixels
+    theta0: NDArray  # (N, 2) histogram edge angles, radians
+    blur: NDArray  # (N,) estimated blur, pixels
+    min_distance_px: NDArray  # (N,) least edge-point distance from the corner, pixels
+    d_min: float  # its least value: the edge pixels' (step 1)
+    n_samples: int  # virtual pixels per profile, the image's one length
+
+
+def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
+    """Windows, gradients, edge angles and blur of every corner by :func:`calib.refine.edge_kernel.edge_windows`.
+
+    The profile length and the least edge-point distance are the whole
+    image's (:func:`_n_samples`, :func:`_min_distance`).
+    """
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
     from calib.refine.chunks import in_chunks
     from calib.refine.heap import keep_heap
@@ -227,17 +253,28 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     _, gx, gy, inside, origin, theta0, blur = in_chunks(
         lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels), len(centres),
         min_rows=8)
-    min_distance_px = _min_distance(options, blur)
-    d_min = float(min_distance_px.min())
+    min_distance_px = np.ascontiguousarray(_min_distance(options, blur))
+    return _CompiledWindows(image, centres, rad, gx, gy, inside, origin, theta0, blur, min_distance_px,
+                            float(min_distance_px.min()), _n_samples(options, blur))
+
+
+def _steps_1_to_3_compiled(gray, corners, radius, half, options):
+    """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
+    from calib.refine import edge_kernel  # here: numba loads on the first fit only
+    from calib.refine.chunks import in_chunks
+
+    kernels: Any = edge_kernel  # numba dispatchers
+    win = _windows_compiled(gray, corners, radius, half, options)
+    gx, gy, theta0 = win.gx, win.gy, win.theta0
     # the maps and the same indices as np.nonzero(maps), in the same order
     maps, c, e, row, col = in_chunks(
-        lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi], 2.5, d_min,
-                                         0.25, lo), len(centres), min_rows=64)
-    n_samples = _n_samples(options, blur)
+        lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], win.inside[lo:hi], theta0[lo:hi], win.radius[lo:hi],
+                                         2.5, win.d_min, 0.25, lo), len(win.centres), min_rows=64)
     xy, _, normals, prof = in_chunks(
-        lambda lo, hi: kernels.normals_and_profiles(image, maps, gx, gy, origin, theta0, c[lo:hi], e[lo:hi],
-                                                    row[lo:hi], col[lo:hi], n_samples, 1.0), len(c), min_rows=1024)
-    return theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof
+        lambda lo, hi: kernels.normals_and_profiles(win.image, maps, gx, gy, win.origin, theta0, c[lo:hi], e[lo:hi],
+                                                    row[lo:hi], col[lo:hi], win.n_samples, 1.0), len(c),
+        min_rows=1024)
+    return theta0, win.blur, win.min_distance_px, win.n_samples, c, e, xy, normals, prof
 
 
 def refine_by_edges(
@@ -301,57 +338,28 @@ def _edges_by_chunks(gray, corners, radius, options) -> EdgeResult:
     them: with two threads, the staged path's copies between its kernels
     took what the threads gained.
     """
-    from calib.refine import arctan_kernel, edge_corner_kernel, edge_kernel  # numba loads on the first fit only
+    from calib.refine import edge_kernel  # numba loads on the first fit only
     from calib.refine.chunks import in_chunks
-    from calib.refine.heap import keep_heap
-    from calib.refine.junction import _kernel_image
 
-    keep_heap()  # the kernels' arrays stay in the heap between calls: no page faults
     kernels: Any = edge_kernel  # numba dispatchers
-    fits: Any = arctan_kernel
-    steps_5_and_6: Any = edge_corner_kernel.edge_corners
-    image = _kernel_image(gray)
-    half = int(np.ceil(radius.max())) + 2
-    centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)
-    levels = 256 if image.dtype == np.uint8 else 0  # a uint16 image's 65536 levels: selection, not counting
-    _, gx, gy, inside, origin, theta0, blur = in_chunks(
-        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels), len(centres),
-        min_rows=8)
-    min_distance_px = np.ascontiguousarray(_min_distance(options, blur))
-    d_min = float(min_distance_px.min())
-    n_samples = _n_samples(options, blur)
-    x = np.arange(1.0, n_samples + 1.0)
-    cos_t, sin_t = np.cos(theta0), np.sin(theta0)
-    line_args = (options.min_distance is None, bool(options.weight_by_fit), int(n_samples),
-                 N_ITER if options.robust else 0, TUKEY_C, MIN_SCALE, float(np.cos(np.deg2rad(options.angle_tol_deg))),
-                 float(options.offset_tol))
+    win = _windows_compiled(gray, corners, radius, _window_half(radius), options)
+    x = np.arange(1.0, win.n_samples + 1.0)
+    cos_t, sin_t = np.cos(win.theta0), np.sin(win.theta0)
 
     def chunk(lo, hi):
-        maps, c, e, row, col = kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], rad[lo:hi], 2.5,
-                                                 d_min, 0.25, 0)
-        xy, _, normals, prof = kernels.normals_and_profiles(image, maps, gx[lo:hi], gy[lo:hi], origin[lo:hi],
-                                                            theta0[lo:hi], c, e, row, col, n_samples, 1.0)
-        if len(prof) == 0:
-            start = np.zeros((0, 4))
-        elif options.arctan_start == "blur":
-            start = fits.blur_start(x, prof, np.ascontiguousarray(blur[lo:hi][c]))
-        else:
-            start = fits.initial_guess(x, prof)
-        params, cost, converged = fits.arctan_lm(start, x, prof, ARCTAN_MAX_ITER, float(options.arctan_tol))
-        good = fits.usable(params, converged)
-        out = steps_5_and_6(params, np.sqrt(cost / n_samples), good, xy, normals, c.astype(np.int64),
-                            e.astype(np.int64), centres[lo:hi], cos_t[lo:hi], sin_t[lo:hi], min_distance_px[lo:hi],
-                            *line_args)
+        theta0 = win.theta0[lo:hi]
+        maps, c, e, row, col = kernels.edge_maps(win.gx[lo:hi], win.gy[lo:hi], win.inside[lo:hi], theta0,
+                                                 win.radius[lo:hi], 2.5, win.d_min, 0.25, 0)
+        xy, _, normals, prof = kernels.normals_and_profiles(win.image, maps, win.gx[lo:hi], win.gy[lo:hi],
+                                                            win.origin[lo:hi], theta0, c, e, row, col, win.n_samples,
+                                                            1.0)
+        start = blur_start(prof, win.blur[lo:hi][c], x, backend="numba") if options.arctan_start == "blur" else None
+        params, rms, good = fit_arctan_compiled(x, prof, start, ARCTAN_MAX_ITER, options.arctan_tol)
+        out = _edge_corners_compiled(params, rms, good, xy, normals, c, e, win.centres[lo:hi], cos_t[lo:hi],
+                                     sin_t[lo:hi], win.min_distance_px[lo:hi], options, win.n_samples)
         return out[:10] + (out[10] + lo,) + out[11:]  # point_corner: the chunk's corners from lo
 
-    (refined, form, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, contrast, pts, pc, pe,
-     weight) = in_chunks(chunk, len(centres), min_rows=8)
-    theta = np.mod(np.arctan2(-edge_normal[..., 0], edge_normal[..., 1]), np.pi)
-    theta = np.where(np.isfinite(edge_rho), theta, theta0)
-    return EdgeResult(
-        refined, form.astype(np.intp), theta, theta0, edge_normal, edge_rho, arm_normal, arm_rho, line_rms,
-        n_points.astype(np.intp), blur, contrast, pts, pc.astype(np.intp), pe.astype(np.intp), weight,
-    )
+    return _edge_result(win.theta0, win.blur, in_chunks(chunk, len(win.centres), min_rows=8))
 
 
 def _steps_1_to_4(gray, corners, radius, options, backend):
@@ -360,7 +368,7 @@ def _steps_1_to_4(gray, corners, radius, options, backend):
     Returns ``theta0, blur, min_distance_px, n_samples, c, e, xy, normals,
     params, rms, good``: the inputs of steps 5 and 6.
     """
-    half = int(np.ceil(radius.max())) + 2
+    half = _window_half(radius)
     steps = _steps_1_to_3_compiled if backend == "numba" else _steps_1_to_3
     theta0, blur, min_distance_px, n_samples, c, e, xy, normals, prof = steps(gray, corners, radius, half, options)
     start = blur_start(prof, blur[c], backend=backend) if options.arctan_start == "blur" else None
@@ -442,15 +450,32 @@ def _steps_5_and_6_compiled(corners, options, theta0, blur, min_distance_px, n_s
     The angles' cosines and sines and the final ``arctan2`` stay in numpy, as
     in the reference (numpy's vectorised functions may round differently).
     """
+    return _edge_result(theta0, blur, _edge_corners_compiled(params, rms, good, xy, normals, c, e, corners,
+                                                             np.cos(theta0), np.sin(theta0), min_distance_px, options,
+                                                             n_samples))
+
+
+def _edge_corners_compiled(params, rms, good, xy, normals, c, e, corners, cos_t, sin_t, min_distance_px, options,
+                           n_samples):
+    """The outputs of :func:`calib.refine.edge_corner_kernel.edge_corners` for these profiles and corners.
+
+    `c` indexes `corners` (and `cos_t`, `sin_t`, `min_distance_px`, the
+    cosines and sines of the histogram angles, the least edge-point
+    distances); the options are `options`' (robust lines: Tukey's passes).
+    """
     from calib.refine.edge_corner_kernel import edge_corners  # here: numba loads on the first fit only
 
     kernel: Any = edge_corners  # a numba dispatcher
+    return kernel(params, rms, good, xy, normals, c.astype(np.int64), e.astype(np.int64), corners, cos_t, sin_t,
+                  np.ascontiguousarray(min_distance_px), options.min_distance is None, bool(options.weight_by_fit),
+                  int(n_samples), N_ITER if options.robust else 0, TUKEY_C, MIN_SCALE,
+                  float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
+
+
+def _edge_result(theta0, blur, corners_out) -> EdgeResult:
+    """The EdgeResult of :func:`_edge_corners_compiled`'s outputs; the edge angles from the lines (the histogram's where none)."""
     (refined, form, edge_normal, edge_rho, arm_normal, arm_rho, line_rms, n_points, contrast, pts, pc, pe,
-     weight) = kernel(params, rms, good, xy, normals, c.astype(np.int64), e.astype(np.int64), corners,
-                      np.cos(theta0), np.sin(theta0), np.ascontiguousarray(min_distance_px),
-                      options.min_distance is None, bool(options.weight_by_fit), int(n_samples),
-                      N_ITER if options.robust else 0, TUKEY_C, MIN_SCALE,
-                      float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
+     weight) = corners_out
     theta = np.mod(np.arctan2(-edge_normal[..., 0], edge_normal[..., 1]), np.pi)
     theta = np.where(np.isfinite(edge_rho), theta, theta0)
     return EdgeResult(
