@@ -24,6 +24,7 @@ from calib._image import ImageTypeError, ImageValueError, as_gray_uint8, check_i
 from calib.detect import find_board
 from calib.observations import Board
 from calib.refine import CornerStatus, RefineMethod, RefineResult, infer_grid, refine_corners
+from calib.refine.chunks import wake_helpers
 from calib.refine.fallback import fallback_by_corner_subpix
 
 __all__ = ["CharucoDetector", "findChessboardCorners", "cornerSubPix", "last_diagnostics"]
@@ -151,6 +152,7 @@ def findChessboardCorners(  # noqa: N802 - OpenCV's name is the contract
     gray8 = as_gray_uint8(image)  # the image itself when it is already 8-bit grey
     if coarse not in ("classic", "sb"):
         raise ValueError(f"coarse must be 'classic' or 'sb'; got {coarse!r}")
+    wake_helpers()  # the refinement's helper thread wakes during the search
     found, coarse_corners = find_board(gray8, patternSize, coarse=coarse, flags=flags)
     if not found:
         _last["result"] = None

@@ -381,6 +381,10 @@ def detect_corners(
         corners = sb.reshape(-1, 2).astype(np.float64)
         return Detection(True, corners, np.full(n, np.nan), np.full(n, "ok", dtype=object), method)
 
+    if method in ("subpixel-edge", "paper"):
+        from calib.refine.chunks import wake_helpers
+
+        wake_helpers()  # the refinement's helper thread wakes during the board search
     coarse_corners = find_coarse_corners(image, pattern_size, coarse=coarse, flags=flags, time_limit=time_limit)
     if coarse_corners is None:
         name = "findChessboardCorners" if coarse == "classic" else "findChessboardCornersSB"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import collections
+import os
 import threading
 
 import cv2
@@ -17,7 +19,7 @@ from calib.synth import make_scenario
 def _no_helper_state_leaks(monkeypatch):
     """Calls here with a patched thread count set the module's last helper count: restored after each test."""
     monkeypatch.setattr(chunks, "_last_helpers", 0)
-    monkeypatch.setattr(chunks, "_others", None)
+    monkeypatch.setattr(chunks, "_others", collections.deque(maxlen=chunks.OTHERS_WINDOW))
 
 
 def _rows(lo: int, hi: int) -> tuple:
@@ -110,9 +112,12 @@ def test_thread_count_is_numbas_in_a_pool_worker(monkeypatch):
     ([3] * 5, 1),  # two other threads run on 2 CPUs
     ([2] * 5, 1),  # one other busy thread takes the other core
     ([12] * 5, 1),  # an oversubscribed machine
-    ([1, 1, 1, 1, 2], 2),  # one other thread for a moment among idle ones: 0.25 others
-    ([3, 3, 3, 3, 1], 1),  # one idle moment on a busy machine: 1.5 others
-    ([3, 1, 1, 1, 1, 1, 1, 1], 2),  # the mean forgets an old busy moment (0.27 others)
+    ([1, 1, 1, 1, 2], 2),  # one other thread for a moment among idle ones
+    ([1, 2, 2, 2], 2),  # a helper on its way back to wait at three calls in a row: the fourth call's idle moment
+    ([1, 2, 2, 2, 2], 1),  # another thread runnable at the last 4 calls: a busy core
+    ([2, 2, 2, 2, 2, 1, 2, 2, 2, 2], 1),  # an old idle moment is forgotten after 4 calls
+    ([3, 3, 3, 3, 1], 2),  # a core free at one of the last 4 calls
+    ([3, 1, 1, 1, 1, 1, 1, 1], 2),
 ])
 def test_thread_count_from_the_threads_runnable_now(monkeypatch, runnable, want):
     import numba
@@ -131,3 +136,42 @@ def test_runnable_now_counts_this_thread():
     if running is None:
         pytest.skip("no /proc/loadavg (not Linux)")
     assert running >= 1
+
+
+@pytest.mark.parametrize(("caller_cpu", "helper_cpu", "pool_cpus", "want"), [
+    (0, 0, {0, 1}, {1}),  # woken on the caller's CPU: moved to the other one
+    (1, 1, {0, 1, 2}, {0, 2}),
+    (0, 1, {0, 1}, None),  # woken elsewhere: left alone
+    (0, 0, {0}, None),  # no other CPU to go to
+    (None, 0, {0, 1}, None),  # the caller's CPU unknown (not Linux)
+])
+def test_helper_leaves_the_callers_cpu(monkeypatch, caller_cpu, helper_cpu, pool_cpus, want):
+    moved = []
+    monkeypatch.setattr(chunks, "_current_cpu", lambda: helper_cpu)
+    monkeypatch.setattr(chunks, "_pool_cpus", frozenset(pool_cpus))
+    monkeypatch.setattr(chunks.os, "sched_setaffinity", lambda pid, cpus: moved.append((pid, set(cpus))), raising=False)
+    chunks._leave_cpu(caller_cpu)
+    assert moved == ([] if want is None else [(0, want)])
+
+
+def test_current_cpu_is_one_this_thread_may_run_on():
+    cpu = chunks._current_cpu()
+    if cpu is None:
+        pytest.skip("no sched_getcpu (not Linux)")
+    assert cpu in os.sched_getaffinity(0)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_wake_helpers_hands_each_helper_one_no_op(monkeypatch, threads):
+    submitted = []
+
+    class Pool:
+        def submit(self, fn, *args):
+            submitted.append((fn, args))
+
+    sizes = []
+    monkeypatch.setattr(chunks, "thread_count", lambda: threads)
+    monkeypatch.setattr(chunks, "_executor", lambda size: sizes.append(size) or Pool())
+    chunks.wake_helpers()
+    assert sizes == ([] if threads == 1 else [threads - 1])
+    assert submitted == [(chunks._no_op, ())] * (threads - 1)

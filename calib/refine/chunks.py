@@ -23,6 +23,7 @@ other processes keep the other cores busy).
 
 from __future__ import annotations
 
+import collections
 import os
 import threading
 import time
@@ -31,7 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["in_chunks", "map_chunks", "thread_count"]
+__all__ = ["in_chunks", "map_chunks", "thread_count", "wake_helpers"]
 
 CHUNKS_PER_THREAD = 2
 """Chunks per thread: more than one, so that a thread held back takes fewer."""
@@ -45,15 +46,17 @@ _last_helpers = 0
 _RUNNABLE_FILE = "/proc/loadavg"
 """Linux's load file; its fourth field starts with the threads running or waiting for a CPU now."""
 
-_OTHERS_WEIGHT = 0.25
-"""Weight of the newest sample in the running mean of other runnable threads (about the last 4 calls)."""
+OTHERS_WINDOW = 4
+"""Chunked calls over which the fewest other runnable threads is taken (see :func:`thread_count`)."""
 
-_others: float | None = None
-"""Running mean of the runnable threads besides the calling one, at the chunked calls (None before the first)."""
+_others: collections.deque[int] = collections.deque(maxlen=OTHERS_WINDOW)
+"""Runnable threads besides the calling one at the last `OTHERS_WINDOW` chunked calls."""
 
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
 _pool_lock = threading.Lock()
+_pool_cpus: frozenset[int] = frozenset()
+"""The CPUs the pool's threads may run on: the affinity of the thread that made the pool."""
 
 
 _runnable_fd: int | None = None
@@ -84,15 +87,22 @@ def thread_count() -> int:
     """Threads a kernel call may use: numba's thread count, less the cores other work keeps busy.
 
     numba's count is that of the calling thread (1 in the workers of
-    :func:`calib.parallel.parallel_map`).  Of it, ``1 + round(CPUs - 1 -
-    others)`` threads are used, where others is the running mean of the
-    threads that were runnable at the last few calls besides the calling
-    one (Linux's instantaneous count, :func:`_runnable_now`; this process's
-    helper threads wait between calls, so they are not counted).  So with
-    the other cores idle both are used, and with another process keeping a
-    core busy one: on a machine oversubscribed by other processes a helper
-    thread gained nothing and cost 10-40 % at 0.7 MP (a thread that sleeps
-    waits long for a core there).  Without that count (not Linux) the
+    :func:`calib.parallel.parallel_map`).  Of it, ``1 + CPUs - 1 -
+    others`` threads are used (at least one), where others is the fewest
+    threads besides the calling one that were runnable at the last
+    `OTHERS_WINDOW` calls (Linux's instantaneous count,
+    :func:`_runnable_now`).  So with the other cores idle both are used,
+    and with another process keeping a core busy one: on a machine
+    oversubscribed by other processes a helper thread gained nothing and
+    cost 10-40 % at 0.7 MP (a thread that sleeps waits long for a core
+    there).  The fewest, not the mean: a busy process is runnable at every
+    sample, while this process's own threads are runnable for a moment
+    after their work, on their way back to wait (a helper of the last call,
+    OpenCV's threads after a board search; on this 2-core virtual machine
+    for up to about 0.2 ms after the process had slept, while their CPU
+    woke from its halt).  The running mean of the samples used before had
+    taken those moments for other work: after a 20-ms sleep (a frame of a
+    live stream) 9 in 10 chunked calls ran on one thread.  Without that count (not Linux) the
     1-minute load average stands in for it, with the helpers of the last
     chunked call taken off (the load counts them); without either
     (Windows), numba's count is used.
@@ -103,7 +113,6 @@ def thread_count() -> int:
     threads of a board search, a short job) stayed on one thread until the
     load decayed.
     """
-    global _others
     import numba
 
     if getattr(numba.config, "NUMBA_NUM_THREADS", 2) <= 1:  # numba's count cannot exceed it: no need to ask (1 us)
@@ -114,9 +123,8 @@ def thread_count() -> int:
     cpus = os.cpu_count() or 1
     running = _runnable_now()
     if running is not None:
-        sample = float(max(0, running - 1))
-        _others = sample if _others is None else _others + _OTHERS_WEIGHT * (sample - _others)
-        idle = cpus - 1 - _others
+        _others.append(max(0, running - 1))
+        idle = cpus - 1 - min(_others)
     else:
         try:
             idle = cpus - os.getloadavg()[0] + _last_helpers
@@ -125,11 +133,60 @@ def thread_count() -> int:
     return min(n, 1 + max(0, round(idle)))
 
 
+def _load_getcpu() -> Callable[[], int] | None:
+    """glibc's or musl's ``sched_getcpu`` (the CPU the calling thread runs on now), or None where there is none."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    try:
+        import ctypes
+
+        getcpu = ctypes.CDLL(None).sched_getcpu
+    except (OSError, AttributeError):
+        return None
+    getcpu.restype = ctypes.c_int
+    getcpu.argtypes = []
+    return getcpu
+
+
+_getcpu = _load_getcpu()
+
+
+def _current_cpu() -> int | None:
+    """The CPU the calling thread runs on now, or None where that is unknown."""
+    if _getcpu is None:
+        return None
+    cpu = _getcpu()
+    return cpu if cpu >= 0 else None
+
+
+def _leave_cpu(caller_cpu: int | None) -> None:
+    """Move the calling helper thread off `caller_cpu`, the calling thread's CPU, when it was woken there.
+
+    Linux may wake a helper on the CPU of the thread that handed it the
+    work while the other CPU idles, and the two then share one CPU: on this
+    2-core virtual machine, after the process had slept for 20 ms (a frame
+    of a live stream) or after a board search, 4-20 % of the chunked calls,
+    each taking 1.5-2x its time on two CPUs.  Such a helper narrows its own
+    CPU affinity to the pool's other CPUs, which moves it at once; a helper
+    woken elsewhere does nothing (1 us).
+    """
+    if caller_cpu is None or _current_cpu() != caller_cpu:
+        return
+    others = _pool_cpus - {caller_cpu}
+    if others:
+        try:
+            os.sched_setaffinity(0, others)
+        except OSError:  # not allowed: leave it to the scheduler
+            pass
+
+
 def _executor(size: int) -> ThreadPoolExecutor:
     """The process's pool with at least `size` threads (made on first use: none before a fork)."""
-    global _pool, _pool_size
+    global _pool, _pool_size, _pool_cpus
     with _pool_lock:
         if _pool is None or _pool_size < size:
+            if hasattr(os, "sched_getaffinity"):
+                _pool_cpus = frozenset(os.sched_getaffinity(0))
             if _pool is not None:
                 _pool.shutdown(wait=False)
             _pool = ThreadPoolExecutor(max_workers=size, thread_name_prefix="calib-kernel")
@@ -189,13 +246,15 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
             started[taken[0] - 1] = time.perf_counter()
             return taken[0] - 1
 
-    def help_out() -> None:
+    def help_out(caller_cpu: int | None) -> None:
+        _leave_cpu(caller_cpu)
         while (i := take()) is not None:
             run(i)
 
     pool = _executor(threads - 1)
+    caller_cpu = _current_cpu()
     for _ in range(threads - 1):
-        pool.submit(help_out)
+        pool.submit(help_out, caller_cpu)
     while (i := take()) is not None:
         t0 = time.perf_counter()
         run(i)
@@ -223,3 +282,28 @@ def in_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> Any:
     if isinstance(results[0], tuple):
         return tuple(np.concatenate(parts) for parts in zip(*results))
     return np.concatenate(results)
+
+
+
+def wake_helpers() -> None:
+    """Hand the helper threads a no-op, so that their CPUs are awake for the chunked calls that follow.
+
+    Call it before other work that precedes a refinement, such as a board
+    search.  A process that was idle, as a live loop is between frames,
+    finds its helper's CPU halted, and waking it took up to 1-2 ms on this
+    2-core virtual machine: the first chunked calls of the refinement then
+    ran on the calling thread alone.  Woken during the board search, the
+    helper is there: a 0.7 MP frame every 33 ms took 7.6-7.9 ms in
+    ``calib.findChessboardCorners`` against 8.7-8.9 before
+    (``benchmarks/live.py``).  Costs about 10 us; nothing where one thread
+    is used.
+    """
+    threads = thread_count()
+    if threads > 1:
+        pool = _executor(threads - 1)
+        for _ in range(threads - 1):
+            pool.submit(_no_op)
+
+
+def _no_op() -> None:
+    """The work of :func:`wake_helpers`."""
