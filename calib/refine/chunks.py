@@ -124,7 +124,7 @@ def thread_count() -> int:
     running = _runnable_now()
     if running is not None:
         _others.append(max(0, running - 1))
-        idle = cpus - 1 - min(_others)
+        idle: float = cpus - 1 - min(_others)
     else:
         try:
             idle = cpus - os.getloadavg()[0] + _last_helpers
