@@ -262,6 +262,7 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
     from calib.refine.chunks import in_chunks
+    from calib.refine.edge_chunk_kernel import EDGE_BAND, EDGE_REL_THRESHOLD, PROFILE_STEP
 
     kernels: Any = edge_kernel  # numba dispatchers
     win = _windows_compiled(gray, corners, radius, half, options)
@@ -269,10 +270,10 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     # the maps and the same indices as np.nonzero(maps), in the same order
     maps, c, e, row, col = in_chunks(
         lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], win.inside[lo:hi], theta0[lo:hi], win.radius[lo:hi],
-                                         2.5, win.d_min, 0.25, lo), len(win.centres), min_rows=64)
+                                         EDGE_BAND, win.d_min, EDGE_REL_THRESHOLD, lo), len(win.centres), min_rows=64)
     xy, _, normals, prof = in_chunks(
         lambda lo, hi: kernels.normals_and_profiles(win.image, maps, gx, gy, win.origin, theta0, c[lo:hi], e[lo:hi],
-                                                    row[lo:hi], col[lo:hi], win.n_samples, 1.0), len(c),
+                                                    row[lo:hi], col[lo:hi], win.n_samples, PROFILE_STEP), len(c),
         min_rows=1024)
     return theta0, win.blur, win.min_distance_px, win.n_samples, c, e, xy, normals, prof
 
@@ -338,25 +339,20 @@ def _edges_by_chunks(gray, corners, radius, options) -> EdgeResult:
     them: with two threads, the staged path's copies between its kernels
     took what the threads gained.
     """
-    from calib.refine import edge_kernel  # numba loads on the first fit only
     from calib.refine.chunks import in_chunks
+    from calib.refine.edge_chunk_kernel import edge_chunk  # numba loads on the first fit only
 
-    kernels: Any = edge_kernel  # numba dispatchers
+    kernel: Any = edge_chunk  # a numba dispatcher
     win = _windows_compiled(gray, corners, radius, _window_half(radius), options)
-    x = np.arange(1.0, win.n_samples + 1.0)
     cos_t, sin_t = np.cos(win.theta0), np.sin(win.theta0)
+    line_options = (options.min_distance is None, bool(options.weight_by_fit), N_ITER if options.robust else 0,
+                    TUKEY_C, MIN_SCALE, float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
 
     def chunk(lo, hi):
-        theta0 = win.theta0[lo:hi]
-        maps, c, e, row, col = kernels.edge_maps(win.gx[lo:hi], win.gy[lo:hi], win.inside[lo:hi], theta0,
-                                                 win.radius[lo:hi], 2.5, win.d_min, 0.25, 0)
-        xy, _, normals, prof = kernels.normals_and_profiles(win.image, maps, win.gx[lo:hi], win.gy[lo:hi],
-                                                            win.origin[lo:hi], theta0, c, e, row, col, win.n_samples,
-                                                            1.0)
-        start = blur_start(prof, win.blur[lo:hi][c], x, backend="numba") if options.arctan_start == "blur" else None
-        params, rms, good = fit_arctan_compiled(x, prof, start, ARCTAN_MAX_ITER, options.arctan_tol)
-        out = _edge_corners_compiled(params, rms, good, xy, normals, c, e, win.centres[lo:hi], cos_t[lo:hi],
-                                     sin_t[lo:hi], win.min_distance_px[lo:hi], options, win.n_samples)
+        out = kernel(win.image, win.gx[lo:hi], win.gy[lo:hi], win.inside[lo:hi], win.origin[lo:hi],
+                     win.theta0[lo:hi], win.radius[lo:hi], win.blur[lo:hi], win.centres[lo:hi], cos_t[lo:hi],
+                     sin_t[lo:hi], win.min_distance_px[lo:hi], win.d_min, win.n_samples,
+                     options.arctan_start == "blur", ARCTAN_MAX_ITER, float(options.arctan_tol), *line_options)
         return out[:10] + (out[10] + lo,) + out[11:]  # point_corner: the chunk's corners from lo
 
     return _edge_result(win.theta0, win.blur, in_chunks(chunk, len(win.centres), min_rows=8))
