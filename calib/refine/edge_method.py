@@ -250,8 +250,8 @@ def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
     kernels: Any = edge_kernel  # numba dispatchers
     centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)
     levels = 256 if image.dtype == np.uint8 else 0  # a uint16 image's 65536 levels: selection, not counting
-    _, gx, gy, inside, origin, theta0, blur = in_chunks(
-        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels), len(centres),
+    gx, gy, inside, origin, theta0, blur = in_chunks(  # not the grey values (unused): no copy of them
+        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels)[1:], len(centres),
         min_rows=8)
     min_distance_px = np.ascontiguousarray(_min_distance(options, blur))
     return _CompiledWindows(image, centres, rad, gx, gy, inside, origin, theta0, blur, min_distance_px,

@@ -881,14 +881,16 @@ def fit_junctions(
             seed_sigma = np.sqrt(np.maximum(seed_sigma**2 - 1.0 / 12.0, 0.09))
         params[:, P_LOG_SIGMA] = np.log(np.maximum(seed_sigma, 0.3))
     converged = np.zeros(n, dtype=bool)
+    block: list[NDArray] = []
     for i_pass in range(n_passes):
         linear = None if (i_pass == 0 and start is None) else params[:, P_LINEAR]
         linear_start = i_pass == 0 and start is None
         if backend == "numba" and n:
-            params, cost, h, converged, n_band, n_plateau = _pass_compiled(
+            last = covariance and i_pass + 1 == n_passes  # the last pass's chunks also solve for the covariance
+            params, cost, h, converged, n_band, n_plateau, *block = _pass_compiled(
                 gray, params, kappa, radius, fit_sigmas=fit_sigmas, linear=linear, noise=noise, max_iter=max_iter,
                 linear_start=linear_start, pixel_model=pixel_model, prior_scale=prior_scale, prior_mean=prior_mean,
-                step_tol=step_tol)
+                step_tol=step_tol, covariance=last)
         else:
             s = select_junction_pixels(gray, params[:, P_CORNER], params[:, P_THETA], np.exp(params[:, P_LOG_SIGMA]),
                                        radius, linear=linear, noise=noise, backend=backend, fit_sigmas=fit_sigmas)
@@ -904,7 +906,7 @@ def fit_junctions(
         if i_pass + 1 < n_passes:
             noise = np.sqrt(cost / dof)
     if covariance:
-        cov = _corner_covariance(h, backend) * (cost / dof)[:, None, None]
+        cov = _corner_covariance(h, backend, block[0] if block else None) * (cost / dof)[:, None, None]
     else:
         cov = np.full((n, 2, 2), np.nan)
     return JunctionFit(
@@ -920,13 +922,18 @@ def fit_junctions(
     )
 
 
-def _corner_covariance(h: NDArray, backend: Backend) -> NDArray:
-    """``inv(h)[:, 0:2, 0:2]`` for (N, 11, 11) normal matrices; a singular one's block by the pseudo-inverse."""
+def _corner_covariance(h: NDArray, backend: Backend, block: NDArray | None = None) -> NDArray:
+    """``inv(h)[:, 0:2, 0:2]`` for (N, 11, 11) normal matrices; a singular one's block by the pseudo-inverse.
+
+    With the numba backend, `block` is the compiled solve's block when it
+    was computed already (per chunk of corners, :func:`_pass_compiled`).
+    """
     with np.errstate(invalid="ignore", divide="ignore"):
         if backend == "numba":
-            from calib.refine.junction_kernel import corner_covariance
+            if block is None:
+                from calib.refine.junction_kernel import corner_covariance
 
-            block = corner_covariance(np.ascontiguousarray(h, dtype=np.float64))
+                block = corner_covariance(np.ascontiguousarray(h, dtype=np.float64))
             if np.isfinite(block).all():  # the usual case: no corner to look at
                 return block
             bad = ~np.isfinite(block).all(axis=(1, 2)) & np.isfinite(h).all(axis=(1, 2))
@@ -965,7 +972,7 @@ def _lm_chunks(params, kappa, max_iter, radius, linear_start, pixel_model: Pixel
 
 
 def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, max_iter, linear_start,
-                   pixel_model: PixelModel, prior_scale, prior_mean, step_tol: float):
+                   pixel_model: PixelModel, prior_scale, prior_mean, step_tol: float, covariance: bool = False):
     """One pass of :func:`fit_junctions` by the compiled kernels: pixel selection, then the fit, per chunk of corners.
 
     The same pixels and fit as :func:`select_junction_pixels` followed by
@@ -975,9 +982,15 @@ def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, ma
     copy, about 0.3 ms a pass at 0.7 MP, took what the threads gained), and
     they are fitted on the core that wrote them.
 
-    Returns ``(params, cost, h, converged, band pixels, plateau pixels)``, per corner.
+    With `covariance`, each chunk also solves its corners' normal matrices
+    for the corner block of their inverse (:func:`calib.refine.junction_kernel.corner_covariance`,
+    the same values as on all corners at once).
+
+    Returns ``(params, cost, h, converged, band pixels, plateau pixels)``
+    per corner, and the (N, 2, 2) blocks with `covariance`.
     """
     from calib.refine.chunks import in_chunks
+    from calib.refine.junction_kernel import corner_covariance
 
     n = len(params)
     centre = np.ascontiguousarray(params[:, P_CORNER])
@@ -987,9 +1000,14 @@ def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, ma
                             OUTLIER_SIGMAS)
     fit = _lm_chunks(params, kappa, max_iter, radius, linear_start, pixel_model, prior_scale, prior_mean, step_tol)
 
+    solve: Any = corner_covariance  # a numba dispatcher
+
     def select_and_fit(lo, hi):
         bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = select(lo, hi)
-        return (*fit(lo, hi, bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau), count, n_plateau)
+        fitted = fit(lo, hi, bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau)
+        if covariance:
+            return (*fitted, count, n_plateau, solve(fitted[2]))
+        return (*fitted, count, n_plateau)
 
     return in_chunks(select_and_fit, n, min_rows=12)
 
