@@ -512,18 +512,27 @@ def _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, l
     return samples, plateau, p_off, x0, y0
 
 
-def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
-    """The compiled selection as ``call(lo, hi)``: the kernel's outputs for corners ``lo:hi``.
+def _select_arguments(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
+    """The compiled selection's arguments: ``(rows, sizes)``, the per-corner arrays and the rest.
 
-    The window, grid and band sizes the kernel is given (``max_band``,
-    ``half_p``, ``stride``) come from the whole batch, so a corner's pixels
-    do not depend on the chunk it lies in.  uint8, uint16 and float64 images
-    go to the kernel as they are (one compiled version each, read as float64
-    values): converting a whole 13-MP image to float64 costs more than the
-    fit of its 54 corners.
+    ``select_pixels(image, *(a[lo:hi] for a in rows[1:6]), *sizes, ...)`` --
+    see :func:`_select_chunks`, which is that call.  The window, grid and
+    band sizes the kernel is given (``max_band``, ``half_p``, ``stride``)
+    come from the whole batch, so a corner's pixels do not depend on the
+    chunk it lies in.  uint8, uint16 and float64 images go to the kernel as
+    they are (one compiled version each, read as float64 values):
+    converting a whole 13-MP image to float64 costs more than the fit of its
+    54 corners.
+
+    Returns
+    -------
+    image : ndarray
+    rows : tuple of ndarray
+        ``centre, theta, band, band_fit, radius, linear, scale``, C-contiguous float64, one row per corner.
+    sizes : tuple
+        ``max_band, half_p, stride, extent, has_linear, outlier_sigmas``.
     """
     from calib.refine.heap import keep_heap
-    from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
 
     keep_heap()  # the (N, P) arrays stay in the heap between calls: no page faults
     f64 = np.float64
@@ -537,11 +546,20 @@ def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, 
     max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
     lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
     scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
+    rows = tuple(np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, band_fit, radius)) + (lin, scale)
+    return _kernel_image(gray), rows, (max_band, half_p, stride, float(extent), linear is not None,
+                                       float(outlier_sigmas))
+
+
+def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
+    """The compiled selection as ``call(lo, hi)``: the kernel's outputs for corners ``lo:hi`` (see :func:`_select_arguments`)."""
+    from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
+
     select: Any = select_pixels  # a numba dispatcher
-    image = _kernel_image(gray)
-    c, t, b, bf, r = (np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, band_fit, radius))
+    image, (c, t, b, bf, r, lin, scale), (max_band, half_p, stride, extent, has_linear, outlier) = _select_arguments(
+        gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas)
     return lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band, half_p, stride,
-                                 float(extent), linear is not None, lin[lo:hi], scale[lo:hi], float(outlier_sigmas))
+                                 extent, has_linear, lin[lo:hi], scale[lo:hi], outlier)
 
 
 def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
@@ -946,29 +964,21 @@ def _corner_covariance(h: NDArray, backend: Backend, block: NDArray | None = Non
             return np.linalg.pinv(h)[:, 0:2, 0:2]
 
 
-def _lm_chunks(params, kappa, max_iter, radius, linear_start, pixel_model: PixelModel, prior_scale, prior_mean,
-               step_tol: float):
-    """The compiled fit as ``call(lo, hi, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau)`` on corners ``lo:hi``.
+def _lm_arguments(params, kappa, prior_scale, prior_mean, max_iter, linear_start, pixel_model: PixelModel,
+                  step_tol: float):
+    """The compiled fit's arguments besides the pixels: ``(rows, options)``.
 
-    The pixel arrays are those of corners ``lo:hi`` (the selection kernel's
-    outputs, :func:`_select_chunks`); returns ``(params, cost, h,
-    converged)`` of those corners.
+    `rows` are ``params, kappa, prior_scale, prior_mean`` as C-contiguous
+    float64 arrays (one row per corner), `options` ``linear_start,
+    max_iter, step_tol, ls_lo, ls_hi, area, fast_tol``, as
+    :func:`calib.refine.junction_kernel.lm_fit` takes them.
     """
-    from calib.refine.junction_kernel import lm_fit  # here: numba loads on the first fit only
-
     f64 = np.float64
     lo_sigma, hi_sigma = LOG_SIGMA_BOUNDS[pixel_model]
-    fit: Any = lm_fit  # a numba dispatcher
-    p, k, r, ps, pm = (np.ascontiguousarray(a, dtype=f64) for a in (params, kappa, radius, prior_scale, prior_mean))
+    rows = tuple(np.ascontiguousarray(a, dtype=f64) for a in (params, kappa, prior_scale, prior_mean))
     fast_tol = step_tol if FAST_STOP else 0.0
-
-    def call(r0, r1, x, y, v, w, ux, uy, npix, hp, bp, vvp, n_plateau):
-        pixels = (np.ascontiguousarray(a, dtype=f64) for a in (x, y, v, w, ux, uy))
-        sums = (np.ascontiguousarray(a, dtype=f64) for a in (hp, bp, vvp, n_plateau))
-        return fit(p[r0:r1], k[r0:r1], *pixels, npix, *sums, r[r0:r1], ps[r0:r1], pm[r0:r1], linear_start,
-                   int(max_iter), step_tol, lo_sigma, hi_sigma, pixel_model == "area", fast_tol)
-
-    return call
+    return rows, (bool(linear_start), int(max_iter), float(step_tol), lo_sigma, hi_sigma, pixel_model == "area",
+                  fast_tol)
 
 
 def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, max_iter, linear_start,
@@ -990,26 +1000,24 @@ def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, ma
     per corner, and the (N, 2, 2) blocks with `covariance`.
     """
     from calib.refine.chunks import in_chunks
-    from calib.refine.junction_kernel import corner_covariance
+    from calib.refine.junction_pass_kernel import select_and_fit  # here: numba loads on the first fit only
 
+    kernel: Any = select_and_fit  # a numba dispatcher
     n = len(params)
     centre = np.ascontiguousarray(params[:, P_CORNER])
     sigma = np.exp(params[:, P_LOG_SIGMA])
     band, band_fit = _bands(sigma, radius, BAND_SIGMAS, BAND_MIN, fit_sigmas, FIT_BAND_OFFSET)
-    select = _select_chunks(gray, centre, params[:, P_THETA], band, band_fit, radius, PLATEAU_EXTENT, linear, noise,
-                            OUTLIER_SIGMAS)
-    fit = _lm_chunks(params, kappa, max_iter, radius, linear_start, pixel_model, prior_scale, prior_mean, step_tol)
+    image, select_rows, sizes = _select_arguments(gray, centre, params[:, P_THETA], band, band_fit, radius,
+                                                  PLATEAU_EXTENT, linear, noise, OUTLIER_SIGMAS)
+    fit_rows, options = _lm_arguments(params, kappa, prior_scale, prior_mean, max_iter, linear_start, pixel_model,
+                                      step_tol)
 
-    solve: Any = corner_covariance  # a numba dispatcher
+    def chunk(lo, hi):
+        out = kernel(image, *(a[lo:hi] for a in select_rows[:5]), *sizes[:5], select_rows[5][lo:hi],
+                     select_rows[6][lo:hi], sizes[5], *(a[lo:hi] for a in fit_rows), *options, covariance)
+        return out if covariance else out[:6]
 
-    def select_and_fit(lo, hi):
-        bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = select(lo, hi)
-        fitted = fit(lo, hi, bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau)
-        if covariance:
-            return (*fitted, count, n_plateau, solve(fitted[2]))
-        return (*fitted, count, n_plateau)
-
-    return in_chunks(select_and_fit, n, min_rows=12)
+    return in_chunks(chunk, n, min_rows=12)
 
 
 def _subset(s: _Samples, idx) -> _Samples:
