@@ -165,13 +165,80 @@ def test_current_cpu_is_one_this_thread_may_run_on():
 def test_wake_helpers_hands_each_helper_one_no_op(monkeypatch, threads):
     submitted = []
 
-    class Pool:
-        def submit(self, fn, *args):
-            submitted.append((fn, args))
+    class Helper:
+        def submit(self, fn):
+            submitted.append(fn)
 
     sizes = []
     monkeypatch.setattr(chunks, "thread_count", lambda: threads)
-    monkeypatch.setattr(chunks, "_executor", lambda size: sizes.append(size) or Pool())
+    monkeypatch.setattr(chunks, "_helpers", lambda size: sizes.append(size) or [Helper()] * size)
     chunks.wake_helpers()
     assert sizes == ([] if threads == 1 else [threads - 1])
-    assert submitted == [(chunks._no_op, ())] * (threads - 1)
+    assert submitted == [chunks._no_op] * (threads - 1)
+
+
+def test_one_thread_count_asks_once_for_all_calls_inside(monkeypatch):
+    asked = []
+    monkeypatch.setattr(chunks, "thread_count", lambda: asked.append(1) or 2)
+    with chunks.one_thread_count():
+        for _ in range(3):
+            assert chunks.in_chunks(_rows, 50, min_rows=4)[0].tolist() == _rows(0, 50)[0].tolist()
+        with chunks.one_thread_count():  # nested: the outer count
+            chunks.in_chunks(_rows, 50, min_rows=4)
+    assert len(asked) == 1
+    chunks.in_chunks(_rows, 50, min_rows=4)
+    chunks.in_chunks(_rows, 50, min_rows=4)
+    assert len(asked) == 3  # outside: every call asks
+
+
+def test_one_thread_count_is_per_calling_thread(monkeypatch):
+    counts = iter([2, 1])
+    monkeypatch.setattr(chunks, "thread_count", lambda: next(counts))
+    seen = {}
+
+    def in_thread():
+        with chunks.one_thread_count():
+            seen["other"] = chunks._call_thread_count()
+
+    with chunks.one_thread_count():
+        seen["main"] = chunks._call_thread_count()
+        t = threading.Thread(target=in_thread)
+        t.start()
+        t.join()
+        assert chunks._call_thread_count() == seen["main"]
+    assert seen == {"main": 2, "other": 1}
+
+
+def test_a_helper_survives_a_call_that_raises():
+    helper = chunks._Helper(99)
+    helper.start()
+    ran = threading.Event()
+
+    def fails():
+        raise ValueError("boom")
+
+    helper.submit(fails)
+    helper.submit(ran.set)
+    assert ran.wait(5.0)
+
+
+def test_a_chunk_whose_call_raises_in_the_helper_is_computed_by_the_caller(monkeypatch):
+    monkeypatch.setattr(chunks, "thread_count", lambda: 2)
+    main = threading.get_ident()
+    in_helper = []
+
+    def call(lo, hi):
+        if threading.get_ident() != main:
+            in_helper.append(lo)
+            raise ValueError("helper fails")
+        return _rows(lo, hi)
+
+    got = chunks.in_chunks(call, 50, min_rows=4)
+    want = _rows(0, 50)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def test_a_forked_child_starts_its_own_helpers(monkeypatch):
+    monkeypatch.setattr(chunks, "_pool", [object()])
+    chunks._forget_helpers()
+    assert chunks._pool == []

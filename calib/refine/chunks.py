@@ -25,14 +25,16 @@ from __future__ import annotations
 
 import collections
 import os
+import queue
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["in_chunks", "map_chunks", "thread_count", "wake_helpers"]
+__all__ = ["in_chunks", "map_chunks", "one_thread_count", "thread_count", "wake_helpers"]
 
 CHUNKS_PER_THREAD = 2
 """Chunks per thread: more than one, so that a thread held back takes fewer."""
@@ -52,8 +54,7 @@ OTHERS_WINDOW = 4
 _others: collections.deque[int] = collections.deque(maxlen=OTHERS_WINDOW)
 """Runnable threads besides the calling one at the last `OTHERS_WINDOW` chunked calls."""
 
-_pool: ThreadPoolExecutor | None = None
-_pool_size = 0
+_pool: list[_Helper] = []
 _pool_lock = threading.Lock()
 _pool_cpus: frozenset[int] = frozenset()
 """The CPUs the pool's threads may run on: the affinity of the thread that made the pool."""
@@ -133,14 +134,53 @@ def thread_count() -> int:
     return min(n, 1 + max(0, round(idle)))
 
 
+_local = threading.local()
+"""Per calling thread: ``count``, the thread count inside :func:`one_thread_count` (None before its first call)."""
+
+
+@contextmanager
+def one_thread_count() -> Iterator[None]:
+    """The chunked calls inside share one :func:`thread_count`: the first call's.
+
+    :func:`thread_count` asks numba (through ctypes) and reads Linux's load
+    file, and both let the GIL go: a helper thread waiting for the GIL, to
+    get back to its queue after the last chunked call, takes it then, and
+    the calling thread waits for it.  That cost 30-40 us at the start of
+    every chunked call on this 2-core machine; ``refine_corners`` makes
+    four or more.  Nested uses keep the outermost count.
+    """
+    outer = hasattr(_local, "count")
+    if not outer:
+        _local.count = None
+    try:
+        yield
+    finally:
+        if not outer:
+            del _local.count
+
+
+def _call_thread_count() -> int:
+    """:func:`thread_count`, or inside :func:`one_thread_count` the count of its first chunked call."""
+    if not hasattr(_local, "count"):
+        return thread_count()
+    if _local.count is None:
+        _local.count = thread_count()
+    return int(_local.count)
+
+
 def _load_getcpu() -> Callable[[], int] | None:
-    """glibc's or musl's ``sched_getcpu`` (the CPU the calling thread runs on now), or None where there is none."""
+    """glibc's or musl's ``sched_getcpu`` (the CPU the calling thread runs on now), or None where there is none.
+
+    Called with the GIL held (``ctypes.PyDLL``): a call that lets the GIL
+    go lets a helper thread waiting for it take it, and the calling thread
+    then waits to get it back (see :func:`one_thread_count`).
+    """
     if not hasattr(os, "sched_setaffinity"):
         return None
     try:
         import ctypes
 
-        getcpu = ctypes.CDLL(None).sched_getcpu
+        getcpu = ctypes.PyDLL(None).sched_getcpu  # keeps the GIL (50 ns): a helper waiting for it would take it
     except (OSError, AttributeError):
         return None
     getcpu.restype = ctypes.c_int
@@ -180,18 +220,60 @@ def _leave_cpu(caller_cpu: int | None) -> None:
             pass
 
 
-def _executor(size: int) -> ThreadPoolExecutor:
-    """The process's pool with at least `size` threads (made on first use: none before a fork)."""
-    global _pool, _pool_size, _pool_cpus
+class _Helper(threading.Thread):
+    """A daemon thread that runs the calls handed to it, one after another (:meth:`submit`).
+
+    Between calls it waits in its queue without the GIL.  A call that
+    raises is dropped here: :func:`map_chunks` then computes that chunk on
+    the calling thread, where the error is raised.  This replaced a
+    ``ThreadPoolExecutor``, whose worker, after each call, needs the GIL for
+    its own bookkeeping (the future's result and waiters, its idle count, an
+    empty-queue exception) before it waits again, while the calling thread
+    goes on: ``refine_corners`` took 4.42-4.53 ms at 0.7 MP on two threads
+    with these helpers against 4.41-5.00 with the executor (four
+    alternating runs).
+    """
+
+    def __init__(self, index: int) -> None:
+        super().__init__(name=f"calib-kernel_{index}", daemon=True)
+        self._calls: queue.SimpleQueue[Callable[[], Any]] = queue.SimpleQueue()
+
+    def submit(self, call: Callable[[], Any]) -> None:
+        """Run ``call()`` in this thread."""
+        self._calls.put(call)
+
+    def run(self) -> None:
+        while True:
+            call = self._calls.get()
+            try:
+                call()
+            except BaseException:  # noqa: BLE001 - the calling thread computes the chunk again and raises
+                pass
+            del call
+
+
+def _helpers(size: int) -> list[_Helper]:
+    """The process's first `size` helper threads, started on first use (none before a fork)."""
+    global _pool_cpus
     with _pool_lock:
-        if _pool is None or _pool_size < size:
-            if hasattr(os, "sched_getaffinity"):
-                _pool_cpus = frozenset(os.sched_getaffinity(0))
-            if _pool is not None:
-                _pool.shutdown(wait=False)
-            _pool = ThreadPoolExecutor(max_workers=size, thread_name_prefix="calib-kernel")
-            _pool_size = size
-        return _pool
+        if len(_pool) < size and hasattr(os, "sched_getaffinity"):
+            _pool_cpus = frozenset(os.sched_getaffinity(0))
+        while len(_pool) < size:
+            helper = _Helper(len(_pool))
+            helper.start()
+            _pool.append(helper)
+        return _pool[:size]
+
+
+def _forget_helpers() -> None:
+    """In a forked child: the parent's helper threads do not run there."""
+    global _pool_lock
+    _pool.clear()
+    _pool_lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_helpers)
 
 
 def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> list:
@@ -215,7 +297,7 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
     global _last_helpers
     if n < 2 * min_rows:
         return [call(0, n)]
-    threads = thread_count()
+    threads = _call_thread_count()
     _last_helpers = threads - 1
     n_chunks = min(threads * CHUNKS_PER_THREAD, n // max(min_rows, 1))
     if threads <= 1 or n_chunks <= 1:
@@ -251,10 +333,9 @@ def map_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> lis
         while (i := take()) is not None:
             run(i)
 
-    pool = _executor(threads - 1)
     caller_cpu = _current_cpu()
-    for _ in range(threads - 1):
-        pool.submit(help_out, caller_cpu)
+    for helper in _helpers(threads - 1):
+        helper.submit(lambda: help_out(caller_cpu))
     while (i := take()) is not None:
         t0 = time.perf_counter()
         run(i)
@@ -284,7 +365,6 @@ def in_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> Any:
     return np.concatenate(results)
 
 
-
 def wake_helpers() -> None:
     """Hand the helper threads a no-op, so that their CPUs are awake for the chunked calls that follow.
 
@@ -300,9 +380,8 @@ def wake_helpers() -> None:
     """
     threads = thread_count()
     if threads > 1:
-        pool = _executor(threads - 1)
-        for _ in range(threads - 1):
-            pool.submit(_no_op)
+        for helper in _helpers(threads - 1):
+            helper.submit(_no_op)
 
 
 def _no_op() -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib._image import check_image, fill_gray_float, gray_in_place
+from calib.refine.chunks import one_thread_count
 from calib.refine.curvature import curvature_per_edge, grid_line_curvature
 from calib.refine.edge_method import IMPROVED, PAPER, EdgeResult, refine_by_edges
 from calib.refine.grid import check_corners, vector_lengths, window_radius
@@ -295,16 +296,18 @@ def refine_corners(
     image = check_image(image)
     corners = check_corners(corners)
     gray, source = _grey_near_corners(image, corners, pattern_size, half_window)
-    result = _refine_once(gray, corners, method, half_window, pattern_size)
-    if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:
-        relocated = np.zeros(len(corners), dtype=bool)
-        centres = corners
-        for _ in range(_RELOCATE_ROUNDS):
-            result, redo, centres = _relocate_and_refit(gray, source, centres, result, pattern_size, half_window)
-            relocated |= redo
-            if not redo.any():
-                break
-        result.relocated = relocated
+    with one_thread_count():  # one look at the machine's load for all the kernels' chunked calls
+        result = _refine_once(gray, corners, method, half_window, pattern_size)
+        if method == "subpixel-edge" and pattern_size is not None and len(corners) == pattern_size[0] * pattern_size[1]:
+            relocated = np.zeros(len(corners), dtype=bool)
+            centres = corners
+            for _ in range(_RELOCATE_ROUNDS):
+                result, redo, centres = _relocate_and_refit(gray, source, centres, result, pattern_size,
+                                                            half_window)
+                relocated |= redo
+                if not redo.any():
+                    break
+            result.relocated = relocated
     return result
 
 
