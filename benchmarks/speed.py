@@ -5,7 +5,8 @@ about 0.7, 5 and 13 megapixels (a 9x6 board rendered by :mod:`calib.synth`,
 blur 1 px, noise 2 levels), alternating call by call so that all see the
 same machine state: calib, OpenCV classic (``cv2.findChessboardCorners`` +
 ``cv2.cornerSubPix`` 11x11) and ``cv2.findChessboardCornersSB`` with
-``CALIB_CB_ACCURACY``.  Reported: the median wall time per image over
+``CALIB_CB_ACCURACY``, the last two swapping places every other round so that
+each follows each of the others as often (:func:`time_many`).  Reported: the median wall time per image over
 ``--repeats`` runs after one warm-up run, the refinement alone per corner
 (``calib.refine_corners`` against ``cv2.cornerSubPix`` 11x11, both from the
 same coarse corners), and PASS/FAIL against issue 9's targets: calib at most
@@ -123,15 +124,24 @@ CLOCK: Callable[[], float] = time.perf_counter  # time.process_time with --cpu
 
 
 def time_many(fns: list[Callable], repeats: int) -> list[float]:
-    """Median seconds of each function, called in turn, after one warm-up call of each."""
+    """Median seconds of each function, called in turn, after one warm-up call of each.
+
+    Every other round the functions after the first run in reverse order
+    (a, b, c, then a, c, b), so that each follows each of the others as
+    often: a function runs slower after one that leaves the caches cold
+    (at 0.7 MP the drop-in took 7.5 ms after SB's 146 ms, 6.5 after the
+    classic pair; the classic pair 1.9 and 1.8), and in a fixed order the
+    drop-in had always followed SB.
+    """
     for f in fns:
         f()
     times: list[list[float]] = [[] for _ in fns]
-    for _ in range(repeats):
-        for f, t in zip(fns, times):
+    order = list(range(len(fns)))
+    for i in range(repeats):
+        for k in (order if i % 2 == 0 else order[:1] + order[:0:-1]):
             t0 = CLOCK()
-            f()
-            t.append(CLOCK() - t0)
+            fns[k]()
+            times[k].append(CLOCK() - t0)
     return [statistics.median(t) for t in times]
 
 
@@ -299,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} CPUs, Python {platform.python_version()}).  calib: {calib_name} "
         f"(junction backend {getattr(calib.refine.junction, 'BACKEND', 'numpy')}); classic: cv2.findChessboardCorners + "
         "cv2.cornerSubPix(winSize=(5,5), i.e. 11x11); SB: cv2.findChessboardCornersSB(CALIB_CB_ACCURACY).  "
-        f"Median of {args.repeats} runs after a warm-up, the three alternating; the board searches "
+        f"Median of {args.repeats} runs after a warm-up, the three alternating (calib, classic, SB, then calib, SB, "
+        "classic: each follows each of the others as often); the board searches "
         "(calib.detect.find_board, cv2.findChessboardCorners) and the refinements timed alone the same way; "
         "inside calib: the board search, refine_corners and the rest (grey view, copies, fallback) of the "
         "same calib calls (`DropInParts`); "

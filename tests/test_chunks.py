@@ -161,20 +161,19 @@ def test_current_cpu_is_one_this_thread_may_run_on():
     assert cpu in os.sched_getaffinity(0)
 
 
-@pytest.mark.parametrize("threads", [1, 2, 3])
-def test_wake_helpers_hands_each_helper_one_no_op(monkeypatch, threads):
+def test_wake_helpers_hands_each_existing_helper_one_no_op(monkeypatch):
     submitted = []
 
     class Helper:
         def submit(self, fn):
             submitted.append(fn)
 
-    sizes = []
-    monkeypatch.setattr(chunks, "thread_count", lambda: threads)
-    monkeypatch.setattr(chunks, "_helpers", lambda size: sizes.append(size) or [Helper()] * size)
+    monkeypatch.setattr(chunks, "_pool", [])
     chunks.wake_helpers()
-    assert sizes == ([] if threads == 1 else [threads - 1])
-    assert submitted == [chunks._no_op] * (threads - 1)
+    assert submitted == []  # none made yet: nothing to wake
+    monkeypatch.setattr(chunks, "_pool", [Helper(), Helper()])
+    chunks.wake_helpers()
+    assert submitted == [chunks._no_op] * 2
 
 
 def test_one_thread_count_asks_once_for_all_calls_inside(monkeypatch):
@@ -242,3 +241,27 @@ def test_a_forked_child_starts_its_own_helpers(monkeypatch):
     monkeypatch.setattr(chunks, "_pool", [object()])
     chunks._forget_helpers()
     assert chunks._pool == []
+
+
+def test_own_threads_runnable_counts_the_others_in_state_r(monkeypatch, tmp_path):
+    me = threading.get_native_id()
+    stats = {me: f"{me} (python) R 1 2", 11: "11 (calib-kernel_0) R 1", 12: "12 (a) b) S 1", 13: "13 (x) R) D 1",
+             14: "14 (cv2 (pool)) R 0"}
+    for tid, text in stats.items():
+        (tmp_path / str(tid)).mkdir()
+        (tmp_path / str(tid) / "stat").write_text(text)
+    (tmp_path / "15").mkdir()  # a thread that ended between the listing and the read: no stat
+    monkeypatch.setattr(chunks, "_TASKS_DIR", str(tmp_path))
+    assert chunks._own_threads_runnable() == 2  # 11 and 14; not the caller, 12 (S), 13 (D: the state after the last ")")
+
+
+def test_thread_count_leaves_out_this_process_runnable_threads(monkeypatch):
+    import numba
+
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
+    monkeypatch.setattr(chunks.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(chunks, "_runnable_now", lambda: 2)  # the caller and one more
+    monkeypatch.setattr(chunks, "_own_threads_runnable", lambda: 1)  # ... which is ours
+    assert [chunks.thread_count() for _ in range(5)] == [2] * 5
+    monkeypatch.setattr(chunks, "_own_threads_runnable", lambda: 0)  # another process's
+    assert [chunks.thread_count() for _ in range(5)][-1] == 1

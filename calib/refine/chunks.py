@@ -90,9 +90,10 @@ def thread_count() -> int:
     numba's count is that of the calling thread (1 in the workers of
     :func:`calib.parallel.parallel_map`).  Of it, ``1 + CPUs - 1 -
     others`` threads are used (at least one), where others is the fewest
-    threads besides the calling one that were runnable at the last
+    threads of other processes that were runnable at the last
     `OTHERS_WINDOW` calls (Linux's instantaneous count,
-    :func:`_runnable_now`).  So with the other cores idle both are used,
+    :func:`_runnable_now`, less this process's runnable threads,
+    :func:`_own_threads_runnable`).  So with the other cores idle both are used,
     and with another process keeping a core busy one: on a machine
     oversubscribed by other processes a helper thread gained nothing and
     cost 10-40 % at 0.7 MP (a thread that sleeps waits long for a core
@@ -124,6 +125,8 @@ def thread_count() -> int:
     cpus = os.cpu_count() or 1
     running = _runnable_now()
     if running is not None:
+        if running > 1:  # this process's own threads are not other work
+            running -= _own_threads_runnable()
         _others.append(max(0, running - 1))
         idle: float = cpus - 1 - min(_others)
     else:
@@ -166,6 +169,38 @@ def _call_thread_count() -> int:
     if _local.count is None:
         _local.count = thread_count()
     return int(_local.count)
+
+
+_TASKS_DIR = "/proc/self/task"
+"""Linux's folder of this process's threads; each ``<tid>/stat`` holds the thread's state after its name."""
+
+
+def _own_threads_runnable() -> int:
+    """This process's threads besides the calling one that are running or waiting for a CPU now (0 if unknown).
+
+    They are not other work: right after a board search, one of them (an
+    OpenCV worker or calib's helper, winding down or waking up) was
+    runnable at the first chunked call of 2 in 3 frames of a 30-fps live
+    loop, which then ran on one thread.  About 30 us, and only read when
+    the machine's count says another thread is runnable.
+    """
+    me = str(threading.get_native_id())
+    n = 0
+    try:
+        tids = os.listdir(_TASKS_DIR)
+    except OSError:
+        return 0
+    for tid in tids:
+        if tid == me:
+            continue
+        try:
+            with open(f"{_TASKS_DIR}/{tid}/stat", "rb") as f:
+                stat = f.read()
+        except OSError:  # the thread ended
+            continue
+        end = stat.rfind(b")")  # the name, in parentheses, may hold anything
+        n += end >= 0 and stat[end + 2:end + 3] == b"R"
+    return n
 
 
 def _load_getcpu() -> Callable[[], int] | None:
@@ -366,22 +401,21 @@ def in_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> Any:
 
 
 def wake_helpers() -> None:
-    """Hand the helper threads a no-op, so that their CPUs are awake for the chunked calls that follow.
+    """Hand each helper thread that exists a no-op, so that its CPU is awake for the chunked calls that follow.
 
     Call it before other work that precedes a refinement, such as a board
     search.  A process that was idle, as a live loop is between frames,
     finds its helper's CPU halted, and waking it took up to 1-2 ms on this
     2-core virtual machine: the first chunked calls of the refinement then
     ran on the calling thread alone.  Woken during the board search, the
-    helper is there: a 0.7 MP frame every 33 ms took 7.6-7.9 ms in
-    ``calib.findChessboardCorners`` against 8.7-8.9 before
-    (``benchmarks/live.py``).  Costs about 10 us; nothing where one thread
-    is used.
+    helper is there: a 0.7 MP frame every 33 ms took 7.95-8.0 ms in
+    ``calib.findChessboardCorners`` against 8.45-8.7 without.  About 1 us
+    and nothing that lets the GIL go (no :func:`thread_count`: the first
+    chunked call decides how many threads work; a helper woken for nothing
+    runs a no-op).  Nothing before the first chunked call made the helpers.
     """
-    threads = thread_count()
-    if threads > 1:
-        for helper in _helpers(threads - 1):
-            helper.submit(_no_op)
+    for helper in tuple(_pool):
+        helper.submit(_no_op)
 
 
 def _no_op() -> None:
