@@ -49,10 +49,11 @@ _RUNNABLE_FILE = "/proc/loadavg"
 """Linux's load file; its fourth field starts with the threads running or waiting for a CPU now."""
 
 OTHERS_WINDOW = 4
-"""Chunked calls over which the fewest other runnable threads is taken (see :func:`thread_count`)."""
+"""Samples of the load (one per :func:`thread_count` call: per ``refine_corners`` call, or per chunked call
+outside one) over which the fewest other runnable threads is taken."""
 
 _others: collections.deque[int] = collections.deque(maxlen=OTHERS_WINDOW)
-"""Runnable threads besides the calling one at the last `OTHERS_WINDOW` chunked calls."""
+"""Other processes' runnable threads at the last `OTHERS_WINDOW` samples."""
 
 _pool: list[_Helper] = []
 _pool_lock = threading.Lock()
@@ -91,7 +92,7 @@ def thread_count() -> int:
     :func:`calib.parallel.parallel_map`).  Of it, ``1 + CPUs - 1 -
     others`` threads are used (at least one), where others is the fewest
     threads of other processes that were runnable at the last
-    `OTHERS_WINDOW` calls (Linux's instantaneous count,
+    `OTHERS_WINDOW` samples (Linux's instantaneous count,
     :func:`_runnable_now`, less this process's runnable threads,
     :func:`_own_threads_runnable`).  So with the other cores idle both are used,
     and with another process keeping a core busy one: on a machine
@@ -408,8 +409,9 @@ def wake_helpers() -> None:
     finds its helper's CPU halted, and waking it took up to 1-2 ms on this
     2-core virtual machine: the first chunked calls of the refinement then
     ran on the calling thread alone.  Woken during the board search, the
-    helper is there: a 0.7 MP frame every 33 ms took 7.95-8.0 ms in
-    ``calib.findChessboardCorners`` against 8.45-8.7 without.  About 1 us
+    helper is there: a 0.7 MP frame every 33 ms took 6.8 ms in
+    ``calib.findChessboardCorners`` against 7.8 without (median of 160
+    frames each, alternating).  About 1 us
     and nothing that lets the GIL go (no :func:`thread_count`: the first
     chunked call decides how many threads work; a helper woken for nothing
     runs a no-op).  Nothing before the first chunked call made the helpers.
