@@ -21,9 +21,12 @@ from numba import njit
 import calib._downscale_kernel  # noqa: F401 - loaded for the workers
 import calib._gray_kernel  # noqa: F401
 import calib.refine.arctan_kernel  # noqa: F401
+import calib.refine.edge_chunk_kernel  # noqa: F401
+import calib.refine.edge_corner_kernel  # noqa: F401
 import calib.refine.edge_kernel  # noqa: F401
 import calib.refine.grid_kernel  # noqa: F401
 import calib.refine.junction_kernel  # noqa: F401
+import calib.refine.junction_pass_kernel  # noqa: F401
 import calib.refine.junction_select_kernel  # noqa: F401
 import calib.refine.lines_kernel  # noqa: F401
 
