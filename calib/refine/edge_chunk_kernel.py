@@ -36,19 +36,10 @@ from calib.refine.edge_kernel import edge_maps, normals_and_profiles
 
 __all__ = ["edge_chunk"]
 
-EDGE_BAND = 2.5
-"""Half-width of the band around each edge's line holding its edge pixels, pixels (step 1)."""
-
-EDGE_REL_THRESHOLD = 0.25
-"""Least gradient of an edge pixel, as a fraction of its edge's strongest (step 1)."""
-
-PROFILE_STEP = 1.0
-"""Spacing of the virtual pixels along the normal, pixels (step 2, eq. 6)."""
-
 
 @njit(cache=True, fastmath=False, nogil=True)
 def edge_chunk(image, gx, gy, inside, origin, theta0, radius, blur, centres, cos_t, sin_t, min_distance, d_min,
-               n_samples, start_from_blur, max_iter, edge_tol, use_min_distance, weight_by_fit, n_iter, tukey_c,
+               band, rel_threshold, n_samples, step, start_from_blur, max_iter, edge_tol, use_min_distance, weight_by_fit, n_iter, tukey_c,
                min_scale, cos_angle_tol, offset_tol):
     """Steps 1-6 of the edge stage for the corners of one chunk.
 
@@ -75,8 +66,13 @@ def edge_chunk(image, gx, gy, inside, origin, theta0, radius, blur, centres, cos
         Least distance of an edge point from its corner, pixels.
     d_min : float
         The whole image's least `min_distance` (step 1's edge pixels), pixels.
+    band, rel_threshold : float
+        Step 1's band half-width (pixels) and gradient threshold
+        (:data:`calib.refine.edge_pixels.EDGE_BAND`, ``EDGE_REL_THRESHOLD``).
     n_samples : int
         Virtual pixels per profile, the whole image's one length.
+    step : float
+        Their spacing, pixels (:data:`calib.refine.profiles.PROFILE_STEP`).
     start_from_blur : bool
         The arctan fits start from the window's blur (``arctan_start="blur"``),
         else from the paper's start.
@@ -92,9 +88,9 @@ def edge_chunk(image, gx, gy, inside, origin, theta0, radius, blur, centres, cos
         :func:`calib.refine.edge_corner_kernel.edge_corners`' outputs, the
         point corners indexing the chunk's corners from 0.
     """
-    maps, c, e, row, col = edge_maps(gx, gy, inside, theta0, radius, EDGE_BAND, d_min, EDGE_REL_THRESHOLD, 0)
+    maps, c, e, row, col = edge_maps(gx, gy, inside, theta0, radius, band, d_min, rel_threshold, 0)
     xy, _, normals, profiles = normals_and_profiles(image, maps, gx, gy, origin, theta0, c, e, row, col, n_samples,
-                                                    PROFILE_STEP)
+                                                    step)
     x = np.arange(1.0, n_samples + 1.0)
     m = profiles.shape[0]
     if start_from_blur:

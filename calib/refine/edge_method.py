@@ -22,12 +22,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.refine.arctan import ARCTAN_MAX_ITER, blur_start, fit_arctan_compiled, fit_arctan_profiles
-from calib.refine.edge_pixels import find_edge_pixels
+from calib.refine.edge_pixels import EDGE_BAND, EDGE_REL_THRESHOLD, find_edge_pixels
 from calib.refine.intersect import arms_collinear, corner_from_arm_lines, intersect_lines
 from calib.refine.lines import MIN_SCALE, N_ITER, TUKEY_C, fit_lines_tls
 from calib.refine.normals import edge_normals_5x5
 from calib.refine.orientation import estimate_edge_angles
-from calib.refine.profiles import sample_normal_profiles
+from calib.refine.profiles import PROFILE_STEP, sample_normal_profiles
 from calib.refine.windows import gather_windows
 
 __all__ = ["EdgeOptions", "EdgeResult", "PAPER", "IMPROVED", "refine_by_edges"]
@@ -262,7 +262,6 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
     """`_steps_1_to_3` by the kernels of :mod:`calib.refine.edge_kernel` (same results)."""
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
     from calib.refine.chunks import in_chunks
-    from calib.refine.edge_chunk_kernel import EDGE_BAND, EDGE_REL_THRESHOLD, PROFILE_STEP
 
     kernels: Any = edge_kernel  # numba dispatchers
     win = _windows_compiled(gray, corners, radius, half, options)
@@ -345,14 +344,14 @@ def _edges_by_chunks(gray, corners, radius, options) -> EdgeResult:
     kernel: Any = edge_chunk  # a numba dispatcher
     win = _windows_compiled(gray, corners, radius, _window_half(radius), options)
     cos_t, sin_t = np.cos(win.theta0), np.sin(win.theta0)
-    line_options = (options.min_distance is None, bool(options.weight_by_fit), N_ITER if options.robust else 0,
-                    TUKEY_C, MIN_SCALE, float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
+    line_options = _line_options(options)
 
     def chunk(lo, hi):
         out = kernel(win.image, win.gx[lo:hi], win.gy[lo:hi], win.inside[lo:hi], win.origin[lo:hi],
                      win.theta0[lo:hi], win.radius[lo:hi], win.blur[lo:hi], win.centres[lo:hi], cos_t[lo:hi],
-                     sin_t[lo:hi], win.min_distance_px[lo:hi], win.d_min, win.n_samples,
-                     options.arctan_start == "blur", ARCTAN_MAX_ITER, float(options.arctan_tol), *line_options)
+                     sin_t[lo:hi], win.min_distance_px[lo:hi], win.d_min, EDGE_BAND, EDGE_REL_THRESHOLD,
+                     win.n_samples, PROFILE_STEP, options.arctan_start == "blur", ARCTAN_MAX_ITER,
+                     float(options.arctan_tol), *line_options)
         return out[:10] + (out[10] + lo,) + out[11:]  # point_corner: the chunk's corners from lo
 
     return _edge_result(win.theta0, win.blur, in_chunks(chunk, len(win.centres), min_rows=8))
@@ -371,6 +370,7 @@ def _steps_1_to_4(gray, corners, radius, options, backend):
     params, rms, good = fit_arctan_profiles(prof, max_iter=ARCTAN_MAX_ITER, edge_tol=options.arctan_tol, start=start,
                                             backend=backend)
     return theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params, rms, good
+
 
 def _steps_5_and_6(corners, options, theta0, blur, min_distance_px, n_samples, c, e, xy, normals, params, rms, good,
                    *, backend):
@@ -462,10 +462,22 @@ def _edge_corners_compiled(params, rms, good, xy, normals, c, e, corners, cos_t,
     from calib.refine.edge_corner_kernel import edge_corners  # here: numba loads on the first fit only
 
     kernel: Any = edge_corners  # a numba dispatcher
+    use_min_distance, weight_by_fit, n_iter, tukey_c, min_scale, cos_angle_tol, offset_tol = _line_options(options)
     return kernel(params, rms, good, xy, normals, c.astype(np.int64), e.astype(np.int64), corners, cos_t, sin_t,
-                  np.ascontiguousarray(min_distance_px), options.min_distance is None, bool(options.weight_by_fit),
-                  int(n_samples), N_ITER if options.robust else 0, TUKEY_C, MIN_SCALE,
-                  float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
+                  np.ascontiguousarray(min_distance_px), use_min_distance, weight_by_fit, int(n_samples), n_iter,
+                  tukey_c, min_scale, cos_angle_tol, offset_tol)
+
+
+def _line_options(options: EdgeOptions) -> tuple:
+    """Steps 5-6's options as :func:`calib.refine.edge_corner_kernel.edge_corners` takes them.
+
+    ``use_min_distance, weight_by_fit, n_iter, tukey_c, min_scale,
+    cos_angle_tol, offset_tol``: the robust lines' Tukey passes (0 for plain
+    TLS), constant and scale floor, the cosine of the arms' collinearity
+    tolerance and their offset tolerance (pixels).
+    """
+    return (options.min_distance is None, bool(options.weight_by_fit), N_ITER if options.robust else 0, TUKEY_C,
+            MIN_SCALE, float(np.cos(np.deg2rad(options.angle_tol_deg))), float(options.offset_tol))
 
 
 def _edge_result(theta0, blur, corners_out) -> EdgeResult:

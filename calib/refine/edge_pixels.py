@@ -18,7 +18,13 @@ from numpy.typing import NDArray
 
 from calib.refine.windows import Windows
 
-__all__ = ["EdgePixels", "find_edge_pixels"]
+__all__ = ["EDGE_BAND", "EDGE_REL_THRESHOLD", "EdgePixels", "find_edge_pixels"]
+
+EDGE_BAND = 2.5
+"""Half-width of the band around each edge's line holding its edge pixels, pixels (step 1)."""
+
+EDGE_REL_THRESHOLD = 0.25
+"""Least gradient of an edge pixel, as a fraction of its edge's strongest (step 1)."""
 
 
 @dataclass(frozen=True)
@@ -55,9 +61,9 @@ def find_edge_pixels(
     theta: NDArray,
     radius: NDArray,
     *,
-    band: float = 2.5,
+    band: float = EDGE_BAND,
     min_distance: float = 1.0,
-    rel_threshold: float = 0.25,
+    rel_threshold: float = EDGE_REL_THRESHOLD,
 ) -> EdgePixels:
     """Thin edge pixels of each corner's two edges.
 

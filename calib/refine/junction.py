@@ -513,31 +513,23 @@ def _select_numpy(gray, centre, theta, band, band_fit, radius, plateau_extent, l
 
 
 def _select_arguments(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
-    """The compiled selection's arguments: ``(rows, sizes)``, the per-corner arrays and the rest.
+    """The compiled selection's arguments for corners ``lo:hi``, as ``arguments(lo, hi)``.
 
-    ``select_pixels(image, *(a[lo:hi] for a in rows[1:6]), *sizes, ...)`` --
-    see :func:`_select_chunks`, which is that call.  The window, grid and
-    band sizes the kernel is given (``max_band``, ``half_p``, ``stride``)
-    come from the whole batch, so a corner's pixels do not depend on the
-    chunk it lies in.  uint8, uint16 and float64 images go to the kernel as
-    they are (one compiled version each, read as float64 values):
-    converting a whole 13-MP image to float64 costs more than the fit of its
-    54 corners.
-
-    Returns
-    -------
-    image : ndarray
-    rows : tuple of ndarray
-        ``centre, theta, band, band_fit, radius, linear, scale``, C-contiguous float64, one row per corner.
-    sizes : tuple
-        ``max_band, half_p, stride, extent, has_linear, outlier_sigmas``.
+    ``select_pixels(*arguments(lo, hi))`` selects those corners' pixels
+    (:func:`calib.refine.junction_select_kernel.select_pixels`).  The
+    window, grid and band sizes the kernel is given (``max_band``,
+    ``half_p``, ``stride``) come from the whole batch, so a corner's pixels
+    do not depend on the chunk it lies in.  uint8, uint16 and float64 images
+    go to the kernel as they are (one compiled version each, read as float64
+    values): converting a whole 13-MP image to float64 costs more than the
+    fit of its 54 corners.
     """
     from calib.refine.heap import keep_heap
 
     keep_heap()  # the (N, P) arrays stay in the heap between calls: no page faults
     f64 = np.float64
     n = len(centre)
-    extent = 1.0 if linear is None else plateau_extent
+    extent = 1.0 if linear is None else float(plateau_extent)
     r_max = radius.max()
     half_p = int(np.ceil(extent * r_max)) + 1
     stride = max(1, int(r_max // PLATEAU_STRIDE_DIVISOR))
@@ -546,9 +538,11 @@ def _select_arguments(gray, centre, theta, band, band_fit, radius, plateau_exten
     max_band = int(np.max(2 * (2 * half + 1) * (2 * reach + 1)))
     lin = np.zeros((n, 6)) if linear is None else np.ascontiguousarray(linear, dtype=f64)
     scale = np.full(n, np.inf) if (linear is None or noise is None) else np.ascontiguousarray(noise, dtype=f64)
-    rows = tuple(np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, band_fit, radius)) + (lin, scale)
-    return _kernel_image(gray), rows, (max_band, half_p, stride, float(extent), linear is not None,
-                                       float(outlier_sigmas))
+    image = _kernel_image(gray)
+    c, t, b, bf, r = (np.ascontiguousarray(a, dtype=f64) for a in (centre, theta, band, band_fit, radius))
+    has_linear, outlier = linear is not None, float(outlier_sigmas)
+    return lambda lo, hi: (image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band, half_p, stride, extent,
+                           has_linear, lin[lo:hi], scale[lo:hi], outlier)
 
 
 def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas):
@@ -556,10 +550,9 @@ def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, 
     from calib.refine.junction_select_kernel import select_pixels  # here: numba loads on the first fit only
 
     select: Any = select_pixels  # a numba dispatcher
-    image, (c, t, b, bf, r, lin, scale), (max_band, half_p, stride, extent, has_linear, outlier) = _select_arguments(
-        gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise, outlier_sigmas)
-    return lambda lo, hi: select(image, c[lo:hi], t[lo:hi], b[lo:hi], bf[lo:hi], r[lo:hi], max_band, half_p, stride,
-                                 extent, has_linear, lin[lo:hi], scale[lo:hi], outlier)
+    arguments = _select_arguments(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
+                                  outlier_sigmas)
+    return lambda lo, hi: select(*arguments(lo, hi))
 
 
 def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
@@ -966,19 +959,20 @@ def _corner_covariance(h: NDArray, backend: Backend, block: NDArray | None = Non
 
 def _lm_arguments(params, kappa, prior_scale, prior_mean, max_iter, linear_start, pixel_model: PixelModel,
                   step_tol: float):
-    """The compiled fit's arguments besides the pixels: ``(rows, options)``.
+    """The compiled fit's arguments besides the pixels for corners ``lo:hi``, as ``arguments(lo, hi)``.
 
-    `rows` are ``params, kappa, prior_scale, prior_mean`` as C-contiguous
-    float64 arrays (one row per corner), `options` ``linear_start,
-    max_iter, step_tol, ls_lo, ls_hi, area, fast_tol``, as
-    :func:`calib.refine.junction_kernel.lm_fit` takes them.
+    ``params, kappa, prior_scale, prior_mean`` of those corners and
+    ``linear_start, max_iter, step_tol, ls_lo, ls_hi, area, fast_tol``, as
+    :func:`calib.refine.junction_pass_kernel.select_and_fit` takes them
+    after the selection's (:func:`calib.refine.junction_kernel.lm_fit`'s
+    arguments but the pixels and the radius).
     """
     f64 = np.float64
     lo_sigma, hi_sigma = LOG_SIGMA_BOUNDS[pixel_model]
-    rows = tuple(np.ascontiguousarray(a, dtype=f64) for a in (params, kappa, prior_scale, prior_mean))
-    fast_tol = step_tol if FAST_STOP else 0.0
-    return rows, (bool(linear_start), int(max_iter), float(step_tol), lo_sigma, hi_sigma, pixel_model == "area",
-                  fast_tol)
+    p, k, ps, pm = (np.ascontiguousarray(a, dtype=f64) for a in (params, kappa, prior_scale, prior_mean))
+    options = (bool(linear_start), int(max_iter), float(step_tol), lo_sigma, hi_sigma, pixel_model == "area",
+               step_tol if FAST_STOP else 0.0)
+    return lambda lo, hi: (p[lo:hi], k[lo:hi], ps[lo:hi], pm[lo:hi], *options)
 
 
 def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, max_iter, linear_start,
@@ -1007,14 +1001,13 @@ def _pass_compiled(gray, params, kappa, radius, *, fit_sigmas, linear, noise, ma
     centre = np.ascontiguousarray(params[:, P_CORNER])
     sigma = np.exp(params[:, P_LOG_SIGMA])
     band, band_fit = _bands(sigma, radius, BAND_SIGMAS, BAND_MIN, fit_sigmas, FIT_BAND_OFFSET)
-    image, select_rows, sizes = _select_arguments(gray, centre, params[:, P_THETA], band, band_fit, radius,
-                                                  PLATEAU_EXTENT, linear, noise, OUTLIER_SIGMAS)
-    fit_rows, options = _lm_arguments(params, kappa, prior_scale, prior_mean, max_iter, linear_start, pixel_model,
-                                      step_tol)
+    select_arguments = _select_arguments(gray, centre, params[:, P_THETA], band, band_fit, radius, PLATEAU_EXTENT,
+                                         linear, noise, OUTLIER_SIGMAS)
+    fit_arguments = _lm_arguments(params, kappa, prior_scale, prior_mean, max_iter, linear_start, pixel_model,
+                                  step_tol)
 
     def chunk(lo, hi):
-        out = kernel(image, *(a[lo:hi] for a in select_rows[:5]), *sizes[:5], select_rows[5][lo:hi],
-                     select_rows[6][lo:hi], sizes[5], *(a[lo:hi] for a in fit_rows), *options, covariance)
+        out = kernel(*select_arguments(lo, hi), *fit_arguments(lo, hi), covariance)
         return out if covariance else out[:6]
 
     return in_chunks(chunk, n, min_rows=12)

@@ -9,7 +9,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["bilinear_interpolate", "sample_normal_profiles"]
+__all__ = ["PROFILE_STEP", "bilinear_interpolate", "sample_normal_profiles"]
+
+PROFILE_STEP = 1.0
+"""Spacing of the virtual pixels along the edge normal, pixels (step 3, eq. 6)."""
 
 
 def bilinear_interpolate(image: NDArray, x: NDArray, y: NDArray) -> NDArray[np.float64]:
@@ -61,7 +64,7 @@ def sample_normal_profiles(
     normals: NDArray,
     *,
     n_samples: int = 5,
-    step: float = 1.0,
+    step: float = PROFILE_STEP,
 ) -> NDArray[np.float64]:
     """Sample grey profiles through points along their normals (paper Fig. 3).
 
