@@ -93,3 +93,29 @@ def test_chunked_edge_stage_is_the_staged_one(scenes, monkeypatch, options: Edge
         staged = _steps_5_and_6_compiled(coarse, options, *steps)
         assert np.isfinite(staged.corners).all(axis=1).sum() >= 45  # not vacuous
         _assert_same(refine_by_edges(image, coarse, radius, options, backend="numba"), staged)
+
+
+@pytest.mark.parametrize("threads", [(2, 1), (1, 2)], ids=["windows-4-chunks-edges-1", "windows-1-chunk-edges-4"])
+def test_chunked_edge_stage_with_other_bounds_than_its_windows(scenes, monkeypatch, threads):
+    """The edge stage's chunks read their windows' arrays as the windows' chunks left them
+    (``_CompiledWindows.pixels``); when the thread count changed between the two calls, so that the
+    bounds differ, the windows are gathered first: the staged kernels' results to the bit either way."""
+    from calib.refine import chunks
+    from calib.refine.edge_method import _window_half, _windows_compiled, refine_by_edges
+
+    coarse, steps = _inputs(scenes, "barrel", IMPROVED)
+    image, _, radius = scenes["barrel"]
+    radius = np.minimum(radius, 10.0)
+    staged = _steps_5_and_6_compiled(coarse, IMPROVED, *steps)
+    counts = iter(threads)  # the windows' call, then the edge stage's
+    monkeypatch.setattr(chunks, "thread_count", lambda: next(counts))
+    _assert_same(refine_by_edges(image, coarse, radius, IMPROVED, backend="numba"), staged)
+    # and the windows' arrays of any bounds, from four chunks, are the one-chunk arrays' slices
+    monkeypatch.setattr(chunks, "thread_count", lambda: 2)
+    four = _windows_compiled(image, coarse, radius, _window_half(radius), IMPROVED)
+    monkeypatch.setattr(chunks, "thread_count", lambda: 1)
+    one = _windows_compiled(image, coarse, radius, _window_half(radius), IMPROVED)
+    assert len(four.chunks) == 4 and len(one.chunks) == 1
+    for lo, hi in [(0, len(coarse)), (3, 17), (14, 27)]:
+        for a, b in zip(four.pixels(lo, hi), one.pixels(0, len(coarse))):
+            np.testing.assert_array_equal(a, b[lo:hi])

@@ -16,7 +16,7 @@ robust line fits.  Its result then seeds the junction-model fit
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -217,21 +217,40 @@ def _steps_1_to_3(gray, corners, radius, half, options):
     return theta0, blur, min_distance_px, n_samples, c, e, pixels.xy, normals, prof
 
 
-class _CompiledWindows(NamedTuple):
-    """What the compiled edge paths share before the edge pixels: the windows, angles and blur of all corners."""
+@dataclass
+class _CompiledWindows:
+    """What the compiled edge paths share before the edge pixels: the windows, angles and blur of all corners.
+
+    The per-pixel window arrays stay in the chunks that computed them
+    (:meth:`pixels`): the chunked edge stage reads each chunk's own arrays,
+    and only a caller with other bounds has them gathered (with two threads
+    the gathering of the 0.7-MP image's 0.5 MB of gradients took about
+    0.1 ms of the calling thread).
+    """
 
     image: NDArray  # the image as the kernels read it (:func:`calib.refine.junction._kernel_image`)
     centres: NDArray  # (N, 2) coarse corners, pixels
     radius: NDArray  # (N,) edge-pixel radius, pixels
-    gx: NDArray  # window gradients
-    gy: NDArray
-    inside: NDArray  # window pixels inside the image
-    origin: NDArray  # window origins, pixels
     theta0: NDArray  # (N, 2) histogram edge angles, radians
     blur: NDArray  # (N,) estimated blur, pixels
     min_distance_px: NDArray  # (N,) least edge-point distance from the corner, pixels
     d_min: float  # its least value: the edge pixels' (step 1)
     n_samples: int  # virtual pixels per profile, the image's one length
+    chunks: dict  # first corner of each chunk -> (end, gx, gy, inside, origin) of its corners
+    _whole: tuple | None = None  # the chunks' arrays gathered, once asked for
+
+    def pixels(self, lo: int, hi: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Window gradients ``gx, gy`` (n, W, W), ``inside`` (n, W, W) and ``origin`` (n, 2) of corners ``lo:hi``.
+
+        A chunk's own arrays when ``lo:hi`` is one, else slices of all
+        chunks' arrays gathered (the same values).
+        """
+        part = self.chunks.get(lo)
+        if part is not None and part[0] == hi:
+            return part[1:]
+        if self._whole is None:
+            self._whole = tuple(np.concatenate(a) for a in zip(*(self.chunks[k][1:] for k in sorted(self.chunks))))
+        return tuple(a[lo:hi] for a in self._whole)  # type: ignore[return-value]
 
 
 def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
@@ -241,7 +260,7 @@ def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
     image's (:func:`_n_samples`, :func:`_min_distance`).
     """
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
-    from calib.refine.chunks import in_chunks
+    from calib.refine.chunks import map_chunks
     from calib.refine.heap import keep_heap
     from calib.refine.junction import _kernel_image
 
@@ -250,12 +269,23 @@ def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
     kernels: Any = edge_kernel  # numba dispatchers
     centres, rad = np.ascontiguousarray(corners), np.ascontiguousarray(radius)
     levels = 256 if image.dtype == np.uint8 else 0  # a uint16 image's 65536 levels: selection, not counting
-    gx, gy, inside, origin, theta0, blur = in_chunks(  # not the grey values (unused): no copy of them
-        lambda lo, hi: kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0, levels)[1:], len(centres),
-        min_rows=8)
+
+    def chunk(lo, hi):  # not the grey values (unused)
+        _, gx, gy, inside, origin, theta0, blur = kernels.edge_windows(image, centres[lo:hi], rad[lo:hi], half, 20.0,
+                                                                       levels)
+        return lo, (hi, gx, gy, inside, origin), theta0, blur
+
+    parts = map_chunks(chunk, len(centres), min_rows=_WINDOW_ROWS)
+    theta0 = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
+    blur = parts[0][3] if len(parts) == 1 else np.concatenate([p[3] for p in parts])
     min_distance_px = np.ascontiguousarray(_min_distance(options, blur))
-    return _CompiledWindows(image, centres, rad, gx, gy, inside, origin, theta0, blur, min_distance_px,
-                            float(min_distance_px.min()), _n_samples(options, blur))
+    return _CompiledWindows(image, centres, rad, theta0, blur, min_distance_px, float(min_distance_px.min()),
+                            _n_samples(options, blur), {p[0]: p[1] for p in parts})
+
+
+_WINDOW_ROWS = 8
+"""Fewest corners in a chunk of the windows and of the chunked edge stage: the same, so that the edge
+stage's chunks are the windows' (:meth:`_CompiledWindows.pixels`)."""
 
 
 def _steps_1_to_3_compiled(gray, corners, radius, half, options):
@@ -265,13 +295,14 @@ def _steps_1_to_3_compiled(gray, corners, radius, half, options):
 
     kernels: Any = edge_kernel  # numba dispatchers
     win = _windows_compiled(gray, corners, radius, half, options)
-    gx, gy, theta0 = win.gx, win.gy, win.theta0
+    gx, gy, inside, origin = win.pixels(0, len(win.centres))
+    theta0 = win.theta0
     # the maps and the same indices as np.nonzero(maps), in the same order
     maps, c, e, row, col = in_chunks(
-        lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], win.inside[lo:hi], theta0[lo:hi], win.radius[lo:hi],
+        lambda lo, hi: kernels.edge_maps(gx[lo:hi], gy[lo:hi], inside[lo:hi], theta0[lo:hi], win.radius[lo:hi],
                                          EDGE_BAND, win.d_min, EDGE_REL_THRESHOLD, lo), len(win.centres), min_rows=64)
     xy, _, normals, prof = in_chunks(
-        lambda lo, hi: kernels.normals_and_profiles(win.image, maps, gx, gy, win.origin, theta0, c[lo:hi], e[lo:hi],
+        lambda lo, hi: kernels.normals_and_profiles(win.image, maps, gx, gy, origin, theta0, c[lo:hi], e[lo:hi],
                                                     row[lo:hi], col[lo:hi], win.n_samples, PROFILE_STEP), len(c),
         min_rows=1024)
     return theta0, win.blur, win.min_distance_px, win.n_samples, c, e, xy, normals, prof
@@ -347,14 +378,13 @@ def _edges_by_chunks(gray, corners, radius, options) -> EdgeResult:
     line_options = _line_options(options)
 
     def chunk(lo, hi):
-        out = kernel(win.image, win.gx[lo:hi], win.gy[lo:hi], win.inside[lo:hi], win.origin[lo:hi],
-                     win.theta0[lo:hi], win.radius[lo:hi], win.blur[lo:hi], win.centres[lo:hi], cos_t[lo:hi],
-                     sin_t[lo:hi], win.min_distance_px[lo:hi], win.d_min, EDGE_BAND, EDGE_REL_THRESHOLD,
+        out = kernel(win.image, *win.pixels(lo, hi), win.theta0[lo:hi], win.radius[lo:hi], win.blur[lo:hi],
+                     win.centres[lo:hi], cos_t[lo:hi], sin_t[lo:hi], win.min_distance_px[lo:hi], win.d_min, EDGE_BAND, EDGE_REL_THRESHOLD,
                      win.n_samples, PROFILE_STEP, options.arctan_start == "blur", ARCTAN_MAX_ITER,
                      float(options.arctan_tol), *line_options)
         return out[:10] + (out[10] + lo,) + out[11:]  # point_corner: the chunk's corners from lo
 
-    return _edge_result(win.theta0, win.blur, in_chunks(chunk, len(win.centres), min_rows=8))
+    return _edge_result(win.theta0, win.blur, in_chunks(chunk, len(win.centres), min_rows=_WINDOW_ROWS))
 
 
 def _steps_1_to_4(gray, corners, radius, options, backend):
