@@ -367,7 +367,11 @@ def _edges_by_chunks(gray, corners, radius, options) -> EdgeResult:
     thread.  The per-pixel arrays of a chunk are never gathered into
     arrays of the whole image, and they are used on the core that wrote
     them: with two threads, the staged path's copies between its kernels
-    took what the threads gained.
+    took what the threads gained.  The windows' gradients are no exception:
+    each chunk reads those of its windows' chunk (the same bounds,
+    :data:`_WINDOW_ROWS`; :meth:`_CompiledWindows.pixels`).  Gathering them
+    had cost 0.14-0.20 ms of ``refine_corners`` at 0.7 MP on two threads
+    (paired medians of 100 alternating calls in one process).
     """
     from calib.refine.chunks import in_chunks
     from calib.refine.edge_chunk_kernel import edge_chunk  # numba loads on the first fit only
