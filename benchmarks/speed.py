@@ -20,7 +20,14 @@ Rendered images are cached as PNG in ``benchmarks/.cache/`` (not in git).
 Usage::
 
     uv run python benchmarks/speed.py
-    uv run python benchmarks/speed.py --sizes 0.7MP --repeats 15 --out benchmarks/results/speed.md
+    uv run python benchmarks/speed.py --sizes 0.7MP --repeats 15
+    uv run python benchmarks/speed.py --processes 5 --out    # benchmarks/results/speed.md
+
+With ``--processes N`` the measurements run in N fresh interpreters, one
+after the other, and each number is reported as the median over them (the
+ratio calib / classic: the median of the processes' ratios), every
+process's ratio listed below the table: two processes measuring the same
+code differ far more than two runs in one process.
 """
 
 from __future__ import annotations
@@ -228,21 +235,97 @@ def _git_describe() -> str:
         return "unknown"
 
 
+def measure_size(label: str, run_calib: Callable, calib_name: str, repeats: int) -> dict:
+    """The measurements of one image size in this process: seconds, microseconds per corner, boards found."""
+    image = load_image(label)
+    found_cv, coarse = cv2.findChessboardCorners(image, PATTERN)
+    found_calib, _ = run_calib(image)
+    found_sb, _ = sb_pipeline(image)
+    parts = DropInParts(run_calib)
+    t_calib, t_cv, t_sb = time_many([lambda: parts(image), lambda: opencv_pipeline(image),
+                                     lambda: sb_pipeline(image)], repeats)
+    in_search, in_refine, in_rest = parts.medians() if calib_name == "calib.findChessboardCorners" else \
+        (np.nan, np.nan, np.nan)
+    # the board search alone: calib's (on a downscaled copy above COARSE_MAX_SIDE, then brought back
+    # to full resolution) against OpenCV's on the full image
+    c_calib, c_cv = time_many([lambda: find_board(image, PATTERN), lambda: cv2.findChessboardCorners(image, PATTERN)],
+                              repeats)
+    if found_cv:
+        coarse64 = coarse.reshape(-1, 2).astype(np.float64)
+        coarse32 = coarse.reshape(-1, 1, 2)
+        r_calib, r_cv = time_many([
+            lambda: calib.refine_corners(image, coarse64, pattern_size=PATTERN),
+            lambda: cv2.cornerSubPix(image, coarse32.copy(), SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA),
+        ], repeats)
+        n = len(coarse64)
+        refine_us, subpix_us = 1e6 * r_calib / n, 1e6 * r_cv / n
+    else:
+        refine_us = subpix_us = np.nan
+        n = 0
+    return {"t_calib": t_calib, "t_cv": t_cv, "t_sb": t_sb, "ratio": t_calib / t_cv, "in_search": in_search,
+            "in_refine": in_refine, "in_rest": in_rest, "c_calib": c_calib, "c_cv": c_cv, "refine_us": refine_us,
+            "subpix_us": subpix_us, "n": n, "found_calib": bool(found_calib), "found_cv": bool(found_cv),
+            "found_sb": bool(found_sb)}
+
+
+def median_of_processes(runs: list[dict]) -> dict:
+    """Each number's median over the processes' measurements of one size (the ratio: of their ratios)."""
+    out = {}
+    for key, value in runs[0].items():
+        if isinstance(value, bool):
+            out[key] = all(r[key] for r in runs)
+        else:
+            out[key] = statistics.median(float(r[key]) for r in runs)
+    return out
+
+
+def _per_process(label: str, runs: list[dict]) -> str:
+    """``label: ratio, ratio, ... (us, us, ...)``: each process's calib / classic and refine_corners per corner."""
+    ratios = ", ".join(f"{r['ratio']:.2f}" for r in runs)
+    per_corner = ", ".join(f"{r['refine_us']:.0f}" for r in runs)
+    return f"{label}: {ratios} ({per_corner})"
+
+
+def _measure_in_children(args, label_order: list[str]) -> dict[str, list[dict]]:
+    """`measure_size` of every size in each of ``args.processes`` fresh interpreters, one after the other."""
+    import json
+
+    runs: dict[str, list[dict]] = {label: [] for label in label_order}
+    command = [sys.executable, str(Path(__file__).resolve()), "--child", "--sizes", *label_order,
+               "--repeats", str(args.repeats)]
+    if args.cpu:
+        command.append("--cpu")
+    if args.threads is not None:
+        command += ["--threads", str(args.threads)]
+    for _ in tqdm(range(args.processes), file=sys.stderr, unit="process"):
+        out = subprocess.run(command, capture_output=True, text=True, check=True)
+        for line in out.stdout.splitlines():
+            record = json.loads(line)
+            runs[record.pop("label")].append(record)
+    return runs
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      epilog="example: uv run python benchmarks/speed.py --sizes 0.7MP 5MP --repeats 9")
     parser.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES), metavar="SIZE",
                         help=f"image sizes (default: {' '.join(SIZES)})")
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per measurement (default 7)")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="measure in this many fresh processes, one after the other, and report each number's "
+                             "median over them with the range of the ratios (default 1: in this process)")
     parser.add_argument("--threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's)")
     parser.add_argument("--cpu", action="store_true",
                         help="time the process's CPU seconds instead of wall time, every library on one thread "
                              "(cv2, numba, BLAS): robust to the other jobs of a shared machine")
     parser.add_argument("--out", nargs="?", const=DEFAULT_OUT, type=Path, default=None,
                         help=f"also write the markdown here (default when given without a value: {DEFAULT_OUT})")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # one process of --processes
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1; got {args.repeats}")
+    if args.processes < 1:
+        parser.error(f"--processes must be >= 1; got {args.processes}")
     global CLOCK
     if args.cpu:
         from threadpoolctl import threadpool_limits
@@ -255,52 +338,49 @@ def main(argv: list[str] | None = None) -> int:
         cv2.setNumThreads(args.threads)
 
     run_calib, calib_name = calib_pipeline()
+    if args.child:
+        import json
+
+        for label in args.sizes:
+            print(json.dumps({"label": label, **measure_size(label, run_calib, calib_name, args.repeats)}), flush=True)
+        return 0
+    if args.processes > 1:
+        for label in args.sizes:
+            load_image(label)  # rendered once, before the children read the cache
+        runs = _measure_in_children(args, args.sizes)
+    else:
+        runs = {label: [measure_size(label, run_calib, calib_name, args.repeats)]
+                for label in tqdm(args.sizes, file=sys.stderr, unit="size")}
     rows, all_ok = [], True
-    for label in tqdm(args.sizes, file=sys.stderr, unit="size"):
+    for label in args.sizes:
         width, height, target = SIZES[label]
-        image = load_image(label)
-        found_cv, coarse = cv2.findChessboardCorners(image, PATTERN)
-        found_calib, _ = run_calib(image)
-        found_sb, _ = sb_pipeline(image)
-        parts = DropInParts(run_calib)
-        t_calib, t_cv, t_sb = time_many([lambda: parts(image), lambda: opencv_pipeline(image),
-                                         lambda: sb_pipeline(image)], args.repeats)
-        in_search, in_refine, in_rest = parts.medians() if calib_name == "calib.findChessboardCorners" else \
-            (np.nan, np.nan, np.nan)
-        # the board search alone: calib's (on a downscaled copy above COARSE_MAX_SIDE, then brought back
-        # to full resolution) against OpenCV's on the full image
-        c_calib, c_cv = time_many([lambda: find_board(image, PATTERN), lambda: cv2.findChessboardCorners(image, PATTERN)],
-                                  args.repeats)
-        if found_cv:
-            coarse64 = coarse.reshape(-1, 2).astype(np.float64)
-            coarse32 = coarse.reshape(-1, 1, 2)
-            r_calib, r_cv = time_many([
-                lambda: calib.refine_corners(image, coarse64, pattern_size=PATTERN),
-                lambda: cv2.cornerSubPix(image, coarse32.copy(), SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA),
-            ], args.repeats)
-            n = len(coarse64)
-            refine = (1e6 * r_calib / n, 1e6 * r_cv / n)
-        else:
-            refine = (np.nan, np.nan)
-            n = 0
-        ratio = t_calib / t_cv
-        refine_ok = label != "0.7MP" or bool(refine[0] <= REFINE_TARGET_US)
-        ok = bool(ratio <= target) and t_calib < t_sb and refine_ok and bool(found_calib) == bool(found_cv)
+        m = median_of_processes(runs[label])
+        refine_ok = label != "0.7MP" or bool(m["refine_us"] <= REFINE_TARGET_US)
+        ok = bool(m["ratio"] <= target) and m["t_calib"] < m["t_sb"] and refine_ok and m["found_calib"] == m["found_cv"]
         all_ok &= ok
         rows.append(
-            f"| {label} ({width}x{height}) | {1e3 * t_calib:.1f} | {1e3 * t_cv:.1f} | {1e3 * t_sb:.1f} | "
-            f"{ratio:.2f} (<= {target:g}) | {t_calib / t_sb:.2f} (< 1) | {refine[0]:.0f}"
-            f"{' (<= 100)' if label == '0.7MP' else ''} | {refine[1]:.1f} | "
-            f"{1e3 * c_calib:.1f} / {1e3 * refine[0] * n / 1e6:.1f} | "
-            f"{1e3 * in_search:.1f} / {1e3 * in_refine:.1f} / {1e3 * in_rest:.2f} | {1e3 * c_cv:.1f} | "
-            f"{'PASS' if ok else 'FAIL'} | "
-            f"{'yes' if found_calib else 'NO'} / {'yes' if found_cv else 'NO'} / {'yes' if found_sb else 'NO'} |"
+            f"| {label} ({width}x{height}) | {1e3 * m['t_calib']:.1f} | {1e3 * m['t_cv']:.1f} | {1e3 * m['t_sb']:.1f} | "
+            f"{m['ratio']:.2f} (<= {target:g}) | {m['t_calib'] / m['t_sb']:.2f} (< 1) | {m['refine_us']:.0f}"
+            f"{' (<= 100)' if label == '0.7MP' else ''} | {m['subpix_us']:.1f} | "
+            f"{1e3 * m['c_calib']:.1f} / {1e3 * m['refine_us'] * m['n'] / 1e6:.1f} | "
+            f"{1e3 * m['in_search']:.1f} / {1e3 * m['in_refine']:.1f} / {1e3 * m['in_rest']:.2f} | "
+            f"{1e3 * m['c_cv']:.1f} | {'PASS' if ok else 'FAIL'} | "
+            f"{'yes' if m['found_calib'] else 'NO'} / {'yes' if m['found_cv'] else 'NO'} / "
+            f"{'yes' if m['found_sb'] else 'NO'} |"
         )
     first = [first_call_seconds(args.sizes[0]) for _ in range(5)]
     first_s = statistics.median(w for w, _ in first)
     first_cpu = statistics.median(c for _, c in first)
     all_ok &= first_s <= FIRST_CALL_TARGET_S
 
+    if args.processes > 1:
+        spread = ["", "Per process, in the order run (calib / classic, and refine_corners in us/corner): "
+                  + "; ".join(_per_process(label, runs[label]) for label in args.sizes) + "."]
+        measured = (f"Each number is the median over {args.processes} fresh processes run one after the other (the "
+                    "ratio: of the processes' ratios), each the median of ")
+    else:
+        spread = []
+        measured = "Median of "
     text = "\n".join([
         "# Detection speed",
         "",
@@ -309,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} CPUs, Python {platform.python_version()}).  calib: {calib_name} "
         f"(junction backend {getattr(calib.refine.junction, 'BACKEND', 'numpy')}); classic: cv2.findChessboardCorners + "
         "cv2.cornerSubPix(winSize=(5,5), i.e. 11x11); SB: cv2.findChessboardCornersSB(CALIB_CB_ACCURACY).  "
-        f"Median of {args.repeats} runs after a warm-up, the three alternating (calib, classic, SB, then calib, SB, "
+        f"{measured}{args.repeats} runs after a warm-up, the three alternating (calib, classic, SB, then calib, SB, "
         "classic: each follows each of the others as often); the board searches "
         "(calib.detect.find_board, cv2.findChessboardCorners) and the refinements timed alone the same way; "
         "inside calib: the board search, refine_corners and the rest (grey view, copies, fallback) of the "
@@ -323,6 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         "classic board search (ms) | verdict | board found calib / classic / SB |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
+        *spread,
         "",
         f"First call in a fresh process (import calib + compiled kernels from the cache + one {args.sizes[0]} "
         f"image), median of 5: {first_s:.2f} s wall (target <= {FIRST_CALL_TARGET_S:g} s), {first_cpu:.2f} s CPU "
