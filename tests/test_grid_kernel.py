@@ -100,3 +100,35 @@ def test_edge_curvature_kernel_matches_numpy():
     np.testing.assert_array_equal(k1, k0)  # a choice and a sign: the same numbers
     assert np.isnan(k1[5, 0]) and np.isfinite(k1[5, 1])
     np.testing.assert_array_equal(k1[3], 0.0)
+
+
+def test_square_size_kernel_is_numpys_to_the_bit():
+    """`local_square_size` (the kernel ``square_sizes``) against its numpy reference: random and distorted
+    grids, one-row and one-column boards, ties, NaN and infinite corners (a distance is used only if finite)."""
+    import warnings
+
+    from calib.refine.relocate import _local_square_size_numpy, local_square_size
+
+    rng = np.random.default_rng(3)
+    n_nan = 0
+    for trial in range(600):
+        cols, rows = (int(v) for v in rng.integers(1, 12, 2))
+        if cols * rows < 2:
+            continue
+        corners = _distorted_grid(rng, cols, rows) if trial % 2 else rng.normal(0.0, 50.0, (cols * rows, 2))
+        if trial % 5 == 1:
+            corners = np.round(corners / 20.0) * 20.0  # equal distances
+        if trial % 3 == 0:
+            corners[rng.random(cols * rows) < 0.4] = np.nan
+        if trial % 7 == 0:
+            corners[rng.random(cols * rows) < 0.3] = np.inf
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # inf - inf in the reference
+            ref = _local_square_size_numpy(corners, (cols, rows))
+        fast = local_square_size(corners, (cols, rows))
+        np.testing.assert_array_equal(fast, ref)
+        n_nan += int(np.isnan(ref).sum())
+    assert n_nan > 100  # corners without a finite neighbour distance were among them
+    # a 3x2 grid by hand: the corner (1, 0) has neighbours at 10 (left), 30 (right) and 20 (below)
+    grid = np.array([[0, 0], [10, 0], [40, 0], [0, 20], [10, 20], [40, 20]], dtype=float)
+    np.testing.assert_array_equal(local_square_size(grid, (3, 2)), [15.0, 20.0, 25.0, 15.0, 20.0, 25.0])

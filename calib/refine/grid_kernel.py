@@ -30,7 +30,7 @@ from numba import njit
 
 from calib.refine.junction_kernel import _solve  # elimination with partial pivoting, as the LM's
 
-__all__ = ["line_curvature", "line_predictions"]
+__all__ = ["disagreement", "edge_curvature", "line_curvature", "line_predictions", "square_sizes"]
 
 _MAX_TERMS = 5
 """Most polynomial coefficients of either fit (degree 4)."""
@@ -325,3 +325,40 @@ def edge_curvature(kappa_grid, normal_grid, theta, out):  # pragma: no cover - c
             dot = nx * vx + ny * vy
             sign = np.nan if np.isnan(dot) else (1.0 if dot > 0.0 else (-1.0 if dot < 0.0 else 0.0))
             out[i, e] = sign * kappa_grid[i, best]
+
+
+@njit(cache=True, nogil=True)
+def square_sizes(grid, out):  # pragma: no cover - compiled
+    """Median distance from each corner to its grid neighbours (the arithmetic of ``relocate.local_square_size``).
+
+    Parameters
+    ----------
+    grid : (rows, cols, 2) float64 ndarray
+        Corners (x, y), pixels, in OpenCV's grid order.
+    out : (rows * cols,) float64 ndarray
+        Out: the median of the finite distances (left, right, up, down
+        neighbour; each ``sqrt(dx * dx + dy * dy)`` with the difference taken
+        from the later corner of the pair, as ``grid.neighbour_distances``),
+        NaN where none is finite.
+    """
+    rows, cols = grid.shape[0], grid.shape[1]
+    steps = np.empty(4)
+    for r in range(rows):
+        for c in range(cols):
+            k = 0
+            for dr, dc in ((0, -1), (0, 1), (-1, 0), (1, 0)):
+                r2, c2 = r + dr, c + dc
+                if 0 <= r2 < rows and 0 <= c2 < cols:
+                    r0, c0, r1, c1 = (r2, c2, r, c) if dr + dc < 0 else (r, c, r2, c2)
+                    dx = grid[r1, c1, 0] - grid[r0, c0, 0]
+                    dy = grid[r1, c1, 1] - grid[r0, c0, 1]
+                    d = np.sqrt(dx * dx + dy * dy)
+                    if np.isfinite(d):
+                        # insertion into the sorted finite steps (np.sort's order; ties keep either)
+                        j = k
+                        while j > 0 and steps[j - 1] > d:
+                            steps[j] = steps[j - 1]
+                            j -= 1
+                        steps[j] = d
+                        k += 1
+            out[r * cols + c] = (steps[(k - 1) // 2] + steps[k // 2]) / 2 if k > 0 else np.nan

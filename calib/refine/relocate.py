@@ -48,7 +48,25 @@ def local_square_size(corners: NDArray, pattern_size: tuple[int, int]) -> NDArra
     Returns
     -------
     (N,) float64 ndarray
+        NaN where no neighbour distance is finite.
+
+    Notes
+    -----
+    Computed by :func:`calib.refine.grid_kernel.square_sizes` (the same
+    values as :func:`_local_square_size_numpy`, the reference, to the bit:
+    ``tests/test_grid_kernel.py``).  The numpy version's dozen small calls
+    took 25 us a board hot and about 60 us inside ``refine_corners``.
     """
+    from calib.refine.grid_kernel import square_sizes  # here: numba loads on the first fit only
+
+    cols, rows = pattern_size
+    out = np.empty(cols * rows)
+    square_sizes(np.ascontiguousarray(corners, dtype=np.float64).reshape(rows, cols, 2), out)
+    return out
+
+
+def _local_square_size_numpy(corners: NDArray, pattern_size: tuple[int, int]) -> NDArray[np.float64]:
+    """:func:`local_square_size` by numpy (the reference)."""
     cols, rows = pattern_size
     dc, dr = neighbour_distances(np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2))
     steps = np.full((rows, cols, 4), np.nan)
