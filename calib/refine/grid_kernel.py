@@ -1,6 +1,6 @@
-"""Compiled polynomial fits along the board's grid lines (curvature and grid checks).
+"""Compiled polynomial fits along the board's grid lines (curvature and grid checks), and the local square size.
 
-Two kernels, each one loop over the lines of a board with the small
+Kernels, each one loop over the lines or corners of a board, the small
 normal-equation systems solved in place (by :func:`calib.refine.junction_kernel._solve`,
 the LM's elimination with partial pivoting):
 
@@ -9,12 +9,18 @@ the LM's elimination with partial pivoting):
   (:func:`calib.refine.curvature._line_curvature` is the numpy reference);
 - :func:`line_predictions`: the leave-one-out polynomial in the grid index
   through each corner's neighbours on its line, its value and unit tangent
-  (:func:`calib.refine.grid_check._line_predictions` is the numpy reference).
+  (:func:`calib.refine.grid_check._line_predictions` is the numpy reference);
+- :func:`disagreement` and :func:`edge_curvature`: the arithmetic of
+  :func:`calib.refine.grid_check.grid_disagreement` and of
+  :func:`calib.refine.curvature.curvature_per_edge`;
+- :func:`square_sizes`: the median distance from each corner to its grid
+  neighbours (:func:`calib.refine.relocate._local_square_size_numpy` is the
+  numpy reference, the same values to the bit).
 
-The numpy versions build (L, M, M, 5) arrays and call batched LAPACK
+The numpy versions of the fits build (L, M, M, 5) arrays and call batched LAPACK
 solves: 28 us per corner of a 9x6 board on this machine for a refinement's
 two curvature passes and two grid checks, most of it numpy's per-call cost
-on arrays of a few hundred numbers.  The kernels give the same values to
+on arrays of a few hundred numbers.  The fitting kernels give the same values to
 rounding (the sums are taken in another order and the systems solved by
 Gaussian elimination with partial pivoting instead of LAPACK's ``dgesv``):
 ``tests/test_grid_kernel.py`` compares them with the references.
