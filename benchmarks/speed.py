@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import os
 import platform
 import statistics
@@ -288,8 +289,6 @@ def _per_process(label: str, runs: list[dict]) -> str:
 
 def _measure_in_children(args, label_order: list[str]) -> dict[str, list[dict]]:
     """`measure_size` of every size in each of ``args.processes`` fresh interpreters, one after the other."""
-    import json
-
     runs: dict[str, list[dict]] = {label: [] for label in label_order}
     command = [sys.executable, str(Path(__file__).resolve()), "--child", "--sizes", *label_order,
                "--repeats", str(args.repeats)]
@@ -339,8 +338,6 @@ def main(argv: list[str] | None = None) -> int:
 
     run_calib, calib_name = calib_pipeline()
     if args.child:
-        import json
-
         for label in args.sizes:
             print(json.dumps({"label": label, **measure_size(label, run_calib, calib_name, args.repeats)}), flush=True)
         return 0

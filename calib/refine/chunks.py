@@ -34,7 +34,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["in_chunks", "map_chunks", "one_thread_count", "thread_count", "wake_helpers"]
+__all__ = ["gather_chunks", "in_chunks", "map_chunks", "one_thread_count", "thread_count", "wake_helpers"]
 
 CHUNKS_PER_THREAD = 2
 """Chunks per thread: more than one, so that a thread held back takes fewer."""
@@ -393,7 +393,14 @@ def in_chunks(call: Callable[[int, int], Any], n: int, *, min_rows: int) -> Any:
     `call` returns an ndarray or a tuple of ndarrays whose first axis is
     the rows ``lo:hi``; the chunks' results are concatenated along it.
     """
-    results = map_chunks(call, n, min_rows=min_rows)
+    return gather_chunks(map_chunks(call, n, min_rows=min_rows))
+
+
+def gather_chunks(results: list) -> Any:
+    """:func:`map_chunks`' results as one: each ndarray (or each item of tuples of them) concatenated along its first axis.
+
+    A single chunk's result is returned as it is, without a copy.
+    """
     if len(results) == 1:
         return results[0]
     if isinstance(results[0], tuple):

@@ -260,7 +260,7 @@ def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
     image's (:func:`_n_samples`, :func:`_min_distance`).
     """
     from calib.refine import edge_kernel  # here: numba loads on the first fit only
-    from calib.refine.chunks import map_chunks
+    from calib.refine.chunks import gather_chunks, map_chunks
     from calib.refine.heap import keep_heap
     from calib.refine.junction import _kernel_image
 
@@ -276,8 +276,7 @@ def _windows_compiled(gray, corners, radius, half, options) -> _CompiledWindows:
         return lo, (hi, gx, gy, inside, origin), theta0, blur
 
     parts = map_chunks(chunk, len(centres), min_rows=_WINDOW_ROWS)
-    theta0 = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
-    blur = parts[0][3] if len(parts) == 1 else np.concatenate([p[3] for p in parts])
+    theta0, blur = gather_chunks([p[2:] for p in parts])
     min_distance_px = np.ascontiguousarray(_min_distance(options, blur))
     return _CompiledWindows(image, centres, rad, theta0, blur, min_distance_px, float(min_distance_px.min()),
                             _n_samples(options, blur), {p[0]: p[1] for p in parts})

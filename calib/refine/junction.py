@@ -558,7 +558,7 @@ def _select_chunks(gray, centre, theta, band, band_fit, radius, plateau_extent, 
 def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent, linear, noise,
                      outlier_sigmas) -> _Samples:
     """:func:`select_junction_pixels` by the compiled kernel (same pixels, same sums), corners in chunks over threads."""
-    from calib.refine.chunks import map_chunks
+    from calib.refine.chunks import gather_chunks, map_chunks
 
     c = np.ascontiguousarray(centre, dtype=np.float64)
     parts = map_chunks(_select_chunks(gray, c, theta, band, band_fit, radius, plateau_extent, linear, noise,
@@ -567,7 +567,7 @@ def _select_compiled(gray, centre, theta, band, band_fit, radius, plateau_extent
         bx, by, v, bw, ux, uy, count, hp, bp, vvp, n_plateau = parts[0]
         return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
     bx, by, v, bw, ux, uy = _pad_slots([part[:6] for part in parts], c)
-    count, hp, bp, vvp, n_plateau = (np.concatenate([part[k] for part in parts]) for k in (6, 7, 8, 9, 10))
+    count, hp, bp, vvp, n_plateau = gather_chunks([part[6:] for part in parts])
     return _Samples(bx, by, v, bw, ux, uy, hp, bp, vvp, n_plateau, count)
 
 
